@@ -1,0 +1,52 @@
+//! `lighthouse`: the operator's tools (calibrate, eval, sim, replay, sub, decode).
+use clap::{Parser, Subcommand};
+
+mod calibrate;
+mod decode;
+mod eval;
+mod replay;
+mod sim;
+mod sub;
+
+/// Operator tools for the lighthouse tracking system.
+#[derive(Parser, Debug)]
+#[command(name = "lighthouse", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Calibrate lighthouse poses from recorded angles and OptiTrack ground truth (PnP).
+    Calibrate(calibrate::Args),
+    /// Run a tracker over a recording or a simulated scenario and compare it with the truth.
+    Eval(eval::Args),
+    /// Run the simulator: gateway bytes on a pseudo-terminal, or a scenario to files.
+    Sim(sim::Args),
+    /// Replay a recording to a serial port or pseudo-terminal as gateway bytes.
+    Replay(replay::Args),
+    /// Subscribe to a Zenoh key expression and print the samples.
+    Sub(sub::Args),
+    /// Decode gateway bytes (a capture file or a serial port) and print the frames.
+    Decode(decode::Args),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Calibrate(args) => calibrate::run(args),
+        Command::Eval(args) => eval::run(args),
+        Command::Sim(args) => sim::run(args),
+        Command::Replay(args) => replay::run(args),
+        Command::Sub(args) => sub::run(args),
+        Command::Decode(args) => decode::run(args),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(err) => {
+            eprintln!("lighthouse: {err:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,95 @@
+//! Per-mote tracking: the crystal-free clock estimate, measurement freshness, and the trackers
+//! (`latest`, `fresh-dlt`, `ekf`) that turn single angle measurements into position fixes.
+#![deny(missing_docs)]
+
+pub use lighthouse_proto::Axis;
+
+/// The most lighthouses a tracker handles (poses are indexed 0..MAX_LIGHTHOUSES).
+pub const MAX_LIGHTHOUSES: usize = 4;
+
+/// One angle measurement of one mote, already converted from ticks.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Measurement {
+    /// Index of the lighthouse in the poses (0 = A, 1 = B, ...).
+    pub lighthouse: usize,
+    /// Which sweep measured it.
+    pub axis: Axis,
+    /// The sweep angle in radians, seed convention: pi/2 is the lighthouse's boresight
+    /// (image-plane coordinate = tan(angle - pi/2)).
+    pub angle_rad: f64,
+    /// The measurement's time on the mote's clock, in seconds (ticks / estimated tick rate).
+    /// Non-decreasing for one mote, except across a clock wrap that the caller unwrapped.
+    pub time_s: f64,
+}
+
+/// How a fix was computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// Direct Linear Transform on a set of angles.
+    Dlt,
+    /// Extended Kalman filter on single angles.
+    Ekf,
+}
+
+/// A set of lighthouse indices, as a bit mask (bit i = lighthouse i).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
+pub struct LighthouseSet(pub u8);
+
+impl LighthouseSet {
+    /// Adds lighthouse `index`.
+    pub fn insert(&mut self, index: usize) {
+        if index < 8 {
+            self.0 |= 1 << index;
+        }
+    }
+    /// Whether lighthouse `index` is in the set.
+    pub fn contains(self, index: usize) -> bool {
+        index < 8 && self.0 & (1 << index) != 0
+    }
+    /// The indices in the set, ascending.
+    pub fn iter(self) -> impl Iterator<Item = usize> {
+        (0..8).filter(move |i| self.contains(*i))
+    }
+    /// How many lighthouses are in the set.
+    pub fn len(self) -> usize {
+        self.0.count_ones() as usize
+    }
+    /// Whether the set is empty.
+    pub fn is_empty(self) -> bool {
+        self.0 == 0
+    }
+}
+
+/// A position estimate of one mote.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Fix {
+    /// Mote time of the fix, seconds (same clock as [`Measurement::time_s`]).
+    pub time_s: f64,
+    /// Position in the world frame of the lighthouse poses, metres.
+    pub position_m: [f64; 3],
+    /// Position covariance, m^2, when the method gives one.
+    pub covariance_m2: Option<[[f64; 3]; 3]>,
+    /// How the fix was computed.
+    pub method: Method,
+    /// RMS reprojection error of the angles used, degrees (DLT) or of the last innovation (EKF).
+    pub reprojection_rms_deg: Option<f64>,
+    /// Closest distance between the measurement rays, metres (two-lighthouse DLT only).
+    pub ray_distance_m: Option<f64>,
+    /// Age of the oldest angle that went into the fix, seconds (0 for the EKF's own update).
+    pub max_age_s: f64,
+    /// Lighthouses whose angles went into the fix.
+    pub lighthouses: LighthouseSet,
+}
+
+/// Turns a time-ordered stream of one mote's angle measurements into fixes.
+///
+/// One tracker per mote. `eval` and the daemon drive any implementation the same way.
+pub trait Tracker: Send {
+    /// Short stable name (`latest`, `fresh-dlt`, `ekf`), as given to `--tracker`.
+    fn name(&self) -> &'static str;
+    /// Takes one measurement; returns a fix when this measurement produced one.
+    fn update(&mut self, measurement: &Measurement) -> Option<Fix>;
+    /// Forgets all state (the mote was lost or re-acquired).
+    fn reset(&mut self);
+}

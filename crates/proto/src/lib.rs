@@ -3,6 +3,8 @@
 #![deny(unsafe_code)]
 #![deny(missing_docs)]
 
+pub mod pulse;
+
 /// Which of a lighthouse's two rotors swept: the horizontal (azimuth) or vertical (elevation) one.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Axis {
@@ -22,3 +24,42 @@ impl Axis {
         self as usize
     }
 }
+
+/// What went wrong while parsing or emitting a wire format. Small and `Copy` (no_std).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Error {
+    /// The input is shorter than the format needs.
+    Truncated,
+    /// A length or field value is impossible for this format (e.g. trailing bytes, bad length byte).
+    Malformed,
+    /// A CRC / FCS did not match.
+    BadChecksum,
+    /// The payload's version byte is not one we know.
+    UnknownVersion(u8),
+    /// A frame type / code this parser cannot interpret.
+    UnknownType(u8),
+    /// The output buffer is too small for what must be written.
+    BufferTooSmall,
+    /// A frame is longer than the decoder's bounded buffer (or the format's maximum).
+    TooLong,
+}
+
+impl core::fmt::Display for Error {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Error::Truncated => f.write_str("input truncated"),
+            Error::Malformed => f.write_str("malformed field or length"),
+            Error::BadChecksum => f.write_str("checksum mismatch"),
+            Error::UnknownVersion(v) => write!(f, "unknown version {v}"),
+            Error::UnknownType(t) => write!(f, "unknown frame type 0x{t:02x}"),
+            Error::BufferTooSmall => f.write_str("output buffer too small"),
+            Error::TooLong => f.write_str("frame too long"),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for Error {}
+
+/// The crate's result type.
+pub type Result<T> = core::result::Result<T, Error>;

@@ -1,0 +1,236 @@
+//! Reader and writer of lighthouse pose files (the JSON of `shared/data/take5/lighthouses.json`):
+//! per lighthouse a name, the world-to-lighthouse rotation R (rows) and the centre C in the
+//! world frame, metres; the projection is P = R [I | -C].
+use std::path::Path;
+
+use nalgebra::{Matrix3, Point3};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{DataError, Result};
+
+/// How far R Rᵀ may be from I (max abs element) and det R from 1 for R to count as a rotation.
+pub const ROTATION_TOLERANCE: f64 = 1e-6;
+
+/// Default `frame` text written by [`write_poses`].
+pub const DEFAULT_FRAME: &str = "OptiTrack world frame, metres";
+/// Default `projection` text written by [`write_poses`].
+pub const DEFAULT_PROJECTION: &str = "P = R [I | -C]; image point (tan(az - pi/2), tan(el - pi/2))";
+
+/// One lighthouse's pose with its name.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NamedPose {
+    /// The lighthouse's name (`A`, `B`, ...); its position in the file is its index.
+    pub name: String,
+    /// World-to-lighthouse rotation R.
+    pub rotation_world_to_lighthouse: Matrix3<f64>,
+    /// Centre of the lighthouse in the world frame, metres.
+    pub center_world_m: Point3<f64>,
+}
+
+/// A whole pose file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PosesFile {
+    /// The file's description of the world frame.
+    pub frame: Option<String>,
+    /// The file's description of the projection.
+    pub projection: Option<String>,
+    /// The poses, in file order (index 0 = A).
+    pub lighthouses: Vec<NamedPose>,
+}
+
+#[derive(Serialize, Deserialize)]
+struct RawFile {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    frame: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    projection: Option<String>,
+    lighthouses: Vec<RawPose>,
+}
+
+#[derive(Serialize, Deserialize)]
+struct RawPose {
+    name: String,
+    rotation_world_to_lighthouse: [[f64; 3]; 3],
+    center_world_m: [f64; 3],
+}
+
+/// Reads the poses of a pose file.
+pub fn read_poses(path: impl AsRef<Path>) -> Result<Vec<NamedPose>> {
+    Ok(read_poses_file(path)?.lighthouses)
+}
+
+/// Reads a whole pose file.
+pub fn read_poses_file(path: impl AsRef<Path>) -> Result<PosesFile> {
+    let path = path.as_ref();
+    let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
+    parse_poses(&text, path)
+}
+
+/// Parses the text of a pose file; `path` is only used in errors. Checks that every rotation
+/// is a proper rotation (to [`ROTATION_TOLERANCE`]) and every number is finite.
+pub fn parse_poses(text: &str, path: &Path) -> Result<PosesFile> {
+    let raw: RawFile = serde_json::from_str(text).map_err(|source| DataError::Json {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    if raw.lighthouses.is_empty() {
+        return Err(DataError::field(
+            path,
+            line_of_nth(text, "\"lighthouses\"", 0),
+            "lighthouses",
+            "[]",
+            "no lighthouse in the file",
+        ));
+    }
+    let mut out = Vec::with_capacity(raw.lighthouses.len());
+    for (i, p) in raw.lighthouses.into_iter().enumerate() {
+        let r = Matrix3::from_fn(|row, col| p.rotation_world_to_lighthouse[row][col]);
+        let c = Point3::from(p.center_world_m);
+        let field = |name: &str| format!("lighthouses[{i}].{name}");
+        if !c.coords.iter().all(|v| v.is_finite()) {
+            return Err(DataError::field(
+                path,
+                line_of_nth(text, "\"center_world_m\"", i),
+                field("center_world_m"),
+                &format!("{:?}", p.center_world_m),
+                "not finite",
+            ));
+        }
+        let off = (r * r.transpose() - Matrix3::identity()).amax();
+        let det = r.determinant();
+        if !(off <= ROTATION_TOLERANCE && (det - 1.0).abs() <= ROTATION_TOLERANCE) {
+            return Err(DataError::field(
+                path,
+                line_of_nth(text, "\"rotation_world_to_lighthouse\"", i),
+                field("rotation_world_to_lighthouse"),
+                &format!("{:?}", p.rotation_world_to_lighthouse),
+                format!("not a rotation (max |R Rt - I| = {off:.2e}, det = {det:.6})"),
+            ));
+        }
+        out.push(NamedPose {
+            name: p.name,
+            rotation_world_to_lighthouse: r,
+            center_world_m: c,
+        });
+    }
+    Ok(PosesFile {
+        frame: raw.frame,
+        projection: raw.projection,
+        lighthouses: out,
+    })
+}
+
+/// 1-based line of the n-th (0-based) occurrence of `needle`, or 0 when there is none.
+fn line_of_nth(text: &str, needle: &str, n: usize) -> usize {
+    text.match_indices(needle)
+        .nth(n)
+        .map_or(0, |(at, _)| text[..at].matches('\n').count() + 1)
+}
+
+/// Serialises poses in the pose-file format (pretty JSON, default frame and projection text).
+pub fn poses_to_json(poses: &[NamedPose]) -> String {
+    let raw = RawFile {
+        frame: Some(DEFAULT_FRAME.to_string()),
+        projection: Some(DEFAULT_PROJECTION.to_string()),
+        lighthouses: poses
+            .iter()
+            .map(|p| RawPose {
+                name: p.name.clone(),
+                rotation_world_to_lighthouse: std::array::from_fn(|row| {
+                    std::array::from_fn(|col| p.rotation_world_to_lighthouse[(row, col)])
+                }),
+                center_world_m: [p.center_world_m.x, p.center_world_m.y, p.center_world_m.z],
+            })
+            .collect(),
+    };
+    // Serialising plain structs of f64 cannot fail except for non-finite numbers, which
+    // serde_json writes as null; the reader then rejects the file, so say so here.
+    let mut s = serde_json::to_string_pretty(&raw).unwrap_or_default();
+    s.push('\n');
+    s
+}
+
+/// Writes poses to a pose file readable by [`read_poses`]. Non-finite numbers are refused.
+pub fn write_poses(path: impl AsRef<Path>, poses: &[NamedPose]) -> Result<()> {
+    let path = path.as_ref();
+    for (i, p) in poses.iter().enumerate() {
+        let finite = p.rotation_world_to_lighthouse.iter().all(|v| v.is_finite())
+            && p.center_world_m.coords.iter().all(|v| v.is_finite());
+        if !finite {
+            return Err(DataError::field(
+                path,
+                0,
+                format!("lighthouses[{i}]"),
+                &p.name,
+                "pose has non-finite numbers",
+            ));
+        }
+    }
+    std::fs::write(path, poses_to_json(poses)).map_err(|e| DataError::io(path, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SAMPLE: &str = r#"{
+ "frame": "OptiTrack world frame, metres",
+ "lighthouses": [
+  {
+   "name": "A",
+   "rotation_world_to_lighthouse": [[-0.9937829401886943, 0.0966559347291603, -0.05525484658875067],
+    [0.10258671524927014, 0.9878043825092082, -0.11712586285687192],
+    [0.0432600698598515, -0.1220660975751822, -0.9915787584344911]],
+   "center_world_m": [0.2712112661907137, 0.9967747240410216, 1.5821252103809633]
+  }
+ ]
+}"#;
+
+    #[test]
+    fn reads_rows_as_rows_and_round_trips() {
+        let f = parse_poses(SAMPLE, Path::new("p.json")).unwrap();
+        assert_eq!(f.frame.as_deref(), Some("OptiTrack world frame, metres"));
+        assert_eq!(f.projection, None);
+        let p = &f.lighthouses[0];
+        assert_eq!(p.name, "A");
+        // Row-major in the file: R[0][1] is the first row's second element.
+        assert_eq!(p.rotation_world_to_lighthouse[(0, 1)], 0.0966559347291603);
+        assert_eq!(p.rotation_world_to_lighthouse[(1, 0)], 0.10258671524927014);
+        assert_eq!(p.center_world_m.z, 1.5821252103809633);
+        let text = poses_to_json(&f.lighthouses);
+        let back = parse_poses(&text, Path::new("q.json")).unwrap();
+        assert_eq!(back.lighthouses, f.lighthouses);
+        assert_eq!(back.projection.as_deref(), Some(DEFAULT_PROJECTION));
+    }
+
+    #[test]
+    fn rejects_non_rotations_naming_the_field_and_line() {
+        let bad = SAMPLE.replace("0.9878043825092082", "0.5");
+        let e = parse_poses(&bad, Path::new("p.json")).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.contains("p.json:6: field `lighthouses[0].rotation_world_to_lighthouse`"),
+            "{msg}"
+        );
+        let e =
+            parse_poses(&SAMPLE.replace("\"name\"", "\"nom\""), Path::new("p.json")).unwrap_err();
+        assert!(matches!(e, DataError::Json { .. }), "{e}");
+        assert!(e.to_string().contains("name"), "{e}");
+        let e = parse_poses(r#"{"lighthouses": []}"#, Path::new("p.json")).unwrap_err();
+        assert!(e.to_string().contains("no lighthouse"), "{e}");
+    }
+
+    #[test]
+    fn write_then_read() {
+        let f = parse_poses(SAMPLE, Path::new("p.json")).unwrap();
+        let dir = std::env::temp_dir().join(format!("lh-data-poses-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("poses.json");
+        write_poses(&path, &f.lighthouses).unwrap();
+        assert_eq!(read_poses(&path).unwrap(), f.lighthouses);
+        let mut nan = f.lighthouses.clone();
+        nan[0].center_world_m.x = f64::NAN;
+        assert!(write_poses(&path, &nan).is_err());
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}

@@ -3,7 +3,11 @@
 #![deny(unsafe_code)]
 #![deny(missing_docs)]
 
+pub mod legacy;
+pub mod mac;
 pub mod pulse;
+pub mod radio;
+pub mod report;
 
 /// Which of a lighthouse's two rotors swept: the horizontal (azimuth) or vertical (elevation) one.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -42,6 +46,8 @@ pub enum Error {
     BufferTooSmall,
     /// A frame is longer than the decoder's bounded buffer (or the format's maximum).
     TooLong,
+    /// A valid but unsupported feature (e.g. 802.15.4 security headers).
+    Unsupported,
 }
 
 impl core::fmt::Display for Error {
@@ -54,6 +60,7 @@ impl core::fmt::Display for Error {
             Error::UnknownType(t) => write!(f, "unknown frame type 0x{t:02x}"),
             Error::BufferTooSmall => f.write_str("output buffer too small"),
             Error::TooLong => f.write_str("frame too long"),
+            Error::Unsupported => f.write_str("unsupported feature"),
         }
     }
 }

@@ -1,0 +1,345 @@
+//! One entry point for the host: any PSDU the mote sends (legacy 9/17-byte SCuM packets or our
+//! framed 802.15.4 data frames) parsed into a [`RadioFrame`]; and the emitters with FCS.
+//!
+//! Telling the forms apart: after the FCS is removed, a 9-byte PSDU whose first byte is 0..=3 is a
+//! legacy lighthouse packet, a 17-byte PSDU starting with 105 is a legacy IMU packet; everything
+//! else is parsed as an 802.15.4 frame, which must be a data frame carrying our versioned payload.
+
+use crate::legacy::{self, LegacyImuRepr, LegacyPacket, LegacyRepr};
+use crate::mac::{self, fcs};
+use crate::report::{self, Payload, RADIO_MAX_PSDU};
+use crate::{Error, Result};
+
+/// What the two bytes after the MAC frame are.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum FcsMode {
+    /// A real CRC-16/KERMIT FCS: check it (`BadChecksum` on mismatch).
+    Check,
+    /// Two trailing bytes that are not a valid FCS (OpenWSN sniffer's stale slots, or RSSI/CRC_OK
+    /// from a CC2538 RX FIFO): drop them unchecked.
+    Ignore,
+    /// The PSDU has no trailing FCS bytes.
+    Absent,
+}
+
+/// A decoded radio frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RadioFrame<'a> {
+    /// The paper's 9-byte lighthouse packet.
+    Legacy(LegacyRepr),
+    /// The paper's later 17-byte IMU packet.
+    LegacyImu(LegacyImuRepr),
+    /// Our framed form: an 802.15.4 data frame with a versioned TLV payload.
+    Framed {
+        /// The MAC header (the mote's address is `mac.src_addr`).
+        mac: mac::Repr,
+        /// The payload, already checked for a known version byte.
+        payload: Payload<&'a [u8]>,
+    },
+}
+
+impl<'a> RadioFrame<'a> {
+    /// Parse a PSDU (MAC bytes, with or without the 2 trailing FCS bytes as `fcs` says).
+    pub fn parse(psdu: &'a [u8], fcs: FcsMode) -> Result<RadioFrame<'a>> {
+        if psdu.len() > RADIO_MAX_PSDU {
+            return Err(Error::TooLong);
+        }
+        let body = match fcs {
+            FcsMode::Absent => psdu,
+            FcsMode::Check | FcsMode::Ignore => {
+                let n = psdu.len().checked_sub(fcs::LEN).ok_or(Error::Truncated)?;
+                if fcs == FcsMode::Check && !fcs::check(psdu) {
+                    return Err(Error::BadChecksum);
+                }
+                &psdu[..n]
+            }
+        };
+        match (body.first(), body.len()) {
+            (None, _) => Err(Error::Truncated),
+            (Some(0..=3), legacy::PACKET_LEN) => Ok(RadioFrame::Legacy(LegacyRepr::parse(
+                &LegacyPacket::new_checked(body)?,
+            )?)),
+            (Some(&legacy::IMU_KIND), legacy::IMU_PACKET_LEN) => Ok(RadioFrame::LegacyImu(
+                LegacyImuRepr::parse(&LegacyPacket::new_checked(body)?)?,
+            )),
+            _ => {
+                let frame = mac::Frame::new_checked(body)?;
+                let mac = mac::Repr::parse(&frame)?;
+                if mac.frame_type != mac::FrameType::Data {
+                    return Err(Error::UnknownType(mac.frame_type.into()));
+                }
+                let offset = body.len() - frame.payload().len();
+                let payload = Payload::new_checked(&body[offset..])?;
+                Ok(RadioFrame::Framed { mac, payload })
+            }
+        }
+    }
+}
+
+fn append_fcs(buf: &mut [u8], n: usize) -> Result<usize> {
+    let crc = fcs::kermit(&buf[..n]).to_le_bytes();
+    buf.get_mut(n..n + fcs::LEN)
+        .ok_or(Error::BufferTooSmall)?
+        .copy_from_slice(&crc);
+    Ok(n + fcs::LEN)
+}
+
+/// Write a legacy 9-byte packet plus its 2-byte FCS (11 bytes); returns the PSDU length.
+pub fn emit_legacy(repr: &LegacyRepr, buf: &mut [u8]) -> Result<usize> {
+    let n = repr.buffer_len();
+    let out = buf.get_mut(..n + fcs::LEN).ok_or(Error::BufferTooSmall)?;
+    repr.emit(&mut LegacyPacket::new_unchecked(&mut out[..n]));
+    append_fcs(buf, n)
+}
+
+/// Write a legacy 17-byte IMU packet plus its 2-byte FCS (19 bytes); returns the PSDU length.
+pub fn emit_legacy_imu(repr: &LegacyImuRepr, buf: &mut [u8]) -> Result<usize> {
+    let n = repr.buffer_len();
+    let out = buf.get_mut(..n + fcs::LEN).ok_or(Error::BufferTooSmall)?;
+    repr.emit(&mut LegacyPacket::new_unchecked(&mut out[..n]));
+    append_fcs(buf, n)
+}
+
+/// Emitting our framed form.
+pub mod framed {
+    use super::*;
+    use crate::report::{PayloadWriter, Record};
+
+    /// Bytes of a framed PSDU with no records: our MAC header, version byte, FCS.
+    pub const fn overhead(mac_repr: &mac::Repr) -> usize {
+        mac_repr.buffer_len() + 1 + fcs::LEN
+    }
+
+    /// Write a whole PSDU (MAC header, payload with as many of `records` as fit in
+    /// `min(buf.len(), 127)` bytes, FCS); returns `(psdu_len, records_written)`.
+    pub fn emit_batch(
+        mac_repr: &mac::Repr,
+        records: &[Record],
+        buf: &mut [u8],
+    ) -> Result<(usize, usize)> {
+        let cap = buf.len().min(RADIO_MAX_PSDU);
+        let buf = &mut buf[..cap];
+        let h = mac_repr.emit(buf)?;
+        let payload_end = cap
+            .checked_sub(fcs::LEN)
+            .filter(|&e| e > h)
+            .ok_or(Error::BufferTooSmall)?;
+        let mut w = PayloadWriter::new(&mut buf[h..payload_end])?;
+        let written = w.extend(records);
+        let n = h + w.finish();
+        Ok((append_fcs(buf, n)?, written))
+    }
+
+    /// Write a whole PSDU with all `records`; `TooLong` if they do not all fit.
+    pub fn emit(mac_repr: &mac::Repr, records: &[Record], buf: &mut [u8]) -> Result<usize> {
+        let (n, written) = emit_batch(mac_repr, records, buf)?;
+        if written < records.len() {
+            return Err(if buf.len() < RADIO_MAX_PSDU {
+                Error::BufferTooSmall
+            } else {
+                Error::TooLong
+            });
+        }
+        Ok(n)
+    }
+
+    /// How many reports fit in one frame with this MAC header.
+    pub const fn reports_per_frame(mac_repr: &mac::Repr) -> usize {
+        (RADIO_MAX_PSDU - overhead(mac_repr)) / (report::RECORD_HEADER_LEN + report::REPORT_LEN)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Axis;
+    use crate::report::{Record, ReportRepr};
+    use proptest::prelude::*;
+
+    /// A framed report, byte for byte (also in docs/protocol.md).
+    pub(crate) static FRAMED: [u8; 30] = [
+        0x41, 0xE8, // FC: data, PAN id compression, dst short, 2015, src extended
+        0x07, // sequence number 7
+        0xCD, 0xAB, // dst PAN 0xABCD
+        0xFF, 0xFF, // dst short broadcast
+        0xEF, 0xCD, 0xAB, 0x89, 0x67, 0x45, 0x23, 0x01, // src 0123456789abcdef
+        0x01, // payload version
+        0x01, 0x0A, // report record, 10 bytes
+        0x00, 0x03, // lighthouse A, flags: elevation, OOTX bit present, value 0
+        0x40, 0x42, 0x0F, 0x00, // sync 1_000_000
+        0xA0, 0x86, 0x01, 0x00, // sweep 100_000
+        0x24, 0xA6, // FCS 0xA624 (CRC-16/KERMIT, LE; checked with an independent Python CRC)
+    ];
+
+    fn fixture_report() -> ReportRepr {
+        ReportRepr {
+            lighthouse: 0,
+            axis: Axis::Elevation,
+            sync_ticks: 1_000_000,
+            sweep_ticks: 100_000,
+            ootx_bit: Some(false),
+        }
+    }
+
+    #[test]
+    fn framed_fixture_parses() {
+        let f = RadioFrame::parse(&FRAMED, FcsMode::Check).unwrap();
+        let RadioFrame::Framed { mac, payload } = f else {
+            panic!("not framed: {f:?}")
+        };
+        assert_eq!(
+            mac,
+            mac::Repr::broadcast_data(0xABCD, 0x0123_4567_89AB_CDEF, 7)
+        );
+        assert_eq!(mac.src_addr.to_string(), "0123456789abcdef");
+        let recs: std::vec::Vec<_> = payload.records().collect();
+        assert_eq!(recs, [Ok(Record::Report(fixture_report()))]);
+    }
+
+    #[test]
+    fn framed_fixture_emits() {
+        let mut buf = [0u8; 127];
+        let mac = mac::Repr::broadcast_data(0xABCD, 0x0123_4567_89AB_CDEF, 7);
+        let n = framed::emit(&mac, &[Record::Report(fixture_report())], &mut buf).unwrap();
+        assert_eq!(buf[..n], FRAMED);
+    }
+
+    #[test]
+    fn fcs_modes() {
+        let mut bad = FRAMED;
+        bad[29] ^= 1;
+        assert_eq!(
+            RadioFrame::parse(&bad, FcsMode::Check),
+            Err(Error::BadChecksum)
+        );
+        assert!(matches!(
+            RadioFrame::parse(&bad, FcsMode::Ignore),
+            Ok(RadioFrame::Framed { .. })
+        ));
+        assert!(matches!(
+            RadioFrame::parse(&FRAMED[..28], FcsMode::Absent),
+            Ok(RadioFrame::Framed { .. })
+        ));
+        assert_eq!(
+            RadioFrame::parse(&[0x41], FcsMode::Check),
+            Err(Error::Truncated)
+        );
+        assert_eq!(
+            RadioFrame::parse(&[0x41, 0xE8], FcsMode::Ignore),
+            Err(Error::Truncated)
+        );
+        assert_eq!(
+            RadioFrame::parse(&[0u8; 128], FcsMode::Absent),
+            Err(Error::TooLong)
+        );
+    }
+
+    #[test]
+    fn legacy_through_radio() {
+        // the legacy fixture of legacy.rs plus its KERMIT FCS
+        let r = LegacyRepr {
+            lighthouse: 1,
+            axis: Axis::Elevation,
+            sync_ticks: 0x00A1_B2C3,
+            laser_ticks: 0x00A1_F00D,
+        };
+        let mut buf = [0u8; 11];
+        assert_eq!(emit_legacy(&r, &mut buf), Ok(11));
+        assert_eq!(
+            buf[..9],
+            [0x03, 0xC3, 0xB2, 0xA1, 0x00, 0x0D, 0xF0, 0xA1, 0x00]
+        );
+        assert_eq!(
+            u16::from_le_bytes([buf[9], buf[10]]),
+            fcs::kermit(&buf[..9])
+        );
+        assert_eq!(
+            RadioFrame::parse(&buf, FcsMode::Check),
+            Ok(RadioFrame::Legacy(r))
+        );
+        assert_eq!(
+            RadioFrame::parse(&buf[..9], FcsMode::Absent),
+            Ok(RadioFrame::Legacy(r))
+        );
+        let imu = LegacyImuRepr {
+            accel: [1, 2, 3],
+            gyro: [-1, -2, -3],
+            ticks: 99,
+        };
+        let mut buf = [0u8; 19];
+        assert_eq!(emit_legacy_imu(&imu, &mut buf), Ok(19));
+        assert_eq!(
+            RadioFrame::parse(&buf, FcsMode::Check),
+            Ok(RadioFrame::LegacyImu(imu))
+        );
+        assert_eq!(emit_legacy(&r, &mut [0u8; 10]), Err(Error::BufferTooSmall));
+    }
+
+    #[test]
+    fn non_data_and_bad_version() {
+        // a 2006 ack is not a mote frame
+        assert_eq!(
+            RadioFrame::parse(&[0x02, 0x10, 0x55], FcsMode::Absent),
+            Err(Error::UnknownType(2))
+        );
+        let mut v2 = FRAMED;
+        v2[15] = 2;
+        assert_eq!(
+            RadioFrame::parse(&v2[..28], FcsMode::Absent),
+            Err(Error::UnknownVersion(2))
+        );
+        // a data frame with an empty payload has no version byte
+        assert_eq!(
+            RadioFrame::parse(&FRAMED[..15], FcsMode::Absent),
+            Err(Error::Truncated)
+        );
+    }
+
+    #[test]
+    fn batching() {
+        let mac = mac::Repr::broadcast_data(1, 2, 3);
+        assert_eq!(framed::overhead(&mac), 18);
+        assert_eq!(framed::reports_per_frame(&mac), 9);
+        let recs = [Record::Report(fixture_report()); 12];
+        let mut buf = [0u8; 200];
+        let (n, k) = framed::emit_batch(&mac, &recs, &mut buf).unwrap();
+        assert_eq!((n, k), (18 + 9 * 12, 9));
+        assert_eq!(framed::emit(&mac, &recs, &mut buf), Err(Error::TooLong));
+        assert_eq!(
+            framed::emit(&mac, &recs[..2], &mut [0u8; 30]),
+            Err(Error::BufferTooSmall)
+        );
+        let RadioFrame::Framed { payload, .. } =
+            RadioFrame::parse(&buf[..n], FcsMode::Check).unwrap()
+        else {
+            panic!("not framed")
+        };
+        assert_eq!(payload.records().count(), 9);
+    }
+
+    proptest! {
+        #[test]
+        fn framed_round_trip(
+            pan: u16, src: u64, seq: u8,
+            records in proptest::collection::vec(crate::report::tests::record(), 0..12),
+        ) {
+            let mac = mac::Repr::broadcast_data(pan, src, seq);
+            let mut buf = [0u8; 127];
+            let (n, k) = framed::emit_batch(&mac, &records, &mut buf).unwrap();
+            let f = RadioFrame::parse(&buf[..n], FcsMode::Check).unwrap();
+            let RadioFrame::Framed { mac: m, payload } = f else { panic!("not framed") };
+            prop_assert_eq!(m, mac);
+            let back: std::vec::Vec<Record> = payload.records().map(|r| r.unwrap()).collect();
+            prop_assert_eq!(&back[..], &records[..k]);
+        }
+
+        #[test]
+        fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..140)) {
+            for mode in [FcsMode::Check, FcsMode::Ignore, FcsMode::Absent] {
+                if let Ok(RadioFrame::Framed { payload, .. }) = RadioFrame::parse(&bytes, mode) {
+                    for r in payload.records() { let _ = r; }
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,249 @@
+//! The lighthouse camera model: sweep angles <-> unit image plane, frame-tagged poses, projection.
+//!
+//! A lighthouse v1 base station is modelled as a pinhole camera with K = I (the seed paper's
+//! model, Hartley & Zisserman ch. 6). Its pose maps the world (OptiTrack, metres) into the
+//! lighthouse frame: `X_L = R (X_W - C)`, i.e. `P = R [I | -C]`; the lighthouse looks along
+//! its +z axis. The azimuth sweep measures `x = X_L.x / X_L.z`, the elevation sweep
+//! `y = X_L.y / X_L.z`, each as the angle `atan(x) + pi/2` (pi/2 = boresight).
+
+use crate::{Axis, GeometryError, Result};
+use core::f64::consts::FRAC_PI_2;
+use nalgebra::{Matrix3, Matrix3x4, Point3, Vector3};
+
+/// Tolerance on `|R R^T - I|` accepted by [`LighthousePose::new`] (poses read from JSON carry
+/// about 16 significant digits; calibrations re-orthonormalise exactly).
+pub const ROTATION_TOLERANCE: f64 = 1e-6;
+
+/// Image-plane coordinate of a sweep angle: `tan(angle - pi/2)` (seed convention).
+///
+/// Written as `-cos/sin` (the same value) so it costs one `sin_cos`.
+#[inline]
+pub fn angle_to_image(angle_rad: f64) -> f64 {
+    let (s, c) = angle_rad.sin_cos();
+    -c / s
+}
+
+/// Sweep angle of an image-plane coordinate: `atan(u) + pi/2`, in (0, pi).
+#[inline]
+pub fn image_to_angle(u: f64) -> f64 {
+    u.atan() + FRAC_PI_2
+}
+
+/// Whether an angle can be a sweep angle: finite and strictly inside (0, pi).
+#[inline]
+pub fn is_valid_angle(angle_rad: f64) -> bool {
+    angle_rad.is_finite() && angle_rad > 0.0 && angle_rad < core::f64::consts::PI
+}
+
+/// A point in one lighthouse's frame (metres, +z along the boresight).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LighthousePoint(pub Vector3<f64>);
+
+/// A point on a lighthouse's unit image plane (z = 1): `x = tan(az - pi/2)`, `y = tan(el - pi/2)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImagePoint {
+    /// Horizontal coordinate (azimuth sweep).
+    pub x: f64,
+    /// Vertical coordinate (elevation sweep).
+    pub y: f64,
+}
+
+impl ImagePoint {
+    /// The image point of an (azimuth, elevation) angle pair in radians.
+    pub fn from_angles(az_rad: f64, el_rad: f64) -> ImagePoint {
+        ImagePoint {
+            x: angle_to_image(az_rad),
+            y: angle_to_image(el_rad),
+        }
+    }
+    /// The (azimuth, elevation) angles of this image point, radians.
+    pub fn to_angles(self) -> (f64, f64) {
+        (image_to_angle(self.x), image_to_angle(self.y))
+    }
+    /// The coordinate a sweep of `axis` measures.
+    pub fn coordinate(self, axis: Axis) -> f64 {
+        match axis {
+            Axis::Azimuth => self.x,
+            Axis::Elevation => self.y,
+        }
+    }
+}
+
+/// The pose of one lighthouse: the world -> lighthouse transform `X_L = R (X_W - C)`.
+///
+/// Frame-tagged by construction: the rotation is always world-to-lighthouse and the centre is
+/// always in world coordinates, so the transform cannot be applied the wrong way round.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LighthousePose {
+    rotation: Matrix3<f64>,
+    center: Point3<f64>,
+}
+
+impl LighthousePose {
+    /// A pose from the world-to-lighthouse rotation `R` and the centre `C` in the world frame.
+    ///
+    /// Fails if any entry is not finite or `R` is not a proper rotation to
+    /// [`ROTATION_TOLERANCE`].
+    pub fn new(
+        rotation_world_to_lighthouse: Matrix3<f64>,
+        center_world_m: Point3<f64>,
+    ) -> Result<Self> {
+        let r = rotation_world_to_lighthouse;
+        if !r.iter().all(|v| v.is_finite()) || !center_world_m.iter().all(|v| v.is_finite()) {
+            return Err(GeometryError::NonFinite);
+        }
+        let deviation = (r * r.transpose() - Matrix3::identity()).abs().max();
+        let determinant = r.determinant();
+        if deviation > ROTATION_TOLERANCE || (determinant - 1.0).abs() > ROTATION_TOLERANCE {
+            return Err(GeometryError::NotARotation {
+                deviation,
+                determinant,
+            });
+        }
+        Ok(LighthousePose {
+            rotation: r,
+            center: center_world_m,
+        })
+    }
+
+    /// The rotation `R` (world -> lighthouse).
+    pub fn rotation_world_to_lighthouse(&self) -> &Matrix3<f64> {
+        &self.rotation
+    }
+
+    /// The lighthouse centre `C` in the world frame, metres.
+    pub fn center_world_m(&self) -> &Point3<f64> {
+        &self.center
+    }
+
+    /// The 3x4 projection matrix `P = R [I | -C]`.
+    pub fn projection_matrix(&self) -> Matrix3x4<f64> {
+        let t = -(self.rotation * self.center.coords);
+        let mut p = Matrix3x4::zeros();
+        p.fixed_view_mut::<3, 3>(0, 0).copy_from(&self.rotation);
+        p.set_column(3, &t);
+        p
+    }
+
+    /// A world point in this lighthouse's frame.
+    #[inline]
+    pub fn to_lighthouse(&self, world: &Point3<f64>) -> LighthousePoint {
+        LighthousePoint(self.rotation * (world - self.center))
+    }
+
+    /// A direction in this lighthouse's frame rotated into the world frame.
+    #[inline]
+    pub fn direction_to_world(&self, lighthouse_dir: &Vector3<f64>) -> Vector3<f64> {
+        self.rotation.transpose() * lighthouse_dir
+    }
+
+    /// The image point of a world point, `None` if it is not strictly in front.
+    #[inline]
+    pub fn project_image(&self, world: &Point3<f64>) -> Option<ImagePoint> {
+        let p = self.to_lighthouse(world).0;
+        if p.z > 0.0 && p.iter().all(|v| v.is_finite()) {
+            Some(ImagePoint {
+                x: p.x / p.z,
+                y: p.y / p.z,
+            })
+        } else {
+            None
+        }
+    }
+}
+
+/// Projects a world point to the (azimuth, elevation) angles a lighthouse measures, radians.
+///
+/// `None` when the point is behind (or in the plane of) the lighthouse, or not finite.
+pub fn project(pose: &LighthousePose, world: &Point3<f64>) -> Option<(f64, f64)> {
+    pose.project_image(world).map(ImagePoint::to_angles)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testutil::look_at;
+
+    const TOL: f64 = 1e-12;
+
+    fn pose() -> LighthousePose {
+        look_at(Point3::new(0.3, 1.0, 1.6), Point3::new(0.5, 1.0, 0.7), 0.3)
+    }
+
+    #[test]
+    fn angle_image_round_trip() {
+        for a in [0.1, 0.7, FRAC_PI_2, 2.0, 3.0] {
+            let u = angle_to_image(a);
+            assert!((u - (a - FRAC_PI_2).tan()).abs() < 1e-12 * (1.0 + u.abs()));
+            assert!((image_to_angle(u) - a).abs() < TOL);
+        }
+        assert!(angle_to_image(FRAC_PI_2).abs() < 1e-15);
+    }
+
+    #[test]
+    fn project_matches_projection_matrix() {
+        let pose = pose();
+        let w = Point3::new(0.5, 0.8, 0.7);
+        let p = pose.projection_matrix() * w.to_homogeneous();
+        let (az, el) = project(&pose, &w).unwrap();
+        assert!((angle_to_image(az) - p.x / p.z).abs() < TOL);
+        assert!((angle_to_image(el) - p.y / p.z).abs() < TOL);
+    }
+
+    #[test]
+    fn behind_is_none() {
+        let pose = pose();
+        // Mirror a point in front through the centre: it ends up behind.
+        let front = Point3::new(0.5, 0.8, 0.7);
+        assert!(project(&pose, &front).is_some());
+        let behind = pose.center_world_m() - (front - pose.center_world_m());
+        assert!(project(&pose, &behind).is_none());
+        assert!(project(&pose, &Point3::new(f64::NAN, 0.0, 0.0)).is_none());
+    }
+
+    #[test]
+    fn rejects_bad_rotation() {
+        let c = Point3::origin();
+        assert!(matches!(
+            LighthousePose::new(Matrix3::identity() * 2.0, c),
+            Err(GeometryError::NotARotation { .. })
+        ));
+        let mut reflect = Matrix3::identity();
+        reflect[(2, 2)] = -1.0;
+        assert!(matches!(
+            LighthousePose::new(reflect, c),
+            Err(GeometryError::NotARotation { .. })
+        ));
+        assert_eq!(
+            LighthousePose::new(Matrix3::identity(), Point3::new(f64::NAN, 0.0, 0.0)),
+            Err(GeometryError::NonFinite)
+        );
+    }
+
+    #[test]
+    fn take5_poses_are_accepted_and_see_the_volume() {
+        // Lighthouse A of shared/data/take5/lighthouses.json.
+        let r = Matrix3::new(
+            -0.9937829401886943,
+            0.0966559347291603,
+            -0.05525484658875067,
+            0.10258671524927014,
+            0.9878043825092082,
+            -0.11712586285687192,
+            0.0432600698598515,
+            -0.1220660975751822,
+            -0.9915787584344911,
+        );
+        let pose = LighthousePose::new(
+            r,
+            Point3::new(0.2712112661907137, 0.9967747240410216, 1.5821252103809633),
+        )
+        .unwrap();
+        // A point 1 m below the lighthouse is in front of it, near the boresight.
+        let (az, el) = project(&pose, &Point3::new(0.27, 1.0, 0.58)).unwrap();
+        assert!(
+            (az - FRAC_PI_2).abs() < 0.2 && (el - FRAC_PI_2).abs() < 0.2,
+            "{az} {el}"
+        );
+    }
+}

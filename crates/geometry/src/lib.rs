@@ -11,6 +11,7 @@
 pub mod camera;
 pub mod dlt;
 mod error;
+pub mod pnp;
 
 pub use camera::{
     ImagePoint, LighthousePoint, LighthousePose, angle_to_image, image_to_angle, project,
@@ -18,6 +19,7 @@ pub use camera::{
 pub use dlt::{AngleObservation, Triangulation, triangulate, triangulate2};
 pub use error::GeometryError;
 pub use lighthouse_proto::Axis;
+pub use pnp::{AxisCorrection, Correspondence, PnpConfig, PnpResult, calibrate};
 
 /// The crate's result type.
 pub type Result<T, E = GeometryError> = core::result::Result<T, E>;

@@ -3,6 +3,7 @@
 #![deny(unsafe_code)]
 #![deny(missing_docs)]
 
+pub mod gateway;
 pub mod legacy;
 pub mod mac;
 pub mod pulse;

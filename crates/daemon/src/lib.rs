@@ -1,2 +1,52 @@
 //! lighthoused: reads OpenMote gateway bytes (serial, simulator or replay), tracks every mote and publishes poses on Zenoh.
+//!
+//! The same code runs in `main` and in the tests:
+//!
+//! ```no_run
+//! # async fn demo() -> anyhow::Result<()> {
+//! let config = lighthoused::Config::load("config/lighthoused.toml")?;
+//! // Either run until a shutdown future resolves (what `main` does, with SIGINT/SIGTERM) ...
+//! let stats = lighthoused::run(config.clone(), async { /* a signal */ }).await?;
+//! println!("{} fixes", stats.pipeline.fixes);
+//! // ... or drive a handle.
+//! let daemon = lighthoused::Daemon::start(config).await?;
+//! println!("{:?}", daemon.stats());
+//! let final_stats = daemon.shutdown().await?;
+//! # let _ = final_stats; Ok(()) }
+//! ```
+//!
+//! Data flow: source tasks (one per serial gateway, or the simulator, or a replay) send byte
+//! chunks over a bounded channel to one engine task, which runs the synchronous [`Pipeline`]
+//! (gateway decoder -> 802.15.4 frames -> reports -> mote table -> tracker -> JSON) and puts
+//! the samples on Zenoh with `CongestionControl::Drop`, so a slow subscriber never stalls the
+//! serial reader.
+//!
+//! Zenoh keys (`<prefix>` = `zenoh.key_prefix`, default `lighthouse`; see [`keys`]):
+//! - `<prefix>/mote/<mote-id>/pose`: a [`PoseSample`] per fix (schema [`sample::POSE_SCHEMA`]);
+//! - `<prefix>/mote/<mote-id>/angles`: an [`AnglesSample`] per decoded measurement;
+//! - liveliness token `<prefix>/mote/<mote-id>/alive` while the mote is in the table;
+//! - a queryable on `<prefix>/mote/*/pose` answering every matching mote's latest pose;
+//! - `<prefix>/gateway/<name>/status` ([`GatewayStats`]) and `<prefix>/daemon/<id>/status`
+//!   ([`StatsSnapshot`]) every `log.status_interval_s`.
 #![deny(missing_docs)]
+
+pub mod config;
+mod daemon;
+mod decode;
+pub mod keys;
+mod mote_id;
+pub mod pipeline;
+mod publish;
+pub mod sample;
+mod sources;
+pub mod stats;
+mod table;
+
+pub use config::{Config, ConfigError};
+pub use daemon::{Daemon, run};
+pub use mote_id::MoteId;
+pub use pipeline::{Pipeline, PipelineError, Sink};
+pub use sample::{AnglesSample, PoseSample};
+pub use sources::{EncodedRow, encode_angle_log};
+pub use stats::{GatewayStats, PipelineCounters, StatsSnapshot};
+pub use table::{MOTE_BYTES_ESTIMATE, Removal};

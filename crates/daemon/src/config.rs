@@ -1,0 +1,635 @@
+//! The daemon's configuration: TOML (`config/lighthoused.toml`, every key documented in
+//! `docs/config.md`), strict about unknown keys, with defaults that run the built-in simulator.
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+/// Errors of loading or checking a configuration.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config file {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The TOML did not parse or had an unknown / mistyped key.
+    #[error("invalid config{}: {message}", path.as_ref().map(|p| format!(" {}", p.display())).unwrap_or_default())]
+    Toml {
+        /// The file, when read from one.
+        path: Option<PathBuf>,
+        /// The TOML parser's message (names the key and line).
+        message: String,
+    },
+    /// A value is out of its allowed range or inconsistent with another.
+    #[error("invalid config value `{key}`: {message}")]
+    Value {
+        /// The dotted key.
+        key: &'static str,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// The whole daemon configuration. See `docs/config.md` for every key.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    /// Which source feeds the daemon (`auto` = serial gateways if any are configured, else a
+    /// replay if one is configured, else the built-in simulator).
+    pub source: SourceKind,
+    /// Lighthouse poses file (`lighthouse calibrate` output, the JSON of
+    /// `shared/data/take5/lighthouses.json`). Required for serial and replay sources; the
+    /// simulator uses its own scenario's poses when this is unset.
+    pub poses: Option<PathBuf>,
+    /// Serial gateways (OpenMote running the OpenWSN sniffer), one `[[gateway]]` table each.
+    #[serde(rename = "gateway")]
+    pub gateways: Vec<GatewayConfig>,
+    /// The built-in simulator.
+    pub simulator: SimulatorConfig,
+    /// Replay of a recording.
+    pub replay: ReplayConfig,
+    /// Tracking.
+    pub tracking: TrackingConfig,
+    /// The mote table's bounds.
+    pub motes: MotesConfig,
+    /// Measurement validation.
+    pub validation: ValidationConfig,
+    /// Zenoh session and keys.
+    pub zenoh: ZenohConfig,
+    /// Logging, summary line, status period, systemd.
+    pub log: LogConfig,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            source: SourceKind::Auto,
+            poses: None,
+            gateways: Vec::new(),
+            simulator: SimulatorConfig::default(),
+            replay: ReplayConfig::default(),
+            tracking: TrackingConfig::default(),
+            motes: MotesConfig::default(),
+            validation: ValidationConfig::default(),
+            zenoh: ZenohConfig::default(),
+            log: LogConfig::default(),
+        }
+    }
+}
+
+/// Which source feeds the daemon.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SourceKind {
+    /// Serial gateways if any, else a replay if configured, else the simulator.
+    Auto,
+    /// The `[[gateway]]` serial ports.
+    Serial,
+    /// The built-in simulator.
+    Simulator,
+    /// The `[replay]` recording.
+    Replay,
+}
+
+/// One serial gateway.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GatewayConfig {
+    /// Name used in logs and in the key `lighthouse/gateway/<name>/status`; defaults to
+    /// `gw<index>`. Must be a valid single Zenoh key chunk (no `/`, `*`, `$`, `?`, `#`).
+    pub name: Option<String>,
+    /// The serial device, e.g. `/dev/serial/by-id/usb-...-if00` or `/dev/ttyUSB0`.
+    pub path: PathBuf,
+    /// Baud rate (8N1, no flow control; XON/XOFF bytes are handled by the decoder).
+    pub baud: u32,
+    /// Mote id given to the paper's legacy 9-byte frames, which carry no address: 16 or 4
+    /// lower-case hex digits.
+    pub legacy_mote_id: String,
+    /// Check the 802.15.4 FCS of sniffed frames (`false` for the OpenWSN sniffer, whose two
+    /// trailing bytes are stale; `true` for a gateway that forwards the real FCS).
+    pub check_fcs: bool,
+    /// Append every raw byte read from this gateway to this file (for replay and bug reports).
+    pub record: Option<PathBuf>,
+    /// First reconnect delay after the port is lost or cannot be opened, milliseconds.
+    pub retry_initial_ms: u64,
+    /// Largest reconnect delay (the delay doubles up to it), milliseconds.
+    pub retry_max_ms: u64,
+}
+
+impl Default for GatewayConfig {
+    fn default() -> Self {
+        GatewayConfig {
+            name: None,
+            path: PathBuf::new(),
+            baud: 115_200,
+            legacy_mote_id: DEFAULT_LEGACY_MOTE_ID.to_string(),
+            check_fcs: false,
+            record: None,
+            retry_initial_ms: 250,
+            retry_max_ms: 5_000,
+        }
+    }
+}
+
+/// Mote id given to legacy frames unless configured.
+pub const DEFAULT_LEGACY_MOTE_ID: &str = "0000000000000001";
+
+/// The built-in simulator.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimulatorConfig {
+    /// A scenario TOML file (`lighthouse-sim` format); unset = the built-in demo scenario.
+    pub scenario: Option<PathBuf>,
+    /// Random seed.
+    pub seed: u64,
+    /// Simulated seconds per wall-clock second (1.0 = real time; 0 = as fast as possible).
+    pub speed: f64,
+    /// Length of one chunk of gateway bytes, simulated milliseconds.
+    pub chunk_ms: u64,
+    /// Stop after this many simulated seconds (unset = run until shut down).
+    pub duration_s: Option<f64>,
+    /// Append the simulated gateway bytes to this file (a capture for `[replay] capture`).
+    pub record: Option<PathBuf>,
+}
+
+impl Default for SimulatorConfig {
+    fn default() -> Self {
+        SimulatorConfig {
+            scenario: None,
+            seed: 1,
+            speed: 1.0,
+            chunk_ms: 10,
+            duration_s: None,
+            record: None,
+        }
+    }
+}
+
+/// Replay of a recording.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ReplayConfig {
+    /// A recorded angle log (5-column CSV of `shared/data/*/angles.csv`), replayed as legacy
+    /// frames through the same gateway decode path.
+    pub angle_log: Option<PathBuf>,
+    /// A raw gateway byte capture (as written by `[[gateway]] record`).
+    pub capture: Option<PathBuf>,
+    /// Replay speed: 1.0 = the recording's own pace (angle logs are paced by their mote ticks;
+    /// captures, which carry no times, at 115200 baud / 10 bits per byte); 0 = as fast as
+    /// possible.
+    pub speed: f64,
+    /// Mote id of the replayed legacy frames (16 or 4 lower-case hex digits).
+    pub legacy_mote_id: String,
+    /// Tick rate used to turn the angle log's degrees back into ticks, Hz (the seed's 10.82 MHz).
+    pub tick_hz: f64,
+    /// Stop the daemon (drain, undeclare, close) when the replay ends; `false` keeps it running.
+    pub exit_at_end: bool,
+}
+
+impl Default for ReplayConfig {
+    fn default() -> Self {
+        ReplayConfig {
+            angle_log: None,
+            capture: None,
+            speed: 1.0,
+            legacy_mote_id: DEFAULT_LEGACY_MOTE_ID.to_string(),
+            tick_hz: SEED_TICK_HZ,
+            exit_at_end: true,
+        }
+    }
+}
+
+/// The seed mote's measured RF timer rate (FACTS.md section 3).
+pub const SEED_TICK_HZ: f64 = 10.82e6;
+
+/// How each mote's tick rate is known.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ClockMode {
+    /// Every mote ticks at `tracking.tick_hz`.
+    Fixed,
+    /// Estimated per mote from the lighthouses' 120 Hz sync cadence, starting at `tracking.tick_hz`.
+    Estimate,
+}
+
+/// Tracking.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrackingConfig {
+    /// Tracker per mote: `latest` (the paper's DLT on the latest angles), `fresh-dlt` (DLT only
+    /// on angles younger than `max_angle_age_ms`), `ekf`.
+    pub tracker: String,
+    /// `fixed` or `estimate` (see [`ClockMode`]).
+    pub clock: ClockMode,
+    /// Nominal (fixed) tick rate of the motes, Hz.
+    pub tick_hz: f64,
+    /// A fix whose oldest angle is older than this is refused (counted as stale), milliseconds;
+    /// 0 disables the check. Default 100 ms: each angle is measured every 33 ms, so this
+    /// tolerates two missed reports (FACTS.md section 5: stale angles are most of the paper's error).
+    pub max_angle_age_ms: f64,
+}
+
+impl Default for TrackingConfig {
+    fn default() -> Self {
+        TrackingConfig {
+            tracker: "fresh-dlt".to_string(),
+            clock: ClockMode::Fixed,
+            tick_hz: SEED_TICK_HZ,
+            max_angle_age_ms: 100.0,
+        }
+    }
+}
+
+/// The mote table's bounds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MotesConfig {
+    /// At most this many motes are tracked; a new mote beyond it evicts the longest-idle one.
+    pub max_motes: usize,
+    /// A mote silent for this long is expired (its liveliness token undeclared), seconds.
+    pub idle_expiry_s: f64,
+}
+
+impl Default for MotesConfig {
+    fn default() -> Self {
+        MotesConfig {
+            max_motes: 4096,
+            idle_expiry_s: 10.0,
+        }
+    }
+}
+
+/// Measurement validation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ValidationConfig {
+    /// Smallest valid sweep angle, degrees (the sweep covers 0..180; 90 = boresight).
+    pub min_angle_deg: f64,
+    /// Largest valid sweep angle, degrees.
+    pub max_angle_deg: f64,
+    /// A report whose sync time is earlier than the mote's latest by more than this is a mote
+    /// restart (clock and tracker reset); smaller backward steps are impossible ticks (dropped,
+    /// counted), milliseconds.
+    pub restart_backstep_ms: f64,
+}
+
+impl Default for ValidationConfig {
+    fn default() -> Self {
+        ValidationConfig {
+            min_angle_deg: 0.0,
+            max_angle_deg: 180.0,
+            restart_backstep_ms: 1000.0,
+        }
+    }
+}
+
+/// Zenoh session mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ZenohMode {
+    /// Peer (default): talks to other peers directly, found by scouting or `connect`.
+    Peer,
+    /// Client of a `zenohd` router given in `connect` (multi-host deployments).
+    Client,
+}
+
+/// Zenoh session and keys.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ZenohConfig {
+    /// A zenoh json5 config file; when set it is the base and the keys below override it only
+    /// when given explicitly (`listen`/`connect` non-empty, `mode`/`multicast_scouting` set).
+    pub config_file: Option<PathBuf>,
+    /// `peer` or `client` (default peer when no file is given).
+    pub mode: Option<ZenohMode>,
+    /// Endpoints to listen on, e.g. `["tcp/0.0.0.0:7447"]`.
+    pub listen: Vec<String>,
+    /// Endpoints to connect to, e.g. `["tcp/router.example:7447"]`.
+    pub connect: Vec<String>,
+    /// Multicast scouting (default on when no file is given).
+    pub multicast_scouting: Option<bool>,
+    /// First key chunk of every key (`lighthouse`).
+    pub key_prefix: String,
+    /// Publish `lighthouse/mote/<id>/angles` for every decoded measurement.
+    pub publish_angles: bool,
+    /// Declare a liveliness token `lighthouse/mote/<id>` per active mote.
+    pub liveliness: bool,
+    /// Daemon id in `lighthouse/daemon/<id>/status` (default: the host name).
+    pub daemon_id: Option<String>,
+}
+
+impl Default for ZenohConfig {
+    fn default() -> Self {
+        ZenohConfig {
+            config_file: None,
+            mode: None,
+            listen: Vec::new(),
+            connect: Vec::new(),
+            multicast_scouting: None,
+            key_prefix: "lighthouse".to_string(),
+            publish_angles: true,
+            liveliness: true,
+            daemon_id: None,
+        }
+    }
+}
+
+/// Log output format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LogFormat {
+    /// Human-readable lines.
+    Human,
+    /// One JSON object per line (for journald / log shippers).
+    Json,
+}
+
+/// Logging, summary line, status period, systemd.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LogConfig {
+    /// `human` or `json`.
+    pub format: LogFormat,
+    /// Filter in `RUST_LOG` syntax (`RUST_LOG` overrides it).
+    pub level: String,
+    /// Period of the one-line summary (motes, fixes/s, a sample position), seconds; 0 = off.
+    pub summary_interval_s: f64,
+    /// Period of the status samples (daemon and gateways), seconds.
+    pub status_interval_s: f64,
+}
+
+impl Default for LogConfig {
+    fn default() -> Self {
+        LogConfig {
+            format: LogFormat::Human,
+            level: "info".to_string(),
+            summary_interval_s: 1.0,
+            status_interval_s: 1.0,
+        }
+    }
+}
+
+impl Config {
+    /// Parses and checks a TOML configuration.
+    pub fn from_toml_str(text: &str) -> Result<Config, ConfigError> {
+        let config: Config = toml::from_str(text).map_err(|e| ConfigError::Toml {
+            path: None,
+            message: e.to_string(),
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Reads, parses and checks a TOML configuration file. Relative paths inside it stay
+    /// relative to the working directory.
+    pub fn load(path: impl AsRef<Path>) -> Result<Config, ConfigError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let config: Config = toml::from_str(&text).map_err(|e| ConfigError::Toml {
+            path: Some(path.to_path_buf()),
+            message: e.to_string(),
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// The source that will run, with `auto` resolved.
+    pub fn effective_source(&self) -> SourceKind {
+        match self.source {
+            SourceKind::Auto if !self.gateways.is_empty() => SourceKind::Serial,
+            SourceKind::Auto
+                if self.replay.angle_log.is_some() || self.replay.capture.is_some() =>
+            {
+                SourceKind::Replay
+            }
+            SourceKind::Auto => SourceKind::Simulator,
+            other => other,
+        }
+    }
+
+    /// The name of gateway `index` (its `name` or `gw<index>`).
+    pub fn gateway_name(&self, index: usize) -> String {
+        self.gateways
+            .get(index)
+            .and_then(|g| g.name.clone())
+            .unwrap_or_else(|| format!("gw{index}"))
+    }
+
+    /// Checks values and their consistency (ranges, ids, required files for the source).
+    /// Does not open files: a missing poses file is reported by [`crate::Daemon::start`].
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let value = |key: &'static str, message: String| Err(ConfigError::Value { key, message });
+        let source = self.effective_source();
+        match source {
+            SourceKind::Serial => {
+                if self.gateways.is_empty() {
+                    return value("source", "`serial` needs at least one [[gateway]]".into());
+                }
+                if self.poses.is_none() {
+                    return value(
+                        "poses",
+                        "a poses file is required for serial gateways".into(),
+                    );
+                }
+            }
+            SourceKind::Replay => {
+                match (&self.replay.angle_log, &self.replay.capture) {
+                    (None, None) => {
+                        return value(
+                            "replay",
+                            "`replay` needs `replay.angle_log` or `replay.capture`".into(),
+                        );
+                    }
+                    (Some(_), Some(_)) => {
+                        return value(
+                            "replay",
+                            "set only one of `replay.angle_log` and `replay.capture`".into(),
+                        );
+                    }
+                    _ => {}
+                }
+                if self.poses.is_none() {
+                    return value("poses", "a poses file is required for a replay".into());
+                }
+                if !(self.replay.speed >= 0.0 && self.replay.speed.is_finite()) {
+                    return value("replay.speed", format!("{} is not >= 0", self.replay.speed));
+                }
+                if !(self.replay.tick_hz > 0.0 && self.replay.tick_hz.is_finite()) {
+                    return value(
+                        "replay.tick_hz",
+                        format!("{} is not > 0", self.replay.tick_hz),
+                    );
+                }
+                crate::MoteId::parse_hex(&self.replay.legacy_mote_id).map_err(|message| {
+                    ConfigError::Value {
+                        key: "replay.legacy_mote_id",
+                        message,
+                    }
+                })?;
+            }
+            SourceKind::Simulator | SourceKind::Auto => {
+                if !(self.simulator.speed >= 0.0 && self.simulator.speed.is_finite()) {
+                    return value(
+                        "simulator.speed",
+                        format!("{} is not >= 0", self.simulator.speed),
+                    );
+                }
+                if self.simulator.chunk_ms == 0 {
+                    return value("simulator.chunk_ms", "must be > 0".into());
+                }
+            }
+        }
+        for (i, gateway) in self.gateways.iter().enumerate() {
+            if gateway.path.as_os_str().is_empty() {
+                return value("gateway.path", format!("gateway {i} has no `path`"));
+            }
+            if gateway.baud == 0 {
+                return value("gateway.baud", format!("gateway {i}: baud must be > 0"));
+            }
+            crate::MoteId::parse_hex(&gateway.legacy_mote_id).map_err(|message| {
+                ConfigError::Value {
+                    key: "gateway.legacy_mote_id",
+                    message,
+                }
+            })?;
+            if !is_key_chunk(&self.gateway_name(i)) {
+                return value(
+                    "gateway.name",
+                    format!("{:?} is not a valid key chunk", self.gateway_name(i)),
+                );
+            }
+            if gateway.retry_initial_ms == 0 || gateway.retry_max_ms < gateway.retry_initial_ms {
+                return value(
+                    "gateway.retry_initial_ms",
+                    format!("gateway {i}: need 0 < retry_initial_ms <= retry_max_ms"),
+                );
+            }
+        }
+        let t = &self.tracking;
+        if !(t.tick_hz > 0.0 && t.tick_hz.is_finite()) {
+            return value("tracking.tick_hz", format!("{} is not > 0", t.tick_hz));
+        }
+        if !(t.max_angle_age_ms >= 0.0) {
+            return value(
+                "tracking.max_angle_age_ms",
+                format!("{} is not >= 0", t.max_angle_age_ms),
+            );
+        }
+        if self.motes.max_motes == 0 {
+            return value("motes.max_motes", "must be > 0".into());
+        }
+        if !(self.motes.idle_expiry_s > 0.0) {
+            return value(
+                "motes.idle_expiry_s",
+                format!("{} is not > 0", self.motes.idle_expiry_s),
+            );
+        }
+        let v = &self.validation;
+        if !(v.min_angle_deg < v.max_angle_deg) {
+            return value(
+                "validation.min_angle_deg",
+                "must be < validation.max_angle_deg".into(),
+            );
+        }
+        if !(v.restart_backstep_ms >= 0.0) {
+            return value("validation.restart_backstep_ms", "must be >= 0".into());
+        }
+        if !is_key_chunk(&self.zenoh.key_prefix) {
+            return value(
+                "zenoh.key_prefix",
+                format!("{:?} is not a valid key chunk", self.zenoh.key_prefix),
+            );
+        }
+        if let Some(id) = &self.zenoh.daemon_id
+            && !is_key_chunk(id)
+        {
+            return value(
+                "zenoh.daemon_id",
+                format!("{id:?} is not a valid key chunk"),
+            );
+        }
+        if !(self.log.status_interval_s > 0.0) {
+            return value("log.status_interval_s", "must be > 0".into());
+        }
+        if !(self.log.summary_interval_s >= 0.0) {
+            return value("log.summary_interval_s", "must be >= 0".into());
+        }
+        Ok(())
+    }
+}
+
+/// Whether `s` can be one chunk of a Zenoh key (non-empty, no separators or wildcards).
+fn is_key_chunk(s: &str) -> bool {
+    !s.is_empty() && !s.contains(['/', '*', '$', '?', '#', ' '])
+}
+
+/// A TCP endpoint as Zenoh writes it (`tcp/host:port`).
+pub fn tcp_endpoint(addr: SocketAddr) -> String {
+    format!("tcp/{addr}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn empty_config_runs_the_simulator() {
+        let config = Config::from_toml_str("").unwrap();
+        assert_eq!(config.effective_source(), SourceKind::Simulator);
+        assert_eq!(config, Config::default());
+    }
+
+    #[test]
+    fn typo_in_a_key_names_the_key() {
+        let err = Config::from_toml_str("[motes]\nmax_mote = 3\n").unwrap_err();
+        let text = err.to_string();
+        assert!(text.contains("max_mote"), "{text}");
+    }
+
+    #[test]
+    fn serial_needs_poses() {
+        let err = Config::from_toml_str("[[gateway]]\npath = \"/dev/ttyUSB0\"\n").unwrap_err();
+        assert!(err.to_string().contains("poses"), "{err}");
+        let ok = Config::from_toml_str(
+            "poses = \"p.json\"\n[[gateway]]\npath = \"/dev/ttyUSB0\"\nbaud = 230400\n",
+        )
+        .unwrap();
+        assert_eq!(ok.effective_source(), SourceKind::Serial);
+        assert_eq!(ok.gateways[0].baud, 230_400);
+        assert_eq!(ok.gateway_name(0), "gw0");
+    }
+
+    #[test]
+    fn bad_legacy_id_is_refused() {
+        let err = Config::from_toml_str(
+            "poses = \"p.json\"\n[[gateway]]\npath = \"/dev/x\"\nlegacy_mote_id = \"xyz\"\n",
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("legacy_mote_id"), "{err}");
+    }
+
+    #[test]
+    fn the_shipped_config_file_parses() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/lighthoused.toml");
+        let config = Config::load(path).unwrap();
+        assert_eq!(config.effective_source(), SourceKind::Simulator);
+    }
+
+    #[test]
+    fn replay_needs_exactly_one_recording() {
+        let err = Config::from_toml_str("source = \"replay\"\nposes = \"p.json\"\n").unwrap_err();
+        assert!(err.to_string().contains("replay"), "{err}");
+        let ok = Config::from_toml_str(
+            "poses = \"p.json\"\n[replay]\nangle_log = \"a.csv\"\nspeed = 0\n",
+        )
+        .unwrap();
+        assert_eq!(ok.effective_source(), SourceKind::Replay);
+    }
+}

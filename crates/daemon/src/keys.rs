@@ -1,0 +1,57 @@
+//! The Zenoh key expressions of the daemon (DESIGN.md contracts), built from the configured
+//! prefix (`zenoh.key_prefix`, default `lighthouse`).
+use crate::MoteId;
+
+/// `<prefix>/mote/<mote-id>/pose`: one [`crate::PoseSample`] per fix.
+pub fn pose(prefix: &str, mote: MoteId) -> String {
+    format!("{prefix}/mote/{mote}/pose")
+}
+
+/// `<prefix>/mote/<mote-id>/angles`: one [`crate::AnglesSample`] per decoded measurement.
+pub fn angles(prefix: &str, mote: MoteId) -> String {
+    format!("{prefix}/mote/{mote}/angles")
+}
+
+/// `<prefix>/mote/<mote-id>/alive`: the liveliness token of an active mote.
+pub fn alive(prefix: &str, mote: MoteId) -> String {
+    format!("{prefix}/mote/{mote}/alive")
+}
+
+/// `<prefix>/mote/*/pose`: what the latest-pose queryable is declared on (and what a
+/// subscriber of every mote's poses uses).
+pub fn all_poses(prefix: &str) -> String {
+    format!("{prefix}/mote/*/pose")
+}
+
+/// `<prefix>/gateway/<name>/status`: a [`crate::GatewayStats`] per status period.
+pub fn gateway_status(prefix: &str, gateway: &str) -> String {
+    format!("{prefix}/gateway/{gateway}/status")
+}
+
+/// `<prefix>/daemon/<id>/status`: a [`crate::StatsSnapshot`] per status period.
+pub fn daemon_status(prefix: &str, daemon: &str) -> String {
+    format!("{prefix}/daemon/{daemon}/status")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_follow_the_design() {
+        let id = MoteId::Extended(0x0012_4b00_0000_0001);
+        assert_eq!(
+            pose("lighthouse", id),
+            "lighthouse/mote/00124b0000000001/pose"
+        );
+        assert_eq!(
+            angles("lighthouse", MoteId::Short(7)),
+            "lighthouse/mote/0007/angles"
+        );
+        assert_eq!(
+            gateway_status("lighthouse", "gw0"),
+            "lighthouse/gateway/gw0/status"
+        );
+        assert_eq!(all_poses("x"), "x/mote/*/pose");
+    }
+}

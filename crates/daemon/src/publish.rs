@@ -1,0 +1,259 @@
+//! Zenoh side of the daemon: the session (peer with scouting by default, or a json5 file,
+//! listen/connect endpoints), per-mote publishers with `CongestionControl::Drop` (a slow
+//! subscriber never stalls the reader), liveliness tokens, the latest-pose queryable and the
+//! status publishers.
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+
+use anyhow::{Context, anyhow};
+use zenoh::Wait;
+use zenoh::bytes::Encoding;
+use zenoh::key_expr::KeyExpr;
+use zenoh::liveliness::LivelinessToken;
+use zenoh::pubsub::Publisher;
+use zenoh::qos::CongestionControl;
+use zenoh::query::Queryable;
+
+use crate::config::{ZenohConfig, ZenohMode};
+use crate::daemon::Shared;
+use crate::{MoteId, keys};
+
+/// Builds the zenoh session config from the daemon config.
+pub(crate) fn zenoh_config(config: &ZenohConfig) -> anyhow::Result<zenoh::Config> {
+    let mut zc = match &config.config_file {
+        Some(path) => zenoh::Config::from_file(path)
+            .map_err(|e| anyhow!("zenoh config file {}: {e}", path.display()))?,
+        None => zenoh::Config::default(),
+    };
+    let mut set = |key: &str, value: String| {
+        zc.insert_json5(key, &value)
+            .map_err(|e| anyhow!("zenoh config `{key}` = {value}: {e}"))
+    };
+    let mode = config
+        .mode
+        .or(config.config_file.is_none().then_some(ZenohMode::Peer));
+    if let Some(mode) = mode {
+        let mode = match mode {
+            ZenohMode::Peer => "peer",
+            ZenohMode::Client => "client",
+        };
+        set("mode", format!("{mode:?}"))?;
+    }
+    if !config.listen.is_empty() {
+        set("listen/endpoints", serde_json::to_string(&config.listen)?)?;
+    }
+    if !config.connect.is_empty() {
+        set("connect/endpoints", serde_json::to_string(&config.connect)?)?;
+    }
+    let scouting = config
+        .multicast_scouting
+        .or(config.config_file.is_none().then_some(true));
+    if let Some(on) = scouting {
+        set("scouting/multicast/enabled", on.to_string())?;
+    }
+    Ok(zc)
+}
+
+/// Opens the session.
+pub(crate) async fn open(config: &ZenohConfig) -> anyhow::Result<zenoh::Session> {
+    let zc = zenoh_config(config)?;
+    zenoh::open(zc)
+        .await
+        .map_err(|e| anyhow!("cannot open the zenoh session: {e}"))
+}
+
+/// A mote's declared publishers and token.
+struct MoteOutlets {
+    pose: Publisher<'static>,
+    angles: Option<Publisher<'static>>,
+    token: Option<LivelinessToken>,
+}
+
+/// What the engine publishes with.
+pub(crate) struct Outlets {
+    session: zenoh::Session,
+    prefix: String,
+    publish_angles: bool,
+    liveliness: bool,
+    motes: HashMap<MoteId, MoteOutlets>,
+    daemon_status: Publisher<'static>,
+    gateway_status: Vec<Publisher<'static>>,
+    queryable: Option<Queryable<()>>,
+}
+
+impl Outlets {
+    /// Declares the status publishers and the latest-pose queryable.
+    pub(crate) async fn declare(
+        session: zenoh::Session,
+        config: &ZenohConfig,
+        daemon_id: &str,
+        gateway_names: &[String],
+        shared: Arc<Shared>,
+    ) -> anyhow::Result<Outlets> {
+        let prefix = config.key_prefix.clone();
+        let status = |key: String| {
+            session
+                .declare_publisher(key)
+                .encoding(Encoding::APPLICATION_JSON)
+                .congestion_control(CongestionControl::Drop)
+        };
+        let daemon_status = status(keys::daemon_status(&prefix, daemon_id))
+            .await
+            .map_err(|e| anyhow!("declaring the daemon status publisher: {e}"))?;
+        let mut gateway_status = Vec::new();
+        for name in gateway_names {
+            gateway_status.push(
+                status(keys::gateway_status(&prefix, name))
+                    .await
+                    .map_err(|e| anyhow!("declaring a gateway status publisher: {e}"))?,
+            );
+        }
+        let query_prefix = prefix.clone();
+        let queryable = session
+            .declare_queryable(keys::all_poses(&prefix))
+            .callback(move |query| answer_query(&shared, &query_prefix, &query))
+            .await
+            .map_err(|e| anyhow!("declaring the pose queryable: {e}"))?;
+        Ok(Outlets {
+            session,
+            prefix,
+            publish_angles: config.publish_angles,
+            liveliness: config.liveliness,
+            motes: HashMap::new(),
+            daemon_status,
+            gateway_status,
+            queryable: Some(queryable),
+        })
+    }
+
+    /// Declares a new mote's publishers and liveliness token.
+    pub(crate) fn add_mote(&mut self, mote: MoteId) -> anyhow::Result<()> {
+        let declare = |key: String| {
+            self.session
+                .declare_publisher(key)
+                .encoding(Encoding::APPLICATION_JSON)
+                .congestion_control(CongestionControl::Drop)
+                .wait()
+                .map_err(|e| anyhow!("declaring a publisher for mote {mote}: {e}"))
+        };
+        let pose = declare(keys::pose(&self.prefix, mote))?;
+        let angles = if self.publish_angles {
+            Some(declare(keys::angles(&self.prefix, mote))?)
+        } else {
+            None
+        };
+        let token = if self.liveliness {
+            Some(
+                self.session
+                    .liveliness()
+                    .declare_token(keys::alive(&self.prefix, mote))
+                    .wait()
+                    .map_err(|e| anyhow!("declaring the liveliness token of mote {mote}: {e}"))?,
+            )
+        } else {
+            None
+        };
+        self.motes.insert(
+            mote,
+            MoteOutlets {
+                pose,
+                angles,
+                token,
+            },
+        );
+        Ok(())
+    }
+
+    /// Undeclares a mote's publishers and token.
+    pub(crate) fn remove_mote(&mut self, mote: MoteId) {
+        if let Some(outlets) = self.motes.remove(&mote) {
+            undeclare_mote(outlets);
+        }
+    }
+
+    /// Puts a pose sample; false when the put failed.
+    pub(crate) fn pose(&self, mote: MoteId, json: &[u8]) -> bool {
+        match self.motes.get(&mote) {
+            Some(o) => o.pose.put(json.to_vec()).wait().is_ok(),
+            None => false,
+        }
+    }
+
+    /// Puts an angles sample; false when the put failed.
+    pub(crate) fn angles(&self, mote: MoteId, json: &[u8]) -> bool {
+        match self.motes.get(&mote).and_then(|o| o.angles.as_ref()) {
+            Some(p) => p.put(json.to_vec()).wait().is_ok(),
+            None => false,
+        }
+    }
+
+    /// Puts the status samples.
+    pub(crate) fn status(&self, daemon: &[u8], gateways: &[Vec<u8>]) -> (u64, u64) {
+        let (mut ok, mut failed) = (0, 0);
+        let mut count = |r: zenoh::Result<()>| if r.is_ok() { ok += 1 } else { failed += 1 };
+        count(self.daemon_status.put(daemon.to_vec()).wait());
+        for (p, json) in self.gateway_status.iter().zip(gateways) {
+            count(p.put(json.clone()).wait());
+        }
+        (ok, failed)
+    }
+
+    /// Undeclares everything and closes the session.
+    pub(crate) async fn close(mut self) -> anyhow::Result<()> {
+        for (_, outlets) in self.motes.drain() {
+            undeclare_mote(outlets);
+        }
+        if let Some(q) = self.queryable.take() {
+            let _ = q.undeclare().await;
+        }
+        let _ = self.daemon_status.undeclare().await;
+        for p in self.gateway_status.drain(..) {
+            let _ = p.undeclare().await;
+        }
+        self.session
+            .close()
+            .await
+            .map_err(|e| anyhow!("closing the zenoh session: {e}"))
+            .context("shutdown")
+    }
+}
+
+fn undeclare_mote(outlets: MoteOutlets) {
+    if let Some(token) = outlets.token {
+        let _ = token.undeclare().wait();
+    }
+    let _ = outlets.pose.undeclare().wait();
+    if let Some(a) = outlets.angles {
+        let _ = a.undeclare().wait();
+    }
+}
+
+/// Answers a query with the latest pose of every mote whose pose key it matches.
+fn answer_query(shared: &Shared, prefix: &str, query: &zenoh::query::Query) {
+    shared.queries.fetch_add(1, Ordering::Relaxed);
+    let wanted = query.key_expr().clone();
+    // Build the replies under the lock, send them after releasing it.
+    let replies: Vec<(String, Vec<u8>)> = {
+        let Ok(pipeline) = shared.pipeline.lock() else {
+            return;
+        };
+        pipeline
+            .motes()
+            .filter_map(|mote| {
+                let key = keys::pose(prefix, mote);
+                let ke = KeyExpr::try_from(key.as_str()).ok()?;
+                if !wanted.intersects(&ke) {
+                    return None;
+                }
+                Some((key, pipeline.latest_pose_json(mote)?))
+            })
+            .collect()
+    };
+    for (key, json) in replies {
+        let _ = query
+            .reply(key, json)
+            .encoding(Encoding::APPLICATION_JSON)
+            .wait();
+    }
+}

@@ -1,0 +1,378 @@
+//! The byte sources: serial gateways (tokio-serial, reconnect with backoff, optional raw
+//! recording), the built-in simulator (paced in real time on its own thread) and replays (a
+//! raw gateway capture, or an angle log re-encoded as legacy frames in `'P'` gateway frames).
+//! Each sends [`Chunk`]s to the engine over one bounded channel.
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::Context;
+use lighthouse_proto::legacy::{LegacyRepr, PACKET_LEN};
+use tokio::io::AsyncReadExt;
+use tokio::sync::{mpsc, watch};
+use tracing::{info, warn};
+
+use crate::config::GatewayConfig;
+use crate::stats::GatewayLink;
+
+/// Bytes read from one source at one host time.
+#[derive(Debug)]
+pub(crate) struct Chunk {
+    /// Pipeline gateway index.
+    pub gateway: usize,
+    /// The raw gateway bytes.
+    pub bytes: Vec<u8>,
+    /// Host time of the read, UNIX ns.
+    pub host_ns: u64,
+}
+
+/// Host time now, UNIX ns.
+pub(crate) fn unix_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// Opens a recording file for appending.
+fn open_record(path: &Path) -> anyhow::Result<std::fs::File> {
+    std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .with_context(|| format!("cannot open recording file {}", path.display()))
+}
+
+/// Reads one serial gateway until `stop`, reopening it with exponential backoff whenever it is
+/// lost or cannot be opened (the rest of the daemon keeps running).
+#[tracing::instrument(name = "serial", skip_all, fields(gateway = %name, port = %config.path.display()))]
+pub(crate) async fn serial_gateway(
+    index: usize,
+    name: String,
+    config: GatewayConfig,
+    link: Arc<GatewayLink>,
+    tx: mpsc::Sender<Chunk>,
+    mut stop: watch::Receiver<bool>,
+) {
+    let mut record = match config.record.as_deref().map(open_record).transpose() {
+        Ok(file) => file,
+        Err(err) => {
+            warn!(cause = %err, "recording disabled");
+            None
+        }
+    };
+    let mut delay = Duration::from_millis(config.retry_initial_ms);
+    let max_delay = Duration::from_millis(config.retry_max_ms);
+    let mut buf = vec![0u8; 4096];
+    loop {
+        if *stop.borrow() {
+            return;
+        }
+        let path = config.path.to_string_lossy().into_owned();
+        let opened = tokio_serial::SerialPortBuilderExt::open_native_async(
+            tokio_serial::new(&path, config.baud)
+                .data_bits(tokio_serial::DataBits::Eight)
+                .parity(tokio_serial::Parity::None)
+                .stop_bits(tokio_serial::StopBits::One)
+                .flow_control(tokio_serial::FlowControl::None),
+        );
+        let mut port = match opened {
+            Ok(port) => port,
+            Err(err) => {
+                link.failures.fetch_add(1, Ordering::Relaxed);
+                warn!(cause = %err, retry_ms = delay.as_millis() as u64, "cannot open serial port");
+                if sleep_or_stop(delay, &mut stop).await {
+                    return;
+                }
+                delay = (delay * 2).min(max_delay);
+                continue;
+            }
+        };
+        link.opens.fetch_add(1, Ordering::Relaxed);
+        link.connected.store(true, Ordering::Relaxed);
+        info!(baud = config.baud, "serial port open");
+        delay = Duration::from_millis(config.retry_initial_ms);
+        let lost = loop {
+            tokio::select! {
+                _ = stop.changed() => {
+                    link.connected.store(false, Ordering::Relaxed);
+                    return;
+                }
+                read = port.read(&mut buf) => match read {
+                    Ok(0) => break "end of file".to_string(),
+                    Ok(n) => {
+                        let bytes = buf[..n].to_vec();
+                        link.bytes_read.fetch_add(n as u64, Ordering::Relaxed);
+                        if let Some(file) = record.as_mut()
+                            && let Err(err) = file.write_all(&bytes)
+                        {
+                            warn!(cause = %err, "recording failed, disabled");
+                            record = None;
+                        }
+                        if tx.send(Chunk { gateway: index, bytes, host_ns: unix_ns() }).await.is_err() {
+                            return;
+                        }
+                    }
+                    Err(err) => break err.to_string(),
+                }
+            }
+        };
+        link.connected.store(false, Ordering::Relaxed);
+        link.failures.fetch_add(1, Ordering::Relaxed);
+        warn!(cause = %lost, retry_ms = delay.as_millis() as u64, "serial lost");
+        drop(port);
+        if sleep_or_stop(delay, &mut stop).await {
+            return;
+        }
+        delay = (delay * 2).min(max_delay);
+    }
+}
+
+/// Sleeps `delay`; true when `stop` fired meanwhile.
+async fn sleep_or_stop(delay: Duration, stop: &mut watch::Receiver<bool>) -> bool {
+    tokio::select! {
+        _ = stop.changed() => true,
+        _ = tokio::time::sleep(delay) => *stop.borrow(),
+    }
+}
+
+/// Settings of the simulator thread.
+pub(crate) struct SimRun {
+    pub sim: lighthouse_sim::Simulation,
+    pub speed: f64,
+    pub chunk_s: f64,
+    pub duration_s: Option<f64>,
+    pub record: Option<PathBuf>,
+}
+
+/// Runs the simulator on its own thread (its work is CPU-bound), paced at `speed` simulated
+/// seconds per second (0 = as fast as the engine takes it), until `stop` or the duration.
+pub(crate) fn simulator(
+    index: usize,
+    run: SimRun,
+    link: Arc<GatewayLink>,
+    tx: mpsc::Sender<Chunk>,
+    stop: watch::Receiver<bool>,
+) -> std::io::Result<std::thread::JoinHandle<()>> {
+    std::thread::Builder::new()
+        .name("lighthoused-sim".into())
+        .spawn(move || {
+            let SimRun {
+                mut sim,
+                speed,
+                chunk_s,
+                duration_s,
+                record,
+            } = run;
+            let mut record = match record.as_deref().map(open_record).transpose() {
+                Ok(file) => file,
+                Err(err) => {
+                    warn!(cause = %err, "recording disabled");
+                    None
+                }
+            };
+            link.opens.fetch_add(1, Ordering::Relaxed);
+            link.connected.store(true, Ordering::Relaxed);
+            let start = Instant::now();
+            let sim_start = sim.sim_time_s();
+            loop {
+                if *stop.borrow() {
+                    break;
+                }
+                let sim_t = sim.sim_time_s() - sim_start;
+                if duration_s.is_some_and(|d| sim_t >= d) {
+                    info!(simulated_s = sim_t, "simulation finished");
+                    break;
+                }
+                let chunk = sim.next_chunk(chunk_s);
+                if speed > 0.0 {
+                    let due =
+                        Duration::from_secs_f64((chunk.sim_time_s - sim_start).max(0.0) / speed);
+                    if let Some(wait) = due.checked_sub(start.elapsed()) {
+                        std::thread::sleep(wait);
+                    }
+                }
+                if chunk.gateway_bytes.is_empty() {
+                    continue;
+                }
+                link.bytes_read
+                    .fetch_add(chunk.gateway_bytes.len() as u64, Ordering::Relaxed);
+                if let Some(file) = record.as_mut()
+                    && let Err(err) = file.write_all(&chunk.gateway_bytes)
+                {
+                    warn!(cause = %err, "recording failed, disabled");
+                    record = None;
+                }
+                let msg = Chunk {
+                    gateway: index,
+                    bytes: chunk.gateway_bytes,
+                    host_ns: unix_ns(),
+                };
+                if tx.blocking_send(msg).is_err() {
+                    break;
+                }
+            }
+            link.connected.store(false, Ordering::Relaxed);
+        })
+}
+
+/// Bytes per second of a 115200 baud 8N1 line (10 bits per byte): the pace of a capture replay.
+const CAPTURE_BYTES_PER_S: f64 = 11_520.0;
+
+/// Replays a raw gateway capture in chunks, paced as the serial line would deliver it
+/// (`speed` x 115200 baud) or as fast as possible (`speed` = 0).
+pub(crate) async fn replay_capture(
+    index: usize,
+    path: PathBuf,
+    speed: f64,
+    link: Arc<GatewayLink>,
+    tx: mpsc::Sender<Chunk>,
+    mut stop: watch::Receiver<bool>,
+) -> anyhow::Result<()> {
+    let mut file = tokio::fs::File::open(&path)
+        .await
+        .with_context(|| format!("cannot open capture {}", path.display()))?;
+    link.opens.fetch_add(1, Ordering::Relaxed);
+    link.connected.store(true, Ordering::Relaxed);
+    let chunk_len = if speed > 0.0 { 256 } else { 16 * 1024 };
+    let start = Instant::now();
+    let mut sent = 0u64;
+    loop {
+        let mut buf = vec![0u8; chunk_len];
+        let n = file.read(&mut buf).await.context("reading the capture")?;
+        if n == 0 {
+            break;
+        }
+        buf.truncate(n);
+        sent += n as u64;
+        if speed > 0.0 {
+            let due = Duration::from_secs_f64(sent as f64 / (CAPTURE_BYTES_PER_S * speed));
+            if let Some(wait) = due.checked_sub(start.elapsed())
+                && sleep_or_stop(wait, &mut stop).await
+            {
+                break;
+            }
+        } else if *stop.borrow() {
+            break;
+        }
+        link.bytes_read.fetch_add(n as u64, Ordering::Relaxed);
+        if tx
+            .send(Chunk {
+                gateway: index,
+                bytes: buf,
+                host_ns: unix_ns(),
+            })
+            .await
+            .is_err()
+        {
+            break;
+        }
+    }
+    link.connected.store(false, Ordering::Relaxed);
+    info!(bytes = sent, "capture replay finished");
+    Ok(())
+}
+
+/// One angle-log row re-encoded: its mote time and its gateway bytes.
+#[derive(Debug, Clone)]
+pub struct EncodedRow {
+    /// The row's mote ticks.
+    pub mote_ticks: u32,
+    /// A whole escaped HDLC `'P'` frame carrying the row as a legacy 9-byte PSDU.
+    pub bytes: Vec<u8>,
+}
+
+/// Re-encodes the rows of an angle log that carry an angle (valid or not: the daemon counts
+/// the invalid ones) and a usable tick count, as the gateway would deliver them: a legacy
+/// 9-byte PSDU (sync = the row's ticks, laser = sync + the angle's sweep ticks at `tick_hz`)
+/// plus two FCS slots, in a `'P'` frame. Returns the rows and how many were skipped.
+pub fn encode_angle_log(
+    rows: &[lighthouse_data::AngleRow],
+    tick_hz: f64,
+) -> anyhow::Result<(Vec<EncodedRow>, usize)> {
+    use lighthouse_data::RowStatus;
+    let mut out = Vec::with_capacity(rows.len());
+    let mut skipped = 0;
+    for row in rows {
+        let usable = matches!(row.status, RowStatus::Valid | RowStatus::AngleOutOfRange);
+        let Some(angle) = row
+            .angle
+            .filter(|a| usable && a.rad.is_finite() && a.rad >= 0.0)
+        else {
+            skipped += 1;
+            continue;
+        };
+        if !(row.mote_ticks >= 0.0 && row.mote_ticks <= f64::from(u32::MAX)) {
+            skipped += 1;
+            continue;
+        }
+        let sync_ticks = row.mote_ticks as u32;
+        let sweep = lighthouse_proto::pulse::angle_rad_to_sweep_ticks(angle.rad, tick_hz);
+        let repr = LegacyRepr {
+            lighthouse: angle.stream.lighthouse as u8,
+            axis: angle.stream.axis,
+            sync_ticks,
+            laser_ticks: sync_ticks.wrapping_add(sweep),
+        };
+        let mut psdu = [0u8; PACKET_LEN + 2];
+        let len = lighthouse_proto::radio::emit_legacy(&repr, &mut psdu)
+            .map_err(|e| anyhow::anyhow!("encoding a legacy frame: {e}"))?;
+        let mut frame = [0u8; 64];
+        let n = lighthouse_proto::gateway::encode_sniffer(0x0001, &psdu[..len], 11, &mut frame)
+            .map_err(|e| anyhow::anyhow!("encoding a gateway frame: {e}"))?;
+        out.push(EncodedRow {
+            mote_ticks: sync_ticks,
+            bytes: frame[..n].to_vec(),
+        });
+    }
+    Ok((out, skipped))
+}
+
+/// Replays an angle log as legacy frames, paced by the rows' mote ticks at `tick_hz`
+/// (`speed` x real time) or as fast as possible (`speed` = 0).
+#[allow(clippy::too_many_arguments)]
+pub(crate) async fn replay_angle_log(
+    index: usize,
+    rows: Vec<EncodedRow>,
+    tick_hz: f64,
+    speed: f64,
+    link: Arc<GatewayLink>,
+    tx: mpsc::Sender<Chunk>,
+    mut stop: watch::Receiver<bool>,
+) {
+    link.opens.fetch_add(1, Ordering::Relaxed);
+    link.connected.store(true, Ordering::Relaxed);
+    let start = Instant::now();
+    let first_ticks = rows.first().map_or(0, |r| r.mote_ticks);
+    let batch = if speed > 0.0 { 1 } else { 64 };
+    for group in rows.chunks(batch) {
+        if speed > 0.0 {
+            let elapsed_ticks = group[0].mote_ticks.wrapping_sub(first_ticks);
+            let due = Duration::from_secs_f64(f64::from(elapsed_ticks) / tick_hz / speed);
+            if let Some(wait) = due.checked_sub(start.elapsed())
+                && sleep_or_stop(wait, &mut stop).await
+            {
+                break;
+            }
+        } else if *stop.borrow() {
+            break;
+        }
+        let bytes: Vec<u8> = group.iter().flat_map(|r| r.bytes.iter().copied()).collect();
+        link.bytes_read
+            .fetch_add(bytes.len() as u64, Ordering::Relaxed);
+        if tx
+            .send(Chunk {
+                gateway: index,
+                bytes,
+                host_ns: unix_ns(),
+            })
+            .await
+            .is_err()
+        {
+            break;
+        }
+    }
+    link.connected.store(false, Ordering::Relaxed);
+    info!(rows = rows.len(), "angle log replay finished");
+}

@@ -1,0 +1,116 @@
+//! Counters of the daemon, as kept by the pipeline and published in the status samples
+//! (`lighthouse/daemon/<id>/status`, `lighthouse/gateway/<id>/status`).
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+use serde::{Deserialize, Serialize};
+
+/// The decode and tracking counters of the pipeline (all since start).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PipelineCounters {
+    /// Gateway bytes fed to the decoder.
+    pub bytes: u64,
+    /// Gateway (HDLC) frames with a good CRC.
+    pub frames: u64,
+    /// Gateway frames with a bad CRC-16/X-25.
+    pub crc_errors: u64,
+    /// Other gateway framing errors (too long, truncated, bad escape).
+    pub framing_errors: u64,
+    /// Gateway frames of a type other than `'P'` (status, data, logs, unknown kinds).
+    pub unknown_frames: u64,
+    /// Sniffed 802.15.4 frames that did not parse (bad MAC header, bad FCS, unknown payload
+    /// version, truncated records).
+    pub radio_errors: u64,
+    /// Unknown TLV records inside a framed payload (skipped).
+    pub unknown_records: u64,
+    /// Sweep reports decoded (framed and legacy).
+    pub decoded_reports: u64,
+    /// IMU records / packets decoded (not used by the trackers yet).
+    pub imu_records: u64,
+    /// Reports refused for a NaN or out-of-range angle.
+    pub invalid_angles: u64,
+    /// Reports refused for an impossible tick value (time running backwards a little).
+    pub bad_ticks: u64,
+    /// Reports refused for a lighthouse index without a pose.
+    pub bad_lighthouse: u64,
+    /// Mote restarts detected (time running backwards a lot): clock and tracker reset.
+    pub clock_resets: u64,
+    /// Measurements given to the trackers.
+    pub measurements: u64,
+    /// Fixes published.
+    pub fixes: u64,
+    /// Fixes refused because an angle was older than `tracking.max_angle_age_ms`.
+    pub refused_stale: u64,
+    /// Motes seen for the first time (or again after expiry).
+    pub motes_added: u64,
+    /// Motes evicted because the table was full (`motes.max_motes`).
+    pub evictions: u64,
+    /// Motes expired after `motes.idle_expiry_s` of silence.
+    pub expired: u64,
+}
+
+/// One gateway's link counters, shared between its reader task and the status publisher.
+#[derive(Debug, Default)]
+pub struct GatewayLink {
+    /// Bytes read from the port.
+    pub bytes_read: AtomicU64,
+    /// Successful opens of the port.
+    pub opens: AtomicU64,
+    /// Failed opens and lost connections.
+    pub failures: AtomicU64,
+    /// Whether the port is open now.
+    pub connected: AtomicBool,
+}
+
+impl GatewayLink {
+    /// A snapshot for the status sample.
+    pub fn snapshot(&self, name: &str, path: &str) -> GatewayStats {
+        GatewayStats {
+            name: name.to_string(),
+            path: path.to_string(),
+            connected: self.connected.load(Ordering::Relaxed),
+            bytes_read: self.bytes_read.load(Ordering::Relaxed),
+            opens: self.opens.load(Ordering::Relaxed),
+            failures: self.failures.load(Ordering::Relaxed),
+        }
+    }
+}
+
+/// Status of one gateway (the `lighthouse/gateway/<id>/status` sample).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct GatewayStats {
+    /// The gateway's name.
+    pub name: String,
+    /// Its serial device (or `simulator` / the replayed file).
+    pub path: String,
+    /// Whether the port is open now.
+    pub connected: bool,
+    /// Bytes read from it.
+    pub bytes_read: u64,
+    /// Successful opens.
+    pub opens: u64,
+    /// Failed opens and lost connections.
+    pub failures: u64,
+}
+
+/// A snapshot of all counters (the `lighthouse/daemon/<id>/status` sample and
+/// [`crate::Daemon::stats`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StatsSnapshot {
+    /// Seconds since the daemon started.
+    pub uptime_s: f64,
+    /// Motes in the table now.
+    pub motes: usize,
+    /// Decode and tracking counters.
+    pub pipeline: PipelineCounters,
+    /// Samples put on Zenoh (poses, angles, status).
+    pub published: u64,
+    /// Puts that failed (the session reported an error).
+    pub publish_errors: u64,
+    /// Queries answered.
+    pub queries: u64,
+    /// Per gateway (or source) link status.
+    pub gateways: Vec<GatewayStats>,
+    /// Whether every source has finished (a replay or a simulator with a duration ended).
+    pub sources_done: bool,
+}

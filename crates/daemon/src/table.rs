@@ -1,0 +1,279 @@
+//! The mote table: per mote the latest angle of each lighthouse and axis with its mote-tick
+//! and host times, the tick unwrapping, the last pose, counters and the mote's tracker.
+//! Bounded by a cap (the longest-idle motes are evicted when a new one arrives at the cap) and
+//! an idle expiry, so a flood of spoofed addresses cannot grow memory.
+use std::collections::HashMap;
+
+use lighthouse_track::{Fix, MAX_LIGHTHOUSES, Tracker};
+
+use crate::MoteId;
+
+/// Heap and inline bytes of one tracked mote besides its tracker: the table entry (key, value
+/// and the hash map's control byte). The tracker's own size is added at run time
+/// (`size_of_val` of the boxed tracker); the bench measures the whole with a counting
+/// allocator.
+pub const MOTE_BYTES_ESTIMATE: usize =
+    std::mem::size_of::<MoteId>() + std::mem::size_of::<Mote>() + 1;
+
+/// The latest angle of one lighthouse axis.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct AngleSlot {
+    /// Radians; NaN = never measured (since the last reset).
+    pub angle_rad: f64,
+    /// Unwrapped mote ticks of its sync pulse.
+    pub mote_ticks: u64,
+    /// The same on the mote's clock, seconds.
+    pub mote_s: f64,
+    /// Host time the bytes were read, UNIX ns.
+    pub host_ns: u64,
+}
+
+impl AngleSlot {
+    pub(crate) const EMPTY: AngleSlot = AngleSlot {
+        angle_rad: f64::NAN,
+        mote_ticks: 0,
+        mote_s: 0.0,
+        host_ns: 0,
+    };
+
+    pub(crate) fn is_set(&self) -> bool {
+        !self.angle_rad.is_nan()
+    }
+}
+
+/// The last published fix of a mote (the queryable answers with it).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct LastPose {
+    pub fix: Fix,
+    pub seq: u64,
+    pub mote_ticks: u64,
+    pub host_ns: u64,
+    pub gateway: u16,
+    /// Ages [az, el] of the latest angles of each lighthouse at the fix (NaN = never measured).
+    pub ages_s: [[f32; 2]; MAX_LIGHTHOUSES],
+}
+
+/// Result of unwrapping one u32 tick value.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum TickStep {
+    /// Time moved forward (or stayed): the unwrapped value.
+    Forward(u64),
+    /// Time moved backward by less than the restart threshold: an impossible value.
+    Backward,
+    /// Time moved backward by more than the threshold: the mote restarted.
+    Restart,
+}
+
+/// Unwraps a mote's u32 tick counter into a u64 (wraps every 2^32 ticks, ~397 s at 10.82 MHz).
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct TickUnwrap {
+    last: u64,
+    started: bool,
+}
+
+impl TickUnwrap {
+    /// Takes the next raw value. A step is read as signed 32-bit, so forward jumps of up to
+    /// 2^31 ticks (~198 s at 10.82 MHz) are time moving on, and bigger ones a restart.
+    pub(crate) fn step(&mut self, raw: u32, restart_backstep_ticks: u64) -> TickStep {
+        if !self.started {
+            self.started = true;
+            self.last = u64::from(raw);
+            return TickStep::Forward(self.last);
+        }
+        let delta = raw.wrapping_sub(self.last as u32) as i32;
+        if delta >= 0 {
+            self.last += delta as u64;
+            TickStep::Forward(self.last)
+        } else if u64::from(delta.unsigned_abs()) > restart_backstep_ticks {
+            TickStep::Restart
+        } else {
+            TickStep::Backward
+        }
+    }
+
+    /// Starts again at the next value.
+    pub(crate) fn reset(&mut self) {
+        *self = TickUnwrap::default();
+    }
+}
+
+/// Per-mote counters.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct MoteCounters {
+    pub reports: u32,
+    pub fixes: u32,
+    pub refused_stale: u32,
+    pub rejected: u32,
+}
+
+/// One tracked mote.
+pub(crate) struct Mote {
+    /// Index of the gateway it was last heard through.
+    pub gateway: u16,
+    /// Host time it was last heard, UNIX ns.
+    pub last_host_ns: u64,
+    pub ticks: TickUnwrap,
+    /// Mote time of its latest measurement, seconds (kept non-decreasing).
+    pub last_mote_s: f64,
+    /// Latest angle per lighthouse and axis.
+    pub angles: [[AngleSlot; 2]; MAX_LIGHTHOUSES],
+    pub last_pose: Option<LastPose>,
+    /// Sequence number of the next fix.
+    pub fix_seq: u64,
+    /// Sequence number of the next measurement.
+    pub measurement_seq: u64,
+    pub counters: MoteCounters,
+    pub clock: crate::pipeline::MoteClock,
+    pub tracker: Box<dyn Tracker>,
+}
+
+impl Mote {
+    pub(crate) fn new(
+        gateway: u16,
+        host_ns: u64,
+        clock: crate::pipeline::MoteClock,
+        tracker: Box<dyn Tracker>,
+    ) -> Mote {
+        Mote {
+            gateway,
+            last_host_ns: host_ns,
+            ticks: TickUnwrap::default(),
+            last_mote_s: f64::NEG_INFINITY,
+            angles: [[AngleSlot::EMPTY; 2]; MAX_LIGHTHOUSES],
+            last_pose: None,
+            fix_seq: 0,
+            measurement_seq: 0,
+            counters: MoteCounters::default(),
+            clock,
+            tracker,
+        }
+    }
+
+    /// Forgets the mote's time base, angles and tracker state (a restart).
+    pub(crate) fn reset(&mut self) {
+        self.ticks.reset();
+        self.last_mote_s = f64::NEG_INFINITY;
+        self.angles = [[AngleSlot::EMPTY; 2]; MAX_LIGHTHOUSES];
+        self.tracker.reset();
+        self.clock.reset();
+    }
+
+    /// Bytes this mote takes: the table entry plus its tracker (inline size of the boxed value).
+    pub(crate) fn bytes(&self) -> usize {
+        MOTE_BYTES_ESTIMATE + std::mem::size_of_val(&*self.tracker)
+    }
+}
+
+/// Why a mote left the table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Removal {
+    /// The table was full and this mote was among the longest idle.
+    Evicted,
+    /// Silent for longer than the idle expiry.
+    Expired,
+}
+
+/// The bounded mote table.
+pub(crate) struct MoteTable {
+    motes: HashMap<MoteId, Mote>,
+    max_motes: usize,
+    idle_ns: u64,
+}
+
+impl MoteTable {
+    pub(crate) fn new(max_motes: usize, idle_expiry_s: f64) -> MoteTable {
+        MoteTable {
+            motes: HashMap::with_capacity(max_motes.min(4096)),
+            max_motes: max_motes.max(1),
+            idle_ns: (idle_expiry_s * 1e9) as u64,
+        }
+    }
+
+    pub(crate) fn len(&self) -> usize {
+        self.motes.len()
+    }
+
+    pub(crate) fn get(&self, id: &MoteId) -> Option<&Mote> {
+        self.motes.get(id)
+    }
+
+    pub(crate) fn get_mut(&mut self, id: &MoteId) -> Option<&mut Mote> {
+        self.motes.get_mut(id)
+    }
+
+    pub(crate) fn iter(&self) -> impl Iterator<Item = (&MoteId, &Mote)> {
+        self.motes.iter()
+    }
+
+    /// Makes room for one more mote: when at the cap, evicts the longest-idle sixteenth of the
+    /// table (at least one) in one pass, so a flood costs O(1) amortised per new mote.
+    pub(crate) fn make_room(&mut self, mut removed: impl FnMut(MoteId, Removal)) {
+        if self.motes.len() < self.max_motes {
+            return;
+        }
+        let batch = (self.max_motes / 16).max(1);
+        let mut idle: Vec<(u64, MoteId)> = self
+            .motes
+            .iter()
+            .map(|(id, m)| (m.last_host_ns, *id))
+            .collect();
+        let batch = batch.min(idle.len());
+        if batch < idle.len() {
+            idle.select_nth_unstable(batch - 1);
+        }
+        for (_, id) in idle.into_iter().take(batch) {
+            self.motes.remove(&id);
+            removed(id, Removal::Evicted);
+        }
+    }
+
+    pub(crate) fn insert(&mut self, id: MoteId, mote: Mote) -> &mut Mote {
+        self.motes.entry(id).insert_entry(mote).into_mut()
+    }
+
+    /// Removes motes silent since before `now_ns - idle expiry`.
+    pub(crate) fn expire(&mut self, now_ns: u64, mut removed: impl FnMut(MoteId, Removal)) {
+        let cutoff = now_ns.saturating_sub(self.idle_ns);
+        self.motes.retain(|id, m| {
+            let keep = m.last_host_ns >= cutoff;
+            if !keep {
+                removed(*id, Removal::Expired);
+            }
+            keep
+        });
+    }
+
+    /// Bytes of all motes (see [`Mote::bytes`]).
+    pub(crate) fn bytes(&self) -> usize {
+        self.motes.values().map(Mote::bytes).sum()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unwraps_the_u32_tick_counter() {
+        let mut t = TickUnwrap::default();
+        assert_eq!(
+            t.step(u32::MAX - 10, 1000),
+            TickStep::Forward(u64::from(u32::MAX - 10))
+        );
+        assert_eq!(t.step(5, 1000), TickStep::Forward(u64::from(u32::MAX) + 6));
+        assert_eq!(
+            t.step(100, 1000),
+            TickStep::Forward(u64::from(u32::MAX) + 101)
+        );
+        // A small step back is impossible (dropped), the counter does not move.
+        assert_eq!(t.step(50, 1000), TickStep::Backward);
+        assert_eq!(
+            t.step(101, 1000),
+            TickStep::Forward(u64::from(u32::MAX) + 102)
+        );
+        // A big step back is a restart.
+        assert_eq!(t.step(101u32.wrapping_sub(5000), 1000), TickStep::Restart);
+        t.reset();
+        assert_eq!(t.step(7, 1000), TickStep::Forward(7));
+    }
+}

@@ -25,4 +25,6 @@ pub use pnp::{AxisCorrection, Correspondence, PnpConfig, PnpResult, calibrate};
 pub type Result<T, E = GeometryError> = core::result::Result<T, E>;
 
 #[cfg(test)]
+mod reference_tests;
+#[cfg(test)]
 mod testutil;

@@ -6,6 +6,7 @@
 pub mod gateway;
 pub mod legacy;
 pub mod mac;
+pub mod ootx;
 pub mod pulse;
 pub mod radio;
 pub mod report;

@@ -1,0 +1,443 @@
+//! The evaluation engine: feeds measurements to a tracker in time order, pairs every fix with
+//! the truth at the fix's time, and computes the paper's table.
+use lighthouse_data::AngleStream;
+use lighthouse_geometry::{LighthousePose, project};
+use lighthouse_track::{Fix, Tracker};
+use serde::Serialize;
+
+use crate::error::{EvalError, Result};
+use crate::input::EvalMeasurement;
+use crate::stats::{
+    mean, median, merge_sorted, overlap_length, percentile, rms, subtract_intervals,
+};
+use crate::truth::TruthSource;
+
+/// How to evaluate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvalConfig {
+    /// `truth_time_s = measurement time_s - truth_offset_s` (take 5's truth angles: 32.0492;
+    /// take 3's OptiTrack: 52.409).
+    pub truth_offset_s: f64,
+    /// Only fixes and measurements with truth time in this interval are scored (it is further
+    /// narrowed to the truth source's [`TruthSource::valid_window`]). `None`: all of them.
+    pub window_s: Option<(f64, f64)>,
+    /// Intervals of truth time left out of the scores (`--exclude T0 T1`).
+    pub exclude_s: Vec<(f64, f64)>,
+    /// Angle errors above this many degrees count as outliers (the paper: 10).
+    pub outlier_deg: f64,
+    /// A fix covers the time from it up to this many seconds after it, for the fraction of
+    /// time with a fix.
+    pub fix_hold_s: f64,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        EvalConfig {
+            truth_offset_s: 0.0,
+            window_s: None,
+            exclude_s: Vec::new(),
+            outlier_deg: 10.0,
+            fix_hold_s: 0.1,
+        }
+    }
+}
+
+/// One scored fix.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FixRecord {
+    /// Truth time of the fix, seconds.
+    pub truth_time_s: f64,
+    /// The tracker's fix.
+    pub fix: Fix,
+    /// The true position at that time, metres.
+    pub truth_m: [f64; 3],
+    /// `fix - truth` per axis, metres.
+    pub error_m: [f64; 3],
+    /// Length of the error vector, metres.
+    pub error_3d_m: f64,
+}
+
+/// One scored measurement.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AngleRecord {
+    /// Truth time of the measurement, seconds.
+    pub truth_time_s: f64,
+    /// The measurement and its row.
+    pub measurement: EvalMeasurement,
+    /// The true angle, radians, when known.
+    pub truth_rad: Option<f64>,
+    /// Whether the tracker returned a fix for this measurement.
+    pub got_fix: bool,
+}
+
+/// Angle-error statistics of one stream (measured minus true angle).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StreamStats {
+    /// Stream name (`azA`, `elA`, ...).
+    pub stream: String,
+    /// Scored measurements with a known truth angle.
+    pub measurements: usize,
+    /// RMS error over all of them, degrees.
+    pub rms_deg: Option<f64>,
+    /// How many are outliers (|error| > [`EvalConfig::outlier_deg`]).
+    pub outliers: usize,
+    /// RMS error without the outliers, degrees.
+    pub rms_without_outliers_deg: Option<f64>,
+    /// Median absolute error, degrees.
+    pub median_abs_deg: Option<f64>,
+}
+
+/// The paper's table (and a few more figures) of one evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EvalReport {
+    /// The tracker's name.
+    pub tracker: String,
+    /// The truth source's name.
+    pub truth: String,
+    /// The scored interval of truth time (after narrowing to the truth and the data).
+    pub window_s: Option<[f64; 2]>,
+    /// The excluded intervals of truth time.
+    pub exclude_s: Vec<[f64; 2]>,
+    /// Scored fixes (in the window, not excluded, truth known).
+    pub fixes: usize,
+    /// All fixes the tracker produced over the whole log.
+    pub fixes_produced: usize,
+    /// Fixes in the window for which the truth was unknown (not scored).
+    pub fixes_without_truth: usize,
+    /// Mean absolute error per axis, metres.
+    pub mae_m: [f64; 3],
+    /// Median absolute error per axis, metres.
+    pub median_abs_m: [f64; 3],
+    /// Root mean square error per axis, metres.
+    pub rmse_m: [f64; 3],
+    /// Mean 3D error, metres.
+    pub mean_3d_m: Option<f64>,
+    /// 50th percentile (median) of the 3D error, metres.
+    pub p50_3d_m: Option<f64>,
+    /// 90th percentile of the 3D error, metres.
+    pub p90_3d_m: Option<f64>,
+    /// 99th percentile of the 3D error, metres.
+    pub p99_3d_m: Option<f64>,
+    /// Largest 3D error, metres.
+    pub max_3d_m: Option<f64>,
+    /// Angle errors per stream.
+    pub angle_streams: Vec<StreamStats>,
+    /// Valid measurements in the scored time.
+    pub measurements: usize,
+    /// Of those, how many got a fix from the tracker.
+    pub measurements_with_fix: usize,
+    /// `measurements_with_fix / measurements`.
+    pub fraction_measurements_with_fix: Option<f64>,
+    /// Length of the scored time, seconds.
+    pub scored_time_s: f64,
+    /// Fraction of the scored time within [`EvalConfig::fix_hold_s`] after a fix.
+    pub fraction_time_with_fix: Option<f64>,
+    /// The [`EvalConfig::fix_hold_s`] used, seconds.
+    pub fix_hold_s: f64,
+    /// The [`EvalConfig::outlier_deg`] used, degrees.
+    pub outlier_deg: f64,
+}
+
+/// A whole evaluation: the table and the per-fix and per-measurement records (for plots).
+#[derive(Debug, Clone)]
+pub struct Evaluation {
+    /// The table.
+    pub report: EvalReport,
+    /// Every scored fix, in time order.
+    pub fixes: Vec<FixRecord>,
+    /// Every scored measurement, in time order.
+    pub angles: Vec<AngleRecord>,
+}
+
+/// Whether truth time `t` is scored: inside the closed `window`, outside every closed exclusion.
+fn is_scored(t: f64, window: (f64, f64), exclude: &[(f64, f64)]) -> bool {
+    t >= window.0 && t <= window.1 && !exclude.iter().any(|&(a, b)| t >= a.min(b) && t <= a.max(b))
+}
+
+/// Runs `tracker` over `measurements` (sorted by time here, stably) and scores it against
+/// `truth`. `poses` serve to project the truth position to angles when the source has no truth
+/// angle of its own.
+pub fn evaluate(
+    tracker: &mut dyn Tracker,
+    measurements: &[EvalMeasurement],
+    truth: &dyn TruthSource,
+    poses: &[LighthousePose],
+    config: &EvalConfig,
+) -> Result<Evaluation> {
+    let valid = config.truth_offset_s.is_finite()
+        && config.outlier_deg.is_finite()
+        && config.outlier_deg > 0.0
+        && config.fix_hold_s.is_finite()
+        && config.fix_hold_s >= 0.0;
+    if !valid {
+        return Err(EvalError::Config(format!(
+            "truth_offset_s {} must be finite, outlier_deg {} and fix_hold_s {} positive",
+            config.truth_offset_s, config.outlier_deg, config.fix_hold_s
+        )));
+    }
+    let mut ordered = measurements.to_vec();
+    ordered.sort_by(|a, b| a.measurement.time_s.total_cmp(&b.measurement.time_s));
+    let to_truth = |t: f64| t - config.truth_offset_s;
+
+    // The scored window: config ∩ truth validity ∩ the data's time span.
+    let mut window = config
+        .window_s
+        .unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
+    if let Some((a, b)) = truth.valid_window() {
+        window = (window.0.max(a), window.1.min(b));
+    }
+    if let (Some(first), Some(last)) = (ordered.first(), ordered.last()) {
+        window = (
+            window.0.max(to_truth(first.measurement.time_s)),
+            window.1.min(to_truth(last.measurement.time_s)),
+        );
+    }
+    let scored = if window.0 <= window.1 {
+        subtract_intervals(window, &config.exclude_s)
+    } else {
+        Vec::new()
+    };
+
+    let mut fixes = Vec::new();
+    let mut angles = Vec::new();
+    let mut fixes_produced = 0;
+    let mut fixes_without_truth = 0;
+    let mut hold = Vec::new();
+    for m in &ordered {
+        let fix = tracker.update(&m.measurement);
+        let t = to_truth(m.measurement.time_s);
+        if is_scored(t, window, &config.exclude_s) {
+            let truth_rad = truth.angle_of(m, t).or_else(|| {
+                let pose = poses.get(m.measurement.lighthouse)?;
+                let (az, el) = project(pose, &truth.position_at(t)?)?;
+                Some(if m.measurement.axis.index() == 0 {
+                    az
+                } else {
+                    el
+                })
+            });
+            angles.push(AngleRecord {
+                truth_time_s: t,
+                measurement: *m,
+                truth_rad,
+                got_fix: fix.is_some(),
+            });
+        }
+        let Some(fix) = fix else { continue };
+        fixes_produced += 1;
+        let tf = to_truth(fix.time_s);
+        // Any fix covers the time after it, even one made just before the window or in an
+        // exclusion.
+        hold.push((tf, tf + config.fix_hold_s));
+        if !is_scored(tf, window, &config.exclude_s) {
+            continue;
+        }
+        let Some(p) = truth.position_at(tf) else {
+            fixes_without_truth += 1;
+            continue;
+        };
+        let truth_m = [p.x, p.y, p.z];
+        let error_m: [f64; 3] = std::array::from_fn(|k| fix.position_m[k] - truth_m[k]);
+        let error_3d_m = error_m.iter().map(|e| e * e).sum::<f64>().sqrt();
+        fixes.push(FixRecord {
+            truth_time_s: tf,
+            fix,
+            truth_m,
+            error_m,
+            error_3d_m,
+        });
+    }
+
+    let report = summarise(
+        tracker.name(),
+        truth.name(),
+        config,
+        &scored,
+        window,
+        &fixes,
+        &angles,
+        fixes_produced,
+        fixes_without_truth,
+        &hold,
+        poses.len(),
+    );
+    Ok(Evaluation {
+        report,
+        fixes,
+        angles,
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
+fn summarise(
+    tracker: &str,
+    truth: &str,
+    config: &EvalConfig,
+    scored: &[(f64, f64)],
+    window: (f64, f64),
+    fixes: &[FixRecord],
+    angles: &[AngleRecord],
+    fixes_produced: usize,
+    fixes_without_truth: usize,
+    hold: &[(f64, f64)],
+    lighthouses: usize,
+) -> EvalReport {
+    let axis = |k: usize| -> Vec<f64> { fixes.iter().map(|f| f.error_m[k].abs()).collect() };
+    let per_axis = |f: fn(&[f64]) -> Option<f64>| -> [f64; 3] {
+        std::array::from_fn(|k| f(&axis(k)).unwrap_or(f64::NAN))
+    };
+    let e3: Vec<f64> = fixes.iter().map(|f| f.error_3d_m).collect();
+
+    let angle_streams = (0..2 * lighthouses)
+        .map(|i| {
+            let stream = AngleStream::from_index(i);
+            let errs: Vec<f64> = angles
+                .iter()
+                .filter(|a| {
+                    a.measurement.measurement.lighthouse == stream.lighthouse
+                        && a.measurement.measurement.axis == stream.axis
+                })
+                .filter_map(|a| {
+                    a.truth_rad
+                        .map(|t| (a.measurement.measurement.angle_rad - t).to_degrees())
+                })
+                .collect();
+            let inliers: Vec<f64> = errs
+                .iter()
+                .copied()
+                .filter(|e| e.abs() <= config.outlier_deg)
+                .collect();
+            let abs: Vec<f64> = errs.iter().map(|e| e.abs()).collect();
+            StreamStats {
+                stream: stream.name(),
+                measurements: errs.len(),
+                rms_deg: rms(&errs),
+                outliers: errs.len() - inliers.len(),
+                rms_without_outliers_deg: rms(&inliers),
+                median_abs_deg: median(&abs),
+            }
+        })
+        .collect();
+
+    let measurements = angles.len();
+    let measurements_with_fix = angles.iter().filter(|a| a.got_fix).count();
+    let scored_time_s: f64 = scored.iter().map(|(a, b)| b - a).sum();
+    let covered = overlap_length(scored, &merge_sorted(hold.iter().copied()));
+    EvalReport {
+        tracker: tracker.to_string(),
+        truth: truth.to_string(),
+        window_s: (window.0 <= window.1).then_some([window.0, window.1]),
+        exclude_s: config.exclude_s.iter().map(|&(a, b)| [a, b]).collect(),
+        fixes: fixes.len(),
+        fixes_produced,
+        fixes_without_truth,
+        mae_m: per_axis(mean),
+        median_abs_m: per_axis(median),
+        rmse_m: std::array::from_fn(|k| {
+            rms(&fixes.iter().map(|f| f.error_m[k]).collect::<Vec<_>>()).unwrap_or(f64::NAN)
+        }),
+        mean_3d_m: mean(&e3),
+        p50_3d_m: percentile(&e3, 50.0),
+        p90_3d_m: percentile(&e3, 90.0),
+        p99_3d_m: percentile(&e3, 99.0),
+        max_3d_m: percentile(&e3, 100.0),
+        angle_streams,
+        measurements,
+        measurements_with_fix,
+        fraction_measurements_with_fix: (measurements > 0)
+            .then(|| measurements_with_fix as f64 / measurements as f64),
+        scored_time_s,
+        fraction_time_with_fix: (scored_time_s > 0.0).then(|| covered / scored_time_s),
+        fix_hold_s: config.fix_hold_s,
+        outlier_deg: config.outlier_deg,
+    }
+}
+
+impl EvalReport {
+    /// The report as the paper's table, plain text.
+    pub fn to_table(&self) -> String {
+        use std::fmt::Write;
+        let cm = |v: f64| v * 100.0;
+        let opt_cm = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{:.2}", v * 100.0));
+        let opt = |v: Option<f64>, d: usize| v.map_or("-".to_string(), |v| format!("{v:.d$}"));
+        let mut s = String::new();
+        let _ = writeln!(s, "tracker {}  truth {}", self.tracker, self.truth);
+        if let Some([a, b]) = self.window_s {
+            let _ = write!(s, "scored window {a:.3} .. {b:.3} s (truth time)");
+            for [x, y] in &self.exclude_s {
+                let _ = write!(s, ", excluding {x:.3} .. {y:.3}");
+            }
+            let _ = writeln!(s);
+        }
+        let _ = writeln!(s, "                         X        Y        Z");
+        let _ = writeln!(
+            s,
+            "MAE (cm)            {:>8.2} {:>8.2} {:>8.2}",
+            cm(self.mae_m[0]),
+            cm(self.mae_m[1]),
+            cm(self.mae_m[2])
+        );
+        let _ = writeln!(
+            s,
+            "median |err| (cm)   {:>8.2} {:>8.2} {:>8.2}",
+            cm(self.median_abs_m[0]),
+            cm(self.median_abs_m[1]),
+            cm(self.median_abs_m[2])
+        );
+        let _ = writeln!(
+            s,
+            "RMSE (cm)           {:>8.2} {:>8.2} {:>8.2}",
+            cm(self.rmse_m[0]),
+            cm(self.rmse_m[1]),
+            cm(self.rmse_m[2])
+        );
+        let _ = writeln!(
+            s,
+            "3D error (cm)       mean {}  p50 {}  p90 {}  p99 {}  max {}",
+            opt_cm(self.mean_3d_m),
+            opt_cm(self.p50_3d_m),
+            opt_cm(self.p90_3d_m),
+            opt_cm(self.p99_3d_m),
+            opt_cm(self.max_3d_m)
+        );
+        let _ = writeln!(
+            s,
+            "angle error (deg)   n      RMS  outliers>{:<3} RMS w/o   median|e|",
+            self.outlier_deg
+        );
+        for a in &self.angle_streams {
+            let _ = writeln!(
+                s,
+                "  {:<6} {:>10} {:>8} {:>12} {:>9} {:>10}",
+                a.stream,
+                a.measurements,
+                opt(a.rms_deg, 2),
+                a.outliers,
+                opt(a.rms_without_outliers_deg, 2),
+                opt(a.median_abs_deg, 2)
+            );
+        }
+        let _ = writeln!(
+            s,
+            "fixes {} scored ({} produced over the log, {} without truth)",
+            self.fixes, self.fixes_produced, self.fixes_without_truth
+        );
+        let _ = writeln!(
+            s,
+            "measurements with a fix {} / {} ({})",
+            self.measurements_with_fix,
+            self.measurements,
+            self.fraction_measurements_with_fix
+                .map_or("-".to_string(), |f| format!("{:.1}%", f * 100.0))
+        );
+        let _ = writeln!(
+            s,
+            "time with a fix (hold {} s) {} of {:.1} s",
+            self.fix_hold_s,
+            self.fraction_time_with_fix
+                .map_or("-".to_string(), |f| format!("{:.1}%", f * 100.0)),
+            self.scored_time_s
+        );
+        s
+    }
+}

@@ -1,0 +1,450 @@
+//! Engine tests on a synthetic recording (exact angles from take 5's poses) with a tracker
+//! defined here, and the paper's figures on the real take 5 (skipped without shared/data).
+use std::path::PathBuf;
+
+use lighthouse_data::{AngleStream, read_angle_log, read_poses, read_truth_angles};
+use lighthouse_geometry::{LighthousePose, project, triangulate2};
+use lighthouse_track::{Fix, LighthouseSet, Measurement, Method, Tracker};
+use nalgebra::Point3;
+
+use crate::*;
+
+fn poses() -> Vec<LighthousePose> {
+    let path =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../data/testdata/take5_lighthouses.json");
+    to_geometry_poses(&read_poses(path).unwrap()).unwrap()
+}
+
+/// A minimal "latest angle of each stream" DLT tracker for two lighthouses (test only: the
+/// real ones live in lighthouse-track).
+struct TestLatest {
+    poses: Vec<LighthousePose>,
+    latest: [Option<(f64, f64)>; 4],
+}
+
+impl Tracker for TestLatest {
+    fn name(&self) -> &'static str {
+        "test-latest"
+    }
+    fn update(&mut self, m: &Measurement) -> Option<Fix> {
+        let i = AngleStream::new(m.lighthouse, m.axis).index();
+        *self.latest.get_mut(i)? = Some((m.angle_rad, m.time_s));
+        let a: [(f64, f64); 4] = [
+            self.latest[0]?,
+            self.latest[1]?,
+            self.latest[2]?,
+            self.latest[3]?,
+        ];
+        let t = triangulate2(&self.poses[0], &self.poses[1], &a.map(|x| x.0)).ok()?;
+        let mut lighthouses = LighthouseSet::default();
+        lighthouses.insert(0);
+        lighthouses.insert(1);
+        Some(Fix {
+            time_s: m.time_s,
+            position_m: [t.position.x, t.position.y, t.position.z],
+            covariance_m2: None,
+            method: Method::Dlt,
+            reprojection_rms_deg: Some(t.reprojection_rms_deg),
+            ray_distance_m: t.ray_distance_m,
+            max_age_s: a.iter().map(|x| m.time_s - x.1).fold(0.0, f64::max),
+            lighthouses,
+        })
+    }
+    fn reset(&mut self) {
+        self.latest = [None; 4];
+    }
+}
+
+fn tracker() -> TestLatest {
+    TestLatest {
+        poses: poses(),
+        latest: [None; 4],
+    }
+}
+
+/// A mote on a circle of radius `r` (m) around (0.55, 1.0, 0.8), period 4 s.
+fn circle(r: f64) -> impl Fn(f64) -> Option<Point3<f64>> {
+    move |t: f64| {
+        let w = std::f64::consts::TAU / 4.0;
+        Some(Point3::new(
+            0.55 + r * (w * t).cos(),
+            1.0 + r * (w * t).sin(),
+            0.8,
+        ))
+    }
+}
+
+/// Exact measurements of `truth` every `dt` (streams in turn), on a mote clock `offset` ahead of
+/// truth time, for `n` measurements.
+fn synth(
+    truth: &dyn Fn(f64) -> Option<Point3<f64>>,
+    offset: f64,
+    dt: f64,
+    n: usize,
+) -> Vec<EvalMeasurement> {
+    let poses = poses();
+    (0..n)
+        .map(|k| {
+            let t = k as f64 * dt;
+            let s = AngleStream::from_index(k % 4);
+            let (az, el) = project(&poses[s.lighthouse], &truth(t).unwrap()).unwrap();
+            EvalMeasurement {
+                measurement: Measurement {
+                    lighthouse: s.lighthouse,
+                    axis: s.axis,
+                    angle_rad: if s.axis.index() == 0 { az } else { el },
+                    time_s: t + offset,
+                },
+                row: Some(k),
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn static_mote_is_exact_and_counts_are_right() {
+    let truth = TruthFn::new("sim", circle(0.0));
+    let m = synth(&circle(0.0), 100.0, 0.01, 400);
+    let config = EvalConfig {
+        truth_offset_s: 100.0,
+        ..Default::default()
+    };
+    let e = evaluate(&mut tracker(), &m, &truth, &poses(), &config).unwrap();
+    let r = &e.report;
+    // The first three measurements cannot give a fix (not all four streams seen yet).
+    assert_eq!(r.fixes_produced, 397);
+    assert_eq!(r.fixes, 397);
+    assert_eq!(r.measurements, 400);
+    assert_eq!(r.measurements_with_fix, 397);
+    assert!(r.mae_m.iter().all(|v| *v < 1e-9), "{:?}", r.mae_m);
+    assert!(r.p99_3d_m.unwrap() < 1e-9);
+    assert_eq!(r.angle_streams.len(), 4);
+    for s in &r.angle_streams {
+        assert_eq!(s.measurements, 100);
+        assert_eq!(s.outliers, 0);
+        assert!(s.rms_deg.unwrap() < 1e-9, "{s:?}");
+    }
+    // Scored time 0 .. 3.99 s; no fix before 0.03 s: coverage (3.99 - 0.03) / 3.99.
+    assert!((r.scored_time_s - 3.99).abs() < 1e-9);
+    let f = r.fraction_time_with_fix.unwrap();
+    assert!((f - 3.96 / 3.99).abs() < 1e-9, "{f}");
+    assert_eq!(e.fixes.len(), 397);
+    assert!((e.fixes[0].truth_time_s - 0.03).abs() < 1e-12);
+}
+
+#[test]
+fn stale_angles_on_a_moving_mote_give_errors_that_shrink_with_the_rate() {
+    let truth = TruthFn::new("sim", circle(0.2));
+    let config = EvalConfig::default();
+    let slow = evaluate(
+        &mut tracker(),
+        &synth(&circle(0.2), 0.0, 0.033, 400),
+        &truth,
+        &poses(),
+        &config,
+    )
+    .unwrap();
+    let fast = evaluate(
+        &mut tracker(),
+        &synth(&circle(0.2), 0.0, 0.0033, 4000),
+        &truth,
+        &poses(),
+        &config,
+    )
+    .unwrap();
+    let e_slow = slow.report.mae_m[0];
+    let e_fast = fast.report.mae_m[0];
+    assert!(
+        e_slow > 1e-3,
+        "stale angles at 30 Hz per stream must cost mm: {e_slow}"
+    );
+    assert!(e_fast < e_slow / 5.0, "{e_fast} vs {e_slow}");
+    // The error of every fix is fix - truth at the fix's time.
+    for f in &slow.fixes {
+        let p = circle(0.2)(f.truth_time_s).unwrap();
+        assert!((f.truth_m[0] - p.x).abs() < 1e-12);
+        assert!((f.error_m[1] - (f.fix.position_m[1] - p.y)).abs() < 1e-12);
+    }
+}
+
+#[test]
+fn window_and_exclusions_limit_what_is_scored() {
+    let truth = TruthFn::new("sim", circle(0.0)).with_window(0.0, 3.0);
+    let m = synth(&circle(0.0), 0.0, 0.01, 400);
+    let config = EvalConfig {
+        window_s: Some((1.0, 10.0)),
+        exclude_s: vec![(2.0, 2.5)],
+        ..Default::default()
+    };
+    let e = evaluate(&mut tracker(), &m, &truth, &poses(), &config).unwrap();
+    let r = &e.report;
+    assert_eq!(r.window_s, Some([1.0, 3.0]));
+    assert!((r.scored_time_s - 1.5).abs() < 1e-9);
+    // Truth times 1.00..=1.99 and 2.51..=3.00 (the exclusion is closed: 2.00 and 2.50 are out).
+    // Measurement times are k * 0.01, so count them the same way the engine does.
+    let expected = m
+        .iter()
+        .map(|x| x.measurement.time_s)
+        .filter(|t| (1.0..=3.0).contains(t) && !(2.0..=2.5).contains(t))
+        .count();
+    assert_eq!(r.measurements, expected);
+    assert_eq!(r.fixes, expected);
+    assert!(
+        e.fixes
+            .iter()
+            .all(|f| f.truth_time_s >= 1.0 && f.truth_time_s <= 3.0)
+    );
+    assert!(
+        e.fixes
+            .iter()
+            .all(|f| !(2.0..=2.5).contains(&f.truth_time_s))
+    );
+    assert!((r.fraction_time_with_fix.unwrap() - 1.0).abs() < 1e-9);
+}
+
+#[test]
+fn angle_outliers_are_counted_and_removed() {
+    let truth = TruthFn::new("sim", circle(0.0));
+    let mut m = synth(&circle(0.0), 0.0, 0.01, 400);
+    // 12 deg and 5 deg errors on stream elB (index 3): k = 3, 7, 11, ...
+    let mut n_big = 0;
+    for (j, x) in m.iter_mut().filter(|x| x.row.unwrap() % 4 == 3).enumerate() {
+        if j % 10 == 0 {
+            x.measurement.angle_rad += 12f64.to_radians();
+            n_big += 1;
+        } else if j % 10 == 5 {
+            x.measurement.angle_rad -= 5f64.to_radians();
+        }
+    }
+    let e = evaluate(&mut tracker(), &m, &truth, &poses(), &EvalConfig::default()).unwrap();
+    let s = &e.report.angle_streams[3];
+    assert_eq!(s.stream, "elB");
+    assert_eq!(s.outliers, n_big);
+    let n = s.measurements as f64;
+    let expect_all = ((n_big as f64 * 144.0 + 10.0 * 25.0) / n).sqrt();
+    let expect_in = ((10.0 * 25.0) / (n - n_big as f64)).sqrt();
+    assert!((s.rms_deg.unwrap() - expect_all).abs() < 1e-6, "{s:?}");
+    assert!(
+        (s.rms_without_outliers_deg.unwrap() - expect_in).abs() < 1e-6,
+        "{s:?}"
+    );
+    assert_eq!(e.report.angle_streams[0].outliers, 0);
+    // The fixes suffer from the bad angles.
+    assert!(e.report.max_3d_m.unwrap() > 0.05);
+}
+
+#[test]
+fn truth_angles_source_triangulates_interpolated_truth() {
+    // Truth angles of a moving mote sampled at 30 Hz per stream; asking between samples gives
+    // the triangulation of the interpolated angles, close to the true path.
+    let path = circle(0.1);
+    let poses = poses();
+    let mut rows = Vec::new();
+    for k in 0..400 {
+        let t = k as f64 * 0.0083;
+        let s = AngleStream::from_index(k % 4);
+        let (az, el) = project(&poses[s.lighthouse], &path(t).unwrap()).unwrap();
+        let a = if s.axis.index() == 0 { az } else { el };
+        rows.push(lighthouse_data::TruthAngle {
+            line: k + 2,
+            stream: s,
+            row: k,
+            time_s: t,
+            measured_deg: a.to_degrees(),
+            truth_deg: a.to_degrees(),
+        });
+    }
+    let src = TruthAngleSource::new(&rows, &poses, Some((0.0, 3.0))).unwrap();
+    for t in [0.5, 1.0, 2.2] {
+        let p = src.position_at(t).unwrap();
+        assert!((p - path(t).unwrap()).norm() < 1e-3, "{t}: {p}");
+    }
+    assert_eq!(src.valid_window(), Some((0.0, 3.0)));
+    let m = EvalMeasurement {
+        measurement: Measurement {
+            lighthouse: 0,
+            axis: lighthouse_data::AngleStream::from_index(0).axis,
+            angle_rad: 1.0,
+            time_s: 0.0,
+        },
+        row: Some(4),
+    };
+    assert!((src.angle_of(&m, 0.0).unwrap() - rows[4].truth_deg.to_radians()).abs() < 1e-15);
+}
+
+fn shared(rel: &str) -> Option<PathBuf> {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/data")
+        .join(rel);
+    if p.exists() {
+        Some(p)
+    } else {
+        eprintln!("SKIPPED: {} not found (shared/data absent)", p.display());
+        None
+    }
+}
+
+/// A DLT on the latest of each angle that, like the numpy reference, takes every angle as it
+/// comes (even outside (0, 180) deg) and solves the homogeneous 4x4 system by SVD. Test only.
+struct NumpyLatest {
+    poses: Vec<LighthousePose>,
+    latest: [Option<f64>; 4],
+}
+
+impl Tracker for NumpyLatest {
+    fn name(&self) -> &'static str {
+        "numpy-latest"
+    }
+    fn update(&mut self, m: &Measurement) -> Option<Fix> {
+        let i = AngleStream::new(m.lighthouse, m.axis).index();
+        *self.latest.get_mut(i)? = Some(m.angle_rad);
+        let mut rows = Vec::with_capacity(4);
+        for (k, angle) in self.latest.iter().enumerate() {
+            let s = AngleStream::from_index(k);
+            let p = self.poses[s.lighthouse].projection_matrix();
+            let u = ((*angle)? - std::f64::consts::FRAC_PI_2).tan();
+            rows.push(p.row(2) * u - p.row(s.axis.index()));
+        }
+        let svd = nalgebra::Matrix4::from_rows(&rows).svd(false, true);
+        let v_t = svd.v_t?;
+        let (smallest, _) = svd
+            .singular_values
+            .iter()
+            .enumerate()
+            .min_by(|a, b| a.1.total_cmp(b.1))?;
+        let v = v_t.row(smallest);
+        Some(Fix {
+            time_s: m.time_s,
+            position_m: [v[0] / v[3], v[1] / v[3], v[2] / v[3]],
+            covariance_m2: None,
+            method: Method::Dlt,
+            reprojection_rms_deg: None,
+            ray_distance_m: None,
+            max_age_s: 0.0,
+            lighthouses: LighthouseSet(0b11),
+        })
+    }
+    fn reset(&mut self) {
+        self.latest = [None; 4];
+    }
+}
+
+/// numpy's figures for the paper's method on take 5 (FACTS.md section 5): MAE X/Y/Z, m.
+const NUMPY_MAE_M: [f64; 3] = [0.0189, 0.0140, 0.0547];
+
+struct Take5 {
+    poses: Vec<LighthousePose>,
+    rows: Vec<lighthouse_data::AngleRow>,
+    truth: TruthAngleSource,
+}
+
+fn take5() -> Option<Take5> {
+    let (Some(a), Some(p), Some(t)) = (
+        shared("take5/angles.csv"),
+        shared("take5/lighthouses.json"),
+        shared("take5/truth_angles.csv"),
+    ) else {
+        return None;
+    };
+    let poses = to_geometry_poses(&read_poses(p).unwrap()).unwrap();
+    let truth = TruthAngleSource::new(
+        &read_truth_angles(t).unwrap(),
+        &poses,
+        Some(lighthouse_data::truth::TAKE5_TRUTH_WINDOW_S),
+    )
+    .unwrap();
+    Some(Take5 {
+        poses,
+        rows: read_angle_log(a).unwrap(),
+        truth,
+    })
+}
+
+/// Issue 3's "done means", explained: numpy's 1.89 / 1.40 / 5.47 cm (5056 fixes, p99 104 cm)
+/// are reproduced to within 10% (in fact 0.1%) by this engine's truth (each truth angle stream
+/// interpolated at the fix's time, triangulated) once the reference's two conventions are
+/// used: the out-of-range angles (195, 380, 577 deg...) are fed to the DLT as if valid, and
+/// the scored window is [1, 122] s of truth time.
+#[test]
+fn take5_numpy_reference_is_reproduced_with_its_conventions() {
+    let Some(d) = take5() else { return };
+    let m: Vec<EvalMeasurement> = d
+        .rows
+        .iter()
+        .filter(|r| {
+            matches!(
+                r.status,
+                lighthouse_data::RowStatus::Valid | lighthouse_data::RowStatus::AngleOutOfRange
+            )
+        })
+        .filter_map(|r| {
+            let a = r.angle?;
+            Some(EvalMeasurement {
+                measurement: Measurement {
+                    lighthouse: a.stream.lighthouse,
+                    axis: a.stream.axis,
+                    angle_rad: a.rad,
+                    time_s: r.mote_ticks / lighthouse_data::angles::SEED_TICK_HZ,
+                },
+                row: Some(r.index),
+            })
+        })
+        .collect();
+    let config = EvalConfig {
+        truth_offset_s: lighthouse_data::truth::TAKE5_TIME_OFFSET_S,
+        window_s: Some((1.0, 122.0)),
+        ..Default::default()
+    };
+    let mut tracker = NumpyLatest {
+        poses: d.poses.clone(),
+        latest: [None; 4],
+    };
+    let r = evaluate(&mut tracker, &m, &d.truth, &d.poses, &config)
+        .unwrap()
+        .report;
+    eprintln!("{}", r.to_table());
+    for (k, numpy) in NUMPY_MAE_M.iter().enumerate() {
+        let rel = (r.mae_m[k] - numpy).abs() / numpy;
+        assert!(
+            rel <= 0.10,
+            "axis {k}: MAE {} m vs numpy {numpy} m",
+            r.mae_m[k]
+        );
+    }
+    assert_eq!(r.fixes, 5056, "numpy's fix count");
+    let p99 = r.p99_3d_m.unwrap();
+    assert!(
+        (p99 - 1.04).abs() / 1.04 <= 0.10,
+        "p99 {p99} m vs numpy 1.04 m"
+    );
+}
+
+/// The paper's method done right (the track engineer's `latest`: invalid angles refused): on
+/// take 5's valid rows over the whole truth window it beats numpy's figures on every axis,
+/// and nearly every valid measurement gives a fix.
+#[test]
+fn take5_latest_on_valid_rows_beats_the_numpy_reference() {
+    let Some(d) = take5() else { return };
+    let m = measurements_from_log(&d.rows, lighthouse_data::angles::SEED_TICK_HZ);
+    let mut tracker = lighthouse_track::tracker_by_name(
+        "latest",
+        d.poses.clone(),
+        &lighthouse_track::TrackerConfig::default(),
+    )
+    .unwrap();
+    let config = EvalConfig {
+        truth_offset_s: lighthouse_data::truth::TAKE5_TIME_OFFSET_S,
+        ..Default::default()
+    };
+    let r = evaluate(tracker.as_mut(), &m, &d.truth, &d.poses, &config)
+        .unwrap()
+        .report;
+    eprintln!("{}", r.to_table());
+    assert_eq!(r.window_s, Some([0.0, 123.0]));
+    for (k, numpy) in NUMPY_MAE_M.iter().enumerate() {
+        assert!(r.mae_m[k] < *numpy, "axis {k}: {} m", r.mae_m[k]);
+    }
+    assert!(r.fraction_measurements_with_fix.unwrap() > 0.99);
+    // Staleness still dominates: the 99th percentile is tens of centimetres (FACTS.md section 5).
+    assert!(r.p99_3d_m.unwrap() > 0.2);
+}

@@ -1,0 +1,239 @@
+//! The virtual OpenMote and the air between it and the motes: frames in, the serial bytes of an
+//! OpenWSN sniffer out (`'P'` frames in HDLC with CRC-16/X-25, under XON/XOFF escaping).
+//!
+//! The air (FACTS.md §4: 250 kbit/s, 6 bytes of PHY overhead, ~1,000 frames/s per channel):
+//! - with `csma`, each mote's radio runs 802.15.4 unslotted CSMA-CA: wait a random
+//!   `0..2^BE - 1` backoff periods of 320 us (BE from 3 to 5), assess the channel, send 192 us
+//!   later if clear, back off again if busy, give up after 5 busy assessments;
+//! - with `collisions`, a frame that starts while the gateway is still receiving another is lost
+//!   (the CC2538 stays locked on the first preamble);
+//! - any frame is lost with probability `loss_prob` (fading, interference).
+
+use crate::scenario::{FcsSlots, GatewayConfig, RadioConfig};
+use rand::Rng;
+use rand::rngs::SmallRng;
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+
+/// Seconds per byte on an 802.15.4 2.4 GHz PHY (250 kbit/s).
+pub const BYTE_AIR_S: f64 = 32e-6;
+/// PHY bytes before the PSDU: 4 preamble, 1 SFD, 1 length.
+pub const PHY_OVERHEAD_BYTES: usize = 6;
+/// CSMA-CA unit backoff period (20 symbols of 16 us).
+pub const BACKOFF_PERIOD_S: f64 = 320e-6;
+/// RX-to-TX turnaround after a clear channel assessment (12 symbols).
+pub const TURNAROUND_S: f64 = 192e-6;
+const MIN_BE: u8 = 3;
+const MAX_BE: u8 = 5;
+const MAX_CSMA_BACKOFFS: u8 = 4;
+
+/// Counters of the virtual gateway.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct GatewayStats {
+    /// Frames the motes transmitted.
+    pub frames_transmitted: u64,
+    /// Frames lost on the air (random loss).
+    pub frames_lost: u64,
+    /// Frames lost to a collision with an earlier frame.
+    pub frames_collided: u64,
+    /// Frames written to the serial line.
+    pub frames_delivered: u64,
+    /// Serial bytes written.
+    pub serial_bytes: u64,
+    /// Frames given up after too many busy channel assessments (CSMA-CA).
+    pub channel_access_failures: u64,
+    /// Frames the encoder refused (too long): a bug, counted rather than hidden.
+    pub encode_errors: u64,
+}
+
+/// A frame waiting for its next channel assessment.
+#[derive(Debug, Clone, Copy)]
+struct Pending {
+    attempt_s: f64,
+    order: u64,
+    backoffs: u8,
+    be: u8,
+    distance_m: f32,
+    len: u8,
+    psdu: [u8; 127],
+}
+
+impl PartialEq for Pending {
+    fn eq(&self, other: &Self) -> bool {
+        self.cmp(other) == Ordering::Equal
+    }
+}
+impl Eq for Pending {}
+impl PartialOrd for Pending {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl Ord for Pending {
+    // BinaryHeap is a max-heap: the earliest attempt (then the first submitted) is the greatest
+    fn cmp(&self, other: &Self) -> Ordering {
+        other
+            .attempt_s
+            .total_cmp(&self.attempt_s)
+            .then(other.order.cmp(&self.order))
+    }
+}
+
+/// The virtual OpenMote and the channel it listens to.
+#[derive(Debug, Clone)]
+pub struct VirtualOpenMote {
+    addr16: u16,
+    channel: u8,
+    fcs_slots: FcsSlots,
+    loss_prob: f64,
+    collisions: bool,
+    csma: bool,
+    busy_until_s: f64,
+    receiving_until_s: f64,
+    last_fcs: [u8; 2],
+    rng: SmallRng,
+    stats: GatewayStats,
+    pending: BinaryHeap<Pending>,
+    submitted: u64,
+    psdu: [u8; 128],
+    frame: [u8; 600],
+}
+
+impl VirtualOpenMote {
+    /// A gateway per the scenario's radio and gateway settings, drawing backoffs and losses from
+    /// `rng`.
+    pub fn new(radio: &RadioConfig, gateway: &GatewayConfig, rng: SmallRng) -> VirtualOpenMote {
+        VirtualOpenMote {
+            addr16: gateway.addr16,
+            channel: radio.channel,
+            fcs_slots: gateway.fcs_slots,
+            loss_prob: radio.loss_prob,
+            collisions: radio.collisions,
+            csma: radio.csma,
+            busy_until_s: f64::NEG_INFINITY,
+            receiving_until_s: f64::NEG_INFINITY,
+            last_fcs: [0; 2],
+            rng,
+            stats: GatewayStats::default(),
+            pending: BinaryHeap::new(),
+            submitted: 0,
+            psdu: [0; 128],
+            frame: [0; 600],
+        }
+    }
+
+    /// The counters so far.
+    pub fn stats(&self) -> GatewayStats {
+        self.stats
+    }
+
+    /// Frames still waiting for the channel.
+    pub fn pending(&self) -> usize {
+        self.pending.len()
+    }
+
+    /// A mote hands `psdu` (the on-air PSDU including its 2 FCS bytes) to its radio at `time_s`,
+    /// `distance_m` from the gateway. Submit in time order.
+    pub fn submit(&mut self, time_s: f64, psdu: &[u8], distance_m: f32) {
+        self.stats.frames_transmitted += 1;
+        let Ok(len) = u8::try_from(psdu.len()) else {
+            self.stats.encode_errors += 1;
+            return;
+        };
+        if !(2..=127).contains(&len) {
+            self.stats.encode_errors += 1;
+            return;
+        }
+        let mut buf = [0u8; 127];
+        buf[..psdu.len()].copy_from_slice(psdu);
+        let attempt_s = if self.csma {
+            time_s + self.backoff_s(MIN_BE)
+        } else {
+            time_s
+        };
+        self.pending.push(Pending {
+            attempt_s,
+            order: self.submitted,
+            backoffs: 0,
+            be: MIN_BE,
+            distance_m,
+            len,
+            psdu: buf,
+        });
+        self.submitted += 1;
+    }
+
+    fn backoff_s(&mut self, be: u8) -> f64 {
+        self.rng.random_range(0..(1u32 << be)) as f64 * BACKOFF_PERIOD_S
+    }
+
+    /// Runs the channel up to `until_s`: every frame whose next attempt comes before it is sent,
+    /// deferred or lost; delivered frames are appended to `serial`.
+    pub fn advance(&mut self, until_s: f64, serial: &mut Vec<u8>) {
+        while self.pending.peek().is_some_and(|p| p.attempt_s < until_s) {
+            let Some(mut p) = self.pending.pop() else {
+                break;
+            };
+            let air_s = (PHY_OVERHEAD_BYTES + p.len as usize) as f64 * BYTE_AIR_S;
+            let start_s = if self.csma {
+                if p.attempt_s < self.busy_until_s {
+                    // channel busy: back off again or give up
+                    if p.backoffs >= MAX_CSMA_BACKOFFS {
+                        self.stats.channel_access_failures += 1;
+                        continue;
+                    }
+                    p.backoffs += 1;
+                    p.be = (p.be + 1).min(MAX_BE);
+                    p.attempt_s += self.backoff_s(p.be);
+                    self.pending.push(p);
+                    continue;
+                }
+                p.attempt_s + TURNAROUND_S
+            } else {
+                p.attempt_s
+            };
+            self.busy_until_s = self.busy_until_s.max(start_s + air_s);
+            if self.collisions && start_s < self.receiving_until_s {
+                self.stats.frames_collided += 1;
+                continue;
+            }
+            self.receiving_until_s = start_s + air_s;
+            if self.loss_prob > 0.0 && self.rng.random::<f64>() < self.loss_prob {
+                self.stats.frames_lost += 1;
+                continue;
+            }
+            self.deliver(&p, serial);
+        }
+    }
+
+    fn deliver(&mut self, p: &Pending, serial: &mut Vec<u8>) {
+        let n = p.len as usize;
+        self.psdu[..n].copy_from_slice(&p.psdu[..n]);
+        let own_fcs = [p.psdu[n - 2], p.psdu[n - 1]];
+        match self.fcs_slots {
+            FcsSlots::Forward => {}
+            FcsSlots::Stale => self.psdu[n - 2..n].copy_from_slice(&self.last_fcs),
+            FcsSlots::RssiCrc => {
+                // -45 dBm at 1 m, 20 dB per decade; CRC_OK | correlation 108
+                let rssi = (-45.0 - 20.0 * (p.distance_m as f64).max(0.05).log10())
+                    .clamp(-100.0, 0.0) as i8;
+                self.psdu[n - 2] = rssi as u8;
+                self.psdu[n - 1] = 0x80 | 108;
+            }
+        }
+        self.last_fcs = own_fcs;
+        match lighthouse_proto::gateway::encode_sniffer(
+            self.addr16,
+            &self.psdu[..n],
+            self.channel,
+            &mut self.frame,
+        ) {
+            Ok(len) => {
+                serial.extend_from_slice(&self.frame[..len]);
+                self.stats.frames_delivered += 1;
+                self.stats.serial_bytes += len as u64;
+            }
+            Err(_) => self.stats.encode_errors += 1,
+        }
+    }
+}

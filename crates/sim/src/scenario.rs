@@ -1,0 +1,422 @@
+//! The scenario: stations, motes, trajectories, clocks, receiver, radio and gateway, as TOML.
+
+use crate::clock::ClockConfig;
+use crate::error::{Result, SimError, invalid};
+use crate::receiver::{Occlusion, ReceiverConfig};
+use crate::station::{StationConfig, TimingConfig};
+use crate::trajectory::TrajectoryConfig;
+use serde::{Deserialize, Serialize};
+
+/// First EUI-64 handed out to motes without an address: OpenMote's OUI 14-15-92, then a counter.
+pub const DEFAULT_ADDRESS_BASE: u64 = 0x1415_9200_0000_0001;
+
+/// A whole simulated setup.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Seed of every random draw (the CLI's `--seed` overrides it).
+    #[serde(default)]
+    pub seed: u64,
+    /// How long `lighthouse sim --scenario` runs, seconds of simulated time.
+    #[serde(default = "default_duration")]
+    pub duration_s: f64,
+    /// The world's up direction (orients `look_at_m` stations).
+    #[serde(default = "default_up")]
+    pub world_up: [f64; 3],
+    /// Slot timing.
+    #[serde(default)]
+    pub timing: TimingConfig,
+    /// The base stations, in A, B, ... order (2 to 4).
+    #[serde(rename = "station")]
+    pub stations: Vec<StationConfig>,
+    /// Groups of motes.
+    #[serde(rename = "mote", default)]
+    pub motes: Vec<MoteGroup>,
+    /// How the motes' clocks are drawn.
+    #[serde(default)]
+    pub clock: ClockConfig,
+    /// The optical receiver.
+    #[serde(default)]
+    pub receiver: ReceiverConfig,
+    /// The 802.15.4 radio link.
+    #[serde(default)]
+    pub radio: RadioConfig,
+    /// The virtual OpenMote.
+    #[serde(default)]
+    pub gateway: GatewayConfig,
+    /// What the motes' firmware is configured to do.
+    #[serde(default)]
+    pub firmware: FirmwareConfig,
+}
+
+fn default_duration() -> f64 {
+    60.0
+}
+fn default_up() -> [f64; 3] {
+    [0.0, 0.0, 1.0]
+}
+fn one() -> usize {
+    1
+}
+
+/// One or more motes that share a trajectory (each offset at random within `spread_m`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MoteGroup {
+    /// How many motes.
+    #[serde(default = "one")]
+    pub count: usize,
+    /// EUI-64 of the first mote as 16 hex digits (separators `-` `:` allowed); the others count
+    /// up from it. Default: the next free address after [`DEFAULT_ADDRESS_BASE`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub address: Option<String>,
+    /// Where the motes go.
+    pub trajectory: TrajectoryConfig,
+    /// Each mote is offset uniformly in a cube of this half-size, metres.
+    #[serde(default)]
+    pub spread_m: f64,
+    /// The photodiode's face normal in the world frame; default: from the trajectory's start
+    /// toward the centroid of the stations (facing them).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub normal: Option<[f64; 3]>,
+    /// Forced true clock rate, Hz (default: drawn from `[clock]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clock_hz: Option<f64>,
+    /// Scripted occlusions.
+    #[serde(default, rename = "occlusion", skip_serializing_if = "Vec::is_empty")]
+    pub occlusions: Vec<Occlusion>,
+}
+
+impl MoteGroup {
+    /// One mote on `trajectory`, everything else default.
+    pub fn single(trajectory: TrajectoryConfig) -> MoteGroup {
+        MoteGroup {
+            count: 1,
+            address: None,
+            trajectory,
+            spread_m: 0.0,
+            normal: None,
+            clock_hz: None,
+            occlusions: vec![],
+        }
+    }
+}
+
+/// The mote -> OpenMote radio link.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RadioConfig {
+    /// 802.15.4 channel (11..=26) the motes send on and the gateway listens to.
+    pub channel: u8,
+    /// Probability that a frame is lost on the air (fading, interference).
+    pub loss_prob: f64,
+    /// Model collisions: a frame that starts while the gateway is still receiving another is lost
+    /// (the receiver stays locked on the first; 250 kbit/s, 6 bytes of PHY overhead).
+    pub collisions: bool,
+    /// The motes' radios do 802.15.4 unslotted CSMA-CA (random backoff, clear channel
+    /// assessment) before sending. The paper's firmware sends blindly (`false`); without CSMA
+    /// every mote answers the same sync flash at the same instant and a swarm collides.
+    pub csma: bool,
+}
+
+impl Default for RadioConfig {
+    fn default() -> Self {
+        RadioConfig {
+            channel: 11,
+            loss_prob: 0.01,
+            collisions: true,
+            csma: true,
+        }
+    }
+}
+
+/// What the virtual OpenMote puts in the two FCS slots of a sniffed frame (FACTS.md §4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FcsSlots {
+    /// OpenWSN's sniffer: the bytes are stale (here: the FCS slots of the previous frame).
+    Stale,
+    /// The frame's own FCS, as sent.
+    Forward,
+    /// The CC2538 RX FIFO as-is: RSSI (i8) and CRC_OK (bit 7) | correlation.
+    RssiCrc,
+}
+
+/// The virtual OpenMote.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GatewayConfig {
+    /// The OpenMote's own 16-bit address, written in every `'P'` frame.
+    pub addr16: u16,
+    /// What the two FCS slots carry.
+    pub fcs_slots: FcsSlots,
+}
+
+impl Default for GatewayConfig {
+    fn default() -> Self {
+        GatewayConfig {
+            addr16: 0x0001,
+            fcs_slots: FcsSlots::Stale,
+        }
+    }
+}
+
+/// The firmware settings every simulated mote gets.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FirmwareConfig {
+    /// PAN id of the framed frames.
+    pub pan_id: u16,
+    /// Reports batched per frame.
+    pub reports_per_frame: u8,
+    /// Send the paper's bare 9-byte frames instead of 802.15.4 data frames.
+    pub legacy_frames: bool,
+    /// The seed's sweep-change filter, microseconds (None: off).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub delta_filter_us: Option<u32>,
+}
+
+impl Default for FirmwareConfig {
+    fn default() -> Self {
+        FirmwareConfig {
+            pan_id: 0xCAFE,
+            reports_per_frame: 4,
+            legacy_frames: false,
+            delta_filter_us: None,
+        }
+    }
+}
+
+/// Parses an EUI-64 written as 16 hex digits with optional `-`, `:` or `_` separators.
+pub fn parse_eui64(text: &str) -> Option<u64> {
+    let digits: String = text
+        .chars()
+        .filter(|c| !matches!(c, '-' | ':' | '_'))
+        .collect();
+    let digits = digits.strip_prefix("0x").unwrap_or(&digits);
+    if digits.len() != 16 {
+        return None;
+    }
+    u64::from_str_radix(digits, 16).ok()
+}
+
+impl Scenario {
+    /// Parses a scenario from TOML and validates it.
+    pub fn from_toml_str(text: &str) -> Result<Scenario> {
+        let scenario: Scenario = toml::from_str(text)?;
+        scenario.validate()?;
+        Ok(scenario)
+    }
+
+    /// Reads and validates a scenario file.
+    pub fn load(path: impl AsRef<std::path::Path>) -> Result<Scenario> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|source| SimError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Scenario::from_toml_str(&text)
+    }
+
+    /// The scenario as TOML.
+    pub fn to_toml_string(&self) -> Result<String> {
+        Ok(toml::to_string_pretty(self)?)
+    }
+
+    /// The daemon's built-in demo: two stations 0.5 m apart (the paper's baseline), about 0.65 m
+    /// from three motes that move by hand, on a circle and along a line.
+    pub fn default_demo() -> Scenario {
+        let target = [0.0, 0.6, 0.9];
+        Scenario {
+            seed: 1,
+            duration_s: 60.0,
+            world_up: default_up(),
+            timing: TimingConfig::default(),
+            stations: vec![
+                StationConfig::looking_at([-0.25, 0.0, 1.0], target),
+                StationConfig::looking_at([0.25, 0.0, 1.0], target),
+            ],
+            motes: vec![
+                MoteGroup::single(TrajectoryConfig::RandomWalk {
+                    center_m: target,
+                    radius_m: 0.12,
+                    speed_m_s: 0.25,
+                    max_accel_m_s2: 2.0,
+                }),
+                MoteGroup::single(TrajectoryConfig::Circle {
+                    center_m: [0.0, 0.55, 0.85],
+                    radius_m: 0.1,
+                    period_s: 6.0,
+                    axis: [0.0, 1.0, 0.0],
+                }),
+                MoteGroup::single(TrajectoryConfig::Line {
+                    from_m: [-0.15, 0.65, 0.95],
+                    to_m: [0.15, 0.65, 0.95],
+                    speed_m_s: 0.1,
+                }),
+            ],
+            clock: ClockConfig::default(),
+            receiver: ReceiverConfig::default(),
+            radio: RadioConfig::default(),
+            gateway: GatewayConfig::default(),
+            firmware: FirmwareConfig::default(),
+        }
+    }
+
+    /// The demo's stations with `motes` hand-held motes random-walking in the 0.3 m cube in front of
+    /// them (what `lighthouse sim --motes N` runs).
+    pub fn swarm(motes: usize) -> Scenario {
+        let mut s = Scenario::default_demo();
+        s.motes = vec![MoteGroup {
+            count: motes,
+            spread_m: 0.15,
+            ..MoteGroup::single(TrajectoryConfig::RandomWalk {
+                center_m: [0.0, 0.6, 0.9],
+                radius_m: 0.1,
+                speed_m_s: 0.2,
+                max_accel_m_s2: 2.0,
+            })
+        }];
+        s
+    }
+
+    /// Number of motes over all groups.
+    pub fn mote_count(&self) -> usize {
+        self.motes.iter().map(|g| g.count).sum()
+    }
+
+    /// Checks everything the simulator relies on.
+    pub fn validate(&self) -> Result<()> {
+        if !(2..=4).contains(&self.stations.len()) {
+            return Err(invalid(format!(
+                "{} stations: give 2 to 4",
+                self.stations.len()
+            )));
+        }
+        for (i, st) in self.stations.iter().enumerate() {
+            st.pose(i, self.world_up)?;
+        }
+        crate::station::Schedule::new(self.stations.len(), self.timing.sync_spacing_us * 1e-6)?;
+        if !(self.duration_s.is_finite() && self.duration_s >= 0.0) {
+            return Err(invalid("duration_s must be >= 0"));
+        }
+        for (i, g) in self.motes.iter().enumerate() {
+            g.trajectory
+                .validate()
+                .map_err(|e| invalid(format!("mote group {i}: {e}")))?;
+            if let Some(a) = &g.address {
+                parse_eui64(a).ok_or_else(|| {
+                    invalid(format!(
+                        "mote group {i}: address {a:?} is not 16 hex digits"
+                    ))
+                })?;
+            }
+            if !(g.spread_m.is_finite() && g.spread_m >= 0.0) {
+                return Err(invalid(format!("mote group {i}: spread_m must be >= 0")));
+            }
+            let bad_normal = g.normal.is_some_and(|n| {
+                !(n.iter().all(|v| v.is_finite()) && n.iter().map(|v| v * v).sum::<f64>() > 1e-12)
+            });
+            if bad_normal {
+                return Err(invalid(format!(
+                    "mote group {i}: normal must be a non-zero vector"
+                )));
+            }
+            if let Some(hz) = g
+                .clock_hz
+                .filter(|hz| !(hz.is_finite() && (1e6..1e8).contains(hz)))
+            {
+                return Err(invalid(format!(
+                    "mote group {i}: clock_hz {hz} out of range"
+                )));
+            }
+            for o in &g.occlusions {
+                let ordered = o.from_s.is_finite() && o.to_s.is_finite() && o.from_s <= o.to_s;
+                if o.stations.iter().any(|&k| k >= self.stations.len()) || !ordered {
+                    return Err(invalid(format!("mote group {i}: bad occlusion {o:?}")));
+                }
+            }
+        }
+        self.receiver.validate().map_err(invalid)?;
+        if !(11..=26).contains(&self.radio.channel) {
+            return Err(invalid(format!(
+                "radio.channel {} is not 11..=26",
+                self.radio.channel
+            )));
+        }
+        if !(0.0..=1.0).contains(&self.radio.loss_prob) {
+            return Err(invalid("radio.loss_prob must be in [0, 1]"));
+        }
+        let c = &self.clock;
+        let fw = c.firmware_assumed_hz.unwrap_or(c.mean_hz);
+        for (name, v) in [
+            ("nominal_hz", c.nominal_hz),
+            ("mean_hz", c.mean_hz),
+            ("firmware_assumed_hz", fw),
+        ] {
+            if !(v.is_finite() && (1e6..1e8).contains(&v)) {
+                return Err(invalid(format!("clock.{name} {v} out of range")));
+            }
+        }
+        if !(c.std_hz.is_finite()
+            && c.std_hz >= 0.0
+            && c.drift_ppm.is_finite()
+            && c.drift_ppm.abs() < 1e4)
+        {
+            return Err(invalid("clock.std_hz / drift_ppm out of range"));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn demo_round_trips_through_toml() {
+        let demo = Scenario::default_demo();
+        demo.validate().unwrap();
+        let text = demo.to_toml_string().unwrap();
+        let back = Scenario::from_toml_str(&text).unwrap();
+        assert_eq!(back, demo);
+    }
+
+    #[test]
+    fn example_scenarios_in_config_parse() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config");
+        let mut seen = 0;
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            let name = path.file_name().unwrap().to_string_lossy().to_string();
+            if name.starts_with("scenario-") && name.ends_with(".toml") {
+                Scenario::load(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
+                seen += 1;
+            }
+        }
+        assert!(seen >= 1, "no config/scenario-*.toml found");
+    }
+
+    #[test]
+    fn bad_scenarios_are_rejected() {
+        let mut s = Scenario::default_demo();
+        s.stations.truncate(1);
+        assert!(s.validate().is_err());
+        let mut s = Scenario::default_demo();
+        s.motes[0].address = Some("12-34".into());
+        assert!(s.validate().is_err());
+        let mut s = Scenario::default_demo();
+        s.radio.channel = 27;
+        assert!(s.validate().is_err());
+        assert!(Scenario::from_toml_str("station = []\nbogus = 1").is_err());
+        assert_eq!(
+            parse_eui64("14-15-92-00-00-00-00-2a"),
+            Some(0x1415_9200_0000_002a)
+        );
+        assert_eq!(
+            parse_eui64("0x141592000000002A"),
+            Some(0x1415_9200_0000_002a)
+        );
+        assert_eq!(parse_eui64("1415920000"), None);
+    }
+}

@@ -1,0 +1,737 @@
+//! The simulation loop: slots of the stations -> photodiode edges on each mote's clock -> the real
+//! `lighthouse-firmware` mote -> PSDUs -> the virtual OpenMote -> serial bytes, plus ground truth.
+//!
+//! Motes are independent (each has its own random stream, seeded from the scenario seed and its
+//! index), so the result does not depend on how many threads run them. The hot path (one mote,
+//! one slot) allocates nothing: pulses live in a fixed array, frames and truth go to buffers that
+//! are reused from chunk to chunk.
+
+use crate::clock::MoteClock;
+use crate::error::{Result, invalid};
+use crate::gateway::{GatewayStats, VirtualOpenMote};
+use crate::receiver::{Occlusion, ReceiverConfig};
+use crate::scenario::{DEFAULT_ADDRESS_BASE, Scenario, parse_eui64};
+use crate::station::{Schedule, SlotPlan};
+use crate::trajectory::Trajectory;
+use crate::truth::TruthSample;
+use lighthouse_firmware::{Mote, MoteConfig, MoteStats, Radio, RadioError};
+use lighthouse_geometry::{LighthousePose, image_to_angle};
+use lighthouse_proto::Axis;
+use lighthouse_proto::pulse::SLOT_S;
+use nalgebra::{Point3, Vector3};
+use rand::rngs::SmallRng;
+use rand::{Rng, SeedableRng};
+
+/// Most pulses one mote can see in one slot: 4 syncs, 1 laser or outlier, 1 spurious.
+const MAX_PULSES: usize = 8;
+
+/// How a [`Simulation`] runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SimOptions {
+    /// Record a [`TruthSample`] for every sweep a mote could see.
+    pub record_truth: bool,
+    /// Worker threads for the motes (1 = run on the caller's thread).
+    pub threads: usize,
+}
+
+impl Default for SimOptions {
+    fn default() -> Self {
+        SimOptions {
+            record_truth: true,
+            threads: 1,
+        }
+    }
+}
+
+/// What one call of [`Simulation::next_chunk`] produced.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SimChunk {
+    /// Simulated time at the end of the chunk, seconds (a whole number of slots).
+    pub sim_time_s: f64,
+    /// Serial bytes of the virtual OpenMote, in the order they leave it.
+    pub gateway_bytes: Vec<u8>,
+    /// Ground truth of the sweeps in this chunk, in time order (empty without `record_truth`).
+    pub truth: Vec<TruthSample>,
+}
+
+/// Buffers [`Simulation::run_until`] appends to (reuse them to avoid allocating).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SimOutput {
+    /// Serial bytes of the virtual OpenMote.
+    pub gateway_bytes: Vec<u8>,
+    /// Ground truth, in time order.
+    pub truth: Vec<TruthSample>,
+}
+
+impl SimOutput {
+    /// Empties both buffers (keeping their capacity).
+    pub fn clear(&mut self) {
+        self.gateway_bytes.clear();
+        self.truth.clear();
+    }
+}
+
+/// Reception counters of one mote, per station and axis.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ReceptionStats {
+    /// Sweeps whose station had the mote in its field of view.
+    pub sweeps_in_view: [[u64; 2]; 4],
+    /// Of those, sweeps whose laser pulse was detected.
+    pub lasers_detected: [[u64; 2]; 4],
+    /// Of those, sweeps whose own sync and laser were both detected.
+    pub sync_and_laser_detected: [[u64; 2]; 4],
+    /// Sync pulses flashed / detected, per station.
+    pub syncs_flashed: [u64; 4],
+    /// Sync pulses detected, per station.
+    pub syncs_detected: [u64; 4],
+    /// Outlier and spurious pulses injected.
+    pub outliers_injected: u64,
+    /// Slots skipped because the mote was out of every station's reach.
+    pub slots_out_of_reach: u64,
+    /// Edges fed to the firmware.
+    pub edges: u64,
+}
+
+/// What the simulation knows about one mote (for tests, `eval` and the CLI).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MoteInfo {
+    /// Index in the scenario (groups expanded in order).
+    pub index: usize,
+    /// EUI-64.
+    pub address: u64,
+    /// The clock (true rate, drift, offset).
+    pub clock: MoteClock,
+    /// The face normal, unit vector in the world frame.
+    pub normal_world: [f64; 3],
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Pulse {
+    start: f64,
+    end: f64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct OutFrame {
+    time_s: f64,
+    start: u32,
+    len: u16,
+    distance_m: f32,
+}
+
+#[derive(Debug, Default)]
+struct Outbox {
+    bytes: Vec<u8>,
+    frames: Vec<OutFrame>,
+}
+
+impl Outbox {
+    fn clear(&mut self) {
+        self.bytes.clear();
+        self.frames.clear();
+    }
+}
+
+/// The firmware's radio: keeps every PSDU with its transmit time.
+struct OutboxRadio<'a> {
+    outbox: &'a mut Outbox,
+    now_s: f64,
+    distance_m: f32,
+}
+
+impl Radio for OutboxRadio<'_> {
+    fn transmit(&mut self, psdu: &[u8]) -> core::result::Result<(), RadioError> {
+        let start = self.outbox.bytes.len();
+        let (Ok(start), Ok(len)) = (u32::try_from(start), u16::try_from(psdu.len())) else {
+            return Err(RadioError::Failed);
+        };
+        self.outbox.bytes.extend_from_slice(psdu);
+        self.outbox.frames.push(OutFrame {
+            time_s: self.now_s,
+            start,
+            len,
+            distance_m: self.distance_m,
+        });
+        Ok(())
+    }
+}
+
+#[derive(Debug, Clone)]
+struct StationRt {
+    pose: LighthousePose,
+    center: Vector3<f64>,
+    ootx_bits: Vec<bool>,
+}
+
+struct MoteRt {
+    info: MoteInfo,
+    normal: Vector3<f64>,
+    firmware: Mote,
+    trajectory: Trajectory,
+    rng: SmallRng,
+    occlusions: Vec<Occlusion>,
+    occ_until_s: f64,
+    occ_next_s: f64,
+    occ_mask: u8,
+    outbox: Outbox,
+    truth: Vec<TruthSample>,
+    stats: ReceptionStats,
+    last_gateway_distance_m: f32,
+}
+
+/// Read-only per-run context shared by all motes.
+struct Ctx<'a> {
+    schedule: Schedule,
+    stations: &'a [StationRt],
+    receiver: &'a ReceiverConfig,
+    tan_fov: f64,
+    cutoff_m: f64,
+    record_truth: bool,
+    gateway_center: Vector3<f64>,
+}
+
+fn ctx_end_s(slot: u64) -> f64 {
+    slot as f64 * SLOT_S
+}
+
+fn splitmix(mut x: u64) -> u64 {
+    x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    x ^ (x >> 31)
+}
+
+fn exp_draw(rng: &mut SmallRng, mean: f64) -> f64 {
+    let u: f64 = rng.random_range(f64::MIN_POSITIVE..1.0);
+    -u.ln() * mean
+}
+
+impl MoteRt {
+    fn occlusion_mask(&mut self, t: f64, receiver: &ReceiverConfig, stations: usize) -> u8 {
+        if t >= self.occ_until_s && t >= self.occ_next_s && receiver.occlusion_rate_per_s > 0.0 {
+            self.occ_until_s = t + exp_draw(&mut self.rng, receiver.occlusion_mean_s);
+            self.occ_next_s =
+                self.occ_until_s + exp_draw(&mut self.rng, 1.0 / receiver.occlusion_rate_per_s);
+            // half of them hide everything (a hand over the mote), half one station (a body)
+            self.occ_mask = if self.rng.random::<bool>() {
+                0xFF
+            } else {
+                1 << self.rng.random_range(0..stations)
+            };
+        }
+        let mut mask = if t < self.occ_until_s {
+            self.occ_mask
+        } else {
+            0
+        };
+        for o in &self.occlusions {
+            if t >= o.from_s && t < o.to_s {
+                if o.stations.is_empty() {
+                    mask = 0xFF;
+                } else {
+                    for &k in &o.stations {
+                        mask |= 1 << (k & 7);
+                    }
+                }
+            }
+        }
+        mask
+    }
+
+    /// Runs one slot: the edges, then the firmware's timer tick just before the slot ends (it
+    /// closes the slot's sweeps and sends batches that are old enough).
+    fn run_slot(&mut self, slot: u64, ctx: &Ctx<'_>) {
+        self.slot_edges(slot, ctx);
+        let t_end = ctx.schedule.slot_start_s(slot + 1) - 20e-6;
+        let mut radio = OutboxRadio {
+            outbox: &mut self.outbox,
+            now_s: t_end,
+            distance_m: self.last_gateway_distance_m,
+        };
+        self.firmware.poll(self.info.clock.ticks(t_end), &mut radio);
+    }
+
+    /// Draws the pulses this mote's photodiode sees in one slot and feeds their edges to the
+    /// firmware.
+    fn slot_edges(&mut self, slot: u64, ctx: &Ctx<'_>) {
+        let t0 = ctx.schedule.slot_start_s(slot);
+        let plan: SlotPlan = ctx.schedule.plan(slot);
+        let n = ctx.stations.len();
+        let p0 = self.trajectory.position(t0).coords;
+
+        let mut dist = [0.0f64; 4];
+        let mut cos_inc = [0.0f64; 4];
+        let mut nearest = f64::INFINITY;
+        for (k, st) in ctx.stations.iter().enumerate() {
+            let d = st.center - p0;
+            let norm = d.norm();
+            dist[k] = norm;
+            cos_inc[k] = if norm > 0.0 {
+                self.normal.dot(&d) / norm
+            } else {
+                0.0
+            };
+            nearest = nearest.min(norm);
+        }
+        if nearest > ctx.cutoff_m {
+            self.stats.slots_out_of_reach += 1;
+            return;
+        }
+        let occluded = self.occlusion_mask(t0, ctx.receiver, n);
+        let rx = ctx.receiver;
+
+        let mut pulses = [Pulse {
+            start: 0.0,
+            end: 0.0,
+        }; MAX_PULSES];
+        let mut count = 0usize;
+        let mut sweeper_sync_start = None;
+        for (k, st) in ctx.stations.iter().enumerate() {
+            let t_sync = t0 + ctx.schedule.sync_offset_s(k);
+            let data = st
+                .ootx_bits
+                .get((slot % st.ootx_bits.len().max(1) as u64) as usize)
+                .copied()
+                .unwrap_or(false);
+            let bits = ctx.schedule.sync_bits(slot, k, data);
+            let len_s = bits.length_48mhz() as f64 / 48.0e6;
+            self.stats.syncs_flashed[k] += 1;
+            let in_front = st.pose.to_lighthouse(&Point3::from(p0)).0.z > 0.0;
+            let seen = in_front
+                && occluded & (1 << k) == 0
+                && self.rng.random::<f64>() < rx.sync_prob(dist[k], cos_inc[k]);
+            if seen {
+                let start = t_sync + rx.draw_jitter_s(&mut self.rng);
+                let end = start + len_s + rx.draw_width_jitter_s(&mut self.rng);
+                pulses[count] = Pulse { start, end };
+                count += 1;
+                self.stats.syncs_detected[k] += 1;
+                if k == plan.sweeper {
+                    sweeper_sync_start = Some(start);
+                }
+            }
+        }
+
+        // the sweep: where the rotor plane meets the (moving) mote
+        let j = plan.sweeper;
+        let st = &ctx.stations[j];
+        let t_sync_j = t0 + ctx.schedule.sync_offset_s(j);
+        let axis_i = plan.axis.index();
+        let mut hit = None;
+        let mut p = p0;
+        for _ in 0..2 {
+            let lp = st.pose.to_lighthouse(&Point3::from(p)).0;
+            if lp.z <= 0.0 {
+                hit = None;
+                break;
+            }
+            let (x, y) = (lp.x / lp.z, lp.y / lp.z);
+            if x.abs() > ctx.tan_fov || y.abs() > ctx.tan_fov {
+                hit = None;
+                break;
+            }
+            let angle = image_to_angle(if plan.axis == Axis::Azimuth { x } else { y });
+            let t_hit = t_sync_j + Schedule::sweep_delay_s(angle);
+            hit = Some((angle, t_hit));
+            p = self.trajectory.position(t_hit).coords;
+        }
+        if let Some((angle, t_hit)) = hit {
+            self.stats.sweeps_in_view[j][axis_i] += 1;
+            let d_vec = st.center - p;
+            let d = d_vec.norm();
+            let cos = if d > 0.0 {
+                self.normal.dot(&d_vec) / d
+            } else {
+                0.0
+            };
+            let mut laser_seen =
+                occluded & (1 << j) == 0 && self.rng.random::<f64>() < rx.laser_prob(d, cos);
+            let half = ctx.tan_fov.atan();
+            let outlier = rx.outlier_prob > 0.0 && self.rng.random::<f64>() < rx.outlier_prob;
+            let spurious = rx.spurious_prob > 0.0 && self.rng.random::<f64>() < rx.spurious_prob;
+            let mut laser_start = t_hit;
+            if outlier {
+                // the direct hit is lost; a pulse at a random time of the sweep takes its place
+                laser_seen = false;
+                let a = self.rng.random_range(
+                    core::f64::consts::FRAC_PI_2 - half..core::f64::consts::FRAC_PI_2 + half,
+                );
+                let start = t_sync_j + Schedule::sweep_delay_s(a);
+                pulses[count] = Pulse {
+                    start,
+                    end: start + rx.laser_width_s(d),
+                };
+                count += 1;
+                self.stats.outliers_injected += 1;
+            }
+            if laser_seen {
+                laser_start = t_hit + rx.draw_jitter_s(&mut self.rng);
+                let end = laser_start + rx.laser_width_s(d) + rx.draw_width_jitter_s(&mut self.rng);
+                pulses[count] = Pulse {
+                    start: laser_start,
+                    end,
+                };
+                count += 1;
+                self.stats.lasers_detected[j][axis_i] += 1;
+                if sweeper_sync_start.is_some() {
+                    self.stats.sync_and_laser_detected[j][axis_i] += 1;
+                }
+            }
+            if spurious {
+                let a = self.rng.random_range(
+                    core::f64::consts::FRAC_PI_2 - half..core::f64::consts::FRAC_PI_2 + half,
+                );
+                let start = t_sync_j + Schedule::sweep_delay_s(a);
+                pulses[count] = Pulse {
+                    start,
+                    end: start + rx.laser_width_s(d),
+                };
+                count += 1;
+                self.stats.outliers_injected += 1;
+            }
+            let outlier = outlier || spurious;
+            if ctx.record_truth {
+                let clock = &self.info.clock;
+                let sync_start = sweeper_sync_start.unwrap_or(t_sync_j);
+                let incidence_deg = cos.clamp(-1.0, 1.0).acos().to_degrees();
+                self.truth.push(TruthSample {
+                    time_s: t_hit,
+                    mote: self.info.index as u32,
+                    address: self.info.address,
+                    lighthouse: j as u8,
+                    axis: plan.axis,
+                    angle_rad: angle,
+                    position_m: [p.x, p.y, p.z],
+                    clock_hz: clock.rate_hz(t_hit),
+                    sync_tick: clock.ticks(sync_start),
+                    laser_tick: clock.ticks(laser_start),
+                    sync_detected: sweeper_sync_start.is_some(),
+                    laser_detected: laser_seen,
+                    outlier_injected: outlier,
+                    distance_m: d,
+                    incidence_deg,
+                });
+            }
+        }
+        if count == 0 {
+            return;
+        }
+
+        // the photodiode sees the union of the light: sort, merge overlaps, emit edges
+        let pulses = &mut pulses[..count];
+        pulses.sort_unstable_by(|a, b| a.start.total_cmp(&b.start));
+        let distance_gw = (ctx.gateway_center - p).norm() as f32;
+        self.last_gateway_distance_m = distance_gw;
+        let mut radio = OutboxRadio {
+            outbox: &mut self.outbox,
+            now_s: t0,
+            distance_m: distance_gw,
+        };
+        let mut i = 0;
+        while i < pulses.len() {
+            let start = pulses[i].start;
+            let mut end = pulses[i].end;
+            i += 1;
+            while i < pulses.len() && pulses[i].start <= end {
+                end = end.max(pulses[i].end);
+                i += 1;
+            }
+            let clock = &self.info.clock;
+            radio.now_s = start;
+            self.firmware.on_edge(clock.ticks(start), true, &mut radio);
+            radio.now_s = end;
+            self.firmware.on_edge(clock.ticks(end), false, &mut radio);
+            self.stats.edges += 2;
+        }
+    }
+}
+
+/// A running simulation of one scenario.
+pub struct Simulation {
+    scenario: Scenario,
+    schedule: Schedule,
+    stations: Vec<StationRt>,
+    poses: Vec<LighthousePose>,
+    motes: Vec<MoteRt>,
+    gateway: VirtualOpenMote,
+    options: SimOptions,
+    next_slot: u64,
+    order: Vec<(f64, u32, u32)>,
+    gateway_center: Vector3<f64>,
+}
+
+impl core::fmt::Debug for Simulation {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Simulation")
+            .field("stations", &self.stations.len())
+            .field("motes", &self.motes.len())
+            .field("next_slot", &self.next_slot)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Simulation {
+    /// A simulation of `scenario` under `seed` with default options (truth on, one thread).
+    pub fn new(scenario: Scenario, seed: u64) -> Result<Simulation> {
+        Simulation::with_options(scenario, seed, SimOptions::default())
+    }
+
+    /// A simulation with explicit options.
+    pub fn with_options(scenario: Scenario, seed: u64, options: SimOptions) -> Result<Simulation> {
+        scenario.validate()?;
+        let schedule = Schedule::new(
+            scenario.stations.len(),
+            scenario.timing.sync_spacing_us * 1e-6,
+        )?;
+        let mut poses = Vec::new();
+        let mut stations = Vec::new();
+        for (i, cfg) in scenario.stations.iter().enumerate() {
+            let pose = cfg.pose(i, scenario.world_up)?;
+            let ootx_bits = crate::ootx::station_ootx_bits(cfg, i, &pose, scenario.world_up)?;
+            stations.push(StationRt {
+                pose,
+                center: pose.center_world_m().coords,
+                ootx_bits,
+            });
+            poses.push(pose);
+        }
+        let centroid =
+            stations.iter().map(|s| s.center).sum::<Vector3<f64>>() / stations.len() as f64;
+
+        let assumed_hz = scenario
+            .clock
+            .firmware_assumed_hz
+            .unwrap_or(scenario.clock.mean_hz)
+            .round() as u32;
+        let mut motes = Vec::with_capacity(scenario.mote_count());
+        let mut next_default_address = DEFAULT_ADDRESS_BASE;
+        for (g_index, group) in scenario.motes.iter().enumerate() {
+            let mut group_rng =
+                SmallRng::seed_from_u64(splitmix(seed ^ splitmix(0xA11C_E000 + g_index as u64)));
+            let first = match &group.address {
+                Some(a) => parse_eui64(a)
+                    .ok_or_else(|| invalid(format!("mote group {g_index}: bad address")))?,
+                None => next_default_address,
+            };
+            for k in 0..group.count {
+                let index = motes.len();
+                let address = first.wrapping_add(k as u64);
+                if group.address.is_none() {
+                    next_default_address = address.wrapping_add(1);
+                }
+                let offset = if group.spread_m > 0.0 {
+                    Vector3::from_fn(|_, _| {
+                        group_rng.random_range(-group.spread_m..=group.spread_m)
+                    })
+                } else {
+                    Vector3::zeros()
+                };
+                let mut rng = SmallRng::seed_from_u64(splitmix(seed ^ splitmix(index as u64 + 1)));
+                let mut clock = MoteClock::draw(&scenario.clock, &mut rng);
+                if let Some(hz) = group.clock_hz {
+                    clock = MoteClock::fixed(hz, clock.ticks(0.0));
+                }
+                let start = Vector3::from(group.trajectory.start_m()) + offset;
+                let normal = match group.normal {
+                    Some(n) => Vector3::from(n).normalize(),
+                    None => (centroid - start)
+                        .try_normalize(1e-12)
+                        .unwrap_or_else(Vector3::z),
+                };
+                let mut fw_config = MoteConfig::new(address, assumed_hz);
+                fw_config.pan_id = scenario.firmware.pan_id;
+                fw_config.reports_per_frame = scenario.firmware.reports_per_frame;
+                fw_config.legacy_frames = scenario.firmware.legacy_frames;
+                fw_config.delta_filter_us = scenario.firmware.delta_filter_us;
+                let rate = scenario.receiver.occlusion_rate_per_s;
+                let occ_next_s = if rate > 0.0 {
+                    exp_draw(&mut rng, 1.0 / rate)
+                } else {
+                    f64::INFINITY
+                };
+                motes.push(MoteRt {
+                    info: MoteInfo {
+                        index,
+                        address,
+                        clock,
+                        normal_world: [normal.x, normal.y, normal.z],
+                    },
+                    normal,
+                    firmware: Mote::new(fw_config),
+                    trajectory: Trajectory::new(
+                        &group.trajectory,
+                        offset,
+                        splitmix(seed ^ ((index as u64) << 20)),
+                    ),
+                    rng,
+                    occlusions: group.occlusions.clone(),
+                    occ_until_s: f64::NEG_INFINITY,
+                    occ_next_s,
+                    occ_mask: 0,
+                    outbox: Outbox::default(),
+                    truth: Vec::new(),
+                    stats: ReceptionStats::default(),
+                    last_gateway_distance_m: 1.0,
+                });
+            }
+        }
+        let gateway_rng = SmallRng::seed_from_u64(splitmix(seed ^ 0x6A7E_3A1E_u64));
+        let gateway = VirtualOpenMote::new(&scenario.radio, &scenario.gateway, gateway_rng);
+        Ok(Simulation {
+            scenario,
+            schedule,
+            stations,
+            poses,
+            motes,
+            gateway,
+            options,
+            next_slot: 0,
+            order: Vec::new(),
+            gateway_center: centroid,
+        })
+    }
+
+    /// The scenario being run.
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    /// The stations' poses, A first.
+    pub fn station_poses(&self) -> &[LighthousePose] {
+        &self.poses
+    }
+
+    /// The motes (address, true clock, normal).
+    pub fn motes(&self) -> impl ExactSizeIterator<Item = MoteInfo> + '_ {
+        self.motes.iter().map(|m| m.info)
+    }
+
+    /// Reception counters of mote `index`.
+    pub fn reception_stats(&self, index: usize) -> Option<ReceptionStats> {
+        self.motes.get(index).map(|m| m.stats)
+    }
+
+    /// The firmware's own counters of mote `index`.
+    pub fn firmware_stats(&self, index: usize) -> Option<MoteStats> {
+        self.motes.get(index).map(|m| m.firmware.stats())
+    }
+
+    /// The virtual gateway's counters.
+    pub fn gateway_stats(&self) -> GatewayStats {
+        self.gateway.stats()
+    }
+
+    /// Simulated time reached, seconds (the end of the last slot run).
+    pub fn sim_time_s(&self) -> f64 {
+        self.next_slot as f64 * SLOT_S
+    }
+
+    /// Runs every slot that starts before `t_s`, appending gateway bytes and truth to `out`.
+    pub fn run_until(&mut self, t_s: f64, out: &mut SimOutput) {
+        let end_slot = if t_s.is_finite() && t_s > 0.0 {
+            (t_s / SLOT_S).ceil() as u64
+        } else {
+            0
+        };
+        // bound the work per pass so buffers stay small: at most one second of slots at a time
+        while self.next_slot < end_slot {
+            let s1 = end_slot.min(self.next_slot + 120);
+            self.run_slots(self.next_slot, s1, out);
+            self.next_slot = s1;
+        }
+    }
+
+    /// Runs `dt_s` more simulated seconds (rounded up to whole slots) and returns what came out.
+    pub fn next_chunk(&mut self, dt_s: f64) -> SimChunk {
+        let mut out = SimOutput::default();
+        let target = self.sim_time_s() + dt_s.max(0.0);
+        self.run_until(target, &mut out);
+        SimChunk {
+            sim_time_s: self.sim_time_s(),
+            gateway_bytes: out.gateway_bytes,
+            truth: out.truth,
+        }
+    }
+
+    /// Sends what the motes still hold (partial batches) at the current time.
+    pub fn flush(&mut self, out: &mut SimOutput) {
+        let now = self.sim_time_s();
+        for m in &mut self.motes {
+            let mut radio = OutboxRadio {
+                outbox: &mut m.outbox,
+                now_s: now,
+                distance_m: 1.0,
+            };
+            m.firmware.flush(&mut radio);
+        }
+        self.route_frames(f64::INFINITY, out);
+    }
+
+    fn run_slots(&mut self, s0: u64, s1: u64, out: &mut SimOutput) {
+        let ctx = Ctx {
+            schedule: self.schedule,
+            stations: &self.stations,
+            receiver: &self.scenario.receiver,
+            tan_fov: self.scenario.receiver.fov_half_deg.to_radians().tan(),
+            cutoff_m: self.scenario.receiver.cutoff_m(),
+            record_truth: self.options.record_truth,
+            gateway_center: self.gateway_center,
+        };
+        let threads = self.options.threads.max(1).min(self.motes.len().max(1));
+        if threads <= 1 {
+            for m in &mut self.motes {
+                for s in s0..s1 {
+                    m.run_slot(s, &ctx);
+                }
+            }
+        } else {
+            let per = self.motes.len().div_ceil(threads);
+            std::thread::scope(|scope| {
+                for part in self.motes.chunks_mut(per) {
+                    let ctx = &ctx;
+                    scope.spawn(move || {
+                        for m in part {
+                            for s in s0..s1 {
+                                m.run_slot(s, ctx);
+                            }
+                        }
+                    });
+                }
+            });
+        }
+        if self.options.record_truth {
+            let first = out.truth.len();
+            for m in &mut self.motes {
+                out.truth.append(&mut m.truth);
+            }
+            out.truth[first..]
+                .sort_by(|a, b| a.time_s.total_cmp(&b.time_s).then(a.mote.cmp(&b.mote)));
+        }
+        self.route_frames(ctx_end_s(s1), out);
+    }
+
+    fn route_frames(&mut self, until_s: f64, out: &mut SimOutput) {
+        self.order.clear();
+        for (mi, m) in self.motes.iter().enumerate() {
+            for (fi, f) in m.outbox.frames.iter().enumerate() {
+                self.order.push((f.time_s, mi as u32, fi as u32));
+            }
+        }
+        self.order
+            .sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+        for &(t, mi, fi) in &self.order {
+            let m = &self.motes[mi as usize];
+            let f = m.outbox.frames[fi as usize];
+            let psdu = &m.outbox.bytes[f.start as usize..f.start as usize + f.len as usize];
+            self.gateway.submit(t, psdu, f.distance_m);
+        }
+        for m in &mut self.motes {
+            m.outbox.clear();
+        }
+        // every frame of a later pass is submitted at or after the current time
+        self.gateway.advance(until_s, &mut out.gateway_bytes);
+    }
+}
+
+#[cfg(test)]
+mod tests;

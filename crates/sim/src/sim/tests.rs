@@ -1,0 +1,437 @@
+//! Tests of the whole chain: stations -> receiver -> firmware -> virtual OpenMote -> serial bytes
+//! -> `lighthouse-proto` decode, against the simulated truth.
+
+use super::*;
+use crate::scenario::MoteGroup;
+use crate::station::StationConfig;
+use crate::trajectory::TrajectoryConfig;
+use crate::truth::TruthIndex;
+use lighthouse_proto::gateway::{GatewayFrame, StreamDecoder};
+use lighthouse_proto::mac::Address;
+use lighthouse_proto::pulse::sweep_ticks_to_angle_rad;
+use lighthouse_proto::radio::{FcsMode, RadioFrame};
+use lighthouse_proto::report::{Record, ReportRepr};
+
+/// One report decoded from the gateway bytes.
+#[derive(Debug, Clone, Copy)]
+struct Decoded {
+    address: u64,
+    report: ReportRepr,
+}
+
+/// Decodes serial bytes the way the daemon does; fails the test on any bad frame.
+fn decode(bytes: &[u8]) -> Vec<Decoded> {
+    let mut decoder = StreamDecoder::new();
+    let mut out = Vec::new();
+    let mut errors = Vec::new();
+    decoder.push(bytes, |frame| match frame {
+        Ok(GatewayFrame::Sniffer(s)) => match s.radio_frame(FcsMode::Ignore) {
+            Ok(RadioFrame::Framed { mac, payload }) => {
+                let Address::Extended(address) = mac.src_addr else {
+                    errors.push(format!("source address {:?}", mac.src_addr));
+                    return;
+                };
+                for record in payload.records() {
+                    match record {
+                        Ok(Record::Report(report)) => out.push(Decoded { address, report }),
+                        other => errors.push(format!("record {other:?}")),
+                    }
+                }
+            }
+            other => errors.push(format!("radio frame {other:?}")),
+        },
+        other => errors.push(format!("gateway frame {other:?}")),
+    });
+    assert!(errors.is_empty(), "decode errors: {errors:?}");
+    out
+}
+
+/// Two stations, A at the origin and B `baseline_m` to its +x side, both looking along +y.
+fn facing_stations(baseline_m: f64) -> Vec<StationConfig> {
+    vec![
+        StationConfig::looking_at([0.0, 0.0, 0.0], [0.0, 1.0, 0.0]),
+        StationConfig::looking_at([baseline_m, 0.0, 0.0], [baseline_m, 1.0, 0.0]),
+    ]
+}
+
+fn scenario(stations: Vec<StationConfig>, motes: Vec<MoteGroup>) -> Scenario {
+    let mut s = Scenario::default_demo();
+    s.stations = stations;
+    s.motes = motes;
+    s
+}
+
+/// No random losses besides the receiver's range/incidence model.
+fn quiet(mut s: Scenario) -> Scenario {
+    s.receiver.outlier_prob = 0.0;
+    s.receiver.spurious_prob = 0.0;
+    s.receiver.occlusion_rate_per_s = 0.0;
+    s.radio.loss_prob = 0.0;
+    s
+}
+
+fn run(s: Scenario, seed: u64, seconds: f64) -> (Simulation, SimOutput) {
+    let mut sim = Simulation::new(s, seed).unwrap();
+    let mut out = SimOutput::default();
+    sim.run_until(seconds, &mut out);
+    sim.flush(&mut out);
+    (sim, out)
+}
+
+/// One rotor tick of jitter bound: +-5 us on each of the two edges, plus one tick of
+/// quantisation on each, as an angle.
+fn jitter_bound_rad(jitter_max_us: f64, clock_hz: f64) -> f64 {
+    (2.0 * jitter_max_us * 1e-6 + 2.0 / clock_hz) * core::f64::consts::TAU * 60.0
+}
+
+#[test]
+fn two_stations_one_mote_10_s_decoded_angles_match_truth_within_jitter() {
+    let mut s = Scenario::default_demo();
+    s.motes.truncate(1); // the hand-held random walk
+    s.receiver.outlier_prob = 0.0;
+    let (sim, out) = run(s.clone(), 11, 10.0);
+    let mote = sim.motes().next().unwrap();
+    let decoded = decode(&out.gateway_bytes);
+    let mut truth = TruthIndex::new();
+    truth.extend(out.truth.iter().copied());
+    // 10 s x 4 angles x 30 Hz = 1200 sweeps; nearly all reach the host
+    assert!(decoded.len() > 1000, "{} reports decoded", decoded.len());
+    let bound = jitter_bound_rad(s.receiver.jitter_max_us, mote.clock.base_hz());
+    let mut worst: f64 = 0.0;
+    for d in &decoded {
+        assert_eq!(d.address, mote.address);
+        let r = d.report;
+        let t = truth
+            .find_report(d.address, r.lighthouse, r.axis, r.sync_ticks, 0)
+            .unwrap_or_else(|| panic!("no truth for {r:?}"));
+        assert!(t.laser_detected && t.sync_detected);
+        let angle = sweep_ticks_to_angle_rad(r.sweep_ticks, t.clock_hz);
+        let err = (angle - t.angle_rad).abs();
+        worst = worst.max(err);
+        assert!(
+            err <= bound,
+            "{r:?}: decoded {angle} truth {} error {err} > {bound}",
+            t.angle_rad
+        );
+    }
+    eprintln!(
+        "{} reports, worst error {:.3} deg (bound {:.3} deg)",
+        decoded.len(),
+        worst.to_degrees(),
+        bound.to_degrees()
+    );
+    // the jitter is there: the worst error uses a good part of the bound
+    assert!(worst > 0.4 * bound, "worst {worst} of bound {bound}");
+}
+
+#[test]
+fn nominal_clock_rate_scales_angles_true_rate_does_not() {
+    let mut s = quiet(Scenario::default_demo());
+    s.motes.truncate(1);
+    let (sim, out) = run(s.clone(), 2, 3.0);
+    let mote = sim.motes().next().unwrap();
+    let ratio = mote.clock.base_hz() / s.clock.nominal_hz;
+    assert!((ratio - 1.082).abs() < 0.01);
+    let mut truth = TruthIndex::new();
+    truth.extend(out.truth.iter().copied());
+    let decoded = decode(&out.gateway_bytes);
+    assert!(decoded.len() > 300);
+    let bound = jitter_bound_rad(s.receiver.jitter_max_us, mote.clock.base_hz());
+    for d in &decoded {
+        let r = d.report;
+        let t = truth
+            .find_report(d.address, r.lighthouse, r.axis, r.sync_ticks, 0)
+            .unwrap();
+        let naive = sweep_ticks_to_angle_rad(r.sweep_ticks, s.clock.nominal_hz);
+        let right = sweep_ticks_to_angle_rad(r.sweep_ticks, t.clock_hz);
+        assert!((right - t.angle_rad).abs() <= bound);
+        // the naive angle is the true one times the clock ratio (to within the jitter) ...
+        assert!(
+            (naive - t.angle_rad * ratio).abs() <= bound * ratio * 1.01,
+            "{naive} vs {} x {ratio}",
+            t.angle_rad
+        );
+        // ... which is several degrees off: far beyond the jitter
+        assert!((naive - t.angle_rad).abs() > 20.0 * bound);
+    }
+}
+
+/// Fraction of the sweeps of `lighthouse` that came out of the gateway as reports.
+fn report_rate(decoded: &[Decoded], lighthouse: u8, seconds: f64) -> f64 {
+    let n = decoded
+        .iter()
+        .filter(|d| d.report.lighthouse == lighthouse)
+        .count();
+    // two axes at 30 Hz each
+    n as f64 / (seconds * 60.0)
+}
+
+#[test]
+fn reception_falls_with_distance_like_fig_10() {
+    // the paper: mote directly in front of a station, % of measurements received vs distance,
+    // "drops off at around 1 m". Tolerance: +-0.06 of the receiver model's prediction (1200
+    // sweeps per point: binomial std <= 0.015), and the paper's shape.
+    let seconds = 20.0;
+    let mut rates = Vec::new();
+    for d in [0.3, 0.5, 0.7, 0.9, 1.0, 1.1, 1.3] {
+        let mut mote = MoteGroup::single(TrajectoryConfig::Static {
+            position_m: [0.0, d, 0.0],
+        });
+        mote.normal = Some([0.0, -1.0, 0.0]);
+        let s = quiet(scenario(facing_stations(0.5), vec![mote]));
+        let (sim, out) = run(s.clone(), 20 + (d * 10.0) as u64, seconds);
+        let rate = report_rate(&decode(&out.gateway_bytes), 0, seconds);
+        let model = s.receiver.laser_prob(d, 1.0) * s.receiver.sync_prob(d, 1.0);
+        let rx = sim.reception_stats(0).unwrap();
+        eprintln!(
+            "d = {d:.1} m: reports {rate:.3}, model {model:.3}, lasers {:?}",
+            rx.lasers_detected[0]
+        );
+        assert!(
+            (rate - model).abs() < 0.06,
+            "d = {d}: measured {rate:.3} vs model {model:.3}"
+        );
+        rates.push((d, rate));
+    }
+    let at = |d: f64| {
+        rates
+            .iter()
+            .find(|r| (r.0 - d).abs() < 1e-9)
+            .map(|r| r.1)
+            .unwrap()
+    };
+    assert!(at(0.3) > 0.9 && at(0.5) > 0.9 && at(0.7) > 0.9);
+    assert!(at(0.9) > 0.75);
+    assert!((0.3..0.7).contains(&at(1.0)));
+    assert!(at(1.1) < 0.25);
+    assert!(at(1.3) < 0.03);
+    assert!(
+        rates.windows(2).all(|w| w[1].1 <= w[0].1 + 0.03),
+        "not falling: {rates:?}"
+    );
+}
+
+#[test]
+fn reception_falls_with_incidence_like_fig_11() {
+    // the paper: stations 9 cm apart, mote 47 cm away centred between them, rotated by theta;
+    // "rapid drop-off when rotated > 70 deg". Tolerance +-0.06 of the model (per station).
+    let seconds = 10.0;
+    let mut rates = Vec::new();
+    for theta_deg in [0.0f64, 30.0, 60.0, 70.0, 75.0, 80.0, 85.0] {
+        let th = theta_deg.to_radians();
+        let mut mote = MoteGroup::single(TrajectoryConfig::Static {
+            position_m: [0.045, 0.47, 0.0],
+        });
+        // tilted about the axis through both stations: the same incidence for both
+        mote.normal = Some([0.0, -th.cos(), th.sin()]);
+        let s = quiet(scenario(facing_stations(0.09), vec![mote]));
+        let (sim, out) = run(s.clone(), 40 + theta_deg as u64, seconds);
+        let decoded = decode(&out.gateway_bytes);
+        let info = sim.motes().next().unwrap();
+        let n = Vector3::from(info.normal_world);
+        let mut total = 0.0;
+        for lh in 0..2u8 {
+            let c = sim.station_poses()[lh as usize].center_world_m();
+            let to = c.coords - Vector3::new(0.045, 0.47, 0.0);
+            let cos = n.dot(&to) / to.norm();
+            let model =
+                s.receiver.laser_prob(to.norm(), cos) * s.receiver.sync_prob(to.norm(), cos);
+            let rate = report_rate(&decoded, lh, seconds);
+            assert!(
+                (rate - model).abs() < 0.06,
+                "theta {theta_deg}, station {lh}: measured {rate:.3} vs model {model:.3}"
+            );
+            total += rate / 2.0;
+        }
+        eprintln!("theta = {theta_deg} deg: reports {total:.3}");
+        rates.push((theta_deg, total));
+    }
+    let at = |t: f64| {
+        rates
+            .iter()
+            .find(|r| (r.0 - t).abs() < 1e-9)
+            .map(|r| r.1)
+            .unwrap()
+    };
+    assert!(at(0.0) > 0.95 && at(30.0) > 0.95 && at(60.0) > 0.95);
+    assert!(at(70.0) > 0.85, "70 deg: {}", at(70.0));
+    assert!(at(80.0) < 0.3, "80 deg: {}", at(80.0));
+    assert!(at(85.0) < 0.05);
+}
+
+#[test]
+fn jitter_shows_in_the_decoded_angles_of_a_still_mote() {
+    // a mote that does not move: the spread of its decoded angles is the receiver jitter. Each
+    // angle is the difference of two edges, each shifted by a normal of 2 us truncated at 5 us:
+    // std = sqrt(2) x (truncated std) x 2 pi 60, range within +-10 us.
+    let mut s = quiet(Scenario::default_demo());
+    s.motes = vec![MoteGroup::single(TrajectoryConfig::Static {
+        position_m: [0.0, 0.6, 0.9],
+    })];
+    s.clock.drift_ppm = 0.0;
+    let (sim, out) = run(s.clone(), 8, 20.0);
+    let rate = sim.motes().next().unwrap().clock.base_hz();
+    let decoded = decode(&out.gateway_bytes);
+    let rx = &s.receiver;
+    // the truncated normal's std, by numerical integration
+    let (mut w, mut m2) = (0.0, 0.0);
+    for i in -5000..=5000 {
+        let x = i as f64 * rx.jitter_max_us / 5000.0;
+        let p = (-0.5 * (x / rx.jitter_std_us).powi(2)).exp();
+        w += p;
+        m2 += p * x * x;
+    }
+    let edge_std_s = (m2 / w).sqrt() * 1e-6;
+    let expect_std = (2.0 * edge_std_s * edge_std_s).sqrt() * core::f64::consts::TAU * 60.0;
+    for lh in 0..2u8 {
+        for axis in [Axis::Azimuth, Axis::Elevation] {
+            let angles: Vec<f64> = decoded
+                .iter()
+                .filter(|d| d.report.lighthouse == lh && d.report.axis == axis)
+                .map(|d| sweep_ticks_to_angle_rad(d.report.sweep_ticks, rate))
+                .collect();
+            assert!(angles.len() > 500);
+            let mean = angles.iter().sum::<f64>() / angles.len() as f64;
+            let std = (angles.iter().map(|a| (a - mean).powi(2)).sum::<f64>()
+                / angles.len() as f64)
+                .sqrt();
+            let spread = angles.iter().map(|a| (a - mean).abs()).fold(0.0, f64::max);
+            eprintln!(
+                "{lh} {axis:?}: std {:.4} deg (expect {:.4}), max {:.3} deg",
+                std.to_degrees(),
+                expect_std.to_degrees(),
+                spread.to_degrees()
+            );
+            // +-10 % on the std (600 samples: the std's own error is ~3 %), and the paper's +-0.2 deg
+            assert!(
+                (std / expect_std - 1.0).abs() < 0.1,
+                "std {std} vs {expect_std}"
+            );
+            assert!(spread <= jitter_bound_rad(rx.jitter_max_us, rate));
+            assert!(spread.to_degrees() > 0.1 && spread.to_degrees() < 0.23);
+        }
+    }
+}
+
+#[test]
+fn outliers_and_occlusions_show_up() {
+    let mut s = quiet(Scenario::default_demo());
+    s.motes = vec![MoteGroup {
+        occlusions: vec![Occlusion {
+            from_s: 2.0,
+            to_s: 3.0,
+            stations: vec![1],
+        }],
+        ..MoteGroup::single(TrajectoryConfig::Static {
+            position_m: [0.0, 0.6, 0.9],
+        })
+    }];
+    s.receiver.outlier_prob = 0.05;
+    s.receiver.spurious_prob = 0.05;
+    let (sim, out) = run(s, 4, 6.0);
+    let rate = sim.motes().next().unwrap().clock.base_hz();
+    let mut truth = TruthIndex::new();
+    truth.extend(out.truth.iter().copied());
+    let decoded = decode(&out.gateway_bytes);
+    let mut big = 0;
+    for d in &decoded {
+        let r = d.report;
+        let t = truth
+            .find_report(d.address, r.lighthouse, r.axis, r.sync_ticks, 0)
+            .unwrap();
+        let err = (sweep_ticks_to_angle_rad(r.sweep_ticks, rate) - t.angle_rad)
+            .abs()
+            .to_degrees();
+        if err > 10.0 {
+            big += 1;
+            assert!(t.outlier_injected);
+        }
+        // nothing from B while it is hidden
+        if r.lighthouse == 1 {
+            assert!(!(2.0..3.0).contains(&t.time_s), "B report at {}", t.time_s);
+        }
+    }
+    let injected = out.truth.iter().filter(|t| t.outlier_injected).count();
+    eprintln!("{injected} spurious pulses, {big} reports off by > 10 deg");
+    assert!(injected > 20);
+    // about half of the injected pulses replace the real hit; most land > 10 deg away
+    assert!(
+        big as f64 > 0.25 * injected as f64,
+        "{big} of {injected} outliers reached the host"
+    );
+    // A kept going while B was hidden
+    assert!(
+        out.truth
+            .iter()
+            .any(|t| t.lighthouse == 0 && (2.0..3.0).contains(&t.time_s) && t.laser_detected)
+    );
+}
+
+#[test]
+fn demo_runs_and_every_mote_is_decoded() {
+    let mut sim = Simulation::new(Scenario::default_demo(), 5).unwrap();
+    let chunk = sim.next_chunk(5.0);
+    assert!((chunk.sim_time_s - 5.0).abs() < SLOT_S);
+    let decoded = decode(&chunk.gateway_bytes);
+    for m in sim.motes() {
+        let n = decoded.iter().filter(|d| d.address == m.address).count();
+        // 5 s x 120 sweeps, most of them reach the host
+        assert!(n > 450, "mote {:016x}: {n} reports", m.address);
+    }
+    assert!(chunk.truth.windows(2).all(|w| w[0].time_s <= w[1].time_s));
+    // the next chunk starts where this one ended
+    let next = sim.next_chunk(0.1);
+    assert!(
+        next.truth
+            .iter()
+            .all(|t| t.time_s >= chunk.sim_time_s - 1e-9)
+    );
+}
+
+#[test]
+fn same_seed_same_bytes_any_thread_count() {
+    let run = |seed, threads| {
+        let mut sim = Simulation::with_options(
+            Scenario::swarm(6),
+            seed,
+            SimOptions {
+                record_truth: true,
+                threads,
+            },
+        )
+        .unwrap();
+        let mut out = SimOutput::default();
+        sim.run_until(2.0, &mut out);
+        out
+    };
+    let a = run(3, 1);
+    assert!(!a.gateway_bytes.is_empty());
+    assert_eq!(a, run(3, 3));
+    assert_ne!(a.gateway_bytes, run(4, 1).gateway_bytes);
+}
+
+#[test]
+fn static_mote_truth_is_the_projection() {
+    let mut sim = Simulation::new(
+        scenario(
+            facing_stations(0.5),
+            vec![MoteGroup::single(TrajectoryConfig::Static {
+                position_m: [0.2, 0.6, 0.1],
+            })],
+        ),
+        1,
+    )
+    .unwrap();
+    let chunk = sim.next_chunk(1.0);
+    assert!(chunk.truth.len() > 100);
+    for t in &chunk.truth {
+        assert_eq!(t.position_m, [0.2, 0.6, 0.1]);
+        let (az, el) = lighthouse_geometry::project(
+            &sim.station_poses()[t.lighthouse as usize],
+            &Point3::from(t.position_m),
+        )
+        .unwrap();
+        let expect = if t.axis == Axis::Azimuth { az } else { el };
+        assert!((t.angle_rad - expect).abs() < 1e-12);
+    }
+}

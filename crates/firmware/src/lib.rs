@@ -1,4 +1,36 @@
 //! The SCuM mote program: photodiode edge timestamps in, framed 802.15.4 lighthouse reports out.
+//!
+//! Pure logic, no_std and no alloc, in the style of embassy / smoltcp: time is passed in with
+//! every call ([`Mote::on_edge`], [`Mote::poll`]) and never read, and the radio is a small trait
+//! ([`Radio`]), so the whole chain runs in host tests on synthesised pulse trains and the chip
+//! binary (`src/bin/scum.rs`, feature `chip`) is only glue.
+//!
+//! The chain:
+//! 1. [`edges`]: a rising and the next falling edge make a pulse (width = fall - rise, wrapping).
+//! 2. [`lighthouse_proto::pulse::classify`] at the mote's configured nominal tick rate: laser,
+//!    sync (axis, data, skip) or invalid.
+//! 3. [`station`]: the two-lighthouse state machine decides which station swept and times the
+//!    sweep from that station's sync to the laser hit.
+//! 4. [`Mote`]: reports are batched into IEEE 802.15.4-2015 data frames carrying the mote's
+//!    EUI-64 and a sequence number (`lighthouse_proto` framed payload), sent when the frame is
+//!    full or its oldest report is one slot old, or sent one by one as the paper's 9-byte legacy
+//!    frames.
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![deny(unsafe_code)]
 #![deny(missing_docs)]
+
+pub mod config;
+pub mod edges;
+mod frames;
+mod mote;
+pub mod station;
+
+#[cfg(test)]
+mod synth;
+#[cfg(test)]
+mod tests;
+
+pub use config::{MAX_REPORTS_PER_FRAME, MoteConfig, SEED_DELTA_FILTER_US};
+pub use frames::framed_capacity;
+pub use mote::{Mote, MoteStats, PSDU_MAX, Radio, RadioError};
+pub use station::{LIGHTHOUSE_A, LIGHTHOUSE_B, Report};

@@ -1,0 +1,147 @@
+//! The mote's configuration and the lighthouse timing windows derived from its nominal tick rate.
+
+/// Most reports one framed 802.15.4 frame may carry (the real limit is what fits in
+/// [`lighthouse_proto::report::RADIO_MAX_PSDU`]; see [`crate::Mote::frame_capacity`]).
+pub const MAX_REPORTS_PER_FRAME: usize = 8;
+
+/// The seed firmware's sweep-change filter: 4630 ticks of its nominal 10 MHz clock, about
+/// 10 degrees of a 60 Hz rotor (`lighthouse.c`, FACTS.md §3), expressed in microseconds.
+pub const SEED_DELTA_FILTER_US: u32 = 463;
+
+/// The mote's identity and behaviour. Build one with [`MoteConfig::new`] and adjust fields.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MoteConfig {
+    /// The mote's EUI-64, sent as the extended source address of every framed frame.
+    pub address: u64,
+    /// PAN id of the framed frames (destination PAN; the source PAN is compressed).
+    pub pan_id: u16,
+    /// The rate the mote believes its crystal-free RF timer runs at, in Hz. Pulse widths are
+    /// classified and every timing window below is scaled at this rate (the seed used 10 MHz
+    /// windows and a measured 10.82 MHz clock, `HCLOCK_ERROR 924/1000`).
+    pub nominal_tick_hz: u32,
+    /// Reports batched into one framed frame before it is sent (1..=[`MAX_REPORTS_PER_FRAME`],
+    /// clamped, and never more than fit in a PSDU).
+    pub reports_per_frame: u8,
+    /// Send the paper's bare 9-byte frames (one per report, no address, no sequence number)
+    /// instead of framed 802.15.4 data frames.
+    pub legacy_frames: bool,
+    /// A batched report is sent at the latest this long (microseconds, at the nominal rate) after
+    /// it was made, even if the frame is not full. Default: one 8.33 ms slot, so a report is never
+    /// older than one sweep when it leaves the mote.
+    pub max_report_age_us: u32,
+    /// The seed's filter: drop a report whose sweep differs from the previous sweep of the same
+    /// lighthouse and axis by this many microseconds or more (the seed: [`SEED_DELTA_FILTER_US`]).
+    /// `None` (the default) sends every sweep: the host rejects outliers with a motion model and
+    /// knows more than the mote does; the seed's filter also drops the first sweep after every
+    /// gap and, after one spurious sweep, the good one that follows it.
+    pub delta_filter_us: Option<u32>,
+}
+
+impl MoteConfig {
+    /// A configuration with the defaults: PAN 0xCAFE (as scum-test-code's `radio.c`
+    /// `DEFAULT_PANID`), 4 reports per frame, framed frames, one slot of batching, no delta filter.
+    pub const fn new(address: u64, nominal_tick_hz: u32) -> MoteConfig {
+        MoteConfig {
+            address,
+            pan_id: 0xCAFE,
+            nominal_tick_hz,
+            reports_per_frame: 4,
+            legacy_frames: false,
+            max_report_age_us: 8_333,
+            delta_filter_us: None,
+        }
+    }
+}
+
+/// Microseconds to ticks of `hz`, rounded down, saturating.
+pub(crate) fn us_to_ticks(us: u32, hz: u32) -> u32 {
+    let ticks = us as u64 * hz as u64 / 1_000_000;
+    u32::try_from(ticks).unwrap_or(u32::MAX)
+}
+
+/// Timing windows of the two-lighthouse protocol in ticks of the nominal clock.
+///
+/// FACTS.md §2: one sweep slot every 1/120 s; the syncs of station A and B are ~417 us apart.
+/// A laser hit is accepted from [`Timing::pair_max`] to `slot - pair_max` after its sync (angles
+/// of about 14..166 degrees, wider than a lighthouse's 120-degree field of view), so the sweep of
+/// station B (which starts ~417 us after A's sync) ends before the next slot's syncs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Timing {
+    /// One slot (1/120 s).
+    pub slot: u32,
+    /// Expected distance from the first to the second sync of a slot.
+    pub pair_offset: u32,
+    /// Earliest second sync after the first.
+    pub pair_min: u32,
+    /// Latest second sync after the first.
+    pub pair_max: u32,
+    /// How far a slot-start sync may be from the phase predicted by the slot reference.
+    pub phase_tol: u32,
+    /// The same once the slot length is measured: this much plus
+    /// [`Timing::phase_tol_per_slot`] per slot since the reference (at most `phase_tol`).
+    pub phase_tol_measured: u64,
+    /// Growth of the measured phase tolerance per slot.
+    pub phase_tol_per_slot: u32,
+    /// Earliest laser hit after its sync.
+    pub sweep_min: u32,
+    /// Latest laser hit after its sync.
+    pub sweep_max: u32,
+    /// Oldest allowed report in a batch.
+    pub max_report_age: u32,
+    /// Delta filter threshold, if enabled.
+    pub delta_filter: Option<u32>,
+    /// Window within which several laser candidates are told apart by the previous sweep.
+    pub disambiguation: u32,
+}
+
+impl Timing {
+    pub fn new(config: &MoteConfig) -> Timing {
+        let hz = config.nominal_tick_hz;
+        let slot = u32::try_from(hz as u64 / 120).unwrap_or(u32::MAX);
+        let pair_max = us_to_ticks(650, hz);
+        Timing {
+            slot,
+            pair_offset: us_to_ticks(417, hz),
+            pair_min: us_to_ticks(250, hz),
+            pair_max,
+            phase_tol: us_to_ticks(150, hz),
+            phase_tol_measured: us_to_ticks(40, hz) as u64,
+            phase_tol_per_slot: us_to_ticks(10, hz),
+            sweep_min: pair_max,
+            sweep_max: slot.saturating_sub(pair_max),
+            max_report_age: us_to_ticks(config.max_report_age_us, hz),
+            delta_filter: config.delta_filter_us.map(|us| us_to_ticks(us, hz)),
+            disambiguation: us_to_ticks(SEED_DELTA_FILTER_US, hz),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn timing_scales_with_the_nominal_rate() {
+        let t10 = Timing::new(&MoteConfig::new(1, 10_000_000));
+        assert_eq!(t10.slot, 83_333);
+        assert_eq!(t10.pair_offset, 4_170);
+        assert_eq!(t10.disambiguation, 4_630); // the seed's 4630 ticks at 10 MHz
+        assert_eq!(t10.max_report_age, 83_330);
+        assert_eq!(t10.delta_filter, None);
+        let mut c = MoteConfig::new(1, 10_820_000);
+        c.delta_filter_us = Some(SEED_DELTA_FILTER_US);
+        let t = Timing::new(&c);
+        assert_eq!(t.slot, 90_166);
+        assert_eq!(t.delta_filter, Some(5_009));
+        assert!(t.sweep_min < t.sweep_max);
+        // B's sweep window (starting ~417 us into the slot) closes before the next slot starts
+        assert!(t.pair_offset + t.sweep_max < t.slot);
+    }
+
+    #[test]
+    fn us_to_ticks_saturates() {
+        assert_eq!(us_to_ticks(u32::MAX, u32::MAX), u32::MAX);
+        assert_eq!(us_to_ticks(0, 10_000_000), 0);
+        assert_eq!(us_to_ticks(1, 10_000_000), 10);
+    }
+}

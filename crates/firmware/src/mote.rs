@@ -1,0 +1,273 @@
+//! The mote: edges in, radio frames out. Time and the radio are passed in on every call.
+
+use crate::config::{MAX_REPORTS_PER_FRAME, MoteConfig, Timing};
+use crate::edges::EdgeDecoder;
+use crate::frames;
+use crate::station::{Report, SweepTracker};
+use lighthouse_proto::pulse::{self, PulseClass};
+
+/// Largest PSDU the 802.15.4 PHY carries (FACTS.md §4).
+pub const PSDU_MAX: usize = 127;
+
+/// Why a frame did not go out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum RadioError {
+    /// The radio is still sending the previous frame.
+    Busy,
+    /// The radio refused or lost the frame.
+    Failed,
+}
+
+impl core::fmt::Display for RadioError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(match self {
+            RadioError::Busy => "radio busy",
+            RadioError::Failed => "radio transmit failed",
+        })
+    }
+}
+
+/// The mote's transmitter. `psdu` is the whole PHY payload including the 2-byte FCS the mote
+/// computed (CRC-16/KERMIT); a radio that appends its own FCS sends `psdu[..len - 2]`.
+pub trait Radio {
+    /// Send one frame now (or queue it); an error means the frame is lost.
+    fn transmit(&mut self, psdu: &[u8]) -> Result<(), RadioError>;
+}
+
+impl<R: Radio + ?Sized> Radio for &mut R {
+    fn transmit(&mut self, psdu: &[u8]) -> Result<(), RadioError> {
+        (**self).transmit(psdu)
+    }
+}
+
+/// Counters since the mote started.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct MoteStats {
+    /// Edges passed to [`Mote::on_edge`].
+    pub edges: u32,
+    /// Edges that did not pair into a pulse (a lost interrupt).
+    pub unpaired_edges: u32,
+    /// Pulses measured.
+    pub pulses: u32,
+    /// Pulses whose width fits no class (too short, too long, between windows).
+    pub invalid_pulses: u32,
+    /// Sync pulses.
+    pub syncs: u32,
+    /// Syncs ignored as spurious (wrong phase in the slot, or a third sync in one slot).
+    pub spurious_syncs: u32,
+    /// Slots whose two syncs disagree (both skip or both non-skip).
+    pub sync_conflicts: u32,
+    /// Laser pulses without a fresh sync of their own slot.
+    pub stray_lasers: u32,
+    /// Sweeps with several laser hits that could not be told apart.
+    pub ambiguous_sweeps: u32,
+    /// Sweeps announced that got no laser hit.
+    pub empty_sweeps: u32,
+    /// Sweeps dropped by the optional delta filter.
+    pub filtered_reports: u32,
+    /// Reports made (before radio losses).
+    pub reports: u32,
+    /// Reports lost because their frame could not be sent or built.
+    pub dropped_reports: u32,
+    /// Frames handed to the radio successfully.
+    pub frames_sent: u32,
+    /// Transmit calls that failed.
+    pub radio_errors: u32,
+}
+
+/// The SCuM lighthouse mote program (pure logic; see the crate docs).
+#[derive(Debug, Clone)]
+pub struct Mote {
+    config: MoteConfig,
+    timing: Timing,
+    edges: EdgeDecoder,
+    tracker: SweepTracker,
+    batch: [Option<Report>; MAX_REPORTS_PER_FRAME],
+    batch_len: usize,
+    /// Tick the oldest report in the batch was made.
+    batch_since: u32,
+    per_frame: usize,
+    sequence: u8,
+    psdu: [u8; PSDU_MAX],
+    stats: MoteStats,
+}
+
+impl Mote {
+    /// A mote that has seen nothing yet.
+    pub fn new(config: MoteConfig) -> Mote {
+        let timing = Timing::new(&config);
+        let fit = frames::framed_capacity(&config).clamp(1, MAX_REPORTS_PER_FRAME);
+        let per_frame = (config.reports_per_frame as usize).clamp(1, fit);
+        Mote {
+            config,
+            timing,
+            edges: EdgeDecoder::new(),
+            tracker: SweepTracker::new(timing),
+            batch: [None; MAX_REPORTS_PER_FRAME],
+            batch_len: 0,
+            batch_since: 0,
+            per_frame,
+            sequence: 0,
+            psdu: [0; PSDU_MAX],
+            stats: MoteStats::default(),
+        }
+    }
+
+    /// The configuration the mote runs with.
+    pub const fn config(&self) -> &MoteConfig {
+        &self.config
+    }
+
+    /// Reports per framed frame actually used (the configured number, limited to what fits).
+    pub const fn reports_per_frame(&self) -> usize {
+        self.per_frame
+    }
+
+    /// The sequence number the next framed frame will carry.
+    pub const fn next_sequence_number(&self) -> u8 {
+        self.sequence
+    }
+
+    /// The slot length the mote has measured, in its own ticks (nominal until measured).
+    pub fn measured_slot_ticks(&self) -> u32 {
+        self.tracker.slot_ticks()
+    }
+
+    /// One edge of the photodiode receiver output (active high: `rising` = light on), timestamped
+    /// `tick` by the RF timer. May transmit.
+    pub fn on_edge(&mut self, tick: u32, rising: bool, radio: &mut impl Radio) {
+        self.stats.edges = self.stats.edges.wrapping_add(1);
+        let mut out = Reports::default();
+        if let Some(p) = self.edges.on_edge(tick, rising) {
+            self.stats.pulses = self.stats.pulses.wrapping_add(1);
+            let class = pulse::classify(p.width, self.config.nominal_tick_hz);
+            if class == PulseClass::Invalid {
+                self.stats.invalid_pulses = self.stats.invalid_pulses.wrapping_add(1);
+            }
+            self.tracker.advance(p.rise, &mut |r| out.push(r));
+            self.tracker.on_pulse(p.rise, class, &mut |r| out.push(r));
+        }
+        self.tracker.advance(tick, &mut |r| out.push(r));
+        self.emit_all(out, tick, radio);
+    }
+
+    /// Let time pass without an edge (call it from a timer now and then, e.g. every few ms):
+    /// closes finished sweeps and sends a batch that has waited long enough.
+    pub fn poll(&mut self, now: u32, radio: &mut impl Radio) {
+        let mut out = Reports::default();
+        self.tracker.advance(now, &mut |r| out.push(r));
+        self.emit_all(out, now, radio);
+    }
+
+    /// Send the batched reports now, even if the frame is not full.
+    pub fn flush(&mut self, radio: &mut impl Radio) {
+        self.send_batch(radio);
+    }
+
+    /// Close the sweep in progress (reporting it if it had a hit) and send everything.
+    pub fn finish(&mut self, now: u32, radio: &mut impl Radio) {
+        let mut out = Reports::default();
+        self.tracker.close_sweep(&mut |r| out.push(r));
+        self.emit_all(out, now, radio);
+        self.send_batch(radio);
+    }
+
+    /// The counters so far.
+    pub fn stats(&self) -> MoteStats {
+        let t = self.tracker.stats();
+        MoteStats {
+            unpaired_edges: self.edges.unpaired_edges(),
+            syncs: t.syncs,
+            spurious_syncs: t.spurious_syncs,
+            sync_conflicts: t.sync_conflicts,
+            stray_lasers: t.stray_lasers,
+            ambiguous_sweeps: t.ambiguous_sweeps,
+            empty_sweeps: t.empty_sweeps,
+            filtered_reports: t.filtered_reports,
+            reports: t.reports,
+            ..self.stats
+        }
+    }
+
+    fn emit_all(&mut self, out: Reports, now: u32, radio: &mut impl Radio) {
+        for report in out.iter() {
+            self.queue(report, now, radio);
+        }
+        if self.batch_len > 0 {
+            let age = now.wrapping_sub(self.batch_since);
+            // an `age` past 2^31 is a tick from before the batch (edges slightly out of order)
+            if age < 1 << 31 && age >= self.timing.max_report_age {
+                self.send_batch(radio);
+            }
+        }
+    }
+
+    fn queue(&mut self, report: Report, now: u32, radio: &mut impl Radio) {
+        if self.config.legacy_frames {
+            match frames::emit_legacy(&report, &mut self.psdu) {
+                Ok(len) => self.transmit(len, 1, radio),
+                Err(_) => self.stats.dropped_reports = self.stats.dropped_reports.wrapping_add(1),
+            }
+            return;
+        }
+        if self.batch_len == 0 {
+            self.batch_since = now;
+        }
+        if let Some(slot) = self.batch.get_mut(self.batch_len) {
+            *slot = Some(report);
+            self.batch_len += 1;
+        }
+        if self.batch_len >= self.per_frame {
+            self.send_batch(radio);
+        }
+    }
+
+    fn send_batch(&mut self, radio: &mut impl Radio) {
+        let n = self.batch_len;
+        if n == 0 {
+            return;
+        }
+        self.batch_len = 0;
+        let mut reports = [None; MAX_REPORTS_PER_FRAME];
+        reports[..n].copy_from_slice(&self.batch[..n]);
+        let seq = self.sequence;
+        self.sequence = self.sequence.wrapping_add(1);
+        match frames::emit_framed(&self.config, seq, &reports[..n], &mut self.psdu) {
+            Ok(len) => self.transmit(len, n, radio),
+            Err(_) => {
+                self.stats.dropped_reports = self.stats.dropped_reports.wrapping_add(n as u32)
+            }
+        }
+    }
+
+    fn transmit(&mut self, len: usize, reports: usize, radio: &mut impl Radio) {
+        let psdu = self.psdu.get(..len).unwrap_or(&[]);
+        match radio.transmit(psdu) {
+            Ok(()) => self.stats.frames_sent = self.stats.frames_sent.wrapping_add(1),
+            Err(_) => {
+                self.stats.radio_errors = self.stats.radio_errors.wrapping_add(1);
+                self.stats.dropped_reports =
+                    self.stats.dropped_reports.wrapping_add(reports as u32);
+            }
+        }
+    }
+}
+
+/// The few reports one call can produce (a sweep closed by time and one closed by a sync).
+#[derive(Debug, Default, Clone, Copy)]
+struct Reports {
+    items: [Option<Report>; 4],
+    len: usize,
+}
+
+impl Reports {
+    fn push(&mut self, report: Report) {
+        if let Some(slot) = self.items.get_mut(self.len) {
+            *slot = Some(report);
+            self.len += 1;
+        }
+    }
+    fn iter(self) -> impl Iterator<Item = Report> {
+        self.items.into_iter().flatten()
+    }
+}

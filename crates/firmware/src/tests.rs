@@ -1,0 +1,554 @@
+//! Host tests of the whole mote on synthesised two-lighthouse pulse trains.
+
+use crate::edges::EdgeDecoder;
+use crate::station::SweepTracker;
+use crate::synth::{Edge, FakeRadio, Scene, SlotTruth, synthesise};
+use crate::{LIGHTHOUSE_A, LIGHTHOUSE_B, Mote, MoteConfig, Report, SEED_DELTA_FILTER_US};
+use lighthouse_proto::Axis;
+use lighthouse_proto::pulse::{self, sweep_ticks_to_angle_rad};
+use std::vec::Vec;
+
+const DEG: f64 = core::f64::consts::PI / 180.0;
+
+/// Edges -> reports through the same steps as [`Mote::on_edge`], without the radio.
+fn track(config: &MoteConfig, edges: &[Edge]) -> (Vec<Report>, crate::station::TrackerStats) {
+    let mut decoder = EdgeDecoder::new();
+    let mut tracker = SweepTracker::new(crate::config::Timing::new(config));
+    let mut reports = Vec::new();
+    let mut last = 0;
+    for e in edges {
+        if let Some(p) = decoder.on_edge(e.tick, e.rising) {
+            let class = pulse::classify(p.width, config.nominal_tick_hz);
+            tracker.advance(p.rise, &mut |r| reports.push(r));
+            tracker.on_pulse(p.rise, class, &mut |r| reports.push(r));
+        }
+        tracker.advance(e.tick, &mut |r| reports.push(r));
+        last = e.tick;
+    }
+    tracker.advance(last.wrapping_add(config.nominal_tick_hz / 60), &mut |r| {
+        reports.push(r)
+    });
+    (reports, tracker.stats())
+}
+
+/// Time order of edges (the first edge may be a few ticks before `start_tick`).
+fn sort_edges(edges: &mut [Edge], scene: &Scene) {
+    let origin = scene.start_tick.wrapping_sub(1_000_000);
+    edges.sort_by_key(|e| e.tick.wrapping_sub(origin));
+}
+
+/// The truth slot a report claims to measure: same station and axis, sync within `tol` ticks.
+fn matching<'a>(truth: &'a [SlotTruth], r: &Report, tol: u32) -> Option<&'a SlotTruth> {
+    truth.iter().find(|t| {
+        t.lighthouse == r.lighthouse
+            && t.axis == r.axis
+            && t.sync_tick.abs_diff(r.sync_ticks) <= tol
+    })
+}
+
+/// Every report matches a truth slot with its OOTX bit and an angle within `max_err_deg`.
+/// Returns the angle errors in degrees.
+fn check_reports(
+    reports: &[Report],
+    truth: &[SlotTruth],
+    scene: &Scene,
+    max_err_deg: f64,
+) -> Vec<f64> {
+    check_reports_ootx(reports, truth, scene, max_err_deg, true)
+}
+
+fn check_reports_ootx(
+    reports: &[Report],
+    truth: &[SlotTruth],
+    scene: &Scene,
+    max_err_deg: f64,
+    ootx: bool,
+) -> Vec<f64> {
+    let tol = (scene.delay_jitter_s * scene.true_tick_hz).ceil() as u32 + 2;
+    let mut errors = Vec::new();
+    for r in reports {
+        assert!(r.lighthouse <= 1, "{r:?}");
+        let t = matching(truth, r, tol).unwrap_or_else(|| panic!("report matches no slot: {r:?}"));
+        if ootx {
+            assert_eq!(r.ootx_bit, t.ootx_bit, "{r:?}");
+        }
+        let angle = sweep_ticks_to_angle_rad(r.sweep_ticks, scene.true_tick_hz);
+        let err = (angle - t.angle_rad) / DEG;
+        assert!(
+            err.abs() < max_err_deg,
+            "{r:?}: {:.4} deg vs truth {:.4} deg",
+            angle / DEG,
+            t.angle_rad / DEG
+        );
+        errors.push(err);
+    }
+    errors
+}
+
+fn count(reports: &[Report], lighthouse: u8, axis: Axis) -> usize {
+    reports
+        .iter()
+        .filter(|r| r.lighthouse == lighthouse && r.axis == axis)
+        .count()
+}
+
+/// Decode every frame the fake radio got with proto, as the host does.
+fn decode_framed(radio: &FakeRadio, address: u64) -> (Vec<Report>, Vec<u8>) {
+    crate::frames::decode_for_tests(&radio.frames, address)
+}
+
+/// One second through the mote, frames decoded: 4 x 30 reports within 0.05 deg.
+fn one_second(true_hz: f64) {
+    let scene = Scene::two_stations(true_hz);
+    let (edges, truth) = synthesise(&scene, 120);
+    let config = MoteConfig::new(0x0012_4b00_0a0b_0c0d, true_hz as u32);
+    let mut mote = Mote::new(config);
+    let mut radio = FakeRadio::default();
+    for e in &edges {
+        mote.on_edge(e.tick, e.rising, &mut radio);
+    }
+    let end = edges.last().map_or(0, |e| e.tick);
+    mote.poll(end.wrapping_add(config.nominal_tick_hz / 60), &mut radio);
+    mote.flush(&mut radio);
+
+    let (reports, seqs) = decode_framed(&radio, config.address);
+    assert_eq!(reports.len(), 120, "{:?}", mote.stats());
+    for lh in [LIGHTHOUSE_A, LIGHTHOUSE_B] {
+        for axis in [Axis::Azimuth, Axis::Elevation] {
+            assert_eq!(count(&reports, lh, axis), 30, "lighthouse {lh} {axis:?}");
+        }
+    }
+    // +-1 us latency jitter on each edge: at most 2 us = 0.043 deg on a sweep, plus a tick
+    let errors = check_reports(&reports, &truth, &scene, 0.05);
+    assert_eq!(errors.len(), 120);
+    // frames carry consecutive sequence numbers from 0
+    for (i, s) in seqs.iter().enumerate() {
+        assert_eq!(*s, i as u8);
+    }
+    let stats = mote.stats();
+    assert_eq!(stats.reports, 120);
+    assert_eq!(stats.frames_sent as usize, radio.frames.len());
+    assert_eq!(stats.dropped_reports, 0);
+    assert_eq!(stats.invalid_pulses, 0);
+    assert_eq!(stats.spurious_syncs, 0);
+    // batching happened: fewer frames than reports, none over the configured 4
+    assert!(radio.frames.len() < 120, "{} frames", radio.frames.len());
+}
+
+#[test]
+fn one_second_of_two_lighthouses_at_10_mhz() {
+    one_second(10.0e6);
+}
+
+#[test]
+fn one_second_of_two_lighthouses_at_10_82_mhz() {
+    one_second(10.82e6);
+}
+
+#[test]
+fn paper_jitter_of_5_us_stays_within_its_bound_and_is_unbiased() {
+    for true_hz in [10.0e6, 10.82e6] {
+        let mut scene = Scene::two_stations(true_hz);
+        scene.delay_jitter_s = 5e-6;
+        scene.seed = 7;
+        let (edges, truth) = synthesise(&scene, 240);
+        let config = MoteConfig::new(1, true_hz as u32);
+        let (reports, _) = track(&config, &edges);
+        assert_eq!(reports.len(), 240);
+        // two edges +-5 us: at most 10 us = 0.216 deg (plus a tick)
+        let errors = check_reports(&reports, &truth, &scene, 0.22);
+        let mean = errors.iter().sum::<f64>() / errors.len() as f64;
+        assert!(mean.abs() < 0.05, "mean error {mean} deg");
+    }
+}
+
+#[test]
+fn mote_clock_assumed_slightly_wrong_still_classifies() {
+    // the mote believes 10.82 MHz but runs 1 % fast: windows still hold, angles scale with the
+    // true rate (the host estimates it from the 120 Hz cadence)
+    let true_hz = 10.82e6 * 1.01;
+    let scene = Scene::two_stations(true_hz);
+    let (edges, truth) = synthesise(&scene, 120);
+    let config = MoteConfig::new(1, 10_820_000);
+    let (reports, stats) = track(&config, &edges);
+    assert_eq!(reports.len(), 120, "{stats:?}");
+    check_reports(&reports, &truth, &scene, 0.05);
+}
+
+#[test]
+fn counter_wrap_in_the_middle_is_harmless() {
+    let mut scene = Scene::two_stations(10.0e6);
+    // wraps about 0.3 s in
+    scene.start_tick = u32::MAX - 3_000_000;
+    let (edges, truth) = synthesise(&scene, 120);
+    assert!(edges.windows(2).any(|w| w[1].tick < w[0].tick));
+    let (reports, _) = track(&MoteConfig::new(1, 10_000_000), &edges);
+    assert_eq!(reports.len(), 120);
+    check_reports(&reports, &truth, &scene, 0.05);
+}
+
+#[test]
+fn single_station_reports_as_lighthouse_a() {
+    let mut scene = Scene::two_stations(10.0e6);
+    scene.stations = 1;
+    let (edges, truth) = synthesise(&scene, 120);
+    let (reports, stats) = track(&MoteConfig::new(1, 10_000_000), &edges);
+    check_reports(&reports, &truth, &scene, 0.05);
+    assert!(reports.iter().all(|r| r.lighthouse == LIGHTHOUSE_A));
+    // lock-in takes SINGLE_STATION_SYNCS syncs plus one slot; everything after is reported
+    let lock = crate::station::SINGLE_STATION_SYNCS as usize;
+    assert!(
+        reports.len() >= 120 - lock - 1,
+        "{} reports, {stats:?}",
+        reports.len()
+    );
+    assert!(count(&reports, LIGHTHOUSE_A, Axis::Azimuth) >= 55);
+    assert!(count(&reports, LIGHTHOUSE_A, Axis::Elevation) >= 55);
+}
+
+#[test]
+fn starting_mid_slot_never_misattributes() {
+    // the mote wakes at every phase of the first slot, including between A's and B's sync
+    for k in 0..40 {
+        let mut scene = Scene::two_stations(10.0e6);
+        scene.first_slot_s = -(k as f64) * 0.2e-3; // first slot started before t = 0
+        scene.seed = 100 + k;
+        let (edges, truth) = synthesise(&scene, 12);
+        let start = scene.start_tick;
+        // drop everything before t = 0 (the mote was off)
+        let edges: Vec<Edge> = edges
+            .into_iter()
+            .skip_while(|e| e.tick.wrapping_sub(start) > u32::MAX / 2 || !e.rising)
+            .collect();
+        let (reports, _) = track(&MoteConfig::new(1, 10_000_000), &edges);
+        check_reports(&reports, &truth, &scene, 0.05);
+        assert!(reports.len() >= 10, "offset {k}: {} reports", reports.len());
+    }
+}
+
+#[test]
+fn missed_pulses_never_give_wrong_reports() {
+    for true_hz in [10.0e6, 10.82e6] {
+        let mut scene = Scene::two_stations(true_hz);
+        scene.miss_sync = 0.2;
+        scene.miss_laser = 0.2;
+        scene.delay_jitter_s = 2e-6;
+        scene.seed = 3;
+        let (edges, truth) = synthesise(&scene, 1200);
+        let (reports, stats) = track(&MoteConfig::new(1, true_hz as u32), &edges);
+        check_reports(&reports, &truth, &scene, 0.1);
+        // a sweep whose partner sync was lost is still measured from the slot phase
+        let measurable = truth.iter().filter(|t| t.measurable).count();
+        let partner_lost = truth
+            .iter()
+            .filter(|t| t.measurable && t.partner_missed)
+            .count();
+        assert!(partner_lost > 50);
+        assert!(
+            reports.len() * 100 >= measurable * 95,
+            "{} of {measurable} measurable sweeps reported, {stats:?}",
+            reports.len()
+        );
+        assert!(reports.len() <= measurable);
+    }
+}
+
+#[test]
+fn spurious_pulses_never_give_wrong_reports() {
+    for true_hz in [10.0e6, 10.82e6] {
+        let mut scene = Scene::two_stations(true_hz);
+        scene.spurious_per_slot = 1.5;
+        scene.seed = 11;
+        let (edges, truth) = synthesise(&scene, 1200);
+        let (reports, stats) = track(&MoteConfig::new(1, true_hz as u32), &edges);
+        check_reports(&reports, &truth, &scene, 0.05);
+        assert!(
+            stats.spurious_syncs > 0 && stats.stray_lasers > 0,
+            "{stats:?}"
+        );
+        // most sweeps survive: only sweeps with a spurious laser-width hit inside and no
+        // previous sweep to choose by, or a spurious sync in the pair window, are dropped
+        assert!(
+            reports.len() >= 1000,
+            "{} reports, {stats:?}",
+            reports.len()
+        );
+    }
+}
+
+#[test]
+fn several_hits_in_one_sweep_pick_the_one_near_the_previous_sweep() {
+    let scene = Scene::two_stations(10.0e6);
+    let (mut edges, truth) = synthesise(&scene, 40);
+    // a reflection 30 degrees after the true hit in slot 20 (A azimuth)
+    let t20 = truth[20];
+    let reflect = t20.sync_tick.wrapping_add(
+        ((t20.angle_rad + 30.0 * DEG) / (core::f64::consts::TAU * 60.0) * 1e7) as u32,
+    );
+    edges.push(Edge {
+        tick: reflect,
+        rising: true,
+    });
+    edges.push(Edge {
+        tick: reflect + 200,
+        rising: false,
+    });
+    sort_edges(&mut edges, &scene);
+    let (reports, stats) = track(&MoteConfig::new(1, 10_000_000), &edges);
+    assert_eq!(reports.len(), 40, "{stats:?}");
+    check_reports(&reports, &truth, &scene, 0.05);
+    assert_eq!(stats.ambiguous_sweeps, 0);
+}
+
+#[test]
+fn two_hits_in_the_first_sweep_are_dropped_not_guessed() {
+    let scene = Scene::two_stations(10.0e6);
+    let (mut edges, truth) = synthesise(&scene, 8);
+    let t0 = truth[0];
+    let extra = t0.sync_tick.wrapping_add(20_000);
+    edges.push(Edge {
+        tick: extra,
+        rising: true,
+    });
+    edges.push(Edge {
+        tick: extra + 200,
+        rising: false,
+    });
+    sort_edges(&mut edges, &scene);
+    let (reports, stats) = track(&MoteConfig::new(1, 10_000_000), &edges);
+    assert_eq!(stats.ambiguous_sweeps, 1);
+    assert_eq!(reports.len(), 7);
+    check_reports(&reports, &truth, &scene, 0.05);
+}
+
+#[test]
+fn a_laser_without_a_fresh_sync_is_not_reported() {
+    let mut scene = Scene::two_stations(10.0e6);
+    let (edges, truth) = synthesise(&scene, 16);
+    // remove both syncs of slot 5: its laser has no sync of its own slot
+    let s5 = truth[5].sync_tick;
+    let slot_ticks = 83_333;
+    let edges: Vec<Edge> = edges
+        .into_iter()
+        .filter(|e| {
+            let dt = e.tick.wrapping_sub(s5);
+            // keep the laser (~1 ms in) but drop pulses in the first 600 us of the slot
+            (6_000..=u32::MAX - 100).contains(&dt)
+        })
+        .collect();
+    scene.miss_sync = 0.0;
+    let (reports, stats) = track(&MoteConfig::new(1, 10_000_000), &edges);
+    assert_eq!(reports.len(), 15, "{stats:?}");
+    assert!(
+        reports
+            .iter()
+            .all(|r| r.sync_ticks.wrapping_sub(s5) > slot_ticks / 2)
+    );
+    assert_eq!(stats.stray_lasers, 1);
+    check_reports(&reports, &truth, &scene, 0.05);
+}
+
+#[test]
+fn delta_filter_is_optional_and_scaled() {
+    let scene = Scene::two_stations(10.82e6);
+    let (edges, truth) = synthesise(&scene, 120);
+    let mut config = MoteConfig::new(1, 10_820_000);
+    config.delta_filter_us = Some(SEED_DELTA_FILTER_US);
+    let (reports, stats) = track(&config, &edges);
+    // the seed's rule drops the first sweep of each of the four angles
+    assert_eq!(reports.len(), 116);
+    assert_eq!(stats.filtered_reports, 4);
+    check_reports(&reports, &truth, &scene, 0.05);
+
+    // a sweep that jumps by 20 degrees is dropped with the filter, kept without
+    let mut scene = Scene::two_stations(10.82e6);
+    scene.angles[0][0] += 0.0;
+    let (mut edges, truth) = synthesise(&scene, 40);
+    let t = truth[20];
+    let hz = scene.true_tick_hz;
+    let true_rise = t
+        .sync_tick
+        .wrapping_add((t.angle_rad / (core::f64::consts::TAU * 60.0) * hz) as u32);
+    let moved = (20.0 * DEG / (core::f64::consts::TAU * 60.0) * hz) as u32;
+    for e in edges.iter_mut() {
+        if e.tick.abs_diff(true_rise) < 400 {
+            e.tick = e.tick.wrapping_add(moved);
+        }
+    }
+    let (filtered, _) = track(&config, &edges);
+    assert!(
+        !filtered
+            .iter()
+            .any(|r| r.sync_ticks == t.sync_tick || r.sync_ticks.abs_diff(t.sync_tick) < 30)
+    );
+    let (unfiltered, _) = track(&MoteConfig::new(1, 10_820_000), &edges);
+    let jumped = unfiltered
+        .iter()
+        .find(|r| r.sync_ticks.abs_diff(t.sync_tick) < 30)
+        .expect("reported without the filter");
+    let angle = sweep_ticks_to_angle_rad(jumped.sweep_ticks, hz);
+    assert!(((angle - t.angle_rad) / DEG - 20.0).abs() < 0.05);
+}
+
+#[test]
+fn legacy_frames_carry_one_report_each() {
+    let scene = Scene::two_stations(10.0e6);
+    let (edges, truth) = synthesise(&scene, 40);
+    let mut config = MoteConfig::new(1, 10_000_000);
+    config.legacy_frames = true;
+    let mut mote = Mote::new(config);
+    let mut radio = FakeRadio::default();
+    for e in &edges {
+        mote.on_edge(e.tick, e.rising, &mut radio);
+    }
+    mote.finish(edges.last().map_or(0, |e| e.tick), &mut radio);
+    let reports = crate::frames::decode_legacy_for_tests(&radio.frames);
+    assert_eq!(reports.len(), 40);
+    assert_eq!(radio.frames.len(), 40);
+    check_reports_ootx(&reports, &truth, &scene, 0.05, false);
+}
+
+#[test]
+fn radio_errors_are_counted_and_lose_only_their_frame() {
+    let scene = Scene::two_stations(10.0e6);
+    let (edges, _) = synthesise(&scene, 120);
+    let mut config = MoteConfig::new(1, 10_000_000);
+    config.reports_per_frame = 1;
+    let mut mote = Mote::new(config);
+    let mut radio = FakeRadio {
+        fail_every: 4,
+        ..FakeRadio::default()
+    };
+    for e in &edges {
+        mote.on_edge(e.tick, e.rising, &mut radio);
+    }
+    mote.finish(edges.last().map_or(0, |e| e.tick), &mut radio);
+    let stats = mote.stats();
+    assert_eq!(stats.reports, 120);
+    assert_eq!(stats.radio_errors, 30);
+    assert_eq!(stats.dropped_reports, 30);
+    assert_eq!(stats.frames_sent, 90);
+    let (reports, seqs) = decode_framed(&radio, 1);
+    assert_eq!(reports.len(), 90);
+    // the lost frames leave gaps in the sequence numbers the host can count
+    assert_eq!(seqs.len(), 90);
+    assert!(seqs.windows(2).any(|w| w[1] == w[0].wrapping_add(2)));
+}
+
+#[test]
+fn batching_respects_reports_per_frame_and_the_age_limit() {
+    let scene = Scene::two_stations(10.0e6);
+    let (edges, _) = synthesise(&scene, 120);
+    for per_frame in [1u8, 2, 3, 8] {
+        let mut config = MoteConfig::new(1, 10_000_000);
+        config.reports_per_frame = per_frame;
+        // a long age limit so only the count decides
+        config.max_report_age_us = 1_000_000;
+        let mut mote = Mote::new(config);
+        let mut radio = FakeRadio::default();
+        for e in &edges {
+            mote.on_edge(e.tick, e.rising, &mut radio);
+        }
+        mote.finish(edges.last().map_or(0, |e| e.tick), &mut radio);
+        let n = mote.reports_per_frame();
+        assert_eq!(n, per_frame as usize);
+        assert_eq!(radio.frames.len(), 120usize.div_ceil(n));
+        let (reports, _) = decode_framed(&radio, 1);
+        assert_eq!(reports.len(), 120);
+    }
+    // with the default one-slot age limit no report waits for more than a slot plus an edge
+    let config = MoteConfig::new(1, 10_000_000);
+    let mut mote = Mote::new(config);
+    let mut radio = FakeRadio::default();
+    let mut sent_at = Vec::new();
+    for e in &edges {
+        let before = radio.frames.len();
+        mote.on_edge(e.tick, e.rising, &mut radio);
+        if radio.frames.len() > before {
+            sent_at.push(e.tick);
+        }
+    }
+    let (reports, _) = decode_framed(&radio, 1);
+    assert!(reports.len() >= 118);
+    let mut frame_of_report = Vec::new();
+    for (i, frame) in radio.frames.iter().enumerate() {
+        let (rs, _) = crate::frames::decode_for_tests(core::slice::from_ref(frame), 1);
+        for r in rs {
+            frame_of_report.push((r, sent_at[i]));
+        }
+    }
+    for (r, sent) in frame_of_report {
+        // a report is made when the next slot's first sync ends (at most a slot plus a sync
+        // width after its own sync) and sent at the first edge at least one slot later (the next
+        // edges are at most a B sync, ~417 us + 140 us, apart): well under two slots + 1 ms
+        let waited = sent.wrapping_sub(r.sync_ticks);
+        assert!(
+            waited <= 2 * 83_333 + 10_000,
+            "{r:?} sent {waited} ticks after its sync"
+        );
+        // and never before its sweep window (up to slot - 650 us after the sync) was over
+        assert!(waited > 83_333 - 6_500, "{r:?} sent before its sweep ended");
+    }
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(256))]
+
+    /// Arbitrary edges never panic and never produce an impossible report.
+    #[test]
+    fn random_edges_never_panic(
+        steps in proptest::collection::vec((0u32..20_000, proptest::bool::ANY), 0..600),
+        start in proptest::num::u32::ANY,
+        hz in 1_000_000u32..20_000_000,
+        legacy in proptest::bool::ANY,
+        per_frame in 0u8..12,
+        filter in proptest::option::of(0u32..2000),
+    ) {
+        let mut config = MoteConfig::new(7, hz);
+        config.legacy_frames = legacy;
+        config.reports_per_frame = per_frame;
+        config.delta_filter_us = filter;
+        let mut mote = Mote::new(config);
+        let mut radio = FakeRadio::default();
+        let mut tick = start;
+        for (dt, rising) in &steps {
+            tick = tick.wrapping_add(*dt);
+            mote.on_edge(tick, *rising, &mut radio);
+        }
+        mote.poll(tick.wrapping_add(1_000_000), &mut radio);
+        mote.finish(tick, &mut radio);
+        let reports = if legacy {
+            crate::frames::decode_legacy_for_tests(&radio.frames)
+        } else {
+            decode_framed(&radio, 7).0
+        };
+        let stats = mote.stats();
+        proptest::prop_assert_eq!(reports.len() as u32, stats.reports);
+        for r in reports {
+            proptest::prop_assert!(r.lighthouse <= 1);
+            proptest::prop_assert!(matches!(r.axis, Axis::Azimuth | Axis::Elevation));
+        }
+    }
+
+    /// Edges that look like lighthouse pulses (sync and laser widths at random times) never
+    /// panic and every report's sweep lies inside the sweep window.
+    #[test]
+    fn random_pulse_trains_keep_reports_in_the_window(
+        pulses in proptest::collection::vec((100u32..90_000, 50u32..1500), 0..400),
+    ) {
+        let config = MoteConfig::new(7, 10_000_000);
+        let mut edges = Vec::new();
+        let mut tick = 0u32;
+        for (gap, width) in pulses {
+            tick = tick.wrapping_add(gap);
+            edges.push(Edge { tick, rising: true });
+            tick = tick.wrapping_add(width);
+            edges.push(Edge { tick, rising: false });
+        }
+        let (reports, _) = track(&config, &edges);
+        for r in reports {
+            proptest::prop_assert!(r.lighthouse <= 1);
+            proptest::prop_assert!(r.sweep_ticks >= 6_500 && r.sweep_ticks <= 83_333 - 6_500);
+        }
+    }
+}

@@ -648,3 +648,7 @@ impl Removal {
         }
     }
 }
+
+#[cfg(test)]
+#[path = "pipeline_tests.rs"]
+mod tests;

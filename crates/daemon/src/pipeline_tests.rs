@@ -1,0 +1,420 @@
+//! Tests of the synchronous pipeline with real proto frames: a known world point projected
+//! through real poses, encoded as the mote and gateway would, decoded back to fixes.
+use std::path::Path;
+
+use lighthouse_geometry::{LighthousePose, project};
+use lighthouse_proto::Axis;
+use lighthouse_proto::gateway::encode_sniffer;
+use lighthouse_proto::legacy::LegacyRepr;
+use lighthouse_proto::mac;
+use lighthouse_proto::pulse::angle_rad_to_sweep_ticks;
+use lighthouse_proto::radio::{emit_legacy, framed};
+use lighthouse_proto::report::{Record, ReportRepr};
+use nalgebra::Point3;
+
+use super::*;
+use crate::config::Config;
+use crate::sample::{AnglesSample, POSE_SCHEMA, PoseSample};
+
+const TICK_HZ: f64 = 10.82e6;
+/// Ticks between two slots (1/120 s).
+const SLOT_TICKS: u32 = (TICK_HZ / 120.0) as u32;
+
+/// The take 5 poses (shared/data/take5/lighthouses.json).
+const POSES_JSON: &str = r#"{"lighthouses": [
+ {"name": "A", "rotation_world_to_lighthouse": [[-0.9937829401886943, 0.0966559347291603, -0.05525484658875067],
+   [0.10258671524927014, 0.9878043825092082, -0.11712586285687192], [0.0432600698598515, -0.1220660975751822, -0.9915787584344911]],
+  "center_world_m": [0.2712112661907137, 0.9967747240410216, 1.5821252103809633]},
+ {"name": "B", "rotation_world_to_lighthouse": [[-0.9823005157326784, -0.07659756998529899, -0.17093422437786213],
+   [-0.07580039904819502, 0.9970601640305352, -0.011195034950213357], [0.17128921826971036, 0.0019599938135957166, -0.9852188397147115]],
+  "center_world_m": [0.8091122916258009, 0.9831063809507196, 1.5857261700424057]}]}"#;
+
+fn poses() -> Vec<LighthousePose> {
+    lighthouse_data::poses::parse_poses(POSES_JSON, Path::new("test"))
+        .unwrap()
+        .lighthouses
+        .iter()
+        .map(|p| LighthousePose::new(p.rotation_world_to_lighthouse, p.center_world_m).unwrap())
+        .collect()
+}
+
+/// Sweep ticks of the four angles of `point` (A az, A el, B az, B el).
+fn sweeps(point: [f64; 3]) -> [(u8, Axis, u32); 4] {
+    let poses = poses();
+    let p = Point3::from(point);
+    let (az_a, el_a) = project(&poses[0], &p).unwrap();
+    let (az_b, el_b) = project(&poses[1], &p).unwrap();
+    [
+        (0, Axis::Azimuth, angle_rad_to_sweep_ticks(az_a, TICK_HZ)),
+        (0, Axis::Elevation, angle_rad_to_sweep_ticks(el_a, TICK_HZ)),
+        (1, Axis::Azimuth, angle_rad_to_sweep_ticks(az_b, TICK_HZ)),
+        (1, Axis::Elevation, angle_rad_to_sweep_ticks(el_b, TICK_HZ)),
+    ]
+}
+
+/// A 'P' gateway frame with a framed PSDU of `records` from `src`.
+fn framed_frame(src: u64, seq: u8, records: &[Record]) -> Vec<u8> {
+    let mac = mac::Repr::broadcast_data(0xCAFE, src, seq);
+    let mut psdu = [0u8; 127];
+    let n = framed::emit(&mac, records, &mut psdu).unwrap();
+    let mut out = [0u8; 400];
+    let m = encode_sniffer(1, &psdu[..n], 11, &mut out).unwrap();
+    out[..m].to_vec()
+}
+
+/// One round (four slots) of reports of `point` starting at `sync0`, as one framed frame.
+fn round(src: u64, seq: u8, sync0: u32, point: [f64; 3]) -> Vec<u8> {
+    let records: Vec<Record> = sweeps(point)
+        .iter()
+        .enumerate()
+        .map(|(i, &(lighthouse, axis, sweep_ticks))| {
+            Record::Report(ReportRepr {
+                lighthouse,
+                axis,
+                sync_ticks: sync0.wrapping_add(i as u32 * SLOT_TICKS),
+                sweep_ticks,
+                ootx_bit: None,
+            })
+        })
+        .collect();
+    framed_frame(src, seq, &records)
+}
+
+fn legacy_frame(lighthouse: u8, axis: Axis, sync: u32, sweep: u32) -> Vec<u8> {
+    let repr = LegacyRepr {
+        lighthouse,
+        axis,
+        sync_ticks: sync,
+        laser_ticks: sync.wrapping_add(sweep),
+    };
+    let mut psdu = [0u8; 16];
+    let n = emit_legacy(&repr, &mut psdu).unwrap();
+    let mut out = [0u8; 64];
+    let m = encode_sniffer(1, &psdu[..n], 11, &mut out).unwrap();
+    out[..m].to_vec()
+}
+
+#[derive(Default)]
+struct Collect {
+    poses: Vec<(MoteId, Vec<u8>)>,
+    angles: Vec<(MoteId, Vec<u8>)>,
+    added: Vec<MoteId>,
+    removed: Vec<(MoteId, Removal)>,
+}
+
+impl Sink for Collect {
+    fn pose(&mut self, mote: MoteId, json: &[u8]) {
+        self.poses.push((mote, json.to_vec()));
+    }
+    fn angles(&mut self, mote: MoteId, json: &[u8]) {
+        self.angles.push((mote, json.to_vec()));
+    }
+    fn mote_added(&mut self, mote: MoteId) {
+        self.added.push(mote);
+    }
+    fn mote_removed(&mut self, mote: MoteId, why: Removal) {
+        self.removed.push((mote, why));
+    }
+}
+
+fn config(tracker: &str) -> Config {
+    let mut c = Config::default();
+    c.tracking.tracker = tracker.to_string();
+    c
+}
+
+fn pipeline(c: &Config) -> Pipeline {
+    let mut p = Pipeline::new(c, poses()).unwrap();
+    p.add_gateway("gw0", MoteId::Extended(0xabc), false);
+    p
+}
+
+const POINT_1: [f64; 3] = [0.5, 0.9, 0.4];
+const POINT_2: [f64; 3] = [0.6, 1.1, 0.6];
+/// Tick quantisation (1 tick = 0.002 deg) at ~1.2 m gives ~0.05 mm; allow 1 mm.
+const POSITION_TOL_M: f64 = 1e-3;
+
+fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+#[test]
+fn two_motes_get_their_own_fixes_and_every_sample_matches_the_schema() {
+    let c = config("latest");
+    let mut p = pipeline(&c);
+    let mut sink = Collect::default();
+    let schema: serde_json::Value = serde_json::from_str(POSE_SCHEMA).unwrap();
+    let validator = jsonschema::validator_for(&schema).unwrap();
+    for r in 0..5u32 {
+        let sync0 = 1_000_000 + r * 4 * SLOT_TICKS;
+        p.push(
+            0,
+            &round(1, r as u8, sync0, POINT_1),
+            1_000 + u64::from(r),
+            &mut sink,
+        );
+        p.push(
+            0,
+            &round(2, r as u8, sync0 + 7, POINT_2),
+            1_000 + u64::from(r),
+            &mut sink,
+        );
+    }
+    let counters = p.counters();
+    assert_eq!(counters.decoded_reports, 40);
+    assert_eq!(
+        counters.crc_errors + counters.radio_errors + counters.invalid_angles,
+        0
+    );
+    assert_eq!(sink.added, vec![MoteId::Extended(1), MoteId::Extended(2)]);
+    // `latest` fixes from the fourth angle on: 1 + 4 * 4 per mote.
+    assert_eq!(counters.fixes, 2 * 17);
+    assert_eq!(sink.poses.len(), 34);
+    assert_eq!(sink.angles.len(), 40);
+    let mut seqs = [0u64; 2];
+    for (mote, json) in &sink.poses {
+        let value: serde_json::Value = serde_json::from_slice(json).unwrap();
+        let errors: Vec<String> = validator
+            .iter_errors(&value)
+            .map(|e| e.to_string())
+            .collect();
+        assert!(errors.is_empty(), "{errors:?} in {value}");
+        let sample: PoseSample = serde_json::from_slice(json).unwrap();
+        assert_eq!(sample.mote, mote.to_string());
+        let (k, truth) = if *mote == MoteId::Extended(1) {
+            (0, POINT_1)
+        } else {
+            (1, POINT_2)
+        };
+        assert_eq!(sample.seq, seqs[k]);
+        seqs[k] += 1;
+        assert!(
+            dist(sample.position_m, truth) < POSITION_TOL_M,
+            "{:?} vs {truth:?}",
+            sample.position_m
+        );
+        assert_eq!(sample.lighthouses, vec![0, 1]);
+        assert_eq!(sample.gateway, "gw0");
+        assert_eq!(sample.tracker, "latest");
+        assert_eq!(sample.quality.angle_ages_s.len(), 2);
+        assert!(sample.quality.max_angle_age_s <= 3.0 / 120.0 + 1e-6);
+    }
+    for (_, json) in &sink.angles {
+        let a: AnglesSample = serde_json::from_slice(json).unwrap();
+        assert!(a.angle_rad > 0.0 && a.angle_rad < std::f64::consts::PI);
+    }
+    // The queryable's answer is the last pose.
+    let latest: PoseSample =
+        serde_json::from_slice(&p.latest_pose_json(MoteId::Extended(2)).unwrap()).unwrap();
+    assert_eq!(latest.seq, 16);
+    let state = p.mote_state(MoteId::Extended(1)).unwrap();
+    assert_eq!(state.angles.len(), 4);
+    assert_eq!(state.reports, 20);
+    assert!(state.bytes > 0);
+}
+
+#[test]
+fn garbage_and_bit_flips_are_counted_and_the_stream_resynchronises() {
+    let c = config("latest");
+    let mut p = pipeline(&c);
+    let mut sink = Collect::default();
+    let mut stream = Vec::new();
+    let mut flipped = 0;
+    for r in 0..20u32 {
+        let mut frame = round(1, r as u8, 5_000_000 + r * 4 * SLOT_TICKS, POINT_1);
+        if r % 4 == 1 {
+            // Flip a bit in the middle of the frame body: a CRC error.
+            let i = frame.len() / 2;
+            frame[i] ^= 0x04;
+            flipped += 1;
+        }
+        stream.extend_from_slice(&frame);
+        if r % 5 == 2 {
+            stream.extend_from_slice(&[0x00, 0xff, 0x7e, 0x42, 0x99, 0x7e, 0x13, 0x55]);
+        }
+    }
+    // Feed in odd-sized pieces: chunking must not matter.
+    for piece in stream.chunks(7) {
+        p.push(0, piece, 1, &mut sink);
+    }
+    let counters = p.counters();
+    assert!(
+        counters.crc_errors + counters.framing_errors >= flipped,
+        "{counters:?}"
+    );
+    let good_rounds = 20 - flipped;
+    assert_eq!(counters.decoded_reports, 4 * good_rounds);
+    assert!(counters.fixes > 0);
+    for (_, json) in &sink.poses {
+        let s: PoseSample = serde_json::from_slice(json).unwrap();
+        assert!(dist(s.position_m, POINT_1) < POSITION_TOL_M);
+    }
+}
+
+#[test]
+fn bad_values_are_counted_not_used() {
+    let c = config("latest");
+    let mut p = pipeline(&c);
+    let mut sink = Collect::default();
+    let sw = sweeps(POINT_1);
+    let sync = 100_000u32;
+    let report = |lighthouse, axis, sync_ticks, sweep_ticks| {
+        Record::Report(ReportRepr {
+            lighthouse,
+            axis,
+            sync_ticks,
+            sweep_ticks,
+            ootx_bit: None,
+        })
+    };
+    let records = [
+        // Lighthouse 2 has no pose.
+        report(2, Axis::Azimuth, sync, sw[0].2),
+        // A sweep longer than half a turn: angle > 180 deg.
+        report(0, Axis::Azimuth, sync + 10, SLOT_TICKS * 2),
+        // Zero sweep: angle 0, outside the open interval.
+        report(0, Axis::Azimuth, sync + 20, 0),
+        // A good one, then one a little back in time: impossible ticks.
+        report(0, Axis::Azimuth, sync + 30, sw[0].2),
+        report(0, Axis::Elevation, sync + 25, sw[1].2),
+    ];
+    p.push(0, &framed_frame(9, 0, &records), 1, &mut sink);
+    let counters = p.counters();
+    assert_eq!(counters.decoded_reports, 5);
+    assert_eq!(counters.bad_lighthouse, 1);
+    assert_eq!(counters.invalid_angles, 2);
+    assert_eq!(counters.bad_ticks, 1);
+    assert_eq!(counters.measurements, 1);
+    assert_eq!(counters.fixes, 0);
+    // An unknown payload version is a radio error, not a crash.
+    let mut frame_psdu = [0u8; 127];
+    let mac = mac::Repr::broadcast_data(0xCAFE, 9, 1);
+    let n = framed::emit(&mac, &[records[3]], &mut frame_psdu).unwrap();
+    let version_at = mac.buffer_len();
+    frame_psdu[version_at] = 77;
+    let mut out = [0u8; 400];
+    let m = encode_sniffer(1, &frame_psdu[..n], 11, &mut out).unwrap();
+    p.push(0, &out[..m], 2, &mut sink);
+    assert_eq!(p.counters().radio_errors, 1);
+}
+
+#[test]
+fn legacy_frames_map_to_the_gateways_mote_id_and_ticks_unwrap() {
+    let c = config("latest");
+    let mut p = pipeline(&c);
+    let mut sink = Collect::default();
+    // Start just below the u32 wrap: the second round crosses it.
+    let mut sync = u32::MAX - 5 * SLOT_TICKS;
+    for _ in 0..3 {
+        for (lighthouse, axis, sweep) in sweeps(POINT_2) {
+            p.push(
+                0,
+                &legacy_frame(lighthouse, axis, sync, sweep),
+                1,
+                &mut sink,
+            );
+            sync = sync.wrapping_add(SLOT_TICKS);
+        }
+    }
+    assert_eq!(sink.added, vec![MoteId::Extended(0xabc)]);
+    assert_eq!(p.counters().bad_ticks + p.counters().clock_resets, 0);
+    assert_eq!(p.counters().fixes, 9);
+    let last: PoseSample = serde_json::from_slice(&sink.poses.last().unwrap().1).unwrap();
+    assert_eq!(last.mote, "0000000000000abc");
+    assert!(
+        last.time.mote_ticks > u64::from(u32::MAX),
+        "{}",
+        last.time.mote_ticks
+    );
+    assert!(dist(last.position_m, POINT_2) < POSITION_TOL_M);
+    // Ages stay a few slots across the wrap (no 400 s jump).
+    assert!(
+        last.quality.max_angle_age_s < 0.05,
+        "{}",
+        last.quality.max_angle_age_s
+    );
+}
+
+#[test]
+fn stale_fixes_are_refused() {
+    let mut c = config("latest");
+    c.tracking.max_angle_age_ms = 100.0;
+    let mut p = pipeline(&c);
+    let mut sink = Collect::default();
+    p.push(0, &round(1, 0, 0, POINT_1), 1, &mut sink);
+    assert_eq!(p.counters().fixes, 1);
+    // Lighthouse B disappears: only A's angles keep coming for a second.
+    let sw = sweeps(POINT_1);
+    let mut records = Vec::new();
+    for k in 1..=15u32 {
+        let sync0 = k * 8 * SLOT_TICKS;
+        records.push(Record::Report(ReportRepr {
+            lighthouse: 0,
+            axis: Axis::Azimuth,
+            sync_ticks: sync0,
+            sweep_ticks: sw[0].2,
+            ootx_bit: None,
+        }));
+    }
+    for chunk in records.chunks(4) {
+        p.push(0, &framed_frame(1, 1, chunk), 2, &mut sink);
+    }
+    let counters = p.counters();
+    // B's angles are 8 slots older per step: fresh for 100 ms (12 slots), refused after.
+    assert!(counters.refused_stale >= 10, "{counters:?}");
+    assert_eq!(counters.fixes + counters.refused_stale, 16);
+    for (_, json) in &sink.poses {
+        let s: PoseSample = serde_json::from_slice(json).unwrap();
+        assert!(s.quality.max_angle_age_s <= 0.1);
+    }
+}
+
+#[test]
+fn the_table_is_bounded_by_the_cap_and_the_idle_expiry() {
+    let mut c = config("fresh-dlt");
+    c.motes.max_motes = 3;
+    c.motes.idle_expiry_s = 5.0;
+    let mut p = pipeline(&c);
+    let mut sink = Collect::default();
+    // Motes 1, 2, 3 at t = 1, 2, 3 s, then a flood of 10 more.
+    for id in 1..=13u64 {
+        p.push(0, &round(id, 0, 0, POINT_1), id * 1_000_000_000, &mut sink);
+        assert!(p.mote_count() <= 3);
+    }
+    let counters = p.counters();
+    assert_eq!(counters.motes_added, 13);
+    assert_eq!(counters.evictions, 10);
+    assert_eq!(sink.removed.len(), 10);
+    // The longest idle went first.
+    assert_eq!(sink.removed[0], (MoteId::Extended(1), Removal::Evicted));
+    let mut left: Vec<MoteId> = p.motes().collect();
+    left.sort();
+    assert_eq!(
+        left,
+        vec![
+            MoteId::Extended(11),
+            MoteId::Extended(12),
+            MoteId::Extended(13)
+        ]
+    );
+    // At t = 17.5 s motes 11 and 12 (last heard at 11 s and 12 s) have been silent > 5 s.
+    p.expire(17_500_000_000, &mut sink);
+    assert_eq!(p.motes().collect::<Vec<_>>(), vec![MoteId::Extended(13)]);
+    assert_eq!(p.counters().expired, 2);
+    assert!(
+        p.table_bytes() > 0 && p.table_bytes() < 4096,
+        "{}",
+        p.table_bytes()
+    );
+}
+
+#[test]
+fn a_bad_tracker_name_is_a_startup_error() {
+    let c = config("kalman-ish");
+    let err = Pipeline::new(&c, poses()).err().unwrap();
+    assert!(err.to_string().contains("kalman-ish"), "{err}");
+    let err = Pipeline::new(&config("latest"), poses()[..1].to_vec())
+        .err()
+        .unwrap();
+    assert!(err.to_string().contains("poses"), "{err}");
+}

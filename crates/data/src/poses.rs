@@ -27,6 +27,31 @@ pub struct NamedPose {
     pub center_world_m: Point3<f64>,
 }
 
+impl NamedPose {
+    /// A named pose from a geometry pose.
+    pub fn from_geometry(
+        name: impl Into<String>,
+        pose: &lighthouse_geometry::LighthousePose,
+    ) -> Self {
+        NamedPose {
+            name: name.into(),
+            rotation_world_to_lighthouse: *pose.rotation_world_to_lighthouse(),
+            center_world_m: *pose.center_world_m(),
+        }
+    }
+
+    /// The geometry pose (fails if R is not a rotation to geometry's tolerance, or not finite).
+    pub fn to_geometry(
+        &self,
+    ) -> std::result::Result<lighthouse_geometry::LighthousePose, lighthouse_geometry::GeometryError>
+    {
+        lighthouse_geometry::LighthousePose::new(
+            self.rotation_world_to_lighthouse,
+            self.center_world_m,
+        )
+    }
+}
+
 /// A whole pose file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PosesFile {
@@ -218,6 +243,17 @@ mod tests {
         assert!(e.to_string().contains("name"), "{e}");
         let e = parse_poses(r#"{"lighthouses": []}"#, Path::new("p.json")).unwrap_err();
         assert!(e.to_string().contains("no lighthouse"), "{e}");
+    }
+
+    #[test]
+    fn converts_to_and_from_geometry() {
+        let f = parse_poses(SAMPLE, Path::new("p.json")).unwrap();
+        let g = f.lighthouses[0].to_geometry().unwrap();
+        assert_eq!(g.center_world_m(), &f.lighthouses[0].center_world_m);
+        // The lighthouse's own centre projects to the lighthouse origin.
+        let origin = g.to_lighthouse(&f.lighthouses[0].center_world_m).0;
+        assert!(origin.norm() < 1e-12);
+        assert_eq!(NamedPose::from_geometry("A", &g), f.lighthouses[0]);
     }
 
     #[test]

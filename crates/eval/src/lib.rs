@@ -36,12 +36,10 @@ pub fn to_geometry_poses(poses: &[NamedPose]) -> Result<Vec<LighthousePose>> {
     poses
         .iter()
         .map(|p| {
-            LighthousePose::new(p.rotation_world_to_lighthouse, p.center_world_m).map_err(
-                |source| EvalError::Pose {
-                    name: p.name.clone(),
-                    source,
-                },
-            )
+            p.to_geometry().map_err(|source| EvalError::Pose {
+                name: p.name.clone(),
+                source,
+            })
         })
         .collect()
 }

@@ -11,6 +11,9 @@ pub mod pulse;
 pub mod radio;
 pub mod report;
 
+#[cfg(test)]
+mod fixtures;
+
 /// Which of a lighthouse's two rotors swept: the horizontal (azimuth) or vertical (elevation) one.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Axis {

@@ -1,0 +1,152 @@
+//! Fixture tests with exact bytes, checked against the worked hex examples of `docs/protocol.md`.
+
+use crate::gateway::{self, GatewayFrame, StreamDecoder};
+use crate::legacy::{LegacyPacket, LegacyRepr};
+use crate::mac::{self, Address};
+use crate::radio::{self, FcsMode, RadioFrame, framed};
+use crate::report::{Record, ReportRepr};
+use crate::{Axis, Error};
+use std::vec::Vec;
+
+const DOC: &str = include_str!("../../../docs/protocol.md");
+
+/// The bytes of the hex block after `<!-- fixture: name -->` in docs/protocol.md.
+fn doc_fixture(name: &str) -> Vec<u8> {
+    let marker = std::format!("<!-- fixture: {name} -->");
+    let start = DOC
+        .find(&marker)
+        .unwrap_or_else(|| panic!("no fixture {name} in docs/protocol.md"));
+    let rest = &DOC[start + marker.len()..];
+    let open = rest.find("```text\n").expect("fixture block opens") + "```text\n".len();
+    let close = rest[open..].find("```").expect("fixture block closes");
+    rest[open..open + close]
+        .split_whitespace()
+        .map(|h| u8::from_str_radix(h, 16).unwrap_or_else(|_| panic!("bad hex {h:?} in {name}")))
+        .collect()
+}
+
+#[test]
+fn legacy_scum_packet() {
+    let bytes = doc_fixture("legacy");
+    let expect = LegacyRepr {
+        lighthouse: 1,
+        axis: Axis::Elevation,
+        sync_ticks: 0x00A1_B2C3,
+        laser_ticks: 0x00A1_F00D,
+    };
+    assert_eq!(
+        RadioFrame::parse(&bytes, FcsMode::Check),
+        Ok(RadioFrame::Legacy(expect))
+    );
+    let p = LegacyPacket::new_checked(&bytes[..9]).unwrap();
+    assert_eq!(LegacyRepr::parse(&p), Ok(expect));
+    assert_eq!(expect.laser_ticks - expect.sync_ticks, 15_690);
+    let mut out = [0u8; 11];
+    assert_eq!(radio::emit_legacy(&expect, &mut out), Ok(11));
+    assert_eq!(out[..], bytes[..]);
+}
+
+#[test]
+fn framed_report() {
+    let bytes = doc_fixture("framed");
+    assert_eq!(bytes.len(), 30);
+    let RadioFrame::Framed { mac, payload } = RadioFrame::parse(&bytes, FcsMode::Check).unwrap()
+    else {
+        panic!("not a framed report")
+    };
+    assert_eq!(mac.src_addr, Address::Extended(0x0123_4567_89AB_CDEF));
+    assert_eq!(mac.src_addr.to_string(), "0123456789abcdef");
+    assert_eq!(mac.dst_addr, Address::Short(0xFFFF));
+    assert_eq!(
+        (mac.dst_pan_id, mac.src_pan_id, mac.sequence_number),
+        (Some(0xABCD), None, Some(7))
+    );
+    assert_eq!(mac.frame_version, mac::FrameVersion::Ieee2015);
+    let report = ReportRepr {
+        lighthouse: 0,
+        axis: Axis::Elevation,
+        sync_ticks: 1_000_000,
+        sweep_ticks: 100_000,
+        ootx_bit: Some(false),
+    };
+    let records: Vec<_> = payload.records().collect();
+    assert_eq!(records, [Ok(Record::Report(report))]);
+    let mut out = [0u8; 127];
+    let n = framed::emit(
+        &mac::Repr::broadcast_data(0xABCD, 0x0123_4567_89AB_CDEF, 7),
+        &[Record::Report(report)],
+        &mut out,
+    )
+    .unwrap();
+    assert_eq!(out[..n], bytes[..]);
+}
+
+fn sniffed_report() -> ReportRepr {
+    ReportRepr {
+        lighthouse: 1,
+        axis: Axis::Azimuth,
+        sync_ticks: 0x007D_1311,
+        sweep_ticks: 41_667,
+        ootx_bit: None,
+    }
+}
+
+#[test]
+fn openwsn_sniffer_frame_escaped_at_both_levels() {
+    let wire = doc_fixture("sniffer-wire");
+    let unescaped = doc_fixture("sniffer-unescaped");
+    let psdu = doc_fixture("sniffed-psdu");
+    assert_eq!(wire.len(), 46);
+    // the unescaped frame is type + body + X-25 FCS, with the doc's PSDU inside
+    assert_eq!(&unescaped[3..3 + psdu.len()], &psdu[..]);
+    let n = unescaped.len();
+    assert_eq!(
+        gateway::fcs16(&unescaped[..n - 2]).to_le_bytes(),
+        [unescaped[n - 2], unescaped[n - 1]]
+    );
+
+    // decode the wire bytes, whole and one byte at a time
+    for chunk in [wire.len(), 1, 7] {
+        let mut d = StreamDecoder::new();
+        let mut got = Vec::new();
+        for c in wire.chunks(chunk) {
+            d.push(c, |r| {
+                let Ok(GatewayFrame::Sniffer(s)) = r else {
+                    panic!("not a sniffer frame: {r:?}")
+                };
+                assert_eq!(s.gateway_addr, 0x0011);
+                assert_eq!(s.channel, 19);
+                assert_eq!(s.psdu, &psdu[..]);
+                // the stale FCS slots fail a check, and are ignored on request
+                assert_eq!(s.radio_frame(FcsMode::Check), Err(Error::BadChecksum));
+                let RadioFrame::Framed { mac, payload } = s.radio_frame(FcsMode::Ignore).unwrap()
+                else {
+                    panic!("not framed")
+                };
+                assert_eq!(
+                    mac,
+                    mac::Repr::broadcast_data(0xABCD, 0x0123_4567_89AB_CDEF, 0x7E)
+                );
+                let recs: Vec<_> = payload.records().collect();
+                assert_eq!(recs, [Ok(Record::Report(sniffed_report()))]);
+                got.push(());
+            });
+        }
+        assert_eq!(got.len(), 1, "chunk {chunk}");
+        assert_eq!((d.stats().frames, d.stats().errors()), (1, 0));
+    }
+
+    // and the encoder produces exactly the wire bytes
+    let mut out = [0u8; 128];
+    let n = gateway::encode_sniffer(0x0011, &psdu, 19, &mut out).unwrap();
+    assert_eq!(out[..n], wire[..]);
+    // the PSDU (without its stale slots) is what the mote emits
+    let mut mote = [0u8; 127];
+    let m = framed::emit(
+        &mac::Repr::broadcast_data(0xABCD, 0x0123_4567_89AB_CDEF, 0x7E),
+        &[Record::Report(sniffed_report())],
+        &mut mote,
+    )
+    .unwrap();
+    assert_eq!(mote[..m - 2], psdu[..psdu.len() - 2]);
+}

@@ -601,6 +601,15 @@ impl Simulation {
         &self.poses
     }
 
+    /// The repeating OOTX bits station `station` sends, one per slot: slot `s` carries bit
+    /// `s % len`.
+    pub fn station_ootx_bits(&self, station: usize) -> &[bool] {
+        self.stations
+            .get(station)
+            .map(|s| s.ootx_bits.as_slice())
+            .unwrap_or(&[])
+    }
+
     /// The motes (address, true clock, normal).
     pub fn motes(&self) -> impl ExactSizeIterator<Item = MoteInfo> + '_ {
         self.motes.iter().map(|m| m.info)

@@ -98,6 +98,7 @@ fn two_stations_one_mote_10_s_decoded_angles_match_truth_within_jitter() {
     assert!(decoded.len() > 1000, "{} reports decoded", decoded.len());
     let bound = jitter_bound_rad(s.receiver.jitter_max_us, mote.clock.base_hz());
     let mut worst: f64 = 0.0;
+    let mut ootx_checked = 0;
     for d in &decoded {
         assert_eq!(d.address, mote.address);
         let r = d.report;
@@ -113,7 +114,15 @@ fn two_stations_one_mote_10_s_decoded_angles_match_truth_within_jitter() {
             "{r:?}: decoded {angle} truth {} error {err} > {bound}",
             t.angle_rad
         );
+        // the OOTX data bit of the sync is the station's bit of that slot
+        if let Some(bit) = r.ootx_bit {
+            let bits = sim.station_ootx_bits(r.lighthouse as usize);
+            let slot = (t.time_s / SLOT_S).floor() as usize;
+            assert_eq!(bit, bits[slot % bits.len()], "{r:?} slot {slot}");
+            ootx_checked += 1;
+        }
     }
+    assert!(ootx_checked > decoded.len() / 2, "{ootx_checked} OOTX bits");
     eprintln!(
         "{} reports, worst error {:.3} deg (bound {:.3} deg)",
         decoded.len(),

@@ -1,8 +1,27 @@
 //! Per-mote tracking: the crystal-free clock estimate, measurement freshness, and the trackers
 //! (`latest`, `fresh-dlt`, `ekf`) that turn single angle measurements into position fixes.
+//!
+//! - [`trackers`]: [`LatestTracker`] (the paper's method), [`FreshDltTracker`], [`EkfTracker`],
+//!   chosen by name with [`tracker_by_name`].
+//! - [`model`]: the single-angle measurement model with its analytic Jacobian and the
+//!   Cramer-Rao bound of a set of angles.
+//! - [`clock`]: the crystal-free mote's tick rate from the lighthouse cadence.
+//! - [`angles`]: the latest angle of each stream and the fresh-angle selection.
 #![deny(missing_docs)]
 
+pub mod angles;
+pub mod clock;
+mod config;
+mod error;
+pub mod model;
+pub mod trackers;
+
+pub use config::{DEFAULT_ANGLE_STD_DEG, DEFAULT_MAX_AGE_S, EkfConfig, TrackerConfig};
+pub use error::TrackError;
 pub use lighthouse_proto::Axis;
+pub use trackers::{
+    EkfTracker, FreshDltTracker, LatestTracker, Poses, TRACKER_NAMES, tracker_by_name,
+};
 
 /// The most lighthouses a tracker handles (poses are indexed 0..MAX_LIGHTHOUSES).
 pub const MAX_LIGHTHOUSES: usize = 4;

@@ -1,0 +1,526 @@
+//! Online estimate of a crystal-free mote's tick rate from the lighthouse cadence.
+//!
+//! The SCuM's RF timer runs from a free-running oscillator: nominally 10 MHz, ~10.82 MHz on the
+//! seed motes, drifting with temperature (FACTS.md section 3). The lighthouses are the precise
+//! clock: every sweep slot is 1/120 s (FACTS.md section 2), so the sync times of the reports of
+//! one lighthouse are whole multiples of a slot apart, and another lighthouse's syncs sit on the
+//! same grid shifted by a fixed offset (~417 us for A/B).
+//!
+//! The estimator is a two-state Kalman filter on `[phase, period]` (ticks of the latest slot
+//! boundary on the grid; ticks per slot), the usual phase/frequency model of clock steering:
+//! each event's slot count `n` is resolved as the nearest integer to `(t - phase - offset) /
+//! period`, but only when the prediction is sharp enough for that to be unambiguous
+//! (`sigma < 0.15` slot); the epoch then moves `n` slots (`F = [1 n; 0 1]`, with period random
+//! walk for drift and phase random walk for wander), and the event measures the phase. An event
+//! far from the grid (Mahalanobis distance over 5) is rejected as an outlier. An event the grid
+//! cannot take (an ambiguous or long gap, out of order, or many rejections in a row) is held:
+//! if the next event lies on the grid relative to it, the phase is re-anchored on it and the
+//! period kept, so one garbage tick value never moves the estimate.
+//! Each event stream (lighthouse) has its own offset from the grid, learnt on its first event.
+
+use serde::{Deserialize, Serialize};
+
+/// Seconds per lighthouse sweep slot.
+pub const SLOT_S: f64 = 1.0 / 120.0;
+
+/// The most event streams (lighthouses, or lighthouse-axis pairs) one estimator tracks.
+pub const MAX_CLOCK_STREAMS: usize = 8;
+
+/// Noise model of the clock estimator.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ClockConfig {
+    /// Relative uncertainty of the nominal rate (1 sigma). Default 0.1: the seed motes run
+    /// 8.2% fast of their nominal 10 MHz.
+    pub initial_rate_std: f64,
+    /// Timing noise of one event, seconds (1 sigma): edge jitter of the receiver, ~+-5 us at
+    /// worst in the paper. Default 3 us.
+    pub event_jitter_s: f64,
+    /// Random walk of the rate, ppm per sqrt(second): the oscillator's temperature drift.
+    /// Default 2 (tens of ppm over a minute are followed).
+    pub rate_walk_ppm_per_sqrt_s: f64,
+    /// Random walk of the grid phase, seconds per sqrt(second) (slow wander of an event's
+    /// position in its slot). Default 1 us.
+    pub phase_walk_s_per_sqrt_s: f64,
+    /// Mahalanobis distance (in sigmas) beyond which an event is an outlier. Default 5.
+    pub gate_sigma: f64,
+}
+
+impl Default for ClockConfig {
+    fn default() -> Self {
+        ClockConfig {
+            initial_rate_std: 0.1,
+            event_jitter_s: 3e-6,
+            rate_walk_ppm_per_sqrt_s: 2.0,
+            phase_walk_s_per_sqrt_s: 1e-6,
+            gate_sigma: 5.0,
+        }
+    }
+}
+
+/// What one event did to the estimate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ClockEvent {
+    /// The event updated the estimate; `slots` after the previous epoch, `residual_ticks` off
+    /// the predicted grid.
+    Accepted {
+        /// Whole slots since the previous accepted epoch.
+        slots: u64,
+        /// Measured minus predicted ticks.
+        residual_ticks: f64,
+    },
+    /// The event (re-)anchored the phase (first event, a new stream, or an ambiguous gap).
+    Anchored,
+    /// The event was rejected: off the grid, out of order, or an unknown stream index.
+    Rejected,
+}
+
+/// Counters of one estimator.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct ClockStats {
+    /// Events that updated the estimate.
+    pub accepted: u64,
+    /// Events that (re-)anchored the phase.
+    pub anchored: u64,
+    /// Events rejected.
+    pub rejected: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Grid {
+    /// Extended ticks of the latest epoch (a slot boundary of the reference stream).
+    phase: f64,
+    /// Ticks per slot.
+    period: f64,
+    /// Covariance of `[phase, period]`.
+    cov: [[f64; 2]; 2],
+    /// Whole slots from the first event to the epoch.
+    slot_index: f64,
+}
+
+/// The tick-rate estimator of one mote (see the module docs). Fixed size, no heap.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClockEstimator {
+    nominal_hz: f64,
+    config: ClockConfig,
+    grid: Option<Grid>,
+    offsets: [Option<f64>; MAX_CLOCK_STREAMS],
+    reference_stream: usize,
+    last_raw: u32,
+    last_ext: f64,
+    consecutive_rejections: u32,
+    pending: Option<Pending>,
+    stats: ClockStats,
+}
+
+/// An event held as a possible new anchor.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Pending {
+    stream: usize,
+    raw: u32,
+    ext: f64,
+}
+
+/// Ambiguity limit: the predicted event position's sigma, in slots, above which the slot count
+/// is not resolved.
+const MAX_SLOT_SIGMA: f64 = 0.15;
+/// Consecutive gate rejections after which an event may re-anchor the phase (when the next
+/// event confirms it).
+const MAX_CONSECUTIVE_REJECTIONS: u32 = 20;
+/// Longest gap, in slots (2 s), an event may have to the previous one and update the estimate
+/// directly; a longer one must be confirmed by the next event (a garbage tick value far ahead
+/// would otherwise fall inside the widened gate).
+const MAX_DIRECT_SLOTS: f64 = 240.0;
+/// Gain with which a non-reference stream's offset follows its residuals.
+const OFFSET_GAIN: f64 = 0.02;
+
+impl ClockEstimator {
+    /// An estimator starting from the nominal rate `nominal_hz` (e.g. 10e6), default noise.
+    pub fn new(nominal_hz: f64) -> Self {
+        Self::with_config(nominal_hz, ClockConfig::default())
+    }
+
+    /// An estimator with an explicit noise model. A non-positive or non-finite nominal rate is
+    /// replaced by 10 MHz (the SCuM's nominal clock).
+    pub fn with_config(nominal_hz: f64, config: ClockConfig) -> Self {
+        let nominal_hz = if nominal_hz.is_finite() && nominal_hz > 0.0 {
+            nominal_hz
+        } else {
+            10e6
+        };
+        ClockEstimator {
+            nominal_hz,
+            config,
+            grid: None,
+            offsets: [None; MAX_CLOCK_STREAMS],
+            reference_stream: 0,
+            last_raw: 0,
+            last_ext: 0.0,
+            consecutive_rejections: 0,
+            pending: None,
+            stats: ClockStats::default(),
+        }
+    }
+
+    /// Observes the sync time of a report of lighthouse `lighthouse` (its slot start).
+    pub fn observe_sync(&mut self, lighthouse: usize, sync_ticks: u32) -> ClockEvent {
+        self.observe_stream(lighthouse, sync_ticks)
+    }
+
+    /// Observes an event of stream `stream` (< [`MAX_CLOCK_STREAMS`]) whose times are whole
+    /// slots apart plus a fixed per-stream offset. Events must come in time order (the u32
+    /// tick counter may wrap; gaps must be under 2^31 ticks).
+    pub fn observe_stream(&mut self, stream: usize, ticks: u32) -> ClockEvent {
+        let event = self.observe_inner(stream, ticks);
+        match event {
+            ClockEvent::Accepted { .. } => self.stats.accepted += 1,
+            ClockEvent::Anchored => self.stats.anchored += 1,
+            ClockEvent::Rejected => self.stats.rejected += 1,
+        }
+        event
+    }
+
+    /// Extends a raw u32 tick count relative to the latest accepted event.
+    fn unwrap_ticks(&self, ticks: u32) -> f64 {
+        self.last_ext + f64::from(ticks.wrapping_sub(self.last_raw) as i32)
+    }
+
+    fn jitter_ticks2(&self, period: f64) -> f64 {
+        let jitter = self.config.event_jitter_s / SLOT_S * period;
+        jitter * jitter
+    }
+
+    fn anchor(&mut self, stream: usize, raw: u32, ext: f64) {
+        let period = self.grid.map_or(self.nominal_hz * SLOT_S, |g| g.period);
+        let period_var = self.grid.map_or_else(
+            || (self.config.initial_rate_std * period).powi(2),
+            |g| g.cov[1][1],
+        );
+        let offset = *self.offsets[stream].get_or_insert(0.0);
+        // Keep the slot count roughly continuous across the re-anchor (for the time base).
+        let slot_index = self.grid.map_or(0.0, |g| {
+            g.slot_index + ((ext - offset - g.phase) / g.period).round().max(0.0)
+        });
+        let r = self.jitter_ticks2(period);
+        self.grid = Some(Grid {
+            phase: ext - offset,
+            period,
+            cov: [[r, 0.0], [0.0, period_var]],
+            slot_index,
+        });
+        self.last_raw = raw;
+        self.last_ext = ext;
+        self.consecutive_rejections = 0;
+        self.pending = None;
+    }
+
+    /// Whether event `b` lies on the grid relative to the earlier event `a` (a small, resolvable
+    /// whole number of slots later): confirms `a` as a new anchor.
+    fn consistent(&self, a: &Pending, stream: usize, ext: f64) -> bool {
+        let (Some(grid), Some(offset_a), Some(offset_b)) =
+            (self.grid, self.offsets[a.stream], self.offsets[stream])
+        else {
+            return false;
+        };
+        let y = ((ext - offset_b) - (a.ext - offset_a)) / grid.period;
+        let n = y.round();
+        let var = 2.0 * self.jitter_ticks2(grid.period) + n * n * grid.cov[1][1];
+        let sigma = var.sqrt();
+        n >= 1.0
+            && sigma / grid.period <= MAX_SLOT_SIGMA
+            && ((y - n) * grid.period).abs() <= self.config.gate_sigma * sigma
+    }
+
+    /// An event the grid cannot take: it may be the first of a new phase (after a long gap or
+    /// a clock step), confirmed by the next consistent event, or garbage.
+    fn hold(&mut self, stream: usize, raw: u32, ext: f64) -> ClockEvent {
+        if let Some(pending) = self.pending
+            && self.consistent(&pending, stream, ext)
+        {
+            self.anchor(pending.stream, pending.raw, pending.ext);
+            return self.observe_inner(stream, raw);
+        }
+        self.pending = Some(Pending { stream, raw, ext });
+        ClockEvent::Rejected
+    }
+
+    fn observe_inner(&mut self, stream: usize, raw: u32) -> ClockEvent {
+        if stream >= MAX_CLOCK_STREAMS {
+            return ClockEvent::Rejected;
+        }
+        let ext = self.unwrap_ticks(raw);
+        let Some(grid) = self.grid else {
+            self.reference_stream = stream;
+            self.offsets = [None; MAX_CLOCK_STREAMS];
+            self.offsets[stream] = Some(0.0);
+            self.anchor(stream, raw, ext);
+            return ClockEvent::Anchored;
+        };
+        let r = self.jitter_ticks2(grid.period);
+        let predicted_sigma_slots = |n: f64| {
+            let var = grid.cov[0][0] + 2.0 * n * grid.cov[0][1] + n * n * grid.cov[1][1] + r;
+            var.max(0.0).sqrt() / grid.period
+        };
+        let Some(offset) = self.offsets[stream] else {
+            // A new stream: learn its offset from the grid when the grid is sharp enough.
+            let x = (ext - grid.phase) / grid.period;
+            if x < 0.0 || predicted_sigma_slots(x) > MAX_SLOT_SIGMA {
+                return ClockEvent::Rejected;
+            }
+            self.offsets[stream] = Some((x - x.round()) * grid.period);
+            return ClockEvent::Anchored;
+        };
+        let x = (ext - grid.phase - offset) / grid.period;
+        let n = x.round();
+        if !(1.0..=MAX_DIRECT_SLOTS).contains(&n) || predicted_sigma_slots(n) > MAX_SLOT_SIGMA {
+            // Out of order, a long gap (or a garbage tick value far ahead), or too long a gap
+            // for the current precision: only the next event can confirm it.
+            return self.hold(stream, raw, ext);
+        }
+        // Time update: move the epoch n slots, F = [1 n; 0 1], plus drift and wander.
+        let dt_s = n * SLOT_S;
+        let rate_walk = self.config.rate_walk_ppm_per_sqrt_s * 1e-6 * grid.period;
+        let phase_walk = self.config.phase_walk_s_per_sqrt_s / SLOT_S * grid.period;
+        let c = grid.cov;
+        let mut cov = [
+            [
+                c[0][0] + 2.0 * n * c[0][1] + n * n * c[1][1],
+                c[0][1] + n * c[1][1],
+            ],
+            [0.0, c[1][1]],
+        ];
+        cov[0][0] += phase_walk * phase_walk * dt_s + rate_walk * rate_walk * dt_s * n * n / 3.0;
+        cov[0][1] += rate_walk * rate_walk * dt_s * n / 2.0;
+        cov[1][0] = cov[0][1];
+        cov[1][1] += rate_walk * rate_walk * dt_s;
+        let phase = grid.phase + n * grid.period;
+        let residual = ext - offset - phase;
+        let s = cov[0][0] + r;
+        if residual * residual > self.config.gate_sigma * self.config.gate_sigma * s {
+            self.consecutive_rejections += 1;
+            if self.consecutive_rejections >= MAX_CONSECUTIVE_REJECTIONS {
+                return self.hold(stream, raw, ext);
+            }
+            return ClockEvent::Rejected;
+        }
+        let k = [cov[0][0] / s, cov[1][0] / s];
+        let new_cov = [
+            [cov[0][0] - k[0] * cov[0][0], cov[0][1] - k[0] * cov[0][1]],
+            [cov[1][0] - k[1] * cov[0][0], cov[1][1] - k[1] * cov[0][1]],
+        ];
+        let sym = 0.5 * (new_cov[0][1] + new_cov[1][0]);
+        self.grid = Some(Grid {
+            phase: phase + k[0] * residual,
+            period: grid.period + k[1] * residual,
+            cov: [[new_cov[0][0], sym], [sym, new_cov[1][1]]],
+            slot_index: grid.slot_index + n,
+        });
+        if stream != self.reference_stream
+            && let Some(o) = self.offsets[stream].as_mut()
+        {
+            *o += OFFSET_GAIN * (1.0 - k[0]) * residual;
+        }
+        self.last_raw = raw;
+        self.last_ext = ext;
+        self.consecutive_rejections = 0;
+        self.pending = None;
+        ClockEvent::Accepted {
+            slots: n as u64,
+            residual_ticks: residual,
+        }
+    }
+
+    /// The estimated tick rate, Hz (the nominal rate before the first usable events).
+    pub fn rate_hz(&self) -> f64 {
+        self.grid.map_or(self.nominal_hz, |g| g.period / SLOT_S)
+    }
+
+    /// The 1-sigma uncertainty of [`Self::rate_hz`], ppm.
+    pub fn std_ppm(&self) -> f64 {
+        self.grid.map_or(self.config.initial_rate_std * 1e6, |g| {
+            g.cov[1][1].max(0.0).sqrt() / g.period * 1e6
+        })
+    }
+
+    /// The nominal rate the estimate started from, Hz.
+    pub fn nominal_hz(&self) -> f64 {
+        self.nominal_hz
+    }
+
+    /// Whether the estimate has converged to `max_std_ppm` or better.
+    pub fn is_locked(&self, max_std_ppm: f64) -> bool {
+        self.grid.is_some() && self.std_ppm() <= max_std_ppm
+    }
+
+    /// Mote time in seconds of a tick count near the latest events, on the lighthouse time
+    /// base: whole slots counted since the first event plus the fraction from the estimated
+    /// period (so it does not jump when the rate estimate moves). Before any event: ticks /
+    /// nominal rate.
+    pub fn ticks_to_seconds(&self, ticks: u32) -> f64 {
+        match self.grid {
+            None => f64::from(ticks) / self.nominal_hz,
+            Some(g) => {
+                let ext = self.unwrap_ticks(ticks);
+                (g.slot_index + (ext - g.phase) / g.period) * SLOT_S
+            }
+        }
+    }
+
+    /// A tick interval in seconds at the estimated rate (e.g. sweep ticks to sweep time).
+    pub fn interval_s(&self, ticks: u32) -> f64 {
+        f64::from(ticks) / self.rate_hz()
+    }
+
+    /// The estimator's counters.
+    pub fn stats(&self) -> ClockStats {
+        self.stats
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::rngs::SmallRng;
+    use rand::{Rng, SeedableRng};
+    use rand_distr::{Distribution, Normal};
+
+    /// A synthetic sync sequence: lighthouse A sweeps slots 0, 1 (mod 4), B slots 2, 3 with its
+    /// sync 417 us later; the mote's clock has `rate(t)` Hz; reports are missed at `miss`,
+    /// replaced by a random tick value at `outlier`, timed with `jitter_s` noise.
+    struct Synth {
+        start_ticks: u32,
+        miss: f64,
+        outlier: f64,
+        jitter_s: f64,
+    }
+
+    fn synth(
+        s: &Synth,
+        rate: impl Fn(f64) -> f64,
+        duration_s: f64,
+        seed: u64,
+    ) -> Vec<(f64, usize, u32)> {
+        let mut rng = SmallRng::seed_from_u64(seed);
+        let jitter = Normal::new(0.0, s.jitter_s).unwrap();
+        let mut out = Vec::new();
+        // Integrate the rate: ticks(t) = start + int rate dt, 1 ms steps.
+        let mut ticks = f64::from(s.start_ticks);
+        let mut t = 0.0;
+        let step = 1e-4;
+        let mut slot = 0u64;
+        while t < duration_s {
+            let lighthouse = ((slot % 4) / 2) as usize;
+            let event_t = slot as f64 * SLOT_S + if lighthouse == 1 { 417e-6 } else { 0.0 };
+            while t + step <= event_t {
+                ticks += rate(t + 0.5 * step) * step;
+                t += step;
+            }
+            let event_ticks = ticks + rate(t) * (event_t - t + jitter.sample(&mut rng));
+            slot += 1;
+            if rng.random::<f64>() < s.miss {
+                continue;
+            }
+            let raw = if rng.random::<f64>() < s.outlier {
+                rng.random::<u32>()
+            } else {
+                (event_ticks.round() as u64 % (1u64 << 32)) as u32
+            };
+            out.push((event_t, lighthouse, raw));
+        }
+        out
+    }
+
+    const TRUE_HZ: f64 = 10.82e6;
+
+    #[test]
+    fn converges_from_nominal_within_20_ppm_in_10_s_with_drift() {
+        // 10.82 MHz drifting +3 ppm/s, 20% missed reports, 1% garbage, 2 us jitter, and a
+        // tick counter that wraps during the run.
+        let rate = |t: f64| TRUE_HZ * (1.0 + 3e-6 * t);
+        let s = Synth {
+            start_ticks: u32::MAX - 30_000_000,
+            miss: 0.2,
+            outlier: 0.01,
+            jitter_s: 2e-6,
+        };
+        let events = synth(&s, rate, 20.0, 1);
+        let mut clock = ClockEstimator::new(10e6);
+        let mut checked = 0;
+        for (t, lighthouse, raw) in events {
+            clock.observe_sync(lighthouse, raw);
+            if t >= 10.0 {
+                let error_ppm = (clock.rate_hz() / rate(t) - 1.0) * 1e6;
+                assert!(error_ppm.abs() < 20.0, "t {t}: error {error_ppm} ppm");
+                assert!(
+                    error_ppm.abs() < 5.0 * clock.std_ppm().max(1.0),
+                    "{error_ppm} vs {}",
+                    clock.std_ppm()
+                );
+                checked += 1;
+            }
+        }
+        assert!(checked > 900, "{checked}");
+        assert!(clock.stats().rejected > 0);
+        assert!(clock.std_ppm() < 20.0);
+    }
+
+    #[test]
+    fn converges_within_seconds() {
+        let s = Synth {
+            start_ticks: 12_345,
+            miss: 0.3,
+            outlier: 0.0,
+            jitter_s: 3e-6,
+        };
+        let events = synth(&s, |_| TRUE_HZ, 3.0, 2);
+        let mut clock = ClockEstimator::new(10e6);
+        for (_, lighthouse, raw) in events {
+            clock.observe_sync(lighthouse, raw);
+        }
+        let error_ppm = (clock.rate_hz() / TRUE_HZ - 1.0) * 1e6;
+        assert!(error_ppm.abs() < 20.0, "after 3 s: {error_ppm} ppm");
+    }
+
+    #[test]
+    fn survives_a_long_gap_and_keeps_time_monotonic() {
+        let s = Synth {
+            start_ticks: 0,
+            miss: 0.1,
+            outlier: 0.0,
+            jitter_s: 2e-6,
+        };
+        let mut events = synth(&s, |_| TRUE_HZ, 12.0, 3);
+        // Nothing between 4 s and 9 s (occlusion).
+        events.retain(|e| e.0 < 4.0 || e.0 > 9.0);
+        let mut clock = ClockEstimator::new(10e6);
+        let mut last_time = f64::NEG_INFINITY;
+        for (t, lighthouse, raw) in events {
+            clock.observe_sync(lighthouse, raw);
+            let time = clock.ticks_to_seconds(raw);
+            assert!(time >= last_time - 1e-4, "time went back at {t}");
+            last_time = time;
+            if t > 2.0 {
+                // The lighthouse time base: slots counted, so time tracks the truth.
+                assert!(
+                    (time - t).abs() < 1e-3 + if t > 9.0 { 1e-3 } else { 0.0 },
+                    "{time} vs {t}"
+                );
+            }
+        }
+        assert!(((clock.rate_hz() / TRUE_HZ) - 1.0).abs() < 20e-6);
+    }
+
+    #[test]
+    fn bad_streams_and_order_are_rejected_not_fatal() {
+        let mut clock = ClockEstimator::new(f64::NAN);
+        assert_eq!(clock.nominal_hz(), 10e6);
+        assert_eq!(
+            clock.observe_stream(MAX_CLOCK_STREAMS, 5),
+            ClockEvent::Rejected
+        );
+        assert_eq!(clock.observe_sync(0, 1_000_000), ClockEvent::Anchored);
+        assert_eq!(clock.observe_sync(0, 900_000), ClockEvent::Rejected);
+        assert_eq!(clock.rate_hz(), 10e6);
+        assert!(!clock.is_locked(100.0));
+    }
+}

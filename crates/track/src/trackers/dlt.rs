@@ -1,0 +1,312 @@
+//! DLT trackers: `latest` (the paper's method: the most recent angle of every stream, however
+//! old) and `fresh-dlt` (only angles younger than a maximum age).
+
+use super::{Poses, check};
+use crate::angles::{LatestAngles, Selection, is_usable};
+use crate::model::position_crb;
+use crate::{Fix, MAX_LIGHTHOUSES, Measurement, Method, Tracker, TrackerConfig};
+use lighthouse_geometry::{LighthousePose, triangulate, triangulate2};
+
+/// Angle noise per lighthouse and axis in radians, from the config's degrees.
+pub(crate) fn noise_rad(config: &TrackerConfig) -> [[f64; 2]; MAX_LIGHTHOUSES] {
+    config.ekf.angle_std_deg.map(|l| l.map(f64::to_radians))
+}
+
+/// A DLT fix (geometry's `triangulate`, one row per angle) from a selection of angles at time
+/// `now_s`, with the position covariance of the chosen angles' noise (their Cramer-Rao bound,
+/// which the DLT reaches to first order). `None` when the geometry is degenerate.
+pub(crate) fn dlt_fix(
+    poses: &[LighthousePose],
+    selection: &Selection,
+    now_s: f64,
+    noise_rad: &[[f64; 2]; MAX_LIGHTHOUSES],
+) -> Option<Fix> {
+    let observations = selection.observations();
+    // The common case (two lighthouses, four angles) takes geometry's allocation-free path.
+    let triangulation = if selection.rows == 4 && selection.complete.len() == 2 {
+        let (a, b) = (observations[0].lighthouse, observations[2].lighthouse);
+        let angles = [0, 1, 2, 3].map(|i| observations[i].angle_rad);
+        triangulate2(poses.get(a)?, poses.get(b)?, &angles).ok()?
+    } else {
+        triangulate(poses, observations).ok()?
+    };
+    let p = triangulation.position;
+    if !p.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let covariance = position_crb(
+        &p,
+        observations.iter().filter_map(|o| {
+            let pose = poses.get(o.lighthouse)?;
+            Some((pose, o.axis, noise_rad[o.lighthouse][o.axis.index()]))
+        }),
+    )
+    .filter(|c| c.iter().all(|v| v.is_finite()))
+    .map(|c| c.into());
+    Some(Fix {
+        time_s: now_s,
+        position_m: [p.x, p.y, p.z],
+        covariance_m2: covariance,
+        method: Method::Dlt,
+        reprojection_rms_deg: Some(triangulation.reprojection_rms_deg),
+        ray_distance_m: triangulation.ray_distance_m,
+        max_age_s: (now_s - selection.oldest_time_s).max(0.0),
+        lighthouses: selection.lighthouses,
+    })
+}
+
+/// The paper's tracker: keeps the most recent angle of each stream and, once every lighthouse
+/// has both angles, computes a DLT fix at each new measurement, however old the other angles
+/// are. The fix's time is the new measurement's; `max_age_s` is the age of the oldest angle.
+#[derive(Debug, Clone)]
+pub struct LatestTracker {
+    poses: Poses,
+    angles: LatestAngles,
+    noise_rad: [[f64; 2]; MAX_LIGHTHOUSES],
+}
+
+impl LatestTracker {
+    /// A tracker for one mote. Fails on fewer than 2 or more than [`MAX_LIGHTHOUSES`] poses or
+    /// an invalid config (its angle noise gives the fixes' covariance).
+    pub fn new(poses: impl Into<Poses>, config: &TrackerConfig) -> Result<Self, crate::TrackError> {
+        let poses = poses.into();
+        check(&poses, config)?;
+        Ok(LatestTracker {
+            poses,
+            angles: LatestAngles::new(),
+            noise_rad: noise_rad(config),
+        })
+    }
+
+    /// The latest angle of every stream.
+    pub fn angles(&self) -> &LatestAngles {
+        &self.angles
+    }
+}
+
+impl Tracker for LatestTracker {
+    fn name(&self) -> &'static str {
+        "latest"
+    }
+
+    fn update(&mut self, measurement: &Measurement) -> Option<Fix> {
+        if !is_usable(measurement, self.poses.len()) {
+            return None;
+        }
+        self.angles.insert(measurement);
+        let selection = self
+            .angles
+            .select(self.poses.len(), measurement.time_s, None);
+        if selection.complete.len() != self.poses.len() {
+            return None;
+        }
+        dlt_fix(&self.poses, &selection, measurement.time_s, &self.noise_rad)
+    }
+
+    fn reset(&mut self) {
+        self.angles.clear();
+    }
+}
+
+/// DLT from fresh angles only: like [`LatestTracker`], but an angle older than
+/// [`TrackerConfig::max_age_s`] (default 100 ms, [`crate::DEFAULT_MAX_AGE_S`]) at the new
+/// measurement's time is not used. A fix needs both angles of at least two lighthouses; every
+/// other fresh angle (a single angle of a third lighthouse) is used too.
+#[derive(Debug, Clone)]
+pub struct FreshDltTracker {
+    poses: Poses,
+    angles: LatestAngles,
+    max_age_s: f64,
+    noise_rad: [[f64; 2]; MAX_LIGHTHOUSES],
+}
+
+impl FreshDltTracker {
+    /// A tracker for one mote. Fails on fewer than 2 or more than [`MAX_LIGHTHOUSES`] poses or
+    /// an invalid config.
+    pub fn new(poses: impl Into<Poses>, config: &TrackerConfig) -> Result<Self, crate::TrackError> {
+        let poses = poses.into();
+        check(&poses, config)?;
+        Ok(FreshDltTracker {
+            poses,
+            angles: LatestAngles::new(),
+            max_age_s: config.max_age_s,
+            noise_rad: noise_rad(config),
+        })
+    }
+
+    /// The maximum angle age used, seconds.
+    pub fn max_age_s(&self) -> f64 {
+        self.max_age_s
+    }
+}
+
+impl Tracker for FreshDltTracker {
+    fn name(&self) -> &'static str {
+        "fresh-dlt"
+    }
+
+    fn update(&mut self, measurement: &Measurement) -> Option<Fix> {
+        if !is_usable(measurement, self.poses.len()) {
+            return None;
+        }
+        self.angles.insert(measurement);
+        let selection =
+            self.angles
+                .select(self.poses.len(), measurement.time_s, Some(self.max_age_s));
+        if selection.complete.len() < 2 {
+            return None;
+        }
+        dlt_fix(&self.poses, &selection, measurement.time_s, &self.noise_rad)
+    }
+
+    fn reset(&mut self) {
+        self.angles.clear();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trackers::scene::{self, Noise, SLOT_S};
+    use crate::trackers::tracker_by_name;
+    use crate::{Axis, TRACKER_NAMES, TrackError};
+    use nalgebra::Point3;
+
+    const EXACT_M: f64 = 1e-9;
+
+    fn quiet() -> Noise {
+        Noise {
+            sigma_rad: 0.0,
+            outlier_fraction: 0.0,
+            drop_fraction: 0.0,
+        }
+    }
+
+    #[test]
+    fn latest_fixes_once_all_four_angles_are_known_and_is_exact_without_noise() {
+        let poses = scene::take5_poses();
+        let mut tracker = LatestTracker::new(poses.clone(), &TrackerConfig::default()).unwrap();
+        let samples = scene::stream(&poses, |_| scene::centre(), 0.0, 12, quiet(), 1);
+        let fixes: Vec<_> = samples
+            .iter()
+            .map(|s| tracker.update(&s.measurement))
+            .collect();
+        assert!(fixes[..3].iter().all(Option::is_none));
+        for (fix, sample) in fixes[3..].iter().zip(&samples[3..]) {
+            let fix = fix.unwrap();
+            assert!(scene::error_m(fix.position_m, &sample.truth) < EXACT_M);
+            assert_eq!(fix.time_s, sample.measurement.time_s);
+            assert!((fix.max_age_s - 3.0 * SLOT_S).abs() < 1e-12);
+            assert_eq!(fix.method, Method::Dlt);
+            assert_eq!(fix.lighthouses.len(), 2);
+            assert!(fix.ray_distance_m.unwrap() < 1e-9);
+            assert!(fix.covariance_m2.is_some());
+        }
+    }
+
+    #[test]
+    fn latest_uses_stale_angles_fresh_dlt_refuses_them() {
+        let poses = scene::take5_poses();
+        let config = TrackerConfig::default();
+        let mut latest = LatestTracker::new(poses.clone(), &config).unwrap();
+        let mut fresh = FreshDltTracker::new(poses.clone(), &config).unwrap();
+        // The mote moves at 0.36 m/s; B's elevation stream dies after 0.2 s.
+        let moving = |t: f64| scene::centre() + nalgebra::Vector3::new(0.2, 0.3, 0.0) * t;
+        let samples = scene::stream(&poses, moving, 0.0, 240, quiet(), 2);
+        let (mut latest_late, mut fresh_late, mut fresh_early) = (Vec::new(), 0, 0);
+        for s in &samples {
+            let m = s.measurement;
+            if m.time_s > 0.2 && m.lighthouse == 1 && m.axis == Axis::Elevation {
+                continue;
+            }
+            let l = latest.update(&m);
+            let f = fresh.update(&m);
+            if m.time_s > 0.4 {
+                latest_late.push(l.unwrap());
+                fresh_late += f.is_some() as usize;
+            } else if m.time_s < 0.2 && m.time_s > 0.03 {
+                let f = f.unwrap();
+                // Angles up to 3 slots old: the mote moved at most 9 mm since; the
+                // inconsistent rays put the fix within twice that.
+                let e = scene::error_m(f.position_m, &s.truth);
+                assert!(e < 0.025, "{e}");
+                assert!(f.max_age_s <= config.max_age_s);
+                fresh_early += 1;
+            }
+        }
+        assert!(fresh_early > 10);
+        assert_eq!(fresh_late, 0, "fresh-dlt must refuse a stale angle");
+        // The latest tracker keeps fixing, with the stale angle's age and a growing error.
+        let last = latest_late.last().unwrap();
+        assert!(last.max_age_s > 1.5);
+        let truth = moving(last.time_s);
+        assert!(scene::error_m(last.position_m, &truth) > 0.05);
+    }
+
+    #[test]
+    fn invalid_measurements_are_ignored() {
+        let poses = scene::take5_poses();
+        let mut tracker = FreshDltTracker::new(poses.clone(), &TrackerConfig::default()).unwrap();
+        let samples = scene::stream(&poses, |_| scene::centre(), 0.0, 8, quiet(), 3);
+        for s in &samples[..3] {
+            assert!(tracker.update(&s.measurement).is_none());
+        }
+        let mut bad = samples[3].measurement;
+        for angle in [f64::NAN, 0.0, 195f64.to_radians(), -1.0] {
+            bad.angle_rad = angle;
+            assert!(tracker.update(&bad).is_none());
+        }
+        bad = samples[3].measurement;
+        bad.lighthouse = 7;
+        assert!(tracker.update(&bad).is_none());
+        assert!(tracker.update(&samples[3].measurement).is_some());
+        tracker.reset();
+        assert!(tracker.update(&samples[4].measurement).is_none());
+    }
+
+    #[test]
+    fn tracker_by_name_builds_every_name_and_rejects_others() {
+        let poses = scene::take5_poses();
+        for name in TRACKER_NAMES {
+            let tracker = tracker_by_name(name, poses.clone(), &TrackerConfig::default()).unwrap();
+            assert_eq!(tracker.name(), name);
+        }
+        assert!(matches!(
+            tracker_by_name("kalman", poses.clone(), &TrackerConfig::default()),
+            Err(TrackError::UnknownTracker { .. })
+        ));
+        assert!(matches!(
+            tracker_by_name("latest", &poses[..1], &TrackerConfig::default()),
+            Err(TrackError::BadPoseCount { got: 1, .. })
+        ));
+        let bad = TrackerConfig {
+            max_age_s: 0.0,
+            ..Default::default()
+        };
+        assert!(tracker_by_name("fresh-dlt", poses, &bad).is_err());
+    }
+
+    #[test]
+    fn three_lighthouses_use_the_general_dlt() {
+        let mut poses = scene::take5_poses();
+        let c = scene::centre();
+        // A third lighthouse to the side, looking at the centre.
+        let centre = Point3::new(-0.6, 1.0, 1.2);
+        let z = (c - centre).normalize();
+        let x = z.cross(&nalgebra::Vector3::y()).normalize();
+        let y = z.cross(&x);
+        let r = nalgebra::Matrix3::from_rows(&[x.transpose(), y.transpose(), z.transpose()]);
+        poses.push(LighthousePose::new(r, centre).unwrap());
+        let mut tracker = LatestTracker::new(poses.clone(), &TrackerConfig::default()).unwrap();
+        let samples = scene::stream(&poses, |_| c, 0.0, 12, quiet(), 4);
+        let fixes: Vec<_> = samples
+            .iter()
+            .filter_map(|s| tracker.update(&s.measurement))
+            .collect();
+        assert_eq!(fixes.len(), 7);
+        for f in fixes {
+            assert!(scene::error_m(f.position_m, &c) < EXACT_M);
+            assert_eq!(f.lighthouses.len(), 3);
+        }
+    }
+}

@@ -1,0 +1,612 @@
+//! The EKF tracker: a constant-velocity Kalman filter per mote, updated by each single sweep
+//! angle at its own time, with a Mahalanobis gate and a re-acquisition rule.
+//!
+//! State `x = [p; v]` (world position, m; velocity, m/s). Prediction over `dt` with white-noise
+//! acceleration of power spectral density `q` (Bar-Shalom, Li & Kirubarajan, *Estimation with
+//! Applications to Tracking and Navigation*, sec. 6.2.2): `F = [I, dt I; 0, I]`,
+//! `Q = q [dt^3/3 I, dt^2/2 I; dt^2/2 I, dt I]`. An accelerometer, when one is fused later,
+//! enters the same prediction as a control input ([`EkfState::predict`] takes it).
+//!
+//! Measurement: one angle of one lighthouse, `z = h(p) + n` with `h` the lighthouse camera model
+//! ([`crate::model::predict_angle`], analytic Jacobian) and `n ~ N(0, sigma^2)` per lighthouse
+//! axis. The innovation is gated by its Mahalanobis distance `nu^2 / S`. The filter starts from
+//! the first DLT fix of fresh angles, and restarts from one after
+//! `max_consecutive_rejections` rejected measurements in a row, half of the last 16 rejected, or
+//! `max_coast_s` without an accepted one (a mote that really jumped is re-acquired rather than
+//! lost).
+
+use super::dlt::{dlt_fix, noise_rad};
+use super::{Poses, check};
+use crate::angles::{LatestAngles, is_usable};
+use crate::model::predict_angle;
+use crate::{
+    EkfConfig, Fix, LighthouseSet, MAX_LIGHTHOUSES, Measurement, Method, TrackError, Tracker,
+    TrackerConfig,
+};
+use nalgebra::{Matrix3, Matrix6, Point3, Vector3, Vector6};
+
+/// Rejections among the last 16 gate decisions at which the filter counts as lost and tries to
+/// re-initialise (half: far above any outlier rate the gate should see on a tracked mote).
+const RECENT_REJECTIONS_LOST: u32 = 8;
+
+/// The filter's state at one time: mean and covariance of `[p; v]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EkfState {
+    /// Mean `[px, py, pz, vx, vy, vz]`, metres and m/s, world frame.
+    pub mean: Vector6<f64>,
+    /// Covariance of the mean.
+    pub covariance: Matrix6<f64>,
+    /// Mote time the state refers to, seconds.
+    pub time_s: f64,
+}
+
+impl EkfState {
+    /// A state at rest at `position` with position covariance `position_cov` and an isotropic
+    /// velocity standard deviation.
+    pub fn at_rest(
+        position: Point3<f64>,
+        position_cov: Matrix3<f64>,
+        velocity_std_m_s: f64,
+        time_s: f64,
+    ) -> Self {
+        let mut covariance = Matrix6::zeros();
+        covariance
+            .fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&position_cov);
+        covariance
+            .fixed_view_mut::<3, 3>(3, 3)
+            .copy_from(&(Matrix3::identity() * velocity_std_m_s * velocity_std_m_s));
+        let mut mean = Vector6::zeros();
+        mean.fixed_rows_mut::<3>(0).copy_from(&position.coords);
+        EkfState {
+            mean,
+            covariance,
+            time_s,
+        }
+    }
+
+    /// The position mean.
+    pub fn position(&self) -> Point3<f64> {
+        Point3::new(self.mean[0], self.mean[1], self.mean[2])
+    }
+
+    /// The velocity mean.
+    pub fn velocity(&self) -> Vector3<f64> {
+        Vector3::new(self.mean[3], self.mean[4], self.mean[5])
+    }
+
+    /// The position block of the covariance.
+    pub fn position_covariance(&self) -> Matrix3<f64> {
+        self.covariance.fixed_view::<3, 3>(0, 0).into_owned()
+    }
+
+    /// Propagates the state to `time_s` with the constant-velocity model and white-noise
+    /// acceleration of spectral density `accel_psd` (m^2/s^3). `accel_m_s2`, when given, is a
+    /// known world-frame acceleration over the step (gravity removed: the IMU input of a later
+    /// fusion; then `accel_psd` should be the accelerometer's noise density). A time at or
+    /// before the state's leaves it unchanged.
+    #[inline]
+    pub fn predict(&mut self, time_s: f64, accel_psd: f64, accel_m_s2: Option<Vector3<f64>>) {
+        let dt = time_s - self.time_s;
+        if dt.is_nan() || dt <= 0.0 {
+            return;
+        }
+        self.time_s = time_s;
+        for k in 0..3 {
+            self.mean[k] += self.mean[k + 3] * dt;
+        }
+        if let Some(a) = accel_m_s2 {
+            for k in 0..3 {
+                self.mean[k] += 0.5 * a[k] * dt * dt;
+                self.mean[k + 3] += a[k] * dt;
+            }
+        }
+        // P = F P F^T + Q, by blocks: P = [A B; B^T C] with F = [I dt I; 0 I].
+        let p = &mut self.covariance;
+        let a = p.fixed_view::<3, 3>(0, 0).into_owned();
+        let b = p.fixed_view::<3, 3>(0, 3).into_owned();
+        let c = p.fixed_view::<3, 3>(3, 3).into_owned();
+        let q11 = accel_psd * dt * dt * dt / 3.0;
+        let q12 = accel_psd * dt * dt / 2.0;
+        let q22 = accel_psd * dt;
+        let mut a_new = a + (b + b.transpose()) * dt + c * (dt * dt);
+        let mut b_new = b + c * dt;
+        let mut c_new = c;
+        for k in 0..3 {
+            a_new[(k, k)] += q11;
+            b_new[(k, k)] += q12;
+            c_new[(k, k)] += q22;
+        }
+        p.fixed_view_mut::<3, 3>(0, 0).copy_from(&a_new);
+        p.fixed_view_mut::<3, 3>(0, 3).copy_from(&b_new);
+        p.fixed_view_mut::<3, 3>(3, 0).copy_from(&b_new.transpose());
+        p.fixed_view_mut::<3, 3>(3, 3).copy_from(&c_new);
+    }
+
+    /// The scalar innovation of a measurement with prediction `predicted`, position gradient
+    /// `gradient` and noise variance `variance`: `(nu, S)`.
+    #[inline]
+    fn innovation(
+        &self,
+        measured: f64,
+        predicted: f64,
+        gradient: &Vector3<f64>,
+        variance: f64,
+    ) -> (f64, f64, Vector6<f64>) {
+        // P H^T with H = [g^T, 0]: the first three columns of P times g.
+        let pht: Vector6<f64> = self.covariance.fixed_columns::<3>(0) * gradient;
+        let s = gradient.dot(&pht.fixed_rows::<3>(0)) + variance;
+        (measured - predicted, s, pht)
+    }
+
+    /// The Kalman update with a scalar innovation `nu`, its variance `s` and `P H^T`.
+    #[inline]
+    fn correct(&mut self, nu: f64, s: f64, pht: &Vector6<f64>) {
+        let gain = pht / s;
+        self.mean += gain * nu;
+        // P - K S K^T = P - (P H^T)(P H^T)^T / S, kept symmetric.
+        self.covariance -= pht * pht.transpose() / s;
+        self.covariance = (self.covariance + self.covariance.transpose()) * 0.5;
+    }
+}
+
+/// Counters of one EKF tracker.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct EkfStats {
+    /// Measurements that updated the filter.
+    pub accepted: u64,
+    /// Measurements the gate rejected.
+    pub rejected: u64,
+    /// Times the filter was (re-)initialised from a DLT fix.
+    pub initialisations: u64,
+}
+
+/// The EKF tracker of one mote (see the module docs). About 0.8 KiB, no heap per update.
+#[derive(Debug, Clone)]
+pub struct EkfTracker {
+    poses: Poses,
+    max_age_s: f64,
+    accel_psd: f64,
+    variance_rad2: [[f64; 2]; MAX_LIGHTHOUSES],
+    noise_rad: [[f64; 2]; MAX_LIGHTHOUSES],
+    gate_chi2: f64,
+    max_consecutive_rejections: u32,
+    max_coast_s: f64,
+    initial_velocity_std: f64,
+    init_max_reprojection_deg: f64,
+    angles: LatestAngles,
+    state: Option<EkfState>,
+    consecutive_rejections: u32,
+    /// The last 16 gate decisions, bit set = rejected (newest in bit 0).
+    recent_rejections: u16,
+    last_accepted_s: f64,
+    last_accepted_by_lighthouse: [f64; MAX_LIGHTHOUSES],
+    stats: EkfStats,
+}
+
+impl EkfTracker {
+    /// A tracker for one mote. Fails on fewer than 2 or more than [`MAX_LIGHTHOUSES`] poses or
+    /// an invalid config.
+    pub fn new(poses: impl Into<Poses>, config: &TrackerConfig) -> Result<Self, TrackError> {
+        let poses = poses.into();
+        check(&poses, config)?;
+        let EkfConfig {
+            accel_psd_m2_s3,
+            gate_chi2,
+            max_consecutive_rejections,
+            max_coast_s,
+            initial_velocity_std_m_s,
+            init_max_reprojection_deg,
+            ..
+        } = config.ekf;
+        let noise = noise_rad(config);
+        Ok(EkfTracker {
+            poses,
+            max_age_s: config.max_age_s,
+            accel_psd: accel_psd_m2_s3,
+            variance_rad2: noise.map(|l| l.map(|s| s * s)),
+            noise_rad: noise,
+            gate_chi2,
+            max_consecutive_rejections,
+            max_coast_s,
+            initial_velocity_std: initial_velocity_std_m_s,
+            init_max_reprojection_deg,
+            angles: LatestAngles::new(),
+            state: None,
+            consecutive_rejections: 0,
+            recent_rejections: 0,
+            last_accepted_s: f64::NEG_INFINITY,
+            last_accepted_by_lighthouse: [f64::NEG_INFINITY; MAX_LIGHTHOUSES],
+            stats: EkfStats::default(),
+        })
+    }
+
+    /// The filter state, once initialised.
+    pub fn state(&self) -> Option<&EkfState> {
+        self.state.as_ref()
+    }
+
+    /// The tracker's counters.
+    pub fn stats(&self) -> EkfStats {
+        self.stats
+    }
+
+    /// (Re-)initialises from a DLT fix of fresh angles at `now_s`; returns that fix.
+    fn initialise(&mut self, now_s: f64) -> Option<Fix> {
+        let selection = self
+            .angles
+            .select(self.poses.len(), now_s, Some(self.max_age_s));
+        if selection.complete.len() < 2 {
+            return None;
+        }
+        let fix = dlt_fix(&self.poses, &selection, now_s, &self.noise_rad)?;
+        if fix
+            .reprojection_rms_deg
+            .is_some_and(|r| r.is_nan() || r > self.init_max_reprojection_deg)
+        {
+            return None;
+        }
+        // The fix mixes angles up to `max_age_s` old: the mote may have moved meanwhile.
+        let moved = self.initial_velocity_std * fix.max_age_s;
+        let position_cov =
+            Matrix3::from(fix.covariance_m2?) + Matrix3::identity() * (moved * moved);
+        self.state = Some(EkfState::at_rest(
+            Point3::from(fix.position_m),
+            position_cov,
+            self.initial_velocity_std,
+            now_s,
+        ));
+        self.stats.initialisations += 1;
+        self.consecutive_rejections = 0;
+        self.recent_rejections = 0;
+        self.last_accepted_s = now_s;
+        for lighthouse in selection.lighthouses.iter() {
+            self.last_accepted_by_lighthouse[lighthouse] = now_s;
+        }
+        Some(fix)
+    }
+
+    fn fix(&self, state: &EkfState, innovation_rad: Option<f64>) -> Fix {
+        let mut lighthouses = LighthouseSet::default();
+        for (index, &t) in self.last_accepted_by_lighthouse.iter().enumerate() {
+            if state.time_s - t <= self.max_age_s {
+                lighthouses.insert(index);
+            }
+        }
+        Fix {
+            time_s: state.time_s,
+            position_m: [state.mean[0], state.mean[1], state.mean[2]],
+            covariance_m2: Some(state.position_covariance().into()),
+            method: Method::Ekf,
+            reprojection_rms_deg: innovation_rad.map(|r| r.abs().to_degrees()),
+            ray_distance_m: None,
+            max_age_s: 0.0,
+            lighthouses,
+        }
+    }
+}
+
+impl Tracker for EkfTracker {
+    fn name(&self) -> &'static str {
+        "ekf"
+    }
+
+    fn update(&mut self, measurement: &Measurement) -> Option<Fix> {
+        if !is_usable(measurement, self.poses.len()) {
+            return None;
+        }
+        self.angles.insert(measurement);
+        let now = measurement.time_s;
+        let Some(mut state) = self.state else {
+            return self.initialise(now);
+        };
+        if now - self.last_accepted_s > self.max_coast_s {
+            // Too long without an accepted angle: the prediction is no longer trusted.
+            self.state = None;
+            return self.initialise(now);
+        }
+        state.predict(now, self.accel_psd, None);
+        let lighthouse = measurement.lighthouse;
+        let axis = measurement.axis;
+        let accepted =
+            predict_angle(&self.poses[lighthouse], &state.position(), axis).map(|prediction| {
+                let variance = self.variance_rad2[lighthouse][axis.index()];
+                let (nu, s, pht) = state.innovation(
+                    measurement.angle_rad,
+                    prediction.angle_rad,
+                    &prediction.gradient,
+                    variance,
+                );
+                (nu, s, pht, nu * nu <= self.gate_chi2 * s)
+            });
+        match accepted {
+            Some((nu, s, pht, true)) => {
+                state.correct(nu, s, &pht);
+                self.state = Some(state);
+                self.stats.accepted += 1;
+                self.consecutive_rejections = 0;
+                self.recent_rejections <<= 1;
+                self.last_accepted_s = now;
+                self.last_accepted_by_lighthouse[lighthouse] = now;
+                Some(self.fix(&state, Some(nu)))
+            }
+            rejected => {
+                self.stats.rejected += 1;
+                self.consecutive_rejections += 1;
+                self.recent_rejections = (self.recent_rejections << 1) | 1;
+                self.state = Some(state);
+                if self.consecutive_rejections >= self.max_consecutive_rejections
+                    || self.recent_rejections.count_ones() >= RECENT_REJECTIONS_LOST
+                {
+                    // Many rejections in a row, or most of the recent ones: the mote has
+                    // likely jumped or the filter is lost; restart from the fresh angles if
+                    // they agree with each other, else keep coasting.
+                    if let Some(fix) = self.initialise(now) {
+                        return Some(fix);
+                    }
+                }
+                Some(self.fix(&state, rejected.map(|r| r.0)))
+            }
+        }
+    }
+
+    fn reset(&mut self) {
+        self.angles.clear();
+        self.state = None;
+        self.consecutive_rejections = 0;
+        self.recent_rejections = 0;
+        self.last_accepted_s = f64::NEG_INFINITY;
+        self.last_accepted_by_lighthouse = [f64::NEG_INFINITY; MAX_LIGHTHOUSES];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::position_crb;
+    use crate::trackers::LatestTracker;
+    use crate::trackers::scene::{self, Noise, Sample};
+    use crate::{Axis, TrackerConfig};
+    use nalgebra::Vector3;
+
+    /// Test noise: 0.1 deg on every stream, the config told the truth.
+    const SIGMA_DEG: f64 = 0.1;
+
+    /// The default config, with the angle noise told the truth.
+    fn config(sigma_deg: f64) -> TrackerConfig {
+        let mut config = TrackerConfig::default();
+        config.ekf.angle_std_deg = [[sigma_deg; 2]; MAX_LIGHTHOUSES];
+        config
+    }
+
+    fn noise(outlier_fraction: f64) -> Noise {
+        Noise {
+            sigma_rad: SIGMA_DEG.to_radians(),
+            outlier_fraction,
+            drop_fraction: 0.02,
+        }
+    }
+
+    /// RMSE of the tracker's fixes against truth for samples after `settle_s`.
+    fn run(tracker: &mut dyn Tracker, samples: &[Sample], settle_s: f64) -> (f64, usize) {
+        let mut errors = Vec::new();
+        for s in samples {
+            if let Some(fix) = tracker.update(&s.measurement)
+                && s.measurement.time_s >= settle_s
+            {
+                errors.push(scene::error_m(fix.position_m, &s.truth));
+            }
+        }
+        (scene::rmse(&errors), errors.len())
+    }
+
+    /// sqrt(trace) of the CRB of one set of the four angles at `p`.
+    fn crb_rmse(p: &Point3<f64>) -> f64 {
+        let poses = scene::take5_poses();
+        let sigma = SIGMA_DEG.to_radians();
+        let angles = [
+            (0, Axis::Azimuth),
+            (0, Axis::Elevation),
+            (1, Axis::Azimuth),
+            (1, Axis::Elevation),
+        ]
+        .map(|(l, a)| (&poses[l], a, sigma));
+        position_crb(p, angles).unwrap().trace().sqrt()
+    }
+
+    fn circle(t: f64) -> Point3<f64> {
+        // Radius 0.1 m, period 4 s: 0.16 m/s, 0.25 m/s^2, a slow hand-moved mote.
+        let w = 2.0 * core::f64::consts::PI / 4.0;
+        scene::centre()
+            + Vector3::new(
+                0.1 * (w * t).cos(),
+                0.1 * (w * t).sin(),
+                0.03 * (w * t).sin(),
+            )
+    }
+
+    #[test]
+    fn single_dlt_fix_is_within_1_3x_of_the_cramer_rao_bound() {
+        let poses = scene::take5_poses();
+        let c = scene::centre();
+        let mut errors = Vec::new();
+        for trial in 0..2000 {
+            let mut tracker = LatestTracker::new(poses.clone(), &config(SIGMA_DEG)).unwrap();
+            let samples = scene::stream(
+                &poses,
+                |_| c,
+                0.0,
+                4,
+                Noise {
+                    drop_fraction: 0.0,
+                    ..noise(0.0)
+                },
+                trial,
+            );
+            let fix = samples
+                .iter()
+                .filter_map(|s| tracker.update(&s.measurement))
+                .last()
+                .unwrap();
+            errors.push(scene::error_m(fix.position_m, &c));
+        }
+        let rmse = scene::rmse(&errors);
+        let bound = crb_rmse(&c);
+        assert!(
+            rmse < 1.3 * bound && rmse > 0.8 * bound,
+            "DLT RMSE {rmse} vs CRB {bound}"
+        );
+    }
+
+    #[test]
+    fn static_steady_state_is_below_the_single_fix_bound() {
+        let poses = scene::take5_poses();
+        let c = scene::centre();
+        let samples = scene::stream(&poses, |_| c, 0.0, 1200, noise(0.0), 11);
+        let mut tracker = EkfTracker::new(poses.clone(), &config(SIGMA_DEG)).unwrap();
+        let (rmse, n) = run(&mut tracker, &samples, 3.0);
+        assert!(n > 800);
+        let bound = crb_rmse(&c);
+        assert!(
+            rmse < bound,
+            "EKF steady-state RMSE {rmse} vs single-fix CRB {bound}"
+        );
+        // Its reported covariance is consistent with its error (NEES-like check on the trace).
+        let cov = Matrix3::from(tracker.state().unwrap().position_covariance());
+        assert!(cov.trace().sqrt() < 3.0 * bound && cov.trace().sqrt() > 0.1 * rmse);
+    }
+
+    #[test]
+    fn moving_mote_rmse_is_below_the_single_fix_bound() {
+        let poses = scene::take5_poses();
+        let samples = scene::stream(&poses, circle, 0.0, 1200, noise(0.0), 12);
+        let mut ekf = EkfTracker::new(poses.clone(), &config(SIGMA_DEG)).unwrap();
+        let (rmse, n) = run(&mut ekf, &samples, 2.0);
+        assert!(n > 900, "fixes {n}");
+        let bound = crb_rmse(&scene::centre());
+        // The stated bound for a moving mote (0.16 m/s, 0.25 m/s^2): the single-fix CRB.
+        assert!(rmse < bound, "moving EKF RMSE {rmse} vs CRB {bound}");
+    }
+
+    #[test]
+    fn five_percent_outliers_move_rmse_by_at_most_10_percent() {
+        let poses = scene::take5_poses();
+        for (seed, trajectory) in [
+            (21u64, circle as fn(f64) -> Point3<f64>),
+            (22, |_| scene::centre()),
+        ] {
+            let clean = scene::stream(&poses, trajectory, 0.0, 2400, noise(0.0), seed);
+            let dirty = scene::stream(&poses, trajectory, 0.0, 2400, noise(0.05), seed);
+            let outliers = dirty.iter().filter(|s| s.outlier).count();
+            assert!(outliers > 80, "outliers {outliers}");
+            let mut a = EkfTracker::new(poses.clone(), &config(SIGMA_DEG)).unwrap();
+            let mut b = EkfTracker::new(poses.clone(), &config(SIGMA_DEG)).unwrap();
+            let (rmse_clean, _) = run(&mut a, &clean, 2.0);
+            let (rmse_dirty, n) = run(&mut b, &dirty, 2.0);
+            assert!(n > 1800);
+            assert!(
+                rmse_dirty <= 1.1 * rmse_clean,
+                "seed {seed}: clean {rmse_clean} dirty {rmse_dirty}"
+            );
+            assert!(b.stats().rejected as usize >= outliers * 9 / 10);
+        }
+    }
+
+    #[test]
+    fn a_mote_that_jumped_is_reacquired() {
+        let poses = scene::take5_poses();
+        let jump = |t: f64| {
+            if t < 2.0 {
+                scene::centre()
+            } else {
+                scene::centre() + Vector3::new(0.3, -0.2, 0.1)
+            }
+        };
+        let samples = scene::stream(&poses, jump, 0.0, 480, noise(0.0), 31);
+        let mut ekf = EkfTracker::new(poses.clone(), &config(SIGMA_DEG)).unwrap();
+        let mut late = Vec::new();
+        for s in &samples {
+            let fix = ekf.update(&s.measurement);
+            if s.measurement.time_s > 2.5 {
+                late.push(scene::error_m(fix.unwrap().position_m, &s.truth));
+            }
+        }
+        assert!(ekf.stats().initialisations >= 2);
+        // Half a second after the jump the filter tracks the new position as well as a
+        // single fix of four angles would, and no fix is far off.
+        let bound = crb_rmse(&(scene::centre() + Vector3::new(0.3, -0.2, 0.1)));
+        assert!(
+            scene::rmse(&late) < bound,
+            "late RMSE {} vs {bound}",
+            scene::rmse(&late)
+        );
+        assert!(late.iter().all(|&e| e < 4.0 * bound));
+    }
+
+    #[test]
+    fn each_angle_at_its_own_time_beats_sample_and_hold() {
+        // Noiseless, fast motion (0.6 m/s): the latest tracker mixes angles of different
+        // times; the EKF models the motion between them.
+        let poses = scene::take5_poses();
+        let fast = |t: f64| scene::centre() + Vector3::new(0.5, 0.3, 0.1) * (t - 1.0);
+        let quiet = Noise {
+            sigma_rad: 1e-5,
+            outlier_fraction: 0.0,
+            drop_fraction: 0.0,
+        };
+        let samples = scene::stream(&poses, fast, 0.0, 240, quiet, 41);
+        let mut ekf = EkfTracker::new(poses.clone(), &config(0.01)).unwrap();
+        let mut latest = LatestTracker::new(poses.clone(), &config(0.01)).unwrap();
+        let (rmse_ekf, _) = run(&mut ekf, &samples, 1.0);
+        let (rmse_latest, _) = run(&mut latest, &samples, 1.0);
+        assert!(
+            rmse_ekf < 0.2 * rmse_latest,
+            "ekf {rmse_ekf} latest {rmse_latest} {:?}",
+            ekf.stats()
+        );
+        assert!(rmse_ekf < 1e-3);
+    }
+
+    #[test]
+    fn small_enough_for_a_mote_table() {
+        assert!(
+            core::mem::size_of::<EkfTracker>() <= 1024,
+            "{}",
+            core::mem::size_of::<EkfTracker>()
+        );
+    }
+
+    #[test]
+    fn predict_matches_the_constant_velocity_model() {
+        let mut state = EkfState::at_rest(
+            Point3::new(1.0, 2.0, 3.0),
+            Matrix3::identity() * 1e-4,
+            0.5,
+            0.0,
+        );
+        state.mean[3] = 0.2;
+        let p0 = state.covariance;
+        state.predict(0.5, 2.0, Some(Vector3::new(0.0, 0.0, 1.0)));
+        assert!((state.mean[0] - 1.1).abs() < 1e-12);
+        assert!((state.mean[2] - (3.0 + 0.5 * 0.25)).abs() < 1e-12);
+        assert!((state.mean[5] - 0.5).abs() < 1e-12);
+        // Dense F P F^T + Q for comparison.
+        let mut f = Matrix6::identity();
+        for k in 0..3 {
+            f[(k, k + 3)] = 0.5;
+        }
+        let mut q = Matrix6::zeros();
+        for k in 0..3 {
+            q[(k, k)] = 2.0 * 0.125 / 3.0;
+            q[(k, k + 3)] = 2.0 * 0.25 / 2.0;
+            q[(k + 3, k)] = 2.0 * 0.25 / 2.0;
+            q[(k + 3, k + 3)] = 2.0 * 0.5;
+        }
+        let expected = f * p0 * f.transpose() + q;
+        assert!((state.covariance - expected).abs().max() < 1e-15);
+        // Going back in time changes nothing.
+        let before = state;
+        state.predict(0.1, 2.0, None);
+        assert_eq!(state, before);
+    }
+}

@@ -272,6 +272,55 @@ fn truth_angles_source_triangulates_interpolated_truth() {
     assert!((src.angle_of(&m, 0.0).unwrap() - rows[4].truth_deg.to_radians()).abs() < 1e-15);
 }
 
+#[test]
+fn optitrack_truth_with_offset_and_gaps() {
+    // A 60 Hz take of the circle in truth time 0..5 s with tracking lost in 2.0..2.5 s; the
+    // mote clock runs 52.409 s ahead of it.
+    let path = circle(0.1);
+    let frames: Vec<lighthouse_data::MotiveFrame> = (0..300)
+        .map(|k| k as f64 / 60.0)
+        .filter(|t| !(2.0..2.5).contains(t))
+        .enumerate()
+        .map(|(i, t)| {
+            let p = path(t).unwrap();
+            lighthouse_data::MotiveFrame {
+                line: i + 8,
+                frame: i as u64,
+                time_s: t,
+                position_m: [p.x, p.y, p.z],
+                rotation_xyzw: None,
+                marker_error_m: None,
+            }
+        })
+        .collect();
+    let take = lighthouse_data::MotiveTake {
+        metadata: vec![],
+        rigid_body: "scum".into(),
+        frames,
+        skipped_empty: 30,
+    };
+    let truth = MotiveTruth::new(take, MotiveTruth::DEFAULT_MAX_GAP_S);
+    let m = synth(&path, TAKE3_OPTITRACK_OFFSET_S, 0.002, 3000);
+    let config = EvalConfig {
+        truth_offset_s: TAKE3_OPTITRACK_OFFSET_S,
+        ..Default::default()
+    };
+    let e = evaluate(&mut tracker(), &m, &truth, &poses(), &config).unwrap();
+    let r = &e.report;
+    // The take ends at 299/60 s, the data at 5.998 s: the window is the take's.
+    assert_eq!(r.window_s, Some([0.0, 299.0 / 60.0]));
+    // Fixes in the tracking gap have no truth and are counted, not scored.
+    assert!(r.fixes_without_truth > 200, "{}", r.fixes_without_truth);
+    assert!(
+        e.fixes
+            .iter()
+            .all(|f| !(2.0..2.5).contains(&f.truth_time_s))
+    );
+    // Linear interpolation of a 60 Hz circle of 10 cm radius: sub-millimetre truth error, and
+    // the fast (500 Hz) stale-angle error is small too.
+    assert!(r.p99_3d_m.unwrap() < 2e-3, "{:?}", r.p99_3d_m);
+}
+
 fn shared(rel: &str) -> Option<PathBuf> {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../../../shared/data")

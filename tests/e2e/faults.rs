@@ -1,0 +1,345 @@
+//! Fault tests: garbage and bit flips in the byte stream, the pty closed and reopened, SIGTERM
+//! to the real binary under load, the mote cap, bad configurations, the late-joiner query.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::time::Duration;
+
+use lighthouse_sim::Simulation;
+
+use crate::sim_serial::scenario;
+use crate::support::{self, daemon::Setup, pty::PtyGateway, schema::PoseSchema, zenoh};
+
+/// A pty gateway, a listening test session with a pose subscriber, and the poses file of
+/// `sim`'s stations: what every serial fault test starts from.
+pub struct Rig {
+    /// The simulated gateway.
+    pub pty: PtyGateway,
+    /// The test's Zenoh session (the daemon connects to it).
+    pub session: ::zenoh::Session,
+    /// Subscriber on `lighthouse/mote/*/pose`.
+    pub subscriber: support::PoseSubscriber,
+    /// The daemon's configuration.
+    pub setup: Setup,
+    /// The pose schema.
+    pub schema: PoseSchema,
+}
+
+impl Rig {
+    /// Builds the rig for `sim`, named `name`.
+    pub async fn new(name: &str, sim: &Simulation) -> Rig {
+        let pty = PtyGateway::new(name).expect("pty");
+        let poses = pty.dir().join("poses.json");
+        support::daemon::write_poses(&poses, sim.station_poses());
+        let port = zenoh::free_port();
+        let session = zenoh::listening_session(port).await;
+        let subscriber = session
+            .declare_subscriber("lighthouse/mote/*/pose")
+            .with(::zenoh::handlers::FifoChannel::new(1 << 16))
+            .await
+            .expect("subscriber");
+        let setup = Setup::serial(pty.path(), &poses, port);
+        Rig {
+            pty,
+            session,
+            subscriber,
+            setup,
+            schema: PoseSchema::load(),
+        }
+    }
+
+    /// Starts the daemon in this process.
+    pub async fn start(&self) -> lighthoused::Daemon {
+        tokio::time::timeout(
+            Duration::from_secs(10),
+            lighthoused::Daemon::start(self.setup.config()),
+        )
+        .await
+        .expect("daemon start timed out")
+        .expect("daemon start")
+    }
+
+    /// Writes `seconds` of simulation into the pty, `mutate` may alter each chunk's bytes.
+    /// Returns the largest sync tick of the truth per mote (the stream's position).
+    pub async fn feed(
+        &mut self,
+        sim: &mut Simulation,
+        seconds: f64,
+        mut mutate: impl FnMut(&mut Vec<u8>),
+    ) -> BTreeMap<String, u32> {
+        let mut last = BTreeMap::new();
+        let end = sim.sim_time_s() + seconds;
+        while sim.sim_time_s() < end - 1e-9 {
+            let mut chunk = sim.next_chunk(0.05);
+            for t in &chunk.truth {
+                last.insert(format!("{:016x}", t.address), t.sync_tick);
+            }
+            mutate(&mut chunk.gateway_bytes);
+            tokio::time::timeout(
+                Duration::from_secs(10),
+                self.pty.write_all(&chunk.gateway_bytes),
+            )
+            .await
+            .expect("pty write timed out (is the daemon reading?)")
+            .expect("pty write");
+        }
+        last
+    }
+
+    /// Waits until every mote in `after` has at least `n` poses whose measurement is later than
+    /// the tick given for it (any pose for `None`); returns those poses.
+    pub async fn poses_after(
+        &self,
+        after: &BTreeMap<String, Option<u32>>,
+        n: usize,
+        within: Duration,
+    ) -> Vec<support::Pose> {
+        let later = |p: &support::Pose| {
+            let tick = p.json["time"]["mote_ticks"].as_u64().unwrap_or(0) as u32;
+            match after.get(&p.mote) {
+                Some(Some(b)) => (tick.wrapping_sub(*b) as i32) > 0,
+                Some(None) => true,
+                None => false,
+            }
+        };
+        let poses = support::collect_poses(&self.subscriber, &self.schema, within, |poses| {
+            after
+                .keys()
+                .all(|m| poses.iter().filter(|p| &p.mote == m && later(p)).count() >= n)
+        })
+        .await;
+        poses.into_iter().filter(|p| later(p)).collect()
+    }
+}
+
+/// Every mote of `fed`, with the tick after which its poses count.
+fn after_ticks(fed: &BTreeMap<String, u32>) -> BTreeMap<String, Option<u32>> {
+    fed.iter().map(|(k, v)| (k.clone(), Some(*v))).collect()
+}
+
+/// Every mote of `fed`, any pose counting.
+fn any_pose(fed: &BTreeMap<String, u32>) -> BTreeMap<String, Option<u32>> {
+    fed.keys().map(|k| (k.clone(), None)).collect()
+}
+
+async fn shutdown(daemon: lighthoused::Daemon) -> lighthoused::StatsSnapshot {
+    tokio::time::timeout(Duration::from_secs(10), daemon.shutdown())
+        .await
+        .expect("shutdown timed out")
+        .expect("clean shutdown")
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn garbage_and_bit_flips_are_counted_then_the_stream_resynchronises() {
+    let mut sim = Simulation::new(scenario(2), 11).expect("scenario");
+    let mut rig = Rig::new("garbage", &sim).await;
+    let daemon = rig.start().await;
+    let mut rng = support::Xorshift::new(5);
+
+    // A clean second, then garbage (with frame flags in it) and bit flips, then clean again.
+    let _clean = rig.feed(&mut sim, 1.0, |_| {}).await;
+    let mut flipped = 0u64;
+    let dirty = rig
+        .feed(&mut sim, 1.0, |bytes| {
+            let mut garbage: Vec<u8> = (0..300).map(|_| rng.byte()).collect();
+            garbage[17] = 0x7e;
+            garbage[150] = 0x7e;
+            garbage[151] = 0x50; // 'P' after a flag: a frame start that fails its CRC
+            bytes.splice(0..0, garbage);
+            for _ in 0..4 {
+                if bytes.is_empty() {
+                    break;
+                }
+                let i = rng.below(bytes.len());
+                bytes[i] ^= 1 << rng.below(8);
+                flipped += 1;
+            }
+        })
+        .await;
+    assert!(flipped > 50, "the dirty second flipped {flipped} bits");
+    let _ = rig.feed(&mut sim, 1.5, |_| {}).await;
+    let later = rig
+        .poses_after(&after_ticks(&dirty), 10, Duration::from_secs(15))
+        .await;
+    let stats = daemon.stats();
+    let motes = support::motes(&later);
+    assert_eq!(
+        motes.len(),
+        2,
+        "poses of both motes after the garbage (got {}): {stats:?}",
+        later.len()
+    );
+    let p = &stats.pipeline;
+    assert!(
+        p.crc_errors > 0,
+        "bit flips are counted as CRC errors: {p:?}"
+    );
+    assert!(
+        p.crc_errors + p.framing_errors + p.radio_errors + p.unknown_frames >= 20,
+        "every dirty chunk leaves a counted error: {p:?}"
+    );
+    println!(
+        "garbage: crc_errors={} framing_errors={} radio_errors={} unknown_frames={}, {} poses after",
+        p.crc_errors,
+        p.framing_errors,
+        p.radio_errors,
+        p.unknown_frames,
+        later.len()
+    );
+    shutdown(daemon).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_closed_and_reopened_pty_is_reconnected() {
+    let mut sim = Simulation::new(scenario(2), 12).expect("scenario");
+    let mut rig = Rig::new("reopen", &sim).await;
+    let daemon = rig.start().await;
+    let first = rig.feed(&mut sim, 1.0, |_| {}).await;
+    let before = rig
+        .poses_after(&any_pose(&first), 5, Duration::from_secs(10))
+        .await;
+    assert!(!before.is_empty(), "poses before the close");
+
+    rig.pty.close();
+    // The daemon notices the hang-up.
+    let lost = tokio::time::timeout(Duration::from_secs(10), async {
+        loop {
+            let s = daemon.stats();
+            if s.gateways.iter().any(|g| !g.connected && g.failures >= 1) {
+                return s;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    })
+    .await
+    .expect("the daemon did not notice the closed pty within 10 s");
+    // Time passes on the motes while the gateway is unplugged.
+    let mut skipped = lighthouse_sim::SimOutput::default();
+    sim.run_until(sim.sim_time_s() + 0.5, &mut skipped);
+
+    rig.pty.reopen().expect("reopen");
+    let _second = rig.feed(&mut sim, 1.5, |_| {}).await;
+    let resumed = rig
+        .poses_after(&after_ticks(&first), 10, Duration::from_secs(15))
+        .await;
+    let stats = daemon.stats();
+    assert_eq!(
+        support::motes(&resumed).len(),
+        2,
+        "poses of both motes after the reopen: {stats:?}"
+    );
+    let gw = &stats.gateways[0];
+    assert!(
+        gw.opens >= 2,
+        "reopened: {gw:?} (when lost: {:?})",
+        lost.gateways
+    );
+    assert!(gw.connected, "{gw:?}");
+    shutdown(daemon).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_mote_cap_evicts_and_bounds_the_table() {
+    const CAP: usize = 3;
+    let mut sim = Simulation::new(scenario(10), 13).expect("scenario");
+    let mut rig = Rig::new("cap", &sim).await;
+    rig.setup.max_motes = CAP;
+    let daemon = rig.start().await;
+    let mut peak = 0usize;
+    let end = sim.sim_time_s() + 2.0;
+    while sim.sim_time_s() < end {
+        rig.feed(&mut sim, 0.1, |_| {}).await;
+        peak = peak.max(daemon.stats().motes);
+    }
+    let stats = tokio::time::timeout(Duration::from_secs(10), async {
+        loop {
+            let s = daemon.stats();
+            peak = peak.max(s.motes);
+            if s.pipeline.evictions > 0 && s.pipeline.bytes as usize > 0 {
+                return s;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    })
+    .await
+    .expect("no eviction within 10 s with 10 motes and a cap of 3");
+    assert!(peak <= CAP, "the table held {peak} motes, cap {CAP}");
+    assert!(stats.motes <= CAP, "{stats:?}");
+    assert!(
+        stats.pipeline.motes_added >= 10,
+        "every mote was seen: {stats:?}"
+    );
+    assert!(
+        stats.pipeline.evictions >= stats.pipeline.motes_added - CAP as u64,
+        "each mote beyond the cap evicted one: {stats:?}"
+    );
+    println!(
+        "mote cap {CAP}: {} motes added, {} evictions, peak table {peak}",
+        stats.pipeline.motes_added, stats.pipeline.evictions
+    );
+    shutdown(daemon).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_queryable_gives_a_late_joiner_every_motes_current_pose() {
+    const MOTES: usize = 3;
+    let mut sim = Simulation::new(scenario(MOTES), 14).expect("scenario");
+    let mut rig = Rig::new("late", &sim).await;
+    let daemon = rig.start().await;
+    let fed = rig.feed(&mut sim, 1.5, |_| {}).await;
+    let live = rig
+        .poses_after(&any_pose(&fed), 5, Duration::from_secs(10))
+        .await;
+    let expected: BTreeSet<String> = fed.keys().cloned().collect();
+    assert_eq!(support::motes(&live), expected);
+    // Let the daemon drain: the latest pose it holds is then the last one published.
+    let mut live = live;
+    live.extend(
+        support::collect_until_quiet(
+            &rig.subscriber,
+            &rig.schema,
+            Duration::from_millis(500),
+            Duration::from_secs(15),
+        )
+        .await,
+    );
+
+    let replies = tokio::time::timeout(Duration::from_secs(10), async {
+        rig.session
+            .get("lighthouse/mote/*/pose")
+            .timeout(Duration::from_secs(5))
+            .await
+            .expect("get")
+    })
+    .await
+    .expect("get timed out");
+    let mut answered = Vec::new();
+    while let Ok(Ok(reply)) =
+        tokio::time::timeout(Duration::from_secs(6), replies.recv_async()).await
+    {
+        let sample = reply.result().expect("an ok reply");
+        answered.push(support::pose_of_sample(sample, &rig.schema));
+    }
+    assert_eq!(
+        support::motes(&answered),
+        expected,
+        "the query answers one current pose per mote"
+    );
+    assert_eq!(answered.len(), MOTES, "exactly one reply per mote");
+    // Each answer is that mote's latest published pose.
+    let all = live;
+    for reply in &answered {
+        let newest = all
+            .iter()
+            .filter(|p| p.mote == reply.mote)
+            .map(|p| p.json["seq"].as_u64().unwrap_or(0))
+            .max()
+            .expect("published poses of the mote");
+        assert_eq!(
+            reply.json["seq"].as_u64(),
+            Some(newest),
+            "the reply for {} is its latest pose",
+            reply.mote
+        );
+    }
+    shutdown(daemon).await;
+}

@@ -1,0 +1,150 @@
+//! Simulator bytes (several motes) written into a pty -> lighthoused reading it as a serial
+//! gateway -> a Zenoh subscriber in this process receiving `lighthouse/mote/*/pose` for every
+//! mote; every sample validates against the schema and lies near the simulated truth.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::time::Duration;
+
+use lighthouse_sim::{Scenario, Simulation};
+
+use crate::support::{self, daemon::Setup, pty::PtyGateway, schema::PoseSchema, zenoh};
+
+/// Every pose lies within this distance of the simulated truth at its measurement (the motes
+/// move up to 0.25 m/s and `fresh-dlt` uses angles up to 100 ms old; receiver jitter is
+/// +-5 us = +-0.1 deg at ~0.65 m).
+pub const MAX_ERROR_M: f64 = 0.05;
+/// ... and the median error is within this.
+pub const MEDIAN_ERROR_M: f64 = 0.015;
+
+/// Truth of one mote: (sync tick, position) of every simulated sweep, sorted by tick.
+pub type TruthTrack = Vec<(u32, [f64; 3])>;
+
+/// The truth position of the sweep nearest to `sync_tick` (within one 1/120 s slot).
+pub fn truth_at(track: &TruthTrack, sync_tick: u32, tick_hz: f64) -> Option<[f64; 3]> {
+    let slot_ticks = (tick_hz / 120.0) as u32;
+    let i = track.partition_point(|(t, _)| *t < sync_tick);
+    [i.checked_sub(1), Some(i)]
+        .into_iter()
+        .flatten()
+        .filter_map(|j| track.get(j))
+        .map(|(t, p)| (t.abs_diff(sync_tick), *p))
+        .filter(|(d, _)| *d <= slot_ticks)
+        .min_by_key(|(d, _)| *d)
+        .map(|(_, p)| p)
+}
+
+/// A scenario of `motes` motes without injected outliers (the bound is about the pipeline,
+/// not the outlier rejection), run at max rate.
+pub fn scenario(motes: usize) -> Scenario {
+    let mut scenario = Scenario::swarm(motes);
+    scenario.receiver.outlier_prob = 0.0;
+    scenario
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn simulated_motes_through_a_pty_arrive_as_valid_poses_near_the_truth() {
+    const MOTES: usize = 4;
+    const SIM_S: f64 = 3.0;
+    let schema = PoseSchema::load();
+    let mut sim = Simulation::new(scenario(MOTES), 7).expect("scenario");
+    let addresses: BTreeSet<String> = sim.motes().map(|m| format!("{:016x}", m.address)).collect();
+    assert_eq!(addresses.len(), MOTES);
+
+    let mut pty = PtyGateway::new("sim").expect("pty");
+    let poses_path = pty.dir().join("poses.json");
+    support::daemon::write_poses(&poses_path, sim.station_poses());
+
+    let port = zenoh::free_port();
+    let session = zenoh::listening_session(port).await;
+    let subscriber = session
+        .declare_subscriber("lighthouse/mote/*/pose")
+        .with(::zenoh::handlers::FifoChannel::new(1 << 16))
+        .await
+        .expect("subscriber");
+
+    let setup = Setup::serial(pty.path(), &poses_path, port);
+    let tick_hz = setup.tick_hz;
+    let daemon = tokio::time::timeout(
+        Duration::from_secs(10),
+        lighthoused::Daemon::start(setup.config()),
+    )
+    .await
+    .expect("daemon start timed out")
+    .expect("daemon start");
+
+    // The simulator at max rate: chunks of 50 ms of simulated time, written as they come.
+    let mut truth: BTreeMap<String, TruthTrack> = BTreeMap::new();
+    let mut written = 0usize;
+    while sim.sim_time_s() < SIM_S {
+        let chunk = sim.next_chunk(0.05);
+        for t in &chunk.truth {
+            truth
+                .entry(format!("{:016x}", t.address))
+                .or_default()
+                .push((t.sync_tick, t.position_m));
+        }
+        written += chunk.gateway_bytes.len();
+        tokio::time::timeout(Duration::from_secs(10), pty.write_all(&chunk.gateway_bytes))
+            .await
+            .expect("pty write timed out (is the daemon reading?)")
+            .expect("pty write");
+    }
+    for track in truth.values_mut() {
+        track.sort_by_key(|(t, _)| *t);
+    }
+    assert!(written > 10_000, "the simulator wrote only {written} bytes");
+
+    let poses = support::collect_poses(&subscriber, &schema, Duration::from_secs(20), |poses| {
+        let mut per: BTreeMap<&str, usize> = BTreeMap::new();
+        for p in poses {
+            *per.entry(p.mote.as_str()).or_default() += 1;
+        }
+        per.len() == MOTES && per.values().all(|n| *n >= 30)
+    })
+    .await;
+    let stats = daemon.stats();
+    assert_eq!(
+        support::motes(&poses),
+        addresses,
+        "poses for every simulated mote (got {} poses; daemon stats {stats:?})",
+        poses.len()
+    );
+
+    let mut errors = Vec::new();
+    for pose in &poses {
+        let sample: lighthoused::PoseSample =
+            serde_json::from_value(pose.json.clone()).expect("schema-valid pose deserializes");
+        assert_eq!(sample.mote, pose.mote, "the payload names the key's mote");
+        let track = &truth[&pose.mote];
+        let sync = sample.time.mote_ticks as u32;
+        let truth_pos = truth_at(track, sync, tick_hz)
+            .unwrap_or_else(|| panic!("no simulated sweep near tick {sync} for {}", pose.mote));
+        let error = support::distance(pose.position_m, truth_pos);
+        assert!(
+            error <= MAX_ERROR_M,
+            "pose of {} seq {} at {:?} is {error:.3} m from the truth {truth_pos:?}",
+            pose.mote,
+            sample.seq,
+            pose.position_m
+        );
+        errors.push(error);
+    }
+    errors.sort_by(f64::total_cmp);
+    let median = errors[errors.len() / 2];
+    println!(
+        "sim -> pty -> daemon -> zenoh: {} poses of {MOTES} motes, error median {:.1} mm, max {:.1} mm",
+        errors.len(),
+        median * 1e3,
+        errors[errors.len() - 1] * 1e3
+    );
+    assert!(median <= MEDIAN_ERROR_M, "median error {median:.4} m");
+
+    let stats = daemon.stats();
+    assert_eq!(stats.pipeline.crc_errors, 0, "clean stream: {stats:?}");
+    assert!(stats.pipeline.fixes as usize >= poses.len(), "{stats:?}");
+    tokio::time::timeout(Duration::from_secs(10), daemon.shutdown())
+        .await
+        .expect("shutdown timed out")
+        .expect("clean shutdown");
+    drop(pty);
+}

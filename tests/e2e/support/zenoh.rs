@@ -1,0 +1,47 @@
+//! Zenoh sessions for the tests: peer mode, multicast scouting off, explicit loopback TCP
+//! endpoints on ports picked free per test.
+
+use std::time::Duration;
+
+/// A TCP port on 127.0.0.1 that was free a moment ago (bound to port 0, then released).
+pub fn free_port() -> u16 {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").expect("bind 127.0.0.1:0");
+    listener.local_addr().expect("local addr").port()
+}
+
+/// The Zenoh endpoint `tcp/127.0.0.1:<port>`.
+pub fn endpoint(port: u16) -> String {
+    format!("tcp/127.0.0.1:{port}")
+}
+
+/// A peer-mode config with multicast scouting off and only the given endpoints.
+pub fn config(listen: &[String], connect: &[String]) -> zenoh::Config {
+    let mut config = zenoh::Config::default();
+    let mut set = |key: &str, value: String| {
+        config
+            .insert_json5(key, &value)
+            .unwrap_or_else(|e| panic!("zenoh config {key} = {value}: {e}"));
+    };
+    set("mode", "\"peer\"".into());
+    set("scouting/multicast/enabled", "false".into());
+    set("scouting/gossip/enabled", "false".into());
+    set(
+        "listen/endpoints",
+        serde_json::to_string(listen).expect("json"),
+    );
+    set(
+        "connect/endpoints",
+        serde_json::to_string(connect).expect("json"),
+    );
+    config
+}
+
+/// Opens the test's own session, listening on `tcp/127.0.0.1:<port>` (the daemon connects
+/// to it).
+pub async fn listening_session(port: u16) -> zenoh::Session {
+    let config = config(&[endpoint(port)], &[]);
+    tokio::time::timeout(Duration::from_secs(10), zenoh::open(config))
+        .await
+        .expect("zenoh::open timed out")
+        .unwrap_or_else(|e| panic!("zenoh::open on port {port}: {e}"))
+}

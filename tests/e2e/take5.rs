@@ -1,0 +1,152 @@
+//! The seed paper's take 5 (`shared/data/take5/angles.csv`) replayed as legacy 9-byte frames
+//! in `'P'` frames through a pty: the daemon's poses match the `latest` tracker run directly
+//! over the same log, the way `lighthouse eval --tracker latest` runs it.
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+use lighthouse_track::{TrackerConfig, trackers::tracker_by_name};
+
+use crate::support::{self, daemon::Setup, pty::PtyGateway, schema::PoseSchema, zenoh};
+
+/// The daemon turns the log's degrees into ticks and back (1 tick = 0.002 deg at 10.82 MHz):
+/// its positions may differ from the direct run by this much.
+pub const MATCH_M: f64 = 0.001;
+
+/// The seed's tick rate.
+const TICK_HZ: f64 = 10.82e6;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn take5_replayed_through_the_serial_path_matches_the_latest_tracker() {
+    let Some(data) = support::shared_data() else {
+        println!("skipping take5 replay: ../shared/data is absent");
+        return;
+    };
+    let rows = lighthouse_data::read_angle_log(data.join("take5/angles.csv")).expect("angles.csv");
+    let poses_path = data.join("take5/lighthouses.json");
+    let named = lighthouse_data::read_poses(&poses_path).expect("lighthouses.json");
+    let poses = lighthouse_eval::to_geometry_poses(&named).expect("poses");
+
+    // What eval's `latest` gives: every valid row in time order through the tracker.
+    let measurements = lighthouse_eval::measurements_from_log(&rows, TICK_HZ);
+    let mut tracker = tracker_by_name("latest", poses, &TrackerConfig::default()).expect("latest");
+    let mut expected: BTreeMap<u64, [f64; 3]> = BTreeMap::new();
+    for m in &measurements {
+        if let Some(fix) = tracker.update(&m.measurement) {
+            let ticks = (fix.time_s * TICK_HZ).round() as u64;
+            expected.insert(ticks, fix.position_m);
+        }
+    }
+    assert!(
+        expected.len() > 4000,
+        "the latest tracker gives {} fixes",
+        expected.len()
+    );
+
+    // The daemon: the same log as gateway bytes into a pty.
+    let (encoded, skipped) = lighthoused::encode_angle_log(&rows, TICK_HZ).expect("encode");
+    let mut pty = PtyGateway::new("take5").expect("pty");
+    let port = zenoh::free_port();
+    let session = zenoh::listening_session(port).await;
+    let subscriber = session
+        .declare_subscriber("lighthouse/mote/*/pose")
+        .with(::zenoh::handlers::FifoChannel::new(1 << 16))
+        .await
+        .expect("subscriber");
+    let mut setup = Setup::serial(pty.path(), &poses_path, port);
+    setup.tracker = "latest".into();
+    setup.max_angle_age_ms = 0.0;
+    setup.tick_hz = TICK_HZ;
+    setup.legacy_mote_id = "00000000000000c5".into();
+    let daemon = tokio::time::timeout(
+        Duration::from_secs(10),
+        lighthoused::Daemon::start(setup.config()),
+    )
+    .await
+    .expect("daemon start timed out")
+    .expect("daemon start");
+
+    let schema = PoseSchema::load();
+    // Self-clocked by the subscriber: after each burst of frames, wait (bounded) for the poses
+    // it should give. Zenoh's `CongestionControl::Drop` (the daemon never blocks on a slow
+    // subscriber) may otherwise drop samples when a debug build on a busy machine lags.
+    let mut bytes = 0;
+    let mut due = 0usize;
+    let mut got = Vec::new();
+    for group in encoded.chunks(32) {
+        let chunk: Vec<u8> = group.iter().flat_map(|r| r.bytes.iter().copied()).collect();
+        bytes += chunk.len();
+        due += group
+            .iter()
+            .filter(|r| expected.contains_key(&u64::from(r.mote_ticks)))
+            .count();
+        tokio::time::timeout(Duration::from_secs(10), pty.write_all(&chunk))
+            .await
+            .expect("pty write timed out")
+            .expect("pty write");
+        let more = support::collect_poses(&subscriber, &schema, Duration::from_secs(2), |p| {
+            got.len() + p.len() >= due
+        })
+        .await;
+        got.extend(more);
+    }
+    let want = expected.len();
+    let rest = support::collect_poses(&subscriber, &schema, Duration::from_secs(10), |p| {
+        got.len() + p.len() >= want
+    })
+    .await;
+    got.extend(rest);
+    // Anything beyond the expected count would be a wrong extra fix: wait briefly for it.
+    let extra =
+        support::collect_poses(&subscriber, &schema, Duration::from_millis(300), |_| false).await;
+    let stats = daemon.stats();
+    println!(
+        "take5: {} rows, {} frames ({skipped} rows not encodable, {bytes} bytes), {} measurements, \
+         {want} latest fixes; daemon: {} poses, {stats:?}",
+        rows.len(),
+        encoded.len(),
+        measurements.len(),
+        got.len() + extra.len()
+    );
+    assert!(
+        extra.is_empty(),
+        "{} poses beyond the {want} expected",
+        extra.len()
+    );
+    assert_eq!(
+        stats.pipeline.measurements as usize,
+        measurements.len(),
+        "the daemon keeps exactly the valid rows"
+    );
+    assert_eq!(got.len(), want, "one pose per fix of the latest tracker");
+
+    let mut worst = 0.0f64;
+    for pose in &got {
+        assert_eq!(
+            pose.mote, "00000000000000c5",
+            "legacy frames map to the gateway's mote id"
+        );
+        assert_eq!(pose.json["tracker"], "latest");
+        let ticks = pose.json["time"]["mote_ticks"]
+            .as_u64()
+            .expect("mote_ticks");
+        let want = expected.get(&ticks).unwrap_or_else(|| {
+            panic!("a pose at tick {ticks} that the latest tracker did not give")
+        });
+        let d = support::distance(pose.position_m, *want);
+        worst = worst.max(d);
+        assert!(
+            d <= MATCH_M,
+            "pose at tick {ticks}: {:?} vs latest {want:?} ({d:.6} m)",
+            pose.position_m
+        );
+    }
+    println!(
+        "take5: every pose within {:.3} mm of the latest tracker",
+        worst * 1e3
+    );
+    tokio::time::timeout(Duration::from_secs(10), daemon.shutdown())
+        .await
+        .expect("shutdown timed out")
+        .expect("clean shutdown");
+}

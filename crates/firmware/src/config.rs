@@ -1,7 +1,7 @@
 //! The mote's configuration and the lighthouse timing windows derived from its nominal tick rate.
 
 /// Most reports one framed 802.15.4 frame may carry (the real limit is what fits in
-/// [`lighthouse_proto::report::RADIO_MAX_PSDU`]; see [`crate::Mote::frame_capacity`]).
+/// [`lighthouse_proto::report::RADIO_MAX_PSDU`]; see [`crate::framed_capacity`]).
 pub const MAX_REPORTS_PER_FRAME: usize = 8;
 
 /// The seed firmware's sweep-change filter: 4630 ticks of its nominal 10 MHz clock, about
@@ -75,6 +75,9 @@ pub(crate) struct Timing {
     pub pair_min: u32,
     /// Latest second sync after the first.
     pub pair_max: u32,
+    /// How far a pair's spacing may be from the measured one (two edges of +-5 us jitter, and
+    /// some margin).
+    pub pair_tol: u32,
     /// How far a slot-start sync may be from the phase predicted by the slot reference.
     pub phase_tol: u32,
     /// The same once the slot length is measured: this much plus
@@ -104,6 +107,7 @@ impl Timing {
             pair_offset: us_to_ticks(417, hz),
             pair_min: us_to_ticks(250, hz),
             pair_max,
+            pair_tol: us_to_ticks(20, hz),
             phase_tol: us_to_ticks(150, hz),
             phase_tol_measured: us_to_ticks(40, hz) as u64,
             phase_tol_per_slot: us_to_ticks(10, hz),

@@ -127,6 +127,10 @@ pub struct SweepTracker {
     /// Measured slot length in ticks (starts at the nominal one).
     slot_ticks: u32,
     slot_measured: bool,
+    /// Measured spacing of B's sync after A's (starts at the nominal ~417 us).
+    pair_ticks: u32,
+    pair_measured: bool,
+    pair_rejects: u8,
     /// Tick of a recent slot start.
     reference: Option<u32>,
     first: Option<SlotFirst>,
@@ -146,6 +150,9 @@ impl SweepTracker {
             timing,
             slot_ticks: timing.slot,
             slot_measured: false,
+            pair_ticks: timing.pair_offset,
+            pair_measured: false,
+            pair_rejects: 0,
             reference: None,
             first: None,
             sweep: None,
@@ -291,9 +298,14 @@ impl SweepTracker {
         } else {
             t.phase_tol as u64
         };
+        let second = if self.pair_measured {
+            rem.abs_diff(self.pair_ticks as i64) <= tol
+        } else {
+            rem >= t.pair_min as i64 && rem <= t.pair_max as i64
+        };
         if rem.unsigned_abs() <= tol {
             Phase::SlotStart
-        } else if rem >= t.pair_min as i64 && rem <= t.pair_max as i64 {
+        } else if second {
             Phase::Second
         } else {
             Phase::Unexpected
@@ -392,6 +404,26 @@ impl SweepTracker {
             paired: true,
             ..first
         });
+        // B's sync follows A's at a fixed offset: once measured, a pair at another spacing has a
+        // spurious member (which one is unknown, so the slot is dropped); three such pairs in a
+        // row mean the measurement was wrong and it starts over
+        let spacing = tick.wrapping_sub(first.tick);
+        if self.pair_measured && spacing.abs_diff(self.pair_ticks) > self.timing.pair_tol {
+            self.pair_rejects = self.pair_rejects.saturating_add(1);
+            if self.pair_rejects < 3 {
+                self.stats.spurious_syncs += 1;
+                self.sweep = None;
+                return;
+            }
+            self.pair_measured = false;
+        }
+        self.pair_rejects = 0;
+        self.pair_ticks = if self.pair_measured {
+            u32::try_from((7 * self.pair_ticks as u64 + spacing as u64 + 4) / 8).unwrap_or(spacing)
+        } else {
+            spacing
+        };
+        self.pair_measured = true;
         self.set_reference(first.tick);
         self.sweep = match (first.bits.skip, bits.skip) {
             (false, true) => Some(OpenSweep::new(LIGHTHOUSE_A, first.bits, first.tick)),

@@ -111,6 +111,8 @@ pub struct SlotTruth {
     pub measurable: bool,
     /// The other station's sync was lost.
     pub partner_missed: bool,
+    /// A spurious pulse of about laser width (9..60 us) fell inside this slot's sweep window.
+    pub spurious_laser: bool,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -198,6 +200,7 @@ pub fn synthesise(scene: &Scene, slots: u64) -> (Vec<Edge>, Vec<SlotTruth>) {
             ootx_bit: ootx_bit(sweeper, n),
             measurable: sweeper_sync_seen && laser_seen,
             partner_missed,
+            spurious_laser: false,
         });
         // spurious pulses: Poisson-ish count, uniform time in the slot, width 0..150 us
         let mut expected = scene.spurious_per_slot;
@@ -205,6 +208,13 @@ pub fn synthesise(scene: &Scene, slots: u64) -> (Vec<Edge>, Vec<SlotTruth>) {
             if rng.chance(expected.min(1.0)) {
                 let t = t0 + rng.unit() * slot_s;
                 let w = rng.unit() * 150e-6;
+                let in_sweep = t - sweeper_sync_s;
+                if (9e-6..60e-6).contains(&w)
+                    && (600e-6..slot_s - 600e-6).contains(&in_sweep)
+                    && let Some(last) = truth.last_mut()
+                {
+                    last.spurious_laser = true;
+                }
                 pulses.push(SynthPulse {
                     rise_s: t,
                     fall_s: t + w,

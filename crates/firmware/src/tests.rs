@@ -208,12 +208,13 @@ fn single_station_reports_as_lighthouse_a() {
 
 #[test]
 fn starting_mid_slot_never_misattributes() {
-    // the mote wakes at every phase of the first slot, including between A's and B's sync
-    for k in 0..40 {
+    // the mote wakes at every phase of a four-slot cycle (every 0.42 ms over 33.6 ms), also
+    // between A's and B's sync and in the middle of A's or B's sweeps
+    for k in 0..80 {
         let mut scene = Scene::two_stations(10.0e6);
-        scene.first_slot_s = -(k as f64) * 0.2e-3; // first slot started before t = 0
+        scene.first_slot_s = -(k as f64) * 0.42e-3; // the train started before t = 0
         scene.seed = 100 + k;
-        let (edges, truth) = synthesise(&scene, 12);
+        let (edges, truth) = synthesise(&scene, 16);
         let start = scene.start_tick;
         // drop everything before t = 0 (the mote was off)
         let edges: Vec<Edge> = edges
@@ -244,6 +245,11 @@ fn missed_pulses_never_give_wrong_reports() {
             .filter(|t| t.measurable && t.partner_missed)
             .count();
         assert!(partner_lost > 50);
+        std::eprintln!(
+            "missed pulses at {true_hz} Hz: {} of {measurable} measurable sweeps reported \
+             ({partner_lost} with the partner sync lost), {stats:?}",
+            reports.len()
+        );
         assert!(
             reports.len() * 100 >= measurable * 95,
             "{} of {measurable} measurable sweeps reported, {stats:?}",
@@ -266,6 +272,10 @@ fn spurious_pulses_never_give_wrong_reports() {
             stats.spurious_syncs > 0 && stats.stray_lasers > 0,
             "{stats:?}"
         );
+        std::eprintln!(
+            "spurious pulses at {true_hz} Hz: {} of 1200 sweeps reported, {stats:?}",
+            reports.len()
+        );
         // most sweeps survive: only sweeps with a spurious laser-width hit inside and no
         // previous sweep to choose by, or a spurious sync in the pair window, are dropped
         assert!(
@@ -274,6 +284,63 @@ fn spurious_pulses_never_give_wrong_reports() {
             reports.len()
         );
     }
+}
+
+#[test]
+fn missed_and_spurious_together_err_only_where_a_spurious_pulse_was_in_the_sweep() {
+    // What the mote cannot always tell: a spurious pulse of laser width inside a sweep window.
+    // Alone (the real hit lost) it is reported; next to the real hit it is resolved by the
+    // previous sweep, which a wrong report before may have spoiled. Every wrong report must be
+    // such a slot, and few; the optional delta filter removes some more (the host's outlier
+    // rejection is the real cure).
+    let mut scene = Scene::two_stations(10.0e6);
+    scene.miss_sync = 0.1;
+    scene.miss_laser = 0.1;
+    scene.spurious_per_slot = 1.0;
+    scene.seed = 5;
+    let (edges, truth) = synthesise(&scene, 2400);
+    let wrong = |reports: &[Report]| -> usize {
+        let mut wrong = 0;
+        for r in reports {
+            // the slot whose sweeping station's sync is nearest
+            let t = truth
+                .iter()
+                .filter(|t| t.lighthouse == r.lighthouse && t.axis == r.axis)
+                .min_by_key(|t| t.sync_tick.abs_diff(r.sync_ticks))
+                .expect("some slot");
+            let angle = sweep_ticks_to_angle_rad(r.sweep_ticks, scene.true_tick_hz);
+            let off_sync = t.sync_tick.abs_diff(r.sync_ticks) > 12;
+            if off_sync || ((angle - t.angle_rad) / DEG).abs() > 0.05 {
+                // a spurious sync near a lost real one, or a spurious laser-width hit
+                assert!(
+                    t.spurious_laser || (off_sync && !t.measurable),
+                    "wrong report without a cause: {r:?} {t:?} {:.3} deg",
+                    angle / DEG
+                );
+                wrong += 1;
+            }
+        }
+        wrong
+    };
+    let (reports, stats) = track(&MoteConfig::new(1, 10_000_000), &edges);
+    let wrong_unfiltered = wrong(&reports);
+    let mut config = MoteConfig::new(1, 10_000_000);
+    config.delta_filter_us = Some(SEED_DELTA_FILTER_US);
+    let (filtered, fstats) = track(&config, &edges);
+    let wrong_filtered = wrong(&filtered);
+    std::eprintln!(
+        "missed + spurious: {} reports, {wrong_unfiltered} wrong ({stats:?}); with the seed's \
+         filter {} reports, {wrong_filtered} wrong",
+        reports.len(),
+        filtered.len()
+    );
+    assert!(reports.len() >= 1600, "{stats:?}");
+    // measured: 45 of 1952 (2.3 %) with 1 spurious pulse per slot and 10 % of pulses lost
+    assert!(
+        wrong_unfiltered * 30 <= reports.len(),
+        "{wrong_unfiltered} wrong"
+    );
+    assert!(wrong_filtered <= wrong_unfiltered / 2, "{fstats:?}");
 }
 
 #[test]

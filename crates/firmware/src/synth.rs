@@ -53,10 +53,11 @@ pub struct Scene {
     pub true_tick_hz: f64,
     /// Counter value at t = 0 (set near `u32::MAX` to cross the wrap).
     pub start_tick: u32,
-    /// 1 = a single station A, 2 = A and B.
+    /// 1 = a single station A, 2 = A and B (3 or 4: lighthouse-sim's extension, syncs 417 us
+    /// apart in station order).
     pub stations: u8,
     /// True angles in radians, `[lighthouse][axis]`.
-    pub angles: [[f64; 2]; 2],
+    pub angles: [[f64; 2]; 4],
     /// Seconds the first slot starts after t = 0.
     pub first_slot_s: f64,
     /// Per-pulse latency jitter (both edges move together), uniform +- this many seconds.
@@ -79,7 +80,12 @@ impl Scene {
             true_tick_hz,
             start_tick: 12_345,
             stations: 2,
-            angles: [[80.0 * deg, 97.5 * deg], [104.25 * deg, 71.0 * deg]],
+            angles: [
+                [80.0 * deg, 97.5 * deg],
+                [104.25 * deg, 71.0 * deg],
+                [60.0 * deg, 120.0 * deg],
+                [91.0 * deg, 89.0 * deg],
+            ],
             first_slot_s: 0.0,
             delay_jitter_s: 1e-6,
             width_jitter_s: 2e-6,
@@ -148,11 +154,8 @@ pub fn synthesise(scene: &Scene, slots: u64) -> (Vec<Edge>, Vec<SlotTruth>) {
         } else {
             Axis::Elevation
         };
-        let sweeper: u8 = if scene.stations == 1 || n % 4 < 2 {
-            0
-        } else {
-            1
-        };
+        // round robin as lighthouse-sim's schedule: slot n is swept by station (n / 2) % N
+        let sweeper = ((n / 2) % scene.stations.max(1) as u64) as u8;
         let mut sweeper_sync_seen = false;
         let mut partner_missed = false;
         let mut sweeper_sync_s = t0;

@@ -207,6 +207,30 @@ fn single_station_reports_as_lighthouse_a() {
 }
 
 #[test]
+fn three_or_four_stations_report_a_and_b_and_drop_the_rest() {
+    // lighthouse-sim can run 3-4 stations (syncs 417 us apart, round robin); this two-lighthouse
+    // firmware measures A and B and drops the other stations' slots without a wrong report
+    for stations in [3u8, 4] {
+        let mut scene = Scene::two_stations(10.0e6);
+        scene.stations = stations;
+        let slots = 60 * stations as u64;
+        let (edges, truth) = synthesise(&scene, slots);
+        let (reports, stats) = track(&MoteConfig::new(1, 10_000_000), &edges);
+        check_reports(&reports, &truth, &scene, 0.05);
+        for lh in [LIGHTHOUSE_A, LIGHTHOUSE_B] {
+            for axis in [Axis::Azimuth, Axis::Elevation] {
+                assert_eq!(
+                    count(&reports, lh, axis),
+                    30,
+                    "{stations} stations: {stats:?}"
+                );
+            }
+        }
+        assert_eq!(reports.len(), 120);
+    }
+}
+
+#[test]
 fn starting_mid_slot_never_misattributes() {
     // the mote wakes at every phase of a four-slot cycle (every 0.42 ms over 33.6 ms), also
     // between A's and B's sync and in the middle of A's or B's sweeps

@@ -7,13 +7,14 @@
 //! the smallest singular value (the homogeneous method, as numpy's SVD reference does), so any
 //! >= 3 rows from >= 2 lighthouses determine a point.
 //!
-//! [`triangulate2`] is the fixed-size path for the common case of two lighthouses with all four
-//! angles: it finds the same null vector by inverse iteration on the 4x4 normal matrix
-//! `A^T A` (no heap, no SVD) and falls back to [`triangulate`] when that does not converge.
+//! [`triangulate2`] / [`triangulate2_image`] are the fixed-size path for the common case of two
+//! lighthouses with all four angles: they find the same null vector from the 4x4 normal matrix
+//! `A^T A` by Newton's method on its smallest eigenvalue (3x3 solves, no heap, no SVD) and fall
+//! back to [`triangulate`] when that does not converge.
 
 use crate::camera::{LighthousePose, angle_to_image, image_to_angle, is_valid_angle};
 use crate::{Axis, GeometryError, Result};
-use nalgebra::{DMatrix, Matrix4, Point3, RowVector4, SVD, Vector3, Vector4};
+use nalgebra::{DMatrix, Point3, RowVector4, SVD, Vector3, Vector4};
 
 /// Second-smallest over largest singular value below which the rows do not fix a unique point.
 const RANK_TOLERANCE: f64 = 1e-10;
@@ -21,10 +22,11 @@ const RANK_TOLERANCE: f64 = 1e-10;
 const PARALLEL_TOLERANCE: f64 = 1e-9;
 /// `|w| / |(x, y, z)|` of the homogeneous solution below which the point is at infinity.
 const INFINITY_TOLERANCE: f64 = 1e-12;
-/// Estimated remaining error (on the unit null vector) at which inverse iteration stops.
-const ITERATION_TOLERANCE: f64 = 1e-14;
-/// Inverse iterations before [`triangulate2`] gives up and uses the SVD path.
-const MAX_ITERATIONS: usize = 40;
+/// Newton iterations before [`triangulate2_image`] gives up and uses the SVD path.
+const MAX_ITERATIONS: usize = 12;
+/// First-order Newton correction (metres) below which it is applied linearly and the iteration
+/// stops: the neglected second-order term is ~ its square (times |S^-1| / |X|), far below 1e-12 m.
+const NEWTON_LINEAR_M: f64 = 1e-7;
 
 /// One sweep angle measured from one lighthouse.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -154,11 +156,12 @@ fn ray_distance(
     let da = a.direction_to_world(&Vector3::new(xa, ya, 1.0));
     let db = b.direction_to_world(&Vector3::new(xb, yb, 1.0));
     let n = da.cross(&db);
-    let n_norm = n.norm();
-    if !(n_norm > PARALLEL_TOLERANCE * da.norm() * db.norm()) {
+    let n2 = n.norm_squared();
+    // Squared comparison: one square root instead of three.
+    if !(n2 > PARALLEL_TOLERANCE * PARALLEL_TOLERANCE * da.norm_squared() * db.norm_squared()) {
         return Err(GeometryError::Degenerate("the two rays are parallel"));
     }
-    Ok(((b.center_world_m() - a.center_world_m()).dot(&n) / n_norm).abs())
+    Ok(((b.center_world_m() - a.center_world_m()).dot(&n) / n2.sqrt()).abs())
 }
 
 /// Dehomogenises the null vector, checks it is in front of every lighthouse that measured it,
@@ -200,13 +203,11 @@ fn finish<'a>(
 }
 
 /// Fast path: triangulates from two lighthouses with all four angles
-/// `[az_a, el_a, az_b, el_b]` (radians), giving the same answer as [`triangulate`] (to about
-/// 1e-12 m; tested to 1e-9 m) without heap allocation.
+/// `[az_a, el_a, az_b, el_b]` (radians), giving the same answer as [`triangulate`] (tested to
+/// 1e-9 m, typically 1e-13 m) without heap allocation. Lighthouse index 0 is `a`, 1 is `b`.
 ///
-/// The null vector of the 4x4 DLT matrix is found by inverse iteration on `A^T A + d I`
-/// (`d` = 1e-14 of its trace, so it is invertible when the angles are exact); the iteration stops
-/// when its estimated remaining error is below 1e-14. Rare slow convergence (near-degenerate
-/// geometry) falls back to [`triangulate`], so the errors are those of [`triangulate`].
+/// Converts the angles with [`angle_to_image`] and calls [`triangulate2_image`]; a tracker that
+/// keeps image coordinates per measurement saves the four `sin_cos` per fix.
 pub fn triangulate2(
     a: &LighthousePose,
     b: &LighthousePose,
@@ -217,87 +218,190 @@ pub fn triangulate2(
             return Err(GeometryError::InvalidAngle { index, angle_rad });
         }
     }
-    let u = angles.map(angle_to_image);
-    let ray_distance_m = ray_distance(a, b, u[0], u[1], u[2], u[3])?;
-    let pa = a.projection_matrix();
-    let pb = b.projection_matrix();
+    triangulate2_image(a, b, &angles.map(angle_to_image))
+}
+
+/// Fast path on image-plane coordinates `[x_a, y_a, x_b, y_b]` (`tan(angle - pi/2)`): the same
+/// answer as [`triangulate`] on the corresponding angles.
+///
+/// With `A^T A = [[B, b], [b^T, c]]` (B 3x3), the DLT's null vector `(X, 1)` for the smallest
+/// eigenvalue `l` satisfies `(B - l I) X = -b` and `l = c + b.X`. Newton's method on
+/// `f(l) = c + b.X(l) - l` (`f' = -(1 + |X|^2)`, concave below B's smallest eigenvalue) from
+/// `l = 0` (the inhomogeneous least-squares point) converges in 2-3 steps of a 3x3 solve.
+/// Anything unusual (no convergence, `B - l I` not positive definite) falls back to
+/// [`triangulate`], so the errors are those of [`triangulate`].
+pub fn triangulate2_image(
+    a: &LighthousePose,
+    b: &LighthousePose,
+    image: &[f64; 4],
+) -> Result<Triangulation> {
+    match newton2(a, b, image) {
+        Some(result) => result,
+        None => {
+            let angles = image.map(image_to_angle);
+            let obs = [
+                AngleObservation {
+                    lighthouse: 0,
+                    axis: Axis::Azimuth,
+                    angle_rad: angles[0],
+                },
+                AngleObservation {
+                    lighthouse: 0,
+                    axis: Axis::Elevation,
+                    angle_rad: angles[1],
+                },
+                AngleObservation {
+                    lighthouse: 1,
+                    axis: Axis::Azimuth,
+                    angle_rad: angles[2],
+                },
+                AngleObservation {
+                    lighthouse: 1,
+                    axis: Axis::Elevation,
+                    angle_rad: angles[3],
+                },
+            ];
+            triangulate(&[*a, *b], &obs)
+        }
+    }
+}
+
+/// The Newton path of [`triangulate2_image`]; `None` when it must fall back to the SVD.
+#[inline]
+fn newton2(
+    a: &LighthousePose,
+    b: &LighthousePose,
+    image: &[f64; 4],
+) -> Option<Result<Triangulation>> {
+    if !image.iter().all(|u| u.is_finite()) {
+        return Some(Err(GeometryError::NonFinite));
+    }
+    let ray_distance_m = match ray_distance(a, b, image[0], image[1], image[2], image[3]) {
+        Ok(d) => d,
+        Err(e) => return Some(Err(e)),
+    };
+
+    // Rows of A: x p3 - p1 and y p3 - p2 with p_i = [R_i, -R_i . C]; split as (r, -r . C).
+    let ra = a.rotation_world_to_lighthouse();
+    let rb = b.rotation_world_to_lighthouse();
+    let (ca, cb) = (a.center_world_m().coords, b.center_world_m().coords);
+    let row = |r: &nalgebra::Matrix3<f64>, c: &Vector3<f64>, u: f64, k: usize| {
+        let v = Vector3::new(
+            u * r[(2, 0)] - r[(k, 0)],
+            u * r[(2, 1)] - r[(k, 1)],
+            u * r[(2, 2)] - r[(k, 2)],
+        );
+        let w = -v.dot(c);
+        (v, w)
+    };
     let rows = [
-        pa.row(2) * u[0] - pa.row(0),
-        pa.row(2) * u[1] - pa.row(1),
-        pb.row(2) * u[2] - pb.row(0),
-        pb.row(2) * u[3] - pb.row(1),
+        row(ra, &ca, image[0], 0),
+        row(ra, &ca, image[1], 1),
+        row(rb, &cb, image[2], 0),
+        row(rb, &cb, image[3], 1),
     ];
-    let mut m = Matrix4::<f64>::zeros();
-    for r in &rows {
-        m += r.transpose() * r;
+    // A^T A = [[B, b], [b^T, c]], B symmetric: accumulate its 6 distinct entries as scalars.
+    let (mut b00, mut b01, mut b02, mut b11, mut b12, mut b22) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    let mut bv = Vector3::<f64>::zeros();
+    let mut c = 0.0;
+    for (v, w) in &rows {
+        b00 += v.x * v.x;
+        b01 += v.x * v.y;
+        b02 += v.x * v.z;
+        b11 += v.y * v.y;
+        b12 += v.y * v.z;
+        b22 += v.z * v.z;
+        bv += v * *w;
+        c += w * w;
     }
-    let fallback = || {
-        let obs = [
-            AngleObservation {
-                lighthouse: 0,
-                axis: Axis::Azimuth,
-                angle_rad: angles[0],
-            },
-            AngleObservation {
-                lighthouse: 0,
-                axis: Axis::Elevation,
-                angle_rad: angles[1],
-            },
-            AngleObservation {
-                lighthouse: 1,
-                axis: Axis::Azimuth,
-                angle_rad: angles[2],
-            },
-            AngleObservation {
-                lighthouse: 1,
-                axis: Axis::Elevation,
-                angle_rad: angles[3],
-            },
-        ];
-        triangulate(&[*a, *b], &obs)
-    };
-    let shift = m.trace() * 1e-14;
-    let Some(m_inv) = (m + Matrix4::identity() * shift).try_inverse() else {
-        return fallback();
-    };
-    // Start from m_inv * e4 (one iteration already done).
-    let mut v: Vector4<f64> = m_inv.column(3).into_owned();
-    let norm = v.norm();
-    if !(norm > 0.0) || !norm.is_finite() {
-        return fallback();
-    }
-    v /= norm;
-    let mut previous_change = f64::INFINITY;
+
+    let scale = b00 + b11 + b22 + c;
+    let (mut lambda, mut x) = (0.0, Vector3::zeros());
     let mut converged = false;
     for _ in 0..MAX_ITERATIONS {
-        let mut w = m_inv * v;
-        w /= w.norm();
-        let change = (w - v).amax();
-        v = w;
-        // Geometric convergence at ratio rho: remaining error ~ change * rho / (1 - rho).
-        let rho = change / previous_change;
-        if change < ITERATION_TOLERANCE * 0.01
-            || (previous_change.is_finite()
-                && rho < 0.5
-                && change * rho / (1.0 - rho) < ITERATION_TOLERANCE)
-        {
+        // Adjugate of the symmetric S = B - l I; its leading minors s00, c22, det must be > 0
+        // (S positive definite: l is below B's smallest eigenvalue).
+        let (s00, s11, s22) = (b00 - lambda, b11 - lambda, b22 - lambda);
+        let (s01, s02, s12) = (b01, b02, b12);
+        let c00 = s11 * s22 - s12 * s12;
+        let c01 = s02 * s12 - s01 * s22;
+        let c02 = s01 * s12 - s02 * s11;
+        let c11 = s00 * s22 - s02 * s02;
+        let c12 = s01 * s02 - s00 * s12;
+        let c22 = s00 * s11 - s01 * s01;
+        let det = s00 * c00 + s01 * c01 + s02 * c02;
+        if !(s00 > 0.0 && c22 > 0.0 && det > RANK_TOLERANCE * scale * scale * scale) {
+            return None;
+        }
+        let inv_det = 1.0 / det;
+        let solve = |v: &Vector3<f64>| {
+            Vector3::new(
+                c00 * v.x + c01 * v.y + c02 * v.z,
+                c01 * v.x + c11 * v.y + c12 * v.z,
+                c02 * v.x + c12 * v.y + c22 * v.z,
+            ) * inv_det
+        };
+        x = -solve(&bv);
+        let f = c + bv.dot(&x) - lambda;
+        let step = f / (1.0 + x.norm_squared());
+        // dX/dl = S^-1 X: the first-order move of X with this step. Once it is small the
+        // remaining (second-order) error is negligible and the step is applied linearly.
+        let correction = solve(&x) * step;
+        lambda += step;
+        if !(lambda.is_finite() && correction.iter().all(|v| v.is_finite())) {
+            return None;
+        }
+        if correction.amax() < NEWTON_LINEAR_M {
+            x += correction;
             converged = true;
             break;
         }
-        previous_change = change;
     }
-    if !converged || !v.iter().all(|c| c.is_finite()) {
-        return fallback();
+    if !converged {
+        return None;
     }
-    // |A v| from the rows themselves: sqrt(v^T M v) loses half the digits near zero.
-    let residual = rows.iter().map(|r| (r * v)[0].powi(2)).sum::<f64>().sqrt();
-    let obs = [
-        (a, 0, Axis::Azimuth, angles[0]),
-        (a, 0, Axis::Elevation, angles[1]),
-        (b, 1, Axis::Azimuth, angles[2]),
-        (b, 1, Axis::Elevation, angles[3]),
-    ];
-    finish(v, residual, Some(ray_distance_m), obs.into_iter())
+
+    let position = Point3::from(x);
+    let algebraic_residual = (rows
+        .iter()
+        .map(|(v, w)| (v.dot(&x) + w).powi(2))
+        .sum::<f64>()
+        / (1.0 + x.norm_squared()))
+    .sqrt();
+    let mut sum_sq = 0.0;
+    for (k, pose) in [a, b].into_iter().enumerate() {
+        let p = pose.to_lighthouse(&position).0;
+        if !(p.z > 0.0) {
+            return Some(Err(GeometryError::BehindLighthouse { lighthouse: k }));
+        }
+        let inv_z = 1.0 / p.z;
+        for axis in 0..2 {
+            let e = atan_difference(p[axis] * inv_z, image[2 * k + axis]);
+            sum_sq += e * e;
+        }
+    }
+    let reprojection_rms_deg = (sum_sq * 0.25).sqrt().to_degrees();
+    Some(Ok(Triangulation {
+        position,
+        algebraic_residual,
+        ray_distance_m: Some(ray_distance_m),
+        reprojection_rms_deg,
+    }))
+}
+
+/// `atan(p) - atan(m)`, exactly `atan2(p - m, 1 + p m)`; for the usual small differences an
+/// odd polynomial (truncation below 1e-12 rad) instead of the library call.
+#[inline]
+fn atan_difference(p: f64, m: f64) -> f64 {
+    let den = 1.0 + p * m;
+    let num = p - m;
+    if den > 0.0 && num.abs() < 0.1 * den {
+        let t = num / den;
+        let t2 = t * t;
+        t * (1.0 - t2 * (1.0 / 3.0 - t2 * (1.0 / 5.0 - t2 * (1.0 / 7.0 - t2 * (1.0 / 9.0)))))
+    } else {
+        num.atan2(den)
+    }
 }
 
 #[cfg(test)]
@@ -369,6 +473,7 @@ mod tests {
         let mut rng = SmallRng::seed_from_u64(3);
         let noise = Normal::new(0.0, 0.5f64.to_radians()).unwrap();
         let mut worst: f64 = 0.0;
+        let mut fallbacks = 0;
         for trial in 0..2000 {
             let poses = scene(&mut rng, 2);
             let x = random_point(&mut rng);
@@ -390,6 +495,9 @@ mod tests {
             ];
             let general = triangulate(&poses, &obs);
             let fast = triangulate2(&poses[0], &poses[1], &angles);
+            if newton2(&poses[0], &poses[1], &angles.map(angle_to_image)).is_none() {
+                fallbacks += 1;
+            }
             match (general, fast) {
                 (Ok(g), Ok(f)) => {
                     let d = (g.position - f.position).norm();
@@ -406,7 +514,9 @@ mod tests {
                 (g, f) => panic!("trial {trial}: general {g:?} vs fast {f:?}"),
             }
         }
-        println!("worst fast-vs-general difference: {worst:e} m");
+        println!("worst fast-vs-general difference: {worst:e} m, {fallbacks} fallbacks to the SVD");
+        // The fast path must really be the one answering.
+        assert!(fallbacks <= 20, "{fallbacks} of 2000 fell back");
     }
 
     #[test]

@@ -16,7 +16,7 @@ pub mod pnp;
 pub use camera::{
     ImagePoint, LighthousePoint, LighthousePose, angle_to_image, image_to_angle, project,
 };
-pub use dlt::{AngleObservation, Triangulation, triangulate, triangulate2};
+pub use dlt::{AngleObservation, Triangulation, triangulate, triangulate2, triangulate2_image};
 pub use error::GeometryError;
 pub use lighthouse_proto::Axis;
 pub use pnp::{AxisCorrection, Correspondence, PnpConfig, PnpResult, calibrate};

@@ -1,10 +1,394 @@
-//! `lighthouse eval`: not written yet (placeholder owned by the issue that builds it).
+//! `lighthouse eval`: runs a tracker over a recorded angle log in time order, compares every fix
+//! with the ground truth at the fix's time, and prints the paper's table (or JSON), optionally
+//! drawing the paper's Fig. 8 (trajectory against truth per axis) and Fig. 9 (error over time).
+//!
+//! Truth is take 5's truth angles (`--truth-angles`, each truth stream interpolated at the fix's
+//! time and triangulated) or an OptiTrack Motive export (`--optitrack` with `--offset`). Time:
+//! the tracker sees `mote_ticks / tick_hz`; truth time = that minus the offset; `--window` and
+//! `--exclude` are in truth time.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use lighthouse_data::angles::SEED_TICK_HZ;
+use lighthouse_data::truth::{TAKE5_TIME_OFFSET_S, TAKE5_TRUTH_WINDOW_S};
+use lighthouse_data::{AngleLogSummary, RowStatus};
+use lighthouse_eval::{
+    EvalConfig, Evaluation, MotiveTruth, TruthAngleSource, TruthSource, evaluate,
+    measurements_from_log, to_geometry_poses,
+};
 
 /// Arguments of `lighthouse eval`.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Angle log (5-column CSV: azA_deg, elA_deg, azB_deg, elB_deg, mote_ticks).
+    #[arg(long)]
+    pub angles: PathBuf,
+    /// Lighthouse poses (JSON, format of shared/data/take5/lighthouses.json).
+    #[arg(long)]
+    pub poses: PathBuf,
+    /// Truth angles per measurement (take 5's truth_angles.csv).
+    #[arg(
+        long,
+        conflicts_with = "optitrack",
+        required_unless_present = "optitrack"
+    )]
+    pub truth_angles: Option<PathBuf>,
+    /// OptiTrack Motive CSV export (format 1.2x) with the receiver's rigid body.
+    #[arg(long, requires = "offset")]
+    pub optitrack: Option<PathBuf>,
+    /// Truth time = mote_ticks / tick_hz - offset, seconds (take 3's OptiTrack: 52.409).
+    /// Default with --truth-angles: 32.0492 (take 5).
+    #[arg(long, allow_negative_numbers = true)]
+    pub offset: Option<f64>,
+    /// Score only fixes whose truth time is in [T0, T1] (default with --truth-angles: take 5's
+    /// valid truth, 0 123; with --optitrack: the whole take).
+    #[arg(long, num_args = 2, value_names = ["T0", "T1"], allow_negative_numbers = true)]
+    pub window: Vec<f64>,
+    /// Leave truth time [T0, T1] out of the scores (repeatable).
+    #[arg(long, num_args = 2, value_names = ["T0", "T1"], allow_negative_numbers = true,
+          action = clap::ArgAction::Append)]
+    pub exclude: Vec<f64>,
+    /// Tracker: latest (the paper's), fresh-dlt or ekf.
+    #[arg(long, default_value = "latest")]
+    pub tracker: String,
+    /// Tracker configuration (TOML of lighthouse_track::TrackerConfig); default: its defaults.
+    #[arg(long)]
+    pub tracker_config: Option<PathBuf>,
+    /// Tick rate of the mote's timer, Hz.
+    #[arg(long, default_value_t = SEED_TICK_HZ)]
+    pub tick_hz: f64,
+    /// Longest OptiTrack gap to interpolate the truth across, seconds.
+    #[arg(long, default_value_t = MotiveTruth::DEFAULT_MAX_GAP_S)]
+    pub max_gap: f64,
+    /// Angle errors above this many degrees count as outliers.
+    #[arg(long, default_value_t = 10.0)]
+    pub outlier_deg: f64,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Draw Fig. 8 (trajectory against truth per axis) and Fig. 9 (error over time) as SVG.
+    #[arg(long, value_name = "OUT.svg")]
+    pub plot: Option<PathBuf>,
+}
+
+/// What one evaluation produced.
+pub struct Outcome {
+    /// Row counts of the angle log.
+    pub log: AngleLogSummary,
+    /// The evaluation.
+    pub evaluation: Evaluation,
+}
+
+fn pairs(values: &[f64], flag: &str) -> anyhow::Result<Vec<(f64, f64)>> {
+    if !values.len().is_multiple_of(2) {
+        bail!("{flag} takes two numbers, T0 and T1");
+    }
+    values
+        .chunks(2)
+        .map(|c| {
+            if c[0].is_finite() && c[1].is_finite() && c[0] <= c[1] {
+                Ok((c[0], c[1]))
+            } else {
+                bail!("{flag} {} {}: need finite T0 <= T1", c[0], c[1])
+            }
+        })
+        .collect()
+}
+
+/// Loads the inputs and runs the evaluation.
+pub fn execute(args: &Args) -> anyhow::Result<Outcome> {
+    if !(args.tick_hz.is_finite() && args.tick_hz > 0.0) {
+        bail!("--tick-hz must be positive, got {}", args.tick_hz);
+    }
+    let named = lighthouse_data::read_poses(&args.poses)?;
+    let poses = to_geometry_poses(&named)?;
+    let rows = lighthouse_data::read_angle_log(&args.angles)?;
+    let log = AngleLogSummary::of(&rows);
+    let measurements = measurements_from_log(&rows, args.tick_hz);
+    if measurements.is_empty() {
+        bail!("{}: no valid measurement ({log})", args.angles.display());
+    }
+
+    let mut window = pairs(&args.window, "--window")?.first().copied();
+    let truth: Box<dyn TruthSource> = match (&args.truth_angles, &args.optitrack) {
+        (Some(path), None) => {
+            let truth = lighthouse_data::read_truth_angles(path)?;
+            window = window.or(Some(TAKE5_TRUTH_WINDOW_S));
+            Box::new(
+                TruthAngleSource::new(&truth, &poses, None)
+                    .with_context(|| format!("truth angles {}", path.display()))?,
+            )
+        }
+        (None, Some(path)) => {
+            let take = lighthouse_data::read_motive_csv(path)?;
+            if take.frames.is_empty() {
+                bail!("{}: no tracked frame", path.display());
+            }
+            Box::new(MotiveTruth::new(take, args.max_gap))
+        }
+        _ => bail!("give exactly one of --truth-angles FILE and --optitrack FILE --offset SECONDS"),
+    };
+    let truth_offset_s = match (args.offset, &args.truth_angles) {
+        (Some(o), _) => o,
+        (None, Some(_)) => TAKE5_TIME_OFFSET_S,
+        (None, None) => bail!("--optitrack needs --offset SECONDS"),
+    };
+
+    let tracker_config = match &args.tracker_config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            toml::from_str::<lighthouse_track::TrackerConfig>(&text)
+                .with_context(|| format!("{}", path.display()))?
+        }
+        None => lighthouse_track::TrackerConfig::default(),
+    };
+    let mut tracker =
+        lighthouse_track::tracker_by_name(&args.tracker, poses.clone(), &tracker_config)?;
+    let config = EvalConfig {
+        truth_offset_s,
+        window_s: window,
+        exclude_s: pairs(&args.exclude, "--exclude")?,
+        outlier_deg: args.outlier_deg,
+        ..EvalConfig::default()
+    };
+    let evaluation = evaluate(
+        tracker.as_mut(),
+        &measurements,
+        truth.as_ref(),
+        &poses,
+        &config,
+    )?;
+    Ok(Outcome { log, evaluation })
+}
+
+/// The log's row counts as JSON.
+fn log_json(log: &AngleLogSummary) -> serde_json::Value {
+    serde_json::json!({
+        "rows": log.rows,
+        "valid": log.count(RowStatus::Valid),
+        "failed_packets": log.count(RowStatus::FailedPacket),
+        "bad_ticks": log.count(RowStatus::BadTicks),
+        "not_one_angle": log.count(RowStatus::NotOneAngle),
+        "angle_out_of_range": log.count(RowStatus::AngleOutOfRange),
+    })
+}
+
+/// The report as one JSON object (the report's fields plus `log`, the row counts).
+pub fn to_json(outcome: &Outcome) -> anyhow::Result<serde_json::Value> {
+    let mut value = serde_json::to_value(&outcome.evaluation.report)?;
+    if let Some(map) = value.as_object_mut() {
+        map.insert("log".into(), log_json(&outcome.log));
+    }
+    Ok(value)
+}
 
 /// Runs `lighthouse eval`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`lighthouse eval` is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let outcome = execute(&args)?;
+    if let Some(path) = &args.plot {
+        plot(&outcome.evaluation, path).with_context(|| format!("plotting {}", path.display()))?;
+    }
+    if args.json {
+        println!("{}", serde_json::to_string(&to_json(&outcome)?)?);
+    } else {
+        println!("angle log {}: {}", args.angles.display(), outcome.log);
+        print!("{}", outcome.evaluation.report.to_table());
+        if let Some(path) = &args.plot {
+            println!("plot written to {}", path.display());
+        }
+    }
+    Ok(())
+}
+
+/// Draws Fig. 8 (X, Y, Z of the fixes against the truth over time) and Fig. 9 (3D error over
+/// time) into one SVG, four panels stacked.
+pub fn plot(evaluation: &Evaluation, path: &Path) -> anyhow::Result<()> {
+    use plotters::prelude::*;
+
+    let fixes = &evaluation.fixes;
+    if fixes.is_empty() {
+        bail!("no scored fix to plot");
+    }
+    let t0 = fixes.first().map_or(0.0, |f| f.truth_time_s);
+    let t1 = fixes.last().map_or(1.0, |f| f.truth_time_s).max(t0 + 1e-3);
+    let root = SVGBackend::new(path, (1200, 1400)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let title = format!(
+        "{} vs {}: {} fixes",
+        evaluation.report.tracker, evaluation.report.truth, evaluation.report.fixes
+    );
+    let root = root
+        .titled(&title, ("sans-serif", 24))
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let panels = root.split_evenly((4, 1));
+    let axis_names = ["X (m)", "Y (m)", "Z (m)"];
+    for (k, area) in panels.iter().take(3).enumerate() {
+        // The range covers the truth and the bulk of the fixes (1st..99th percentile), so a
+        // few wild stale fixes do not squash the trajectory.
+        let mut values: Vec<f64> = fixes.iter().map(|f| f.truth_m[k]).collect();
+        let mut fixed: Vec<f64> = fixes.iter().map(|f| f.fix.position_m[k]).collect();
+        fixed.sort_by(f64::total_cmp);
+        let lo_fix = fixed[fixed.len() / 100];
+        let hi_fix = fixed[fixed.len() - 1 - fixed.len() / 100];
+        values.push(lo_fix);
+        values.push(hi_fix);
+        let lo = values.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let pad = ((hi - lo) * 0.05).max(1e-3);
+        let mut chart = ChartBuilder::on(area)
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(70)
+            .caption(
+                format!(
+                    "Fig. 8 ({}): fix (blue) vs truth (black)",
+                    &axis_names[k][..1]
+                ),
+                ("sans-serif", 18),
+            )
+            .build_cartesian_2d(t0..t1, (lo - pad)..(hi + pad))
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        chart
+            .configure_mesh()
+            .x_desc("truth time (s)")
+            .y_desc(axis_names[k])
+            .draw()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let (ylo, yhi) = (lo - pad, hi + pad);
+        chart
+            .draw_series(
+                fixes
+                    .iter()
+                    .filter(|f| f.fix.position_m[k] >= ylo && f.fix.position_m[k] <= yhi)
+                    .map(|f| Circle::new((f.truth_time_s, f.fix.position_m[k]), 1, BLUE.filled())),
+            )
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        chart
+            .draw_series(LineSeries::new(
+                fixes.iter().map(|f| (f.truth_time_s, f.truth_m[k])),
+                BLACK.stroke_width(1),
+            ))
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    let mut errors: Vec<f64> = fixes.iter().map(|f| f.error_3d_m * 100.0).collect();
+    errors.sort_by(f64::total_cmp);
+    let top = errors[errors.len() - 1 - errors.len() / 200].max(1.0) * 1.1;
+    let mut chart = ChartBuilder::on(&panels[3])
+        .margin(10)
+        .x_label_area_size(30)
+        .y_label_area_size(70)
+        .caption(
+            "Fig. 9: 3D error (red; clipped at the 99.5th percentile)",
+            ("sans-serif", 18),
+        )
+        .build_cartesian_2d(t0..t1, 0.0..top)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    chart
+        .configure_mesh()
+        .x_desc("truth time (s)")
+        .y_desc("3D error (cm)")
+        .draw()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    chart
+        .draw_series(LineSeries::new(
+            fixes
+                .iter()
+                .map(|f| (f.truth_time_s, (f.error_3d_m * 100.0).min(top))),
+            RED.stroke_width(1),
+        ))
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn data(rel: &str) -> PathBuf {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../data/testdata")
+            .join(rel)
+    }
+
+    fn args() -> Args {
+        Args {
+            angles: data("take5_block_angles.csv"),
+            poses: data("take5_lighthouses.json"),
+            truth_angles: Some(data("take5_block_truth.csv")),
+            optitrack: None,
+            offset: None,
+            window: vec![],
+            exclude: vec![],
+            tracker: "latest".into(),
+            tracker_config: None,
+            tick_hz: SEED_TICK_HZ,
+            max_gap: 0.1,
+            outlier_deg: 10.0,
+            json: true,
+            plot: None,
+        }
+    }
+
+    #[test]
+    fn excerpt_gives_json_with_the_required_fields_and_a_plot() {
+        let outcome = execute(&args()).unwrap();
+        let json = to_json(&outcome).unwrap();
+        let mae = json["mae_m"].as_array().unwrap();
+        assert_eq!(mae.len(), 3);
+        assert!(mae.iter().all(|v| v.as_f64().unwrap() >= 0.0));
+        assert!(json["p99_3d_m"].as_f64().is_some());
+        let fixes = json["fixes"].as_u64().unwrap();
+        assert!(fixes > 150, "{json}");
+        assert_eq!(json["log"]["rows"], 200);
+        // 200 rows over ~6.6 s of hand-held motion: the paper's method is within centimetres.
+        assert!(mae.iter().all(|v| v.as_f64().unwrap() < 0.10), "{json}");
+        // Table text carries the same numbers.
+        let table = outcome.evaluation.report.to_table();
+        assert!(table.contains(&format!("fixes {fixes} scored")), "{table}");
+        let path = std::env::temp_dir().join(format!("lh-eval-plot-{}.svg", std::process::id()));
+        plot(&outcome.evaluation, &path).unwrap();
+        let svg = std::fs::read_to_string(&path).unwrap();
+        assert!(svg.starts_with("<svg"));
+        assert!(svg.contains("Fig. 9"));
+        assert!(svg.matches("<circle").count() > 0);
+        std::fs::remove_file(&path).ok();
+    }
+
+    #[test]
+    fn bad_inputs_are_clear_errors() {
+        let mut a = args();
+        a.tracker = "nope".into();
+        assert!(
+            execute(&a)
+                .err()
+                .unwrap()
+                .to_string()
+                .contains("unknown tracker")
+        );
+        let mut a = args();
+        a.exclude = vec![5.0, 1.0];
+        assert!(execute(&a).err().unwrap().to_string().contains("--exclude"));
+        let mut a = args();
+        a.poses = data("missing.json");
+        assert!(
+            execute(&a)
+                .err()
+                .unwrap()
+                .to_string()
+                .contains("missing.json")
+        );
+    }
+
+    #[test]
+    fn excluding_time_drops_fixes() {
+        let all = execute(&args()).unwrap().evaluation.report;
+        let mut a = args();
+        let first = all.window_s.unwrap()[0];
+        a.exclude = vec![first, first + 0.5];
+        let fewer = execute(&a).unwrap().evaluation.report;
+        assert!(fewer.fixes < all.fixes, "{} vs {}", fewer.fixes, all.fixes);
+    }
 }

@@ -100,6 +100,26 @@ fn excerpt_truth_angles_match_the_angle_log() {
 }
 
 #[test]
+fn excerpt_block_truth_matches_its_rows() {
+    let rows = read_angle_log(testdata("take5_block_angles.csv")).unwrap();
+    let truth = read_truth_angles(testdata("take5_block_truth.csv")).unwrap();
+    assert_eq!(rows.len(), 200);
+    assert_eq!(
+        truth.len(),
+        rows.iter().filter(|r| r.angle.is_some()).count()
+    );
+    for t in &truth {
+        let a = rows[t.row].angle.unwrap();
+        assert_eq!(
+            (a.stream, a.deg),
+            (t.stream, t.measured_deg),
+            "row {}",
+            t.row
+        );
+    }
+}
+
+#[test]
 fn excerpt_poses() {
     let poses = read_poses(testdata("take5_lighthouses.json")).unwrap();
     assert_eq!(poses.len(), 2);

@@ -6,7 +6,11 @@
 //! one lighthouse are whole multiples of a slot apart, and another lighthouse's syncs sit on the
 //! same grid shifted by a fixed offset (~417 us for A/B).
 //!
-//! The estimator is a two-state Kalman filter on `[phase, period]` (ticks of the latest slot
+//! It starts with a coarse acquisition: consecutive events of any stream are a small whole
+//! number of slots apart plus the difference of the two streams' offsets, which cancels over
+//! whole rounds of the streams, so the summed gaps over the summed slot counts converge on the
+//! period within about half a second, even 8% off the nominal rate. Then the estimator is a
+//! two-state Kalman filter on `[phase, period]` (ticks of the latest slot
 //! boundary on the grid; ticks per slot), the usual phase/frequency model of clock steering:
 //! each event's slot count `n` is resolved as the nearest integer to `(t - phase - offset) /
 //! period`, but only when the prediction is sharp enough for that to be unambiguous
@@ -110,7 +114,21 @@ pub struct ClockEstimator {
     last_ext: f64,
     consecutive_rejections: u32,
     pending: Option<Pending>,
+    acquisition: Acquisition,
     stats: ClockStats,
+}
+
+/// Coarse rate acquisition from consecutive events of any stream (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct Acquisition {
+    /// Sum of the resolved gaps, ticks.
+    ticks: f64,
+    /// Sum of their slot counts.
+    slots: f64,
+    /// Extended ticks of the previous event.
+    last: Option<f64>,
+    /// Extended ticks of the acquisition's first event and its time, seconds.
+    origin: Option<(f64, f64)>,
 }
 
 /// An event held as a possible new anchor.
@@ -127,6 +145,12 @@ const MAX_SLOT_SIGMA: f64 = 0.15;
 /// Consecutive gate rejections after which an event may re-anchor the phase (when the next
 /// event confirms it).
 const MAX_CONSECUTIVE_REJECTIONS: u32 = 20;
+/// During acquisition, how far from a whole slot count a gap may be (slots): the offsets of
+/// two streams differ by less (A/B: 0.05 slot).
+const ACQUISITION_TOLERANCE: f64 = 0.3;
+/// Relative period uncertainty at which acquisition hands over to the phase/period filter: a
+/// gap of 1/30 s (one round of four streams) is then resolved to 0.02 slot.
+const ACQUIRED_REL_STD: f64 = 0.005;
 /// Longest gap, in slots (2 s), an event may have to the previous one and update the estimate
 /// directly; a longer one must be confirmed by the next event (a garbage tick value far ahead
 /// would otherwise fall inside the widened gate).
@@ -158,6 +182,7 @@ impl ClockEstimator {
             last_ext: 0.0,
             consecutive_rejections: 0,
             pending: None,
+            acquisition: Acquisition::default(),
             stats: ClockStats::default(),
         }
     }
@@ -237,11 +262,82 @@ impl ClockEstimator {
         if let Some(pending) = self.pending
             && self.consistent(&pending, stream, ext)
         {
+            if self.consecutive_rejections >= MAX_CONSECUTIVE_REJECTIONS {
+                // Lock was lost (every event off the grid): the period itself is suspect,
+                // acquire it again.
+                let time_s = self.ticks_to_seconds(pending.raw);
+                self.grid = None;
+                self.acquisition = Acquisition {
+                    last: Some(pending.ext),
+                    origin: Some((pending.ext, time_s)),
+                    ..Acquisition::default()
+                };
+                self.consecutive_rejections = 0;
+                self.pending = None;
+                return self.acquire(stream, raw, ext);
+            }
             self.anchor(pending.stream, pending.raw, pending.ext);
             return self.observe_inner(stream, raw);
         }
         self.pending = Some(Pending { stream, raw, ext });
         ClockEvent::Rejected
+    }
+
+    /// Coarse acquisition: the gap from the previous event of any stream is a small whole
+    /// number of slots plus the difference of two streams' offsets; over whole rounds of the
+    /// streams the offsets cancel, so `sum(gaps) / sum(slots)` converges on the period. Once its
+    /// uncertainty (the worst offset difference spread over the slots counted) is below
+    /// [`ACQUIRED_REL_STD`], the phase/period filter takes over.
+    fn acquire(&mut self, stream: usize, raw: u32, ext: f64) -> ClockEvent {
+        let acq = &mut self.acquisition;
+        let period = if acq.slots > 0.0 {
+            acq.ticks / acq.slots
+        } else {
+            self.nominal_hz * SLOT_S
+        };
+        let mut event = if acq.last.is_none() {
+            ClockEvent::Anchored
+        } else {
+            ClockEvent::Rejected
+        };
+        let origin = *acq.origin.get_or_insert((ext, 0.0));
+        if let Some(previous) = acq.last {
+            let y = (ext - previous) / period;
+            let n = y.round();
+            if (1.0..=3.0).contains(&n) && (y - n).abs() < ACQUISITION_TOLERANCE {
+                acq.ticks += ext - previous;
+                acq.slots += n;
+                event = ClockEvent::Accepted {
+                    slots: n as u64,
+                    residual_ticks: (y - n) * period,
+                };
+            }
+        }
+        // Always move on to the newest event, so a garbage value costs two gaps, no more.
+        acq.last = Some(ext);
+        self.last_raw = raw;
+        self.last_ext = ext;
+        if acq.slots > 0.0 && ACQUISITION_TOLERANCE / acq.slots < ACQUIRED_REL_STD {
+            let period = acq.ticks / acq.slots;
+            let rel_std = ACQUISITION_TOLERANCE / acq.slots;
+            let slots = origin.1 / SLOT_S + (ext - origin.0) / period;
+            self.reference_stream = stream;
+            self.offsets = [None; MAX_CLOCK_STREAMS];
+            self.offsets[stream] = Some(0.0);
+            self.grid = Some(Grid {
+                phase: ext,
+                period,
+                cov: [
+                    [self.jitter_ticks2(period), 0.0],
+                    [0.0, (rel_std * period).powi(2)],
+                ],
+                slot_index: slots,
+            });
+            self.consecutive_rejections = 0;
+            self.pending = None;
+            return ClockEvent::Anchored;
+        }
+        event
     }
 
     fn observe_inner(&mut self, stream: usize, raw: u32) -> ClockEvent {
@@ -250,11 +346,7 @@ impl ClockEstimator {
         }
         let ext = self.unwrap_ticks(raw);
         let Some(grid) = self.grid else {
-            self.reference_stream = stream;
-            self.offsets = [None; MAX_CLOCK_STREAMS];
-            self.offsets[stream] = Some(0.0);
-            self.anchor(stream, raw, ext);
-            return ClockEvent::Anchored;
+            return self.acquire(stream, raw, ext);
         };
         let r = self.jitter_ticks2(grid.period);
         let predicted_sigma_slots = |n: f64| {
@@ -332,14 +424,25 @@ impl ClockEstimator {
 
     /// The estimated tick rate, Hz (the nominal rate before the first usable events).
     pub fn rate_hz(&self) -> f64 {
-        self.grid.map_or(self.nominal_hz, |g| g.period / SLOT_S)
+        match self.grid {
+            Some(g) => g.period / SLOT_S,
+            None if self.acquisition.slots > 0.0 => {
+                self.acquisition.ticks / self.acquisition.slots / SLOT_S
+            }
+            None => self.nominal_hz,
+        }
     }
 
     /// The 1-sigma uncertainty of [`Self::rate_hz`], ppm.
     pub fn std_ppm(&self) -> f64 {
-        self.grid.map_or(self.config.initial_rate_std * 1e6, |g| {
-            g.cov[1][1].max(0.0).sqrt() / g.period * 1e6
-        })
+        match self.grid {
+            Some(g) => g.cov[1][1].max(0.0).sqrt() / g.period * 1e6,
+            None if self.acquisition.slots > 0.0 => {
+                (ACQUISITION_TOLERANCE / self.acquisition.slots).min(self.config.initial_rate_std)
+                    * 1e6
+            }
+            None => self.config.initial_rate_std * 1e6,
+        }
     }
 
     /// The nominal rate the estimate started from, Hz.
@@ -352,17 +455,16 @@ impl ClockEstimator {
         self.grid.is_some() && self.std_ppm() <= max_std_ppm
     }
 
-    /// Mote time in seconds of a tick count near the latest events, on the lighthouse time
-    /// base: whole slots counted since the first event plus the fraction from the estimated
+    /// Mote time in seconds since the first event of a tick count near the latest events, on
+    /// the lighthouse time base: whole slots counted plus the fraction from the estimated
     /// period (so it does not jump when the rate estimate moves). Before any event: ticks /
     /// nominal rate.
     pub fn ticks_to_seconds(&self, ticks: u32) -> f64 {
-        match self.grid {
-            None => f64::from(ticks) / self.nominal_hz,
-            Some(g) => {
-                let ext = self.unwrap_ticks(ticks);
-                (g.slot_index + (ext - g.phase) / g.period) * SLOT_S
-            }
+        let ext = self.unwrap_ticks(ticks);
+        match (self.grid, self.acquisition.origin) {
+            (Some(g), _) => (g.slot_index + (ext - g.phase) / g.period) * SLOT_S,
+            (None, Some((origin_ext, origin_s))) => origin_s + (ext - origin_ext) / self.rate_hz(),
+            (None, None) => f64::from(ticks) / self.nominal_hz,
         }
     }
 
@@ -522,5 +624,118 @@ mod tests {
         assert_eq!(clock.observe_sync(0, 900_000), ClockEvent::Rejected);
         assert_eq!(clock.rate_hz(), 10e6);
         assert!(!clock.is_locked(100.0));
+    }
+}
+
+#[cfg(test)]
+mod take5 {
+    //! The estimator on the real take 5 log (`shared/data/take5/angles.csv`): its `mote_ticks`
+    //! come from the SCuM's crystal-free RF timer.
+    use super::*;
+
+    /// Valid rows of the take 5 log as (stream 0..4, angle deg, ticks).
+    fn rows() -> Option<Vec<(usize, f64, u32)>> {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../../shared/data/take5/angles.csv"
+        );
+        let text = std::fs::read_to_string(path).ok()?;
+        let mut out = Vec::new();
+        for line in text.lines().skip(1) {
+            let v: Vec<f64> = line
+                .split(',')
+                .filter_map(|f| f.trim().parse().ok())
+                .collect();
+            if v.len() != 5 {
+                continue;
+            }
+            if let Some(stream) = (0..4).find(|&i| v[i] > 0.0 && v[i] < 180.0)
+                && v[4] >= 0.0
+                && v[4] < 4_294_967_296.0
+            {
+                out.push((stream, v[stream], v[4] as u32));
+            }
+        }
+        Some(out)
+    }
+
+    /// Runs the estimator over the log; returns (rate, std ppm, stats, rate after 10 s).
+    fn run(
+        rows: &[(usize, f64, u32)],
+        stream_of: impl Fn(usize) -> usize,
+        sync_of: impl Fn(f64, u32) -> u32,
+    ) -> (f64, f64, ClockStats, f64) {
+        let mut clock = ClockEstimator::with_config(
+            10e6,
+            // The log's times are noisier than bare sync times: ~5 us RMS with a heavy tail,
+            // and each stream's offset wanders with the angle (the residual sweep term).
+            ClockConfig {
+                event_jitter_s: 10e-6,
+                phase_walk_s_per_sqrt_s: 30e-6,
+                ..ClockConfig::default()
+            },
+        );
+        let t0 = rows[0].2;
+        let mut at_10_s = None;
+        let mut trace: Vec<(f64, f64, f64)> = Vec::new();
+        for &(stream, angle, ticks) in rows {
+            clock.observe_stream(stream_of(stream), sync_of(angle, ticks));
+            let elapsed = f64::from(ticks.wrapping_sub(t0)) / 10.82e6;
+            if at_10_s.is_none() && elapsed > 10.0 {
+                at_10_s = Some(clock.rate_hz());
+            }
+            if ((elapsed * 30.0) as u64).is_multiple_of(300) {
+                trace.push((elapsed, clock.rate_hz(), clock.std_ppm()));
+            }
+        }
+        trace.dedup_by(|a, b| (a.0 - b.0).abs() < 1.0);
+        for (t, rate, std) in trace {
+            eprintln!("  {t:6.1} s: {rate:.0} Hz +- {std:.1} ppm");
+        }
+        (
+            clock.rate_hz(),
+            clock.std_ppm(),
+            clock.stats(),
+            at_10_s.unwrap_or(f64::NAN),
+        )
+    }
+
+    #[test]
+    fn take5_rate() {
+        let Some(rows) = rows() else {
+            eprintln!("take5_rate: shared/data/take5/angles.csv not found, skipped");
+            return;
+        };
+        // The log's ticks are not the bare sync time: per stream they move with the angle by
+        // ~0.47 x the sweep time (see docs/accuracy.md). Per-stream offsets absorb the fixed
+        // part; subtracting half the sweep time removes most of the moving part.
+        let half_sweep = |angle_deg: f64, ticks: u32| {
+            ticks.wrapping_sub((0.5 * angle_deg / 21600.0 * 10.825e6).round() as u32)
+        };
+        for (name, by_stream, corrected) in [
+            ("per lighthouse, raw ticks", false, false),
+            ("per stream, raw ticks", true, false),
+            ("per stream, ticks - sweep/2", true, true),
+            ("per lighthouse, ticks - sweep/2", false, true),
+        ] {
+            let (rate, std, stats, at_10) = run(
+                &rows,
+                |s| if by_stream { s } else { s / 2 },
+                |a, t| if corrected { half_sweep(a, t) } else { t },
+            );
+            eprintln!(
+                "take5 {name}: rate {rate:.1} Hz +- {std:.2} ppm (after 10 s: {at_10:.1} Hz), {stats:?}"
+            );
+            if corrected && by_stream {
+                // 10.8254 MHz at the end, drifting down from 10.830 MHz over the first minute.
+                assert!((rate - 10.8254e6).abs() < 10.8254 * 100.0, "{name}: {rate}");
+                assert!((at_10 - rate).abs() < 10.8254 * 1000.0, "{name}: {at_10}");
+                assert!(std < 20.0, "{name}: {std}");
+                assert!(
+                    stats.accepted as usize > rows.len() * 95 / 100,
+                    "{name}: {stats:?}"
+                );
+            }
+        }
     }
 }

@@ -100,6 +100,16 @@ impl<'a> SnifferFrame<'a> {
     pub fn radio_frame(&self, fcs: FcsMode) -> Result<RadioFrame<'a>> {
         RadioFrame::parse(self.psdu, fcs)
     }
+
+    /// The 2 trailing slots read as a CC2538 RX FIFO status: `(rssi_dbm_raw, crc_ok, correlation)`
+    /// (byte n-2 = RSSI as i8, byte n-1 = CRC_OK in bit 7 | correlation in bits 6:0). Only
+    /// meaningful for a gateway that forwards the FIFO as-is; OpenWSN's sniffer leaves them stale.
+    pub fn cc2538_status(&self) -> Option<(i8, bool, u8)> {
+        match *self.psdu {
+            [.., rssi, status] => Some((rssi as i8, status & 0x80 != 0, status & 0x7f)),
+            _ => None,
+        }
+    }
 }
 
 /// One decoded serial frame.
@@ -616,6 +626,23 @@ pub(crate) mod tests {
             ]
         );
         assert_eq!((d.stats().unknown, d.stats().malformed), (1, 1));
+    }
+
+    #[test]
+    fn cc2538_status_slots() {
+        let psdu = [0x41, 0x88, 0xD6, 0x80 | 0x6A];
+        let s = SnifferFrame {
+            gateway_addr: 1,
+            psdu: &psdu,
+            channel: 11,
+        };
+        assert_eq!(s.cc2538_status(), Some((-42, true, 0x6A)));
+        let s = SnifferFrame {
+            gateway_addr: 1,
+            psdu: &[0x05],
+            channel: 11,
+        };
+        assert_eq!(s.cc2538_status(), None);
     }
 
     #[test]

@@ -175,11 +175,14 @@ fn log_json(log: &AngleLogSummary) -> serde_json::Value {
     })
 }
 
-/// The report as one JSON object (the report's fields plus `log`, the row counts).
-pub fn to_json(outcome: &Outcome) -> anyhow::Result<serde_json::Value> {
-    let mut value = serde_json::to_value(&outcome.evaluation.report)?;
-    if let Some(map) = value.as_object_mut() {
-        map.insert("log".into(), log_json(&outcome.log));
+/// The report as one JSON object: the report's fields, plus `log` (the row counts) if given.
+pub fn to_json(
+    evaluation: &Evaluation,
+    log: Option<&AngleLogSummary>,
+) -> anyhow::Result<serde_json::Value> {
+    let mut value = serde_json::to_value(&evaluation.report)?;
+    if let (Some(map), Some(log)) = (value.as_object_mut(), log) {
+        map.insert("log".into(), log_json(log));
     }
     Ok(value)
 }
@@ -187,15 +190,35 @@ pub fn to_json(outcome: &Outcome) -> anyhow::Result<serde_json::Value> {
 /// Runs `lighthouse eval`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let outcome = execute(&args)?;
-    if let Some(path) = &args.plot {
-        plot(&outcome.evaluation, path).with_context(|| format!("plotting {}", path.display()))?;
-    }
-    if args.json {
-        println!("{}", serde_json::to_string(&to_json(&outcome)?)?);
-    } else {
+    if !args.json {
         println!("angle log {}: {}", args.angles.display(), outcome.log);
-        print!("{}", outcome.evaluation.report.to_table());
-        if let Some(path) = &args.plot {
+    }
+    present(
+        &outcome.evaluation,
+        Some(&outcome.log),
+        args.json,
+        args.plot.as_deref(),
+    )
+}
+
+/// Prints an evaluation the way `lighthouse eval` does: the table, or one JSON object (with
+/// `log`, the angle log's row counts, when given); and draws the plot when asked. Any source of
+/// measurements and truth (e.g. a simulated scenario run through
+/// [`lighthouse_eval::evaluate`] with a [`lighthouse_eval::TruthFn`]) can use it.
+pub fn present(
+    evaluation: &Evaluation,
+    log: Option<&AngleLogSummary>,
+    json: bool,
+    plot_path: Option<&Path>,
+) -> anyhow::Result<()> {
+    if let Some(path) = plot_path {
+        plot(evaluation, path).with_context(|| format!("plotting {}", path.display()))?;
+    }
+    if json {
+        println!("{}", serde_json::to_string(&to_json(evaluation, log)?)?);
+    } else {
+        print!("{}", evaluation.report.to_table());
+        if let Some(path) = plot_path {
             println!("plot written to {}", path.display());
         }
     }
@@ -335,7 +358,7 @@ mod tests {
     #[test]
     fn excerpt_gives_json_with_the_required_fields_and_a_plot() {
         let outcome = execute(&args()).unwrap();
-        let json = to_json(&outcome).unwrap();
+        let json = to_json(&outcome.evaluation, Some(&outcome.log)).unwrap();
         let mae = json["mae_m"].as_array().unwrap();
         assert_eq!(mae.len(), 3);
         assert!(mae.iter().all(|v| v.as_f64().unwrap() >= 0.0));

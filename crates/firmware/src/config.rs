@@ -22,6 +22,10 @@ pub struct MoteConfig {
     /// Reports batched into one framed frame before it is sent (1..=[`MAX_REPORTS_PER_FRAME`],
     /// clamped, and never more than fit in a PSDU).
     pub reports_per_frame: u8,
+    /// Stations whose syncs the mote tells apart by their position in the slot (1..=4; 2 is
+    /// lighthouse v1's A/B mode, 3-4 the round robin of lighthouse-sim). Reports of stations
+    /// past B cannot be sent as legacy frames (they are dropped and counted).
+    pub stations: u8,
     /// Send the paper's bare 9-byte frames (one per report, no address, no sequence number)
     /// instead of framed 802.15.4 data frames.
     pub legacy_frames: bool,
@@ -46,6 +50,7 @@ impl MoteConfig {
             pan_id: 0xCAFE,
             nominal_tick_hz,
             reports_per_frame: 4,
+            stations: 2,
             legacy_frames: false,
             max_report_age_us: 8_333,
             delta_filter_us: None,
@@ -62,7 +67,7 @@ pub(crate) fn us_to_ticks(us: u32, hz: u32) -> u32 {
 /// Timing windows of the two-lighthouse protocol in ticks of the nominal clock.
 ///
 /// FACTS.md §2: one sweep slot every 1/120 s; the syncs of station A and B are ~417 us apart.
-/// A laser hit is accepted from [`Timing::pair_max`] to `slot - pair_max` after its sync (angles
+/// A laser hit is accepted from 650 us to `slot - 650 us` after its sync (angles
 /// of about 14..166 degrees, wider than a lighthouse's 120-degree field of view), so the sweep of
 /// station B (which starts ~417 us after A's sync) ends before the next slot's syncs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -71,10 +76,11 @@ pub(crate) struct Timing {
     pub slot: u32,
     /// Expected distance from the first to the second sync of a slot.
     pub pair_offset: u32,
-    /// Earliest second sync after the first.
-    pub pair_min: u32,
-    /// Latest second sync after the first.
-    pub pair_max: u32,
+    /// Stations configured.
+    pub stations: u8,
+    /// Tolerance of a sync's position in its slot until the spacing is measured (less than half
+    /// the spacing, so positions do not overlap).
+    pub position_tol_unmeasured: u32,
     /// How far a pair's spacing may be from the measured one (two edges of +-5 us jitter, and
     /// some margin).
     pub pair_tol: u32,
@@ -105,8 +111,8 @@ impl Timing {
         Timing {
             slot,
             pair_offset: us_to_ticks(417, hz),
-            pair_min: us_to_ticks(250, hz),
-            pair_max,
+            stations: config.stations,
+            position_tol_unmeasured: us_to_ticks(200, hz),
             pair_tol: us_to_ticks(20, hz),
             phase_tol: us_to_ticks(150, hz),
             phase_tol_measured: us_to_ticks(40, hz) as u64,

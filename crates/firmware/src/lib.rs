@@ -9,7 +9,8 @@
 //! 1. [`edges`]: a rising and the next falling edge make a pulse (width = fall - rise, wrapping).
 //! 2. [`lighthouse_proto::pulse::classify`] at the mote's configured nominal tick rate: laser,
 //!    sync (axis, data, skip) or invalid.
-//! 3. [`station`]: the two-lighthouse state machine decides which station swept and times the
+//! 3. [`station`]: the lighthouse state machine (two stations, A/B, or up to four by sync
+//!    position) decides which station swept and times the
 //!    sweep from that station's sync to the laser hit.
 //! 4. [`Mote`]: reports are batched into IEEE 802.15.4-2015 data frames carrying the mote's
 //!    EUI-64 and a sequence number (`lighthouse_proto` framed payload), sent when the frame is
@@ -33,4 +34,4 @@ mod tests;
 pub use config::{MAX_REPORTS_PER_FRAME, MoteConfig, SEED_DELTA_FILTER_US};
 pub use frames::framed_capacity;
 pub use mote::{Mote, MoteStats, PSDU_MAX, Radio, RadioError};
-pub use station::{LIGHTHOUSE_A, LIGHTHOUSE_B, Report};
+pub use station::{LIGHTHOUSE_A, LIGHTHOUSE_B, MAX_STATIONS, Report};

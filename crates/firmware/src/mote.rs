@@ -204,6 +204,11 @@ impl Mote {
 
     fn queue(&mut self, report: Report, now: u32, radio: &mut impl Radio) {
         if self.config.legacy_frames {
+            if report.lighthouse > 1 {
+                // the paper's type byte has room for A and B only
+                self.stats.dropped_reports = self.stats.dropped_reports.wrapping_add(1);
+                return;
+            }
             match frames::emit_legacy(&report, &mut self.psdu) {
                 Ok(len) => self.transmit(len, 1, radio),
                 Err(_) => self.stats.dropped_reports = self.stats.dropped_reports.wrapping_add(1),

@@ -1,18 +1,24 @@
-//! The two-lighthouse state machine: classified pulses in, one report per measured sweep out.
+//! The lighthouse state machine: classified pulses in, one report per measured sweep out.
 //!
 //! Lighthouse v1 with two stations (FACTS.md §2-3): every 1/120 s slot starts with a sync flash
 //! of station A and, ~417 us later, one of station B. Exactly one of the two has its `skip` bit
 //! clear: that station sweeps in this slot. So a non-skip sync followed by a skip sync means A
 //! sweeps next, a skip followed by a non-skip means B sweeps (scum-test-code `lighthouse.c`).
 //! The sweep is timed from the sweeping station's own sync rising edge to the laser rising edge.
+//! The same rule extends to [`MAX_STATIONS`] stations flashing one after the other at the same
+//! spacing (lighthouse-sim's round robin, [`crate::MoteConfig::stations`]): a sync's *position*
+//! in its slot names the station, and the one non-skip sync of the slot names the sweeper.
 //!
 //! Beyond the seed's per-axis state machines this one
-//! - keeps a *slot reference* (the tick of a recent slot start and a measured slot length), so a
-//!   slot whose other sync was lost is still attributed right: a lone non-skip sync at the slot's
-//!   start is A's, one ~417 us into the slot is B's; a sync at any other phase is spurious and
-//!   ignored;
-//! - handles a single station (every sync non-skip, one per slot): after
-//!   [`SINGLE_STATION_SYNCS`] syncs without any skip, phase-consistent non-skip syncs sweep as A;
+//! - keeps a *slot reference* (the tick of a recent slot start, a measured slot length and a
+//!   measured sync spacing), so a slot whose other sync was lost is still attributed right: a lone
+//!   non-skip sync at the slot's start is A's, one a spacing into the slot is B's; a sync at any
+//!   other phase is spurious and ignored;
+//! - locks on only from evidence: a complete run of syncs (the A-B pair) or, for a single
+//!   station, [`SINGLE_STATION_SYNCS`] syncs without a skip bit at a steady slot phase; until then
+//!   nothing is reported, so waking up between A's and B's sync cannot swap them;
+//! - drops a slot that contradicts itself (two syncs at one position, two non-skip syncs, a pair
+//!   at the wrong spacing) instead of guessing which pulse was real;
 //! - waits for the end of the sweep window before reporting, so several laser-class pulses in one
 //!   sweep (reflections, noise) can be told apart by the previous sweep of the same station and
 //!   axis, or dropped, instead of reporting the first one blindly;
@@ -29,6 +35,8 @@ use lighthouse_proto::pulse::{PulseClass, SyncBits};
 pub const LIGHTHOUSE_A: u8 = 0;
 /// Lighthouse index of station B (its sync comes ~417 us after A's).
 pub const LIGHTHOUSE_B: u8 = 1;
+/// Most stations the state machine tells apart (by their sync's position in the slot).
+pub const MAX_STATIONS: usize = 4;
 
 /// Syncs without a skip bit after which the mote assumes a single station.
 pub const SINGLE_STATION_SYNCS: u8 = 8;
@@ -43,7 +51,7 @@ const MAX_CANDIDATES: usize = 4;
 /// One measured sweep: what the mote reports for every laser hit it can attribute.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct Report {
-    /// 0 = station A, 1 = station B.
+    /// 0 = station A, 1 = station B (2, 3: further stations in sync order, if configured).
     pub lighthouse: u8,
     /// Which rotor swept.
     pub axis: Axis,
@@ -60,9 +68,10 @@ pub struct Report {
 pub struct TrackerStats {
     /// Sync pulses seen.
     pub syncs: u32,
-    /// Syncs ignored: at a phase no station sends one, or a third sync in one slot.
+    /// Syncs ignored: at a phase no station sends one, at a position already taken, or in a
+    /// slot already given up.
     pub spurious_syncs: u32,
-    /// Slots whose two syncs were both skip or both non-skip (sweep dropped).
+    /// Slots whose syncs disagree (all skip, or two non-skip; sweep dropped).
     pub sync_conflicts: u32,
     /// Laser pulses outside any open sweep window (no fresh sync).
     pub stray_lasers: u32,
@@ -99,23 +108,36 @@ impl OpenSweep {
     }
 }
 
-/// The first sync of the current slot (or a stand-in once the slot's pair is complete).
+/// The syncs of the current slot.
 #[derive(Debug, Clone, Copy)]
-struct SlotFirst {
-    tick: u32,
-    bits: SyncBits,
-    /// The slot already has its second sync: any further sync in the pair window is spurious.
-    paired: bool,
+struct Slot {
+    /// Tick of position 0 (seen, or inferred from a later position and the spacing).
+    start: u32,
+    /// The sync seen at each position.
+    syncs: [Option<(u32, SyncBits)>; MAX_STATIONS],
+    /// Positions are known (from the slot reference or a complete run): sweeps may open.
+    locked: bool,
+    /// The slot contradicted itself: nothing more in it is trusted.
+    poisoned: bool,
+}
+
+impl Slot {
+    fn new(start: u32, locked: bool) -> Slot {
+        Slot {
+            start,
+            syncs: [None; MAX_STATIONS],
+            locked,
+            poisoned: false,
+        }
+    }
 }
 
 /// Where a sync falls relative to the slot reference.
 enum Phase {
     /// No usable reference.
     Unknown,
-    /// At a slot start: station A's sync.
-    SlotStart,
-    /// ~417 us into a slot: station B's sync.
-    Second,
+    /// At the position of station `n` (0 = slot start, station A).
+    Position(usize),
     /// Anywhere else: no station sends a sync there.
     Unexpected,
 }
@@ -124,23 +146,24 @@ enum Phase {
 #[derive(Debug, Clone)]
 pub struct SweepTracker {
     timing: Timing,
+    stations: usize,
     /// Measured slot length in ticks (starts at the nominal one).
     slot_ticks: u32,
     slot_measured: bool,
-    /// Measured spacing of B's sync after A's (starts at the nominal ~417 us).
-    pair_ticks: u32,
-    pair_measured: bool,
-    pair_rejects: u8,
+    /// Measured spacing of consecutive stations' syncs (starts at the nominal ~417 us).
+    spacing: u32,
+    spacing_measured: bool,
+    spacing_rejects: u8,
     /// Tick of a recent slot start.
     reference: Option<u32>,
-    first: Option<SlotFirst>,
+    slot: Option<Slot>,
     sweep: Option<OpenSweep>,
     syncs_since_skip: u8,
     /// Last non-skip sync seen without a reference (single-station lock-in).
     lone_candidate: Option<u32>,
     unexpected_in_row: u8,
     /// Last sweep per lighthouse and axis (disambiguation and the delta filter).
-    last_sweep: [[Option<u32>; 2]; 2],
+    last_sweep: [[Option<u32>; 2]; MAX_STATIONS],
     stats: TrackerStats,
 }
 
@@ -148,18 +171,19 @@ impl SweepTracker {
     pub(crate) fn new(timing: Timing) -> SweepTracker {
         SweepTracker {
             timing,
+            stations: (timing.stations as usize).clamp(1, MAX_STATIONS),
             slot_ticks: timing.slot,
             slot_measured: false,
-            pair_ticks: timing.pair_offset,
-            pair_measured: false,
-            pair_rejects: 0,
+            spacing: timing.pair_offset,
+            spacing_measured: false,
+            spacing_rejects: 0,
             reference: None,
-            first: None,
+            slot: None,
             sweep: None,
             syncs_since_skip: 0,
             lone_candidate: None,
             unexpected_in_row: 0,
-            last_sweep: [[None; 2]; 2],
+            last_sweep: [[None; 2]; MAX_STATIONS],
             stats: TrackerStats::default(),
         }
     }
@@ -174,6 +198,11 @@ impl SweepTracker {
         self.slot_ticks
     }
 
+    /// The measured spacing of consecutive stations' syncs in ticks (nominal until measured).
+    pub fn sync_spacing_ticks(&self) -> u32 {
+        self.spacing
+    }
+
     /// Let time pass up to `now`: close a sweep whose window is over, forget stale references.
     pub fn advance(&mut self, now: u32, out: &mut impl FnMut(Report)) {
         if let Some(sweep) = self.sweep
@@ -182,10 +211,10 @@ impl SweepTracker {
             self.sweep = None;
             self.finish(sweep, out);
         }
-        if let Some(first) = self.first
-            && now.wrapping_sub(first.tick) > self.timing.pair_max
+        if let Some(slot) = self.slot
+            && now.wrapping_sub(slot.start) > self.slot_window()
         {
-            self.first = None;
+            self.slot = None;
         }
         if let Some(reference) = self.reference {
             let age = now.wrapping_sub(reference) as u64;
@@ -212,6 +241,37 @@ impl SweepTracker {
         }
     }
 
+    /// Tolerance of a sync's position in its slot, `position` spacings from the start.
+    fn position_tol(&self, position: u64) -> u64 {
+        if self.spacing_measured {
+            self.timing.pair_tol as u64 * position.max(1)
+        } else {
+            self.timing.position_tol_unmeasured as u64
+        }
+    }
+
+    /// How long after its start a slot can still receive syncs.
+    fn slot_window(&self) -> u32 {
+        let last = self.stations as u64 - 1;
+        let end = last * self.spacing as u64 + self.position_tol(last);
+        u32::try_from(end).unwrap_or(u32::MAX)
+    }
+
+    /// The position (station index) of a sync `dt` ticks after a slot start, if it is one.
+    fn position_of(&self, dt: u64, extra_tol: u64) -> Option<usize> {
+        let s = self.spacing as u64;
+        let j = (dt + s / 2).checked_div(s)?;
+        if j >= self.stations as u64 {
+            return None;
+        }
+        let tol = if j == 0 {
+            extra_tol
+        } else {
+            self.position_tol(j).max(extra_tol)
+        };
+        (dt.abs_diff(j * s) <= tol).then_some(j as usize)
+    }
+
     fn on_laser(&mut self, rise: u32) {
         if let Some(sweep) = self.sweep.as_mut() {
             let dt = rise.wrapping_sub(sweep.sync);
@@ -234,35 +294,35 @@ impl SweepTracker {
             self.syncs_since_skip = self.syncs_since_skip.saturating_add(1);
         }
 
-        // The second sync of the current slot?
-        if let Some(first) = self.first {
-            let dt = tick.wrapping_sub(first.tick);
-            if dt < self.timing.pair_min {
-                // two syncs at one slot start: one is spurious and nothing tells which, so the
-                // slot is given up (its second sync, too, will find the slot `paired`)
-                self.stats.spurious_syncs += 1;
-                self.sweep = None;
-                self.first = Some(SlotFirst {
-                    paired: true,
-                    ..first
-                });
-                return;
-            }
-            if dt <= self.timing.pair_max {
-                if first.paired {
-                    // a third sync in one slot: one of them is spurious, trust none
-                    self.stats.spurious_syncs += 1;
-                    self.sweep = None;
+        // A later sync of the current slot?
+        if let Some(slot) = self.slot {
+            let dt = tick.wrapping_sub(slot.start);
+            if dt <= self.slot_window() {
+                let first_gap = (self.spacing as u64).saturating_sub(self.position_tol(1));
+                if (dt as u64) < first_gap {
+                    // two syncs at one slot start: one is spurious and nothing tells which, so
+                    // the slot is given up
+                    self.poison();
+                } else if let Some(position) = self.position_of(dt as u64, 0) {
+                    self.slot_sync(position, tick, bits);
                 } else {
-                    self.resolve_pair(first, tick, bits);
+                    self.stats.spurious_syncs += 1;
                 }
                 return;
             }
         }
 
         match self.phase(tick) {
-            Phase::SlotStart => self.slot_start(tick, bits, out),
-            Phase::Second => self.lone_second(tick, bits, out),
+            Phase::Position(0) => self.new_slot(tick, 0, tick, bits, out),
+            Phase::Position(position) => {
+                if self.syncs_since_skip >= SINGLE_STATION_SYNCS {
+                    // a single station sends one sync per slot
+                    self.stats.spurious_syncs += 1;
+                    return;
+                }
+                let start = tick.wrapping_sub(position as u32 * self.spacing);
+                self.new_slot(start, position, tick, bits, out);
+            }
             Phase::Unknown => self.slot_start_unlocked(tick, bits, out),
             Phase::Unexpected => {
                 self.stats.spurious_syncs += 1;
@@ -273,6 +333,14 @@ impl SweepTracker {
                     self.slot_start_unlocked(tick, bits, out);
                 }
             }
+        }
+    }
+
+    fn poison(&mut self) {
+        self.stats.spurious_syncs += 1;
+        self.sweep = None;
+        if let Some(slot) = self.slot.as_mut() {
+            slot.poisoned = true;
         }
     }
 
@@ -289,6 +357,7 @@ impl SweepTracker {
         if k > MAX_REFERENCE_SLOTS {
             return Phase::Unknown;
         }
+        // position in the slot k slots after the reference (may be a little negative)
         let rem = dt as i64 - (k * slot) as i64;
         let t = &self.timing;
         // once the slot length is measured the predicted phase is good to a few microseconds per
@@ -298,17 +367,15 @@ impl SweepTracker {
         } else {
             t.phase_tol as u64
         };
-        let second = if self.pair_measured {
-            rem.abs_diff(self.pair_ticks as i64) <= tol
-        } else {
-            rem >= t.pair_min as i64 && rem <= t.pair_max as i64
-        };
         if rem.unsigned_abs() <= tol {
-            Phase::SlotStart
-        } else if second {
-            Phase::Second
-        } else {
-            Phase::Unexpected
+            return Phase::Position(0);
+        }
+        if rem < 0 {
+            return Phase::Unexpected;
+        }
+        match self.position_of(rem as u64, if self.spacing_measured { tol } else { 0 }) {
+            Some(position) if position > 0 => Phase::Position(position),
+            _ => Phase::Unexpected,
         }
     }
 
@@ -336,31 +403,43 @@ impl SweepTracker {
         self.reference = Some(tick);
     }
 
-    /// A sync at a slot start (phase confirmed by the reference): station A's.
-    fn slot_start(&mut self, tick: u32, bits: SyncBits, out: &mut impl FnMut(Report)) {
+    /// The first sync seen of a new slot, at a position the slot reference gave.
+    fn new_slot(
+        &mut self,
+        start: u32,
+        position: usize,
+        tick: u32,
+        bits: SyncBits,
+        out: &mut impl FnMut(Report),
+    ) {
         self.close_sweep(out);
         self.unexpected_in_row = 0;
-        self.first = Some(SlotFirst {
-            tick,
-            bits,
-            paired: false,
-        });
-        self.set_reference(tick);
-        // Non-skip: A sweeps (B's skip sync may follow and confirm it, or may have been lost).
-        // Skip: B sweeps if its sync comes; nothing is open until then.
-        self.sweep = (!bits.skip).then(|| OpenSweep::new(LIGHTHOUSE_A, bits, tick));
+        let mut slot = Slot::new(start, true);
+        if let Some(s) = slot.syncs.get_mut(position) {
+            *s = Some((tick, bits));
+        }
+        self.slot = Some(slot);
+        if position == 0 {
+            self.set_reference(tick);
+        }
+        // Non-skip: this station sweeps (the other syncs may follow and confirm it, or may have
+        // been lost). Skip: another station sweeps if its sync comes; nothing is open until then.
+        self.sweep = (!bits.skip).then(|| OpenSweep::new(position as u8, bits, tick));
     }
 
-    /// A sync without a slot reference: remember it, open nothing unless single-station mode
-    /// has locked on (without a reference a lone non-skip sync could be A's or B's).
+    /// A sync without a slot reference: remember it as a tentative slot start and open nothing
+    /// (a lone non-skip sync could be any station's) unless single-station mode has locked on.
     fn slot_start_unlocked(&mut self, tick: u32, bits: SyncBits, out: &mut impl FnMut(Report)) {
         self.close_sweep(out);
         self.unexpected_in_row = 0;
-        self.first = Some(SlotFirst {
-            tick,
-            bits,
-            paired: false,
-        });
+        let mut slot = Slot::new(tick, false);
+        slot.syncs[0] = Some((tick, bits));
+        self.slot = Some(slot);
+        if self.stations == 1 {
+            // configured for one station: every sync is A's
+            self.lock_slot();
+            return;
+        }
         if bits.skip || self.syncs_since_skip < SINGLE_STATION_SYNCS {
             self.lone_candidate = None;
             return;
@@ -368,10 +447,9 @@ impl SweepTracker {
         // single station: two non-skip syncs a whole number of slots apart lock the phase
         if let Some(candidate) = self.lone_candidate {
             self.reference = Some(candidate);
-            if matches!(self.phase(tick), Phase::SlotStart) {
-                self.set_reference(tick);
-                self.sweep = Some(OpenSweep::new(LIGHTHOUSE_A, bits, tick));
+            if matches!(self.phase(tick), Phase::Position(0)) {
                 self.lone_candidate = None;
+                self.lock_slot();
                 return;
             }
             self.reference = None;
@@ -379,64 +457,98 @@ impl SweepTracker {
         self.lone_candidate = Some(tick);
     }
 
-    /// A sync ~417 us into a slot whose first sync was lost: station B's.
-    fn lone_second(&mut self, tick: u32, bits: SyncBits, out: &mut impl FnMut(Report)) {
-        self.close_sweep(out);
-        self.unexpected_in_row = 0;
-        if self.syncs_since_skip >= SINGLE_STATION_SYNCS {
-            // a single station sends no second sync
+    /// A further sync of the current slot at `position`.
+    fn slot_sync(&mut self, position: usize, tick: u32, bits: SyncBits) {
+        let Some(slot) = self.slot else { return };
+        if slot.poisoned {
             self.stats.spurious_syncs += 1;
             return;
         }
-        self.first = Some(SlotFirst {
-            tick: tick.wrapping_sub(self.timing.pair_offset),
-            bits,
-            paired: true,
-        });
-        // Non-skip: B sweeps. Skip: A should have swept, but its sync was lost.
-        self.sweep = (!bits.skip).then(|| OpenSweep::new(LIGHTHOUSE_B, bits, tick));
-    }
-
-    /// The slot's two syncs: decide who sweeps.
-    fn resolve_pair(&mut self, first: SlotFirst, tick: u32, bits: SyncBits) {
+        if slot.syncs.get(position).is_none_or(|s| s.is_some()) {
+            // a second sync at one position: trust neither
+            self.poison();
+            return;
+        }
+        // consecutive stations flash at a fixed spacing: once measured, a pair at another
+        // spacing has a spurious member (which one is unknown, so the slot is dropped); three
+        // such pairs in a row mean the measurement was wrong and it starts over
+        if position == 1
+            && let Some((first, _)) = slot.syncs[0]
+        {
+            let spacing = tick.wrapping_sub(first);
+            if self.spacing_measured && spacing.abs_diff(self.spacing) > self.timing.pair_tol {
+                self.spacing_rejects = self.spacing_rejects.saturating_add(1);
+                if self.spacing_rejects < 3 {
+                    self.poison();
+                    return;
+                }
+                self.spacing_measured = false;
+            }
+            self.spacing_rejects = 0;
+            self.spacing = if self.spacing_measured {
+                u32::try_from((7 * self.spacing as u64 + spacing as u64 + 4) / 8).unwrap_or(spacing)
+            } else {
+                spacing
+            };
+            self.spacing_measured = true;
+        }
+        let mut slot = slot;
+        slot.syncs[position] = Some((tick, bits));
+        self.slot = Some(slot);
         self.unexpected_in_row = 0;
-        self.first = Some(SlotFirst {
-            paired: true,
-            ..first
-        });
-        // B's sync follows A's at a fixed offset: once measured, a pair at another spacing has a
-        // spurious member (which one is unknown, so the slot is dropped); three such pairs in a
-        // row mean the measurement was wrong and it starts over
-        let spacing = tick.wrapping_sub(first.tick);
-        if self.pair_measured && spacing.abs_diff(self.pair_ticks) > self.timing.pair_tol {
-            self.pair_rejects = self.pair_rejects.saturating_add(1);
-            if self.pair_rejects < 3 {
-                self.stats.spurious_syncs += 1;
+
+        if !slot.locked {
+            // without a reference, only a complete run of positions shows where the slot starts
+            if slot.syncs[..self.stations].iter().all(Option::is_some) {
+                self.lock_slot();
+            }
+            return;
+        }
+        if slot.syncs[0].is_some() {
+            self.set_reference(slot.start);
+        }
+        let non_skip = slot.syncs.iter().flatten().filter(|(_, b)| !b.skip).count();
+        if !bits.skip {
+            if non_skip > 1 {
+                self.stats.sync_conflicts += 1;
                 self.sweep = None;
+                if let Some(s) = self.slot.as_mut() {
+                    s.poisoned = true;
+                }
                 return;
             }
-            self.pair_measured = false;
+            self.sweep = Some(OpenSweep::new(position as u8, bits, tick));
+        } else if non_skip == 0 && slot.syncs[..self.stations].iter().all(Option::is_some) {
+            self.stats.sync_conflicts += 1;
         }
-        self.pair_rejects = 0;
-        self.pair_ticks = if self.pair_measured {
-            u32::try_from((7 * self.pair_ticks as u64 + spacing as u64 + 4) / 8).unwrap_or(spacing)
-        } else {
-            spacing
-        };
-        self.pair_measured = true;
-        self.set_reference(first.tick);
-        self.sweep = match (first.bits.skip, bits.skip) {
-            (false, true) => Some(OpenSweep::new(LIGHTHOUSE_A, first.bits, first.tick)),
-            (true, false) => Some(OpenSweep::new(LIGHTHOUSE_B, bits, tick)),
+    }
+
+    /// The current (tentative) slot is now known to start at position 0: take it as the slot
+    /// reference and open the sweep of its one non-skip station.
+    fn lock_slot(&mut self) {
+        let Some(mut slot) = self.slot else { return };
+        slot.locked = true;
+        self.slot = Some(slot);
+        self.set_reference(slot.start);
+        let mut non_skip = slot
+            .syncs
+            .iter()
+            .enumerate()
+            .filter_map(|(i, s)| s.filter(|(_, b)| !b.skip).map(|(t, b)| (i, t, b)));
+        self.sweep = match (non_skip.next(), non_skip.next()) {
+            (Some((i, t, b)), None) => Some(OpenSweep::new(i as u8, b, t)),
             _ => {
                 self.stats.sync_conflicts += 1;
+                if let Some(s) = self.slot.as_mut() {
+                    s.poisoned = true;
+                }
                 None
             }
         };
     }
 
     fn finish(&mut self, sweep: OpenSweep, out: &mut impl FnMut(Report)) {
-        let lh = (sweep.lighthouse as usize).min(1);
+        let lh = (sweep.lighthouse as usize).min(MAX_STATIONS - 1);
         let axis = sweep.axis.index();
         let previous = self.last_sweep[lh][axis];
         let count = sweep.count as usize;

@@ -67,7 +67,7 @@ fn check_reports_ootx(
     let tol = (scene.delay_jitter_s * scene.true_tick_hz).ceil() as u32 + 2;
     let mut errors = Vec::new();
     for r in reports {
-        assert!(r.lighthouse <= 1, "{r:?}");
+        assert!(r.lighthouse < scene.stations.max(2), "{r:?}");
         let t = matching(truth, r, tol).unwrap_or_else(|| panic!("report matches no slot: {r:?}"));
         if ootx {
             assert_eq!(r.ootx_bit, t.ootx_bit, "{r:?}");
@@ -90,6 +90,32 @@ fn count(reports: &[Report], lighthouse: u8, axis: Axis) -> usize {
         .iter()
         .filter(|r| r.lighthouse == lighthouse && r.axis == axis)
         .count()
+}
+
+/// Reports whose sync or angle is off, each checked to have a cause the mote cannot see: a
+/// spurious laser-width pulse in that sweep, or a spurious sync standing in for a lost one.
+fn count_wrong(reports: &[Report], truth: &[SlotTruth], scene: &Scene) -> usize {
+    let tol = (scene.delay_jitter_s * scene.true_tick_hz).ceil() as u32 + 2;
+    let mut wrong = 0;
+    for r in reports {
+        // the slot whose sweeping station's sync is nearest
+        let t = truth
+            .iter()
+            .filter(|t| t.lighthouse == r.lighthouse && t.axis == r.axis)
+            .min_by_key(|t| t.sync_tick.abs_diff(r.sync_ticks))
+            .expect("some slot");
+        let angle = sweep_ticks_to_angle_rad(r.sweep_ticks, scene.true_tick_hz);
+        let off_sync = t.sync_tick.abs_diff(r.sync_ticks) > tol;
+        if off_sync || ((angle - t.angle_rad) / DEG).abs() > 0.05 {
+            assert!(
+                t.spurious_laser || (off_sync && !t.measurable),
+                "wrong report without a cause: {r:?} {t:?} {:.3} deg",
+                angle / DEG
+            );
+            wrong += 1;
+        }
+    }
+    wrong
 }
 
 /// Decode every frame the fake radio got with proto, as the host does.
@@ -207,14 +233,31 @@ fn single_station_reports_as_lighthouse_a() {
 }
 
 #[test]
-fn three_or_four_stations_report_a_and_b_and_drop_the_rest() {
-    // lighthouse-sim can run 3-4 stations (syncs 417 us apart, round robin); this two-lighthouse
-    // firmware measures A and B and drops the other stations' slots without a wrong report
+fn three_or_four_stations_by_sync_position() {
+    // lighthouse-sim can run 3-4 stations (syncs 417 us apart, round robin). Configured for
+    // them, the mote measures every station; configured for two (the default), it measures A and
+    // B and drops the other stations' slots without a wrong report.
     for stations in [3u8, 4] {
         let mut scene = Scene::two_stations(10.0e6);
         scene.stations = stations;
+        scene.seed = stations as u64;
         let slots = 60 * stations as u64;
         let (edges, truth) = synthesise(&scene, slots);
+        let mut config = MoteConfig::new(1, 10_000_000);
+        config.stations = stations;
+        let (reports, stats) = track(&config, &edges);
+        check_reports(&reports, &truth, &scene, 0.05);
+        for lh in 0..stations {
+            for axis in [Axis::Azimuth, Axis::Elevation] {
+                assert_eq!(
+                    count(&reports, lh, axis),
+                    30,
+                    "{stations} stations: {stats:?}"
+                );
+            }
+        }
+        assert_eq!(stats.spurious_syncs, 0);
+
         let (reports, stats) = track(&MoteConfig::new(1, 10_000_000), &edges);
         check_reports(&reports, &truth, &scene, 0.05);
         for lh in [LIGHTHOUSE_A, LIGHTHOUSE_B] {
@@ -228,6 +271,29 @@ fn three_or_four_stations_report_a_and_b_and_drop_the_rest() {
         }
         assert_eq!(reports.len(), 120);
     }
+}
+
+#[test]
+fn four_stations_with_faults_never_misattribute() {
+    let mut scene = Scene::two_stations(10.82e6);
+    scene.stations = 4;
+    scene.miss_sync = 0.15;
+    scene.miss_laser = 0.1;
+    scene.spurious_per_slot = 0.5;
+    scene.seed = 44;
+    let (edges, truth) = synthesise(&scene, 2400);
+    let mut config = MoteConfig::new(1, 10_820_000);
+    config.stations = 4;
+    let (reports, stats) = track(&config, &edges);
+    assert!(reports.iter().all(|r| r.lighthouse < 4));
+    let wrong = count_wrong(&reports, &truth, &scene);
+    let measurable = truth.iter().filter(|t| t.measurable).count();
+    std::eprintln!(
+        "4 stations with faults: {} of {measurable} measurable reported, {wrong} wrong, {stats:?}",
+        reports.len()
+    );
+    assert!(reports.len() * 100 >= measurable * 85);
+    assert!(wrong * 50 <= reports.len(), "{wrong} wrong");
 }
 
 #[test]
@@ -323,29 +389,7 @@ fn missed_and_spurious_together_err_only_where_a_spurious_pulse_was_in_the_sweep
     scene.spurious_per_slot = 1.0;
     scene.seed = 5;
     let (edges, truth) = synthesise(&scene, 2400);
-    let wrong = |reports: &[Report]| -> usize {
-        let mut wrong = 0;
-        for r in reports {
-            // the slot whose sweeping station's sync is nearest
-            let t = truth
-                .iter()
-                .filter(|t| t.lighthouse == r.lighthouse && t.axis == r.axis)
-                .min_by_key(|t| t.sync_tick.abs_diff(r.sync_ticks))
-                .expect("some slot");
-            let angle = sweep_ticks_to_angle_rad(r.sweep_ticks, scene.true_tick_hz);
-            let off_sync = t.sync_tick.abs_diff(r.sync_ticks) > 12;
-            if off_sync || ((angle - t.angle_rad) / DEG).abs() > 0.05 {
-                // a spurious sync near a lost real one, or a spurious laser-width hit
-                assert!(
-                    t.spurious_laser || (off_sync && !t.measurable),
-                    "wrong report without a cause: {r:?} {t:?} {:.3} deg",
-                    angle / DEG
-                );
-                wrong += 1;
-            }
-        }
-        wrong
-    };
+    let wrong = |reports: &[Report]| count_wrong(reports, &truth, &scene);
     let (reports, stats) = track(&MoteConfig::new(1, 10_000_000), &edges);
     let wrong_unfiltered = wrong(&reports);
     let mut config = MoteConfig::new(1, 10_000_000);
@@ -594,8 +638,10 @@ proptest::proptest! {
         legacy in proptest::bool::ANY,
         per_frame in 0u8..12,
         filter in proptest::option::of(0u32..2000),
+        stations in 0u8..6,
     ) {
         let mut config = MoteConfig::new(7, hz);
+        config.stations = stations;
         config.legacy_frames = legacy;
         config.reports_per_frame = per_frame;
         config.delta_filter_us = filter;
@@ -616,7 +662,10 @@ proptest::proptest! {
         let stats = mote.stats();
         proptest::prop_assert_eq!(reports.len() as u32, stats.reports);
         for r in reports {
-            proptest::prop_assert!(r.lighthouse <= 1);
+            proptest::prop_assert!(r.lighthouse < stations.clamp(2, 4));
+            if legacy {
+                proptest::prop_assert!(r.lighthouse <= 1);
+            }
             proptest::prop_assert!(matches!(r.axis, Axis::Azimuth | Axis::Elevation));
         }
     }

@@ -670,6 +670,42 @@ proptest::proptest! {
         }
     }
 
+    /// Synthesised trains with random faults, clocks and station counts: every report's sync and
+    /// laser ticks are rising edges that really were in the input, in window, of a real station.
+    #[test]
+    fn random_scenes_report_only_real_edges(
+        seed in 0u64..1_000_000,
+        stations in 1u8..=4,
+        configured in 1u8..=4,
+        hz in proptest::sample::select(vec![10.0e6, 10.82e6, 9.3e6]),
+        start in proptest::num::u32::ANY,
+        miss in 0.0f64..0.4,
+        spurious in 0.0f64..2.0,
+        jitter_us in 0.0f64..5.0,
+    ) {
+        let mut scene = Scene::two_stations(hz);
+        scene.seed = seed;
+        scene.stations = stations;
+        scene.start_tick = start;
+        scene.miss_sync = miss;
+        scene.miss_laser = miss;
+        scene.spurious_per_slot = spurious;
+        scene.delay_jitter_s = jitter_us * 1e-6;
+        let (edges, _) = synthesise(&scene, 48);
+        let mut config = MoteConfig::new(3, hz as u32);
+        config.stations = configured;
+        let (reports, _) = track(&config, &edges);
+        let rises: std::collections::BTreeSet<u32> =
+            edges.iter().filter(|e| e.rising).map(|e| e.tick).collect();
+        let slot = (hz / 120.0) as u32;
+        for r in reports {
+            proptest::prop_assert!(r.lighthouse < configured.max(1));
+            proptest::prop_assert!(rises.contains(&r.sync_ticks));
+            proptest::prop_assert!(rises.contains(&r.sync_ticks.wrapping_add(r.sweep_ticks)));
+            proptest::prop_assert!(r.sweep_ticks < slot);
+        }
+    }
+
     /// Edges that look like lighthouse pulses (sync and laser widths at random times) never
     /// panic and every report's sweep lies inside the sweep window.
     #[test]

@@ -114,6 +114,7 @@ pub fn execute(args: &Args) -> anyhow::Result<Outcome> {
     let truth: Box<dyn TruthSource> = match (&args.truth_angles, &args.optitrack) {
         (Some(path), None) => {
             let truth = lighthouse_data::read_truth_angles(path)?;
+            lighthouse_eval::check_truth_matches_log(&truth, &rows)?;
             window = window.or(Some(TAKE5_TRUTH_WINDOW_S));
             Box::new(
                 TruthAngleSource::new(&truth, &poses, None)
@@ -394,6 +395,10 @@ mod tests {
         let mut a = args();
         a.exclude = vec![5.0, 1.0];
         assert!(execute(&a).err().unwrap().to_string().contains("--exclude"));
+        let mut a = args();
+        a.truth_angles = Some(data("take5_truth_excerpt.csv"));
+        let err = execute(&a).err().unwrap().to_string();
+        assert!(err.contains("another log"), "{err}");
         let mut a = args();
         a.poses = data("missing.json");
         assert!(

@@ -31,6 +31,34 @@ use lighthouse_geometry::LighthousePose;
 /// Offset of take 3's OptiTrack time: `optitrack time = mote_ticks / 10.82e6 - 52.409` s.
 pub const TAKE3_OPTITRACK_OFFSET_S: f64 = 52.409;
 
+/// Checks that a truth-angles file belongs to an angle log: every truth row must name a row of
+/// the log that holds the same stream and (to 1e-9 deg) the same measured angle. The error
+/// names the first truth line that does not fit.
+pub fn check_truth_matches_log(
+    truth: &[lighthouse_data::TruthAngle],
+    rows: &[lighthouse_data::AngleRow],
+) -> Result<()> {
+    for t in truth {
+        let fits = rows
+            .get(t.row)
+            .and_then(|r| r.angle)
+            .is_some_and(|a| a.stream == t.stream && (a.deg - t.measured_deg).abs() <= 1e-9);
+        if !fits {
+            let found = rows.get(t.row).map_or("no such row".to_string(), |r| {
+                r.angle.map_or("no angle".to_string(), |a| {
+                    format!("{} = {} deg", a.stream, a.deg)
+                })
+            });
+            return Err(EvalError::Inconsistent(format!(
+                "truth angles line {}: row {} should hold {} = {} deg, the angle log has {found} \
+                 (is the truth file for another log?)",
+                t.line, t.row, t.stream, t.measured_deg
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// Converts poses read from a pose file into geometry poses (same order, index 0 = A).
 pub fn to_geometry_poses(poses: &[NamedPose]) -> Result<Vec<LighthousePose>> {
     poses

@@ -321,6 +321,22 @@ fn optitrack_truth_with_offset_and_gaps() {
     assert!(r.p99_3d_m.unwrap() < 2e-3, "{:?}", r.p99_3d_m);
 }
 
+#[test]
+fn truth_file_must_belong_to_the_log() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../data/testdata");
+    let block = read_angle_log(dir.join("take5_block_angles.csv")).unwrap();
+    let block_truth = read_truth_angles(dir.join("take5_block_truth.csv")).unwrap();
+    check_truth_matches_log(&block_truth, &block).unwrap();
+    let other_truth = read_truth_angles(dir.join("take5_truth_excerpt.csv")).unwrap();
+    let err = check_truth_matches_log(&other_truth, &block)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("truth angles line 2: row 2132"), "{err}");
+    let mut shifted = block_truth.clone();
+    shifted[0].row += 1;
+    assert!(check_truth_matches_log(&shifted, &block).is_err());
+}
+
 fn shared(rel: &str) -> Option<PathBuf> {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../../../shared/data")
@@ -396,17 +412,16 @@ fn take5() -> Option<Take5> {
         return None;
     };
     let poses = to_geometry_poses(&read_poses(p).unwrap()).unwrap();
+    let rows = read_angle_log(a).unwrap();
+    let truth_rows = read_truth_angles(t).unwrap();
+    check_truth_matches_log(&truth_rows, &rows).unwrap();
     let truth = TruthAngleSource::new(
-        &read_truth_angles(t).unwrap(),
+        &truth_rows,
         &poses,
         Some(lighthouse_data::truth::TAKE5_TRUTH_WINDOW_S),
     )
     .unwrap();
-    Some(Take5 {
-        poses,
-        rows: read_angle_log(a).unwrap(),
-        truth,
-    })
+    Some(Take5 { poses, rows, truth })
 }
 
 /// Issue 3's "done means", explained: numpy's 1.89 / 1.40 / 5.47 cm (5056 fixes, p99 104 cm)

@@ -1,6 +1,7 @@
 //! SCuM-3C chip glue for the lighthouse mote (thumbv6m-none-eabi, feature `chip`): GPIO edge
-//! interrupts timestamped with the RF timer feed [`Mote::on_edge`], an RF-timer compare interrupt
-//! calls [`Mote::poll`], and the 802.15.4 radio sends the frames. All logic is in the library.
+//! interrupts timestamped with the RF timer feed [`lighthouse_firmware::Mote::on_edge`], an
+//! RF-timer compare interrupt calls [`lighthouse_firmware::Mote::poll`], and the 802.15.4 radio
+//! sends the frames. All logic is in the library.
 //!
 //! Register addresses, bits and interrupt numbers come from the public PisterLab
 //! `scum-test-code` repository (files named at each constant). What this glue does NOT do (it
@@ -8,8 +9,8 @@
 //! `initialize_mote_lighthouse()` in `scm_v3c/lighthouse.c` programs by hand): select the HF clock
 //! as RF-timer source, set the LDO voltages, route the optical receiver to the GPIO inputs
 //! (`GPI_control(0,0,1,0)`, `GPI_enables(0xFF08)`), and tune the LO to the TX channel
-//! (`LC_FREQCHANGE` / `LC_monotonic`). Those steps are `board_init`'s job and are left to the
-//! chip's calibration tooling; see the crate README notes in the report.
+//! (`LC_FREQCHANGE` / `LC_monotonic`). Those steps are `board_init`'s job, left empty here: they
+//! belong to the chip's calibration tooling, which knows each chip's codes.
 #![cfg_attr(target_os = "none", no_std)]
 #![cfg_attr(target_os = "none", no_main)]
 #![deny(unsafe_code)]

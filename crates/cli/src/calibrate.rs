@@ -1,10 +1,384 @@
-//! `lighthouse calibrate`: not written yet (placeholder owned by the issue that builds it).
+//! `lighthouse calibrate`: PnP calibration of every lighthouse from a recorded angle log and the
+//! OptiTrack trajectory recorded with it, written as a poses file (format of
+//! `shared/data/take5/lighthouses.json`).
+//!
+//! Each valid angle is paired with the OptiTrack position interpolated at its time
+//! (OptiTrack time = `mote_ticks / tick_hz - offset`), so azimuth and elevation need not come
+//! in pairs; the correspondences inside `--window` calibrate each lighthouse with
+//! [`lighthouse_geometry::pnp::calibrate`] (RANSAC + Levenberg-Marquardt).
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use lighthouse_data::angles::SEED_TICK_HZ;
+use lighthouse_data::{AngleRow, MotiveTake, NamedPose};
+use lighthouse_geometry::pnp::{
+    Correspondence, PnpConfig, PnpResult, calibrate_with_progress, reprojection_errors,
+};
+use nalgebra::Point3;
 
 /// Arguments of `lighthouse calibrate`.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Angle log (5-column CSV: azA_deg, elA_deg, azB_deg, elB_deg, mote_ticks).
+    #[arg(long)]
+    pub angles: PathBuf,
+    /// OptiTrack Motive CSV export (format 1.2x) with the receiver's rigid body.
+    #[arg(long)]
+    pub optitrack: PathBuf,
+    /// Clock offset: OptiTrack time = mote_ticks / tick_hz - offset, seconds (take 3: 52.409).
+    #[arg(long, allow_negative_numbers = true)]
+    pub offset: f64,
+    /// Use only angles whose OptiTrack time is in [T0, T1], seconds (the rest is for evaluation).
+    #[arg(long, num_args = 2, value_names = ["T0", "T1"], allow_negative_numbers = true)]
+    pub window: Vec<f64>,
+    /// Output poses file (JSON).
+    #[arg(short = 'o', long)]
+    pub output: PathBuf,
+    /// Tick rate of the mote's timer, Hz.
+    #[arg(long, default_value_t = SEED_TICK_HZ)]
+    pub tick_hz: f64,
+    /// Inlier threshold of RANSAC and of the final inlier set, degrees.
+    #[arg(long, default_value_t = 2.0)]
+    pub inlier_deg: f64,
+    /// Longest OptiTrack gap to interpolate across, seconds (tracking lost: angle skipped).
+    #[arg(long, default_value_t = 0.05)]
+    pub max_gap: f64,
+    /// Also fit a gain and phase per sweep axis (printed; the poses file has no field for them).
+    #[arg(long)]
+    pub axis_corrections: bool,
+    /// Seed of the RANSAC sampler.
+    #[arg(long, default_value_t = 0x5eed)]
+    pub seed: u64,
+}
+
+/// Correspondences of each lighthouse (index = lighthouse) and what was skipped.
+#[derive(Debug, Default, Clone, PartialEq)]
+pub struct Pairing {
+    /// Per lighthouse, the angles in the window with their interpolated OptiTrack position.
+    pub per_lighthouse: Vec<Vec<Correspondence>>,
+    /// Rows that are not valid measurements (failed packets, bad ticks, angles out of range).
+    pub invalid_rows: usize,
+    /// Valid angles outside the window.
+    pub outside_window: usize,
+    /// Per lighthouse, the angles outside the window that have a position (held out: the
+    /// calibration's reprojection error on them is printed as a check).
+    pub held_out: Vec<Vec<Correspondence>>,
+    /// Valid angles in the window without an OptiTrack position (outside the take, or a gap).
+    pub no_position: usize,
+}
+
+/// Pairs every valid angle whose OptiTrack time lies in `[t0, t1]` with the interpolated
+/// position of the rigid body at that time.
+pub fn pair(
+    rows: &[AngleRow],
+    take: &MotiveTake,
+    tick_hz: f64,
+    offset_s: f64,
+    window: (f64, f64),
+    max_gap_s: f64,
+) -> Pairing {
+    let mut out = Pairing::default();
+    for row in rows {
+        let Some((angle, ticks)) = row.valid() else {
+            out.invalid_rows += 1;
+            continue;
+        };
+        let t = f64::from(ticks) / tick_hz - offset_s;
+        let inside = t >= window.0 && t <= window.1;
+        if !inside {
+            out.outside_window += 1;
+        }
+        let Some(p) = take.position_at(t, max_gap_s) else {
+            if inside {
+                out.no_position += 1;
+            }
+            continue;
+        };
+        let lh = angle.stream.lighthouse;
+        let target = if inside {
+            &mut out.per_lighthouse
+        } else {
+            &mut out.held_out
+        };
+        if target.len() <= lh {
+            target.resize_with(lh + 1, Vec::new);
+        }
+        target[lh].push(Correspondence {
+            world: Point3::new(p[0], p[1], p[2]),
+            axis: angle.stream.axis,
+            angle_rad: angle.rad,
+        });
+    }
+    out
+}
+
+/// Name of lighthouse `index` in pose files: A, B, C, ...
+fn lighthouse_name(index: usize) -> String {
+    match u8::try_from(index) {
+        Ok(i) if i < 26 => char::from(b'A' + i).to_string(),
+        _ => format!("L{index}"),
+    }
+}
 
 /// Runs `lighthouse calibrate`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`lighthouse calibrate` is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let [t0, t1] = args.window[..] else {
+        bail!("--window needs two times, T0 T1");
+    };
+    if !(t0.is_finite() && t1.is_finite()) || t0 >= t1 {
+        bail!("--window: T0 ({t0}) must be before T1 ({t1})");
+    }
+    if !(args.tick_hz.is_finite() && args.tick_hz > 0.0 && args.offset.is_finite()) {
+        bail!("--tick-hz must be positive and --offset finite");
+    }
+    let rows = lighthouse_data::read_angle_log(&args.angles)?;
+    let take = lighthouse_data::read_motive_csv(&args.optitrack)?;
+    let pairing = pair(
+        &rows,
+        &take,
+        args.tick_hz,
+        args.offset,
+        (t0, t1),
+        args.max_gap,
+    );
+    println!(
+        "{}: {} rows ({} not valid); window [{t0}, {t1}] s: {} angles outside, {} without an OptiTrack position",
+        args.angles.display(),
+        rows.len(),
+        pairing.invalid_rows,
+        pairing.outside_window,
+        pairing.no_position
+    );
+    if pairing.per_lighthouse.is_empty() {
+        bail!("no angle in the window has an OptiTrack position: check --offset and --window");
+    }
+    let config = PnpConfig {
+        inlier_threshold_deg: args.inlier_deg,
+        seed: args.seed,
+        fit_axis_corrections: args.axis_corrections,
+        ..PnpConfig::default()
+    };
+    let mut poses = Vec::new();
+    for (index, corr) in pairing.per_lighthouse.iter().enumerate() {
+        let name = lighthouse_name(index);
+        let result = calibrate_one(&name, corr, &config)
+            .with_context(|| format!("calibrating lighthouse {name} ({} angles)", corr.len()))?;
+        report(&name, corr, &result);
+        if let Some(held) = pairing.held_out.get(index).filter(|h| !h.is_empty()) {
+            report_held_out(held, &result);
+        }
+        poses.push(NamedPose {
+            name,
+            rotation_world_to_lighthouse: *result.pose.rotation_world_to_lighthouse(),
+            center_world_m: *result.pose.center_world_m(),
+        });
+    }
+    lighthouse_data::write_poses(&args.output, &poses)?;
+    println!("wrote {}", args.output.display());
+    Ok(())
+}
+
+/// Calibrates one lighthouse, with a progress bar that appears once it has taken a second.
+fn calibrate_one(
+    name: &str,
+    corr: &[Correspondence],
+    config: &PnpConfig,
+) -> anyhow::Result<PnpResult> {
+    let bar = ProgressBar::with_draw_target(
+        Some(config.max_ransac_iterations as u64),
+        ProgressDrawTarget::hidden(),
+    );
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} RANSAC iterations")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_message(format!("lighthouse {name}"));
+    let start = Instant::now();
+    let mut shown = false;
+    let result = calibrate_with_progress(corr, config, |done, bound| {
+        if !shown && start.elapsed() > Duration::from_secs(1) {
+            bar.set_draw_target(ProgressDrawTarget::stderr());
+            shown = true;
+        }
+        bar.set_length(bound as u64);
+        bar.set_position(done as u64);
+    });
+    bar.finish_and_clear();
+    Ok(result?)
+}
+
+/// Reprojection of the angles outside the window through the calibrated pose.
+fn report_held_out(held: &[Correspondence], r: &PnpResult) {
+    let mut errors: Vec<f64> = reprojection_errors(&r.pose, &r.corrections, held)
+        .into_iter()
+        .map(|e| e.map_or(180.0, |e| e.to_degrees().abs()))
+        .collect();
+    errors.sort_by(f64::total_cmp);
+    let median = errors[errors.len() / 2];
+    let within: Vec<f64> = errors.iter().copied().filter(|e| *e < 10.0).collect();
+    let rms = |v: &[f64]| (v.iter().map(|e| e * e).sum::<f64>() / v.len().max(1) as f64).sqrt();
+    println!(
+        "  held out (outside the window): {} angles, median {:.3} deg, RMS {:.3} deg, RMS {:.3} deg without the {} over 10 deg",
+        errors.len(),
+        median,
+        rms(&errors),
+        rms(&within),
+        errors.len() - within.len()
+    );
+}
+
+fn report(name: &str, corr: &[Correspondence], r: &PnpResult) {
+    let c = r.pose.center_world_m();
+    let count_axis = |axis| corr.iter().filter(|k| k.axis == axis).count();
+    println!(
+        "lighthouse {name}: {} angles ({} az, {} el), {} inliers ({:.1} %), reprojection RMS {:.3} deg (inliers), {:.3} deg (all); centre [{:.4}, {:.4}, {:.4}] m; {} RANSAC + {} LM iterations",
+        corr.len(),
+        count_axis(lighthouse_geometry::Axis::Azimuth),
+        count_axis(lighthouse_geometry::Axis::Elevation),
+        r.inlier_count,
+        100.0 * r.inlier_count as f64 / corr.len().max(1) as f64,
+        r.reprojection_rms_deg,
+        r.reprojection_rms_all_deg,
+        c.x,
+        c.y,
+        c.z,
+        r.ransac_iterations,
+        r.lm_iterations,
+    );
+    if r.corrections != [lighthouse_geometry::AxisCorrection::IDENTITY; 2] {
+        let [az, el] = r.corrections;
+        println!(
+            "  axis corrections: az gain {:.4} phase {:.3} deg; el gain {:.4} phase {:.3} deg",
+            az.gain,
+            az.phase_rad.to_degrees(),
+            el.gain,
+            el.phase_rad.to_degrees()
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use lighthouse_data::angles::parse_angle_log;
+    use lighthouse_data::optitrack::parse_motive_csv;
+    use lighthouse_geometry::{LighthousePose, project};
+    use std::fmt::Write;
+    use std::path::Path;
+
+    /// A synthetic recording: a Motive export of a moving body at 60 Hz and an angle log whose
+    /// angles are the projections of the body through two known poses at each angle's time.
+    fn synthetic(poses: &[LighthousePose; 2], offset: f64) -> (String, String) {
+        let header = "Format Version,1.22,Take Name,synthetic,Capture Frame Rate,60.0,Export Frame Rate,60.0,Length Units,Meters\n\
+            \n\
+            ,,Rigid Body,Rigid Body,Rigid Body,Rigid Body,Rigid Body,Rigid Body,Rigid Body,Rigid Body\n\
+            ,,body,body,body,body,body,body,body,body\n\
+            ,,1,1,1,1,1,1,1,1\n\
+            ,,Rotation,Rotation,Rotation,Rotation,Position,Position,Position,Error Per Marker\n\
+            Frame,Time (Seconds),X,Y,Z,W,X,Y,Z,\n";
+        let traj = |t: f64| {
+            Point3::new(
+                0.5 + 0.3 * (0.7 * t).sin(),
+                1.0 + 0.25 * (1.1 * t).cos(),
+                0.7 + 0.2 * (0.37 * t).sin(),
+            )
+        };
+        let mut motive = header.to_string();
+        for f in 0..(60 * 40) {
+            let t = f as f64 / 60.0;
+            let p = traj(t);
+            if (13..18).contains(&(f % 97)) {
+                writeln!(motive, "{f},{t:.6},,,,,,,,").unwrap(); // tracking lost for 5 frames
+            } else {
+                writeln!(
+                    motive,
+                    "{f},{t:.6},0,0,0,1,{:.9},{:.9},{:.9},0.0001",
+                    p.x, p.y, p.z
+                )
+                .unwrap();
+            }
+        }
+        let mut log = "azA_deg,elA_deg,azB_deg,elB_deg,mote_ticks\n".to_string();
+        let mut slot = 0usize;
+        let mut t = 0.1;
+        while t < 39.0 {
+            let stream = slot % 4;
+            let (az, el) = project(&poses[stream / 2], &traj(t)).unwrap();
+            let deg = if stream.is_multiple_of(2) { az } else { el }.to_degrees();
+            let mut cols = [
+                "-1000".to_string(),
+                "-1000".into(),
+                "-1000".into(),
+                "-1000".into(),
+            ];
+            cols[stream] = format!("{deg:.7}");
+            let ticks = ((t + offset) * SEED_TICK_HZ).round();
+            writeln!(log, "{},{ticks}", cols.join(",")).unwrap();
+            if slot % 50 == 7 {
+                writeln!(log, "-1000,-1000,-1000,-1000,-1000").unwrap(); // failed packet
+            }
+            slot += 1;
+            t += 1.0 / 120.0;
+        }
+        (motive, log)
+    }
+
+    fn look_at(c: Point3<f64>, target: Point3<f64>) -> LighthousePose {
+        let z = (target - c).normalize();
+        let x = nalgebra::Vector3::z().cross(&z).normalize();
+        let y = z.cross(&x);
+        LighthousePose::new(
+            nalgebra::Matrix3::from_rows(&[x.transpose(), y.transpose(), z.transpose()]),
+            c,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn pairs_and_calibrates_a_synthetic_recording() {
+        let truth = [
+            look_at(Point3::new(0.3, 1.0, 1.6), Point3::new(0.5, 1.0, 0.7)),
+            look_at(Point3::new(0.9, 0.9, 1.7), Point3::new(0.5, 1.0, 0.7)),
+        ];
+        let offset = 52.409;
+        let (motive, log) = synthetic(&truth, offset);
+        let rows = parse_angle_log(&log, Path::new("log.csv")).unwrap();
+        let take = parse_motive_csv(&motive, None, Path::new("take.csv")).unwrap();
+        let pairing = pair(&rows, &take, SEED_TICK_HZ, offset, (0.0, 20.0), 0.05);
+        assert_eq!(pairing.per_lighthouse.len(), 2);
+        assert!(pairing.invalid_rows > 0 && pairing.outside_window > 0 && pairing.no_position > 0);
+        let n: usize = pairing.per_lighthouse.iter().map(Vec::len).sum();
+        assert_eq!(
+            n + pairing.invalid_rows + pairing.outside_window + pairing.no_position,
+            rows.len()
+        );
+        let held: usize = pairing.held_out.iter().map(Vec::len).sum();
+        assert!(held > 0 && held <= pairing.outside_window);
+        for (lh, corr) in pairing.per_lighthouse.iter().enumerate() {
+            let r = lighthouse_geometry::calibrate(corr, &PnpConfig::default()).unwrap();
+            // Angles are written with 7 decimals (1e-7 deg) and positions are linearly
+            // interpolated between 60 Hz frames: sub-millimetre agreement is expected.
+            let dc = (r.pose.center_world_m() - truth[lh].center_world_m()).norm();
+            assert!(dc < 1e-3, "lighthouse {lh}: centre off by {dc} m");
+            assert!(r.reprojection_rms_deg < 0.01, "{}", r.reprojection_rms_deg);
+        }
+        // A wrong offset pairs angles with the wrong positions: the fit degrades clearly.
+        let shifted = pair(&rows, &take, SEED_TICK_HZ, offset + 0.5, (0.0, 20.0), 0.05);
+        let quick = PnpConfig {
+            max_ransac_iterations: 100,
+            ..PnpConfig::default()
+        };
+        let r = lighthouse_geometry::calibrate(&shifted.per_lighthouse[0], &quick);
+        assert!(r.is_err() || r.unwrap().reprojection_rms_all_deg > 0.5);
+    }
+
+    #[test]
+    fn names() {
+        assert_eq!(lighthouse_name(0), "A");
+        assert_eq!(lighthouse_name(1), "B");
+        assert_eq!(lighthouse_name(30), "L30");
+    }
 }

@@ -22,21 +22,35 @@ use lighthouse_eval::{
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Angle log (5-column CSV: azA_deg, elA_deg, azB_deg, elB_deg, mote_ticks).
-    #[arg(long)]
-    pub angles: PathBuf,
+    #[arg(long, required_unless_present = "sim", conflicts_with = "sim")]
+    pub angles: Option<PathBuf>,
     /// Lighthouse poses (JSON, format of shared/data/take5/lighthouses.json).
-    #[arg(long)]
-    pub poses: PathBuf,
+    #[arg(long, required_unless_present = "sim", conflicts_with = "sim")]
+    pub poses: Option<PathBuf>,
     /// Truth angles per measurement (take 5's truth_angles.csv).
     #[arg(
         long,
-        conflicts_with = "optitrack",
-        required_unless_present = "optitrack"
+        conflicts_with_all = ["optitrack", "sim"],
+        required_unless_present_any = ["optitrack", "sim"]
     )]
     pub truth_angles: Option<PathBuf>,
     /// OptiTrack Motive CSV export (format 1.2x) with the receiver's rigid body.
-    #[arg(long, requires = "offset")]
+    #[arg(long, requires = "offset", conflicts_with = "sim")]
     pub optitrack: Option<PathBuf>,
+    /// Simulated scenario (TOML): run it, decode its gateway bytes, and score one mote against
+    /// the simulated truth (instead of --angles/--poses/truth files). Times are then seconds of
+    /// simulated time.
+    #[arg(long, value_name = "SCENARIO.toml")]
+    pub sim: Option<PathBuf>,
+    /// With --sim: the simulator's seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// With --sim: simulated seconds to run.
+    #[arg(long, default_value_t = 60.0)]
+    pub duration: f64,
+    /// With --sim: index of the mote to score (scenario order).
+    #[arg(long, default_value_t = 0)]
+    pub mote: usize,
     /// Truth time = mote_ticks / tick_hz - offset, seconds (take 3's OptiTrack: 52.409).
     /// Default with --truth-angles: 32.0492 (take 5).
     #[arg(long, allow_negative_numbers = true)]
@@ -74,10 +88,12 @@ pub struct Args {
 
 /// What one evaluation produced.
 pub struct Outcome {
-    /// Row counts of the angle log.
-    pub log: AngleLogSummary,
+    /// Row counts of the angle log (recordings only).
+    pub log: Option<AngleLogSummary>,
     /// The evaluation.
     pub evaluation: Evaluation,
+    /// A line describing the input (simulations: decoded reports, clock estimate).
+    pub note: Option<String>,
 }
 
 fn pairs(values: &[f64], flag: &str) -> anyhow::Result<Vec<(f64, f64)>> {
@@ -101,13 +117,19 @@ pub fn execute(args: &Args) -> anyhow::Result<Outcome> {
     if !(args.tick_hz.is_finite() && args.tick_hz > 0.0) {
         bail!("--tick-hz must be positive, got {}", args.tick_hz);
     }
-    let named = lighthouse_data::read_poses(&args.poses)?;
+    if let Some(scenario) = &args.sim {
+        return sim_source::execute(scenario, args);
+    }
+    let (Some(angles_path), Some(poses_path)) = (&args.angles, &args.poses) else {
+        bail!("give --angles FILE and --poses FILE (or --sim SCENARIO)");
+    };
+    let named = lighthouse_data::read_poses(poses_path)?;
     let poses = to_geometry_poses(&named)?;
-    let rows = lighthouse_data::read_angle_log(&args.angles)?;
+    let rows = lighthouse_data::read_angle_log(angles_path)?;
     let log = AngleLogSummary::of(&rows);
     let measurements = measurements_from_log(&rows, args.tick_hz);
     if measurements.is_empty() {
-        bail!("{}: no valid measurement ({log})", args.angles.display());
+        bail!("{}: no valid measurement ({log})", angles_path.display());
     }
 
     let mut window = pairs(&args.window, "--window")?.first().copied();
@@ -136,6 +158,30 @@ pub fn execute(args: &Args) -> anyhow::Result<Outcome> {
         (None, None) => bail!("--optitrack needs --offset SECONDS"),
     };
 
+    let evaluation = run_tracker(
+        args,
+        &measurements,
+        truth.as_ref(),
+        &poses,
+        truth_offset_s,
+        window,
+    )?;
+    Ok(Outcome {
+        log: Some(log),
+        evaluation,
+        note: None,
+    })
+}
+
+/// Builds the tracker of `--tracker` (with `--tracker-config`) and evaluates it.
+fn run_tracker(
+    args: &Args,
+    measurements: &[lighthouse_eval::EvalMeasurement],
+    truth: &dyn TruthSource,
+    poses: &[lighthouse_geometry::LighthousePose],
+    truth_offset_s: f64,
+    window: Option<(f64, f64)>,
+) -> anyhow::Result<Evaluation> {
     let tracker_config = match &args.tracker_config {
         Some(path) => {
             let text = std::fs::read_to_string(path)
@@ -146,7 +192,7 @@ pub fn execute(args: &Args) -> anyhow::Result<Outcome> {
         None => lighthouse_track::TrackerConfig::default(),
     };
     let mut tracker =
-        lighthouse_track::tracker_by_name(&args.tracker, poses.clone(), &tracker_config)?;
+        lighthouse_track::tracker_by_name(&args.tracker, poses.to_vec(), &tracker_config)?;
     let config = EvalConfig {
         truth_offset_s,
         window_s: window,
@@ -154,14 +200,13 @@ pub fn execute(args: &Args) -> anyhow::Result<Outcome> {
         outlier_deg: args.outlier_deg,
         ..EvalConfig::default()
     };
-    let evaluation = evaluate(
+    Ok(evaluate(
         tracker.as_mut(),
-        &measurements,
-        truth.as_ref(),
-        &poses,
+        measurements,
+        truth,
+        poses,
         &config,
-    )?;
-    Ok(Outcome { log, evaluation })
+    )?)
 }
 
 /// The log's row counts as JSON.
@@ -192,11 +237,16 @@ pub fn to_json(
 pub fn run(args: Args) -> anyhow::Result<()> {
     let outcome = execute(&args)?;
     if !args.json {
-        println!("angle log {}: {}", args.angles.display(), outcome.log);
+        if let (Some(path), Some(log)) = (&args.angles, &outcome.log) {
+            println!("angle log {}: {log}", path.display());
+        }
+        if let Some(note) = &outcome.note {
+            println!("{note}");
+        }
     }
     present(
         &outcome.evaluation,
-        Some(&outcome.log),
+        outcome.log.as_ref(),
         args.json,
         args.plot.as_deref(),
     )
@@ -327,6 +377,233 @@ pub fn plot(evaluation: &Evaluation, path: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `eval --sim`: runs a scenario, decodes the virtual gateway's bytes with `lighthouse-proto`
+/// (the same path as real bytes), and scores one mote against the simulator's truth.
+mod sim_source {
+    use super::*;
+    use lighthouse_eval::{EvalMeasurement, TruthSource};
+    use lighthouse_proto::gateway::{GatewayFrame, StreamDecoder};
+    use lighthouse_proto::mac::Address;
+    use lighthouse_proto::radio::{FcsMode, RadioFrame};
+    use lighthouse_proto::report::Record;
+    use lighthouse_proto::{Axis, pulse};
+    use lighthouse_sim::{Scenario, Simulation, TruthIndex};
+    use nalgebra::Point3;
+
+    /// The SCuM timer's nominal rate (FACTS.md section 3): where the clock estimate starts.
+    const NOMINAL_TICK_HZ: f64 = 10.0e6;
+
+    /// One decoded report of the scored mote.
+    #[derive(Debug, Clone, Copy)]
+    struct Report {
+        lighthouse: u8,
+        axis: Axis,
+        sync_ticks: u32,
+        sweep_ticks: u32,
+    }
+
+    /// Decodes every report of mote `address` (legacy frames count when `single_mote`).
+    fn decode(bytes: &[u8], address: u64, single_mote: bool) -> (Vec<Report>, usize) {
+        let mut reports = Vec::new();
+        let mut bad = 0;
+        let mut decoder: StreamDecoder = StreamDecoder::new();
+        decoder.push(bytes, |frame| {
+            let Ok(GatewayFrame::Sniffer(sniffed)) = frame else {
+                bad += usize::from(frame.is_err());
+                return;
+            };
+            match sniffed.radio_frame(FcsMode::Ignore) {
+                Ok(RadioFrame::Framed { mac, payload }) => {
+                    if mac.src_addr != Address::Extended(address) {
+                        return;
+                    }
+                    for record in payload.records() {
+                        match record {
+                            Ok(Record::Report(r)) => reports.push(Report {
+                                lighthouse: r.lighthouse,
+                                axis: r.axis,
+                                sync_ticks: r.sync_ticks,
+                                sweep_ticks: r.sweep_ticks,
+                            }),
+                            Ok(_) => {}
+                            Err(_) => bad += 1,
+                        }
+                    }
+                }
+                Ok(RadioFrame::Legacy(r)) if single_mote => reports.push(Report {
+                    lighthouse: r.lighthouse,
+                    axis: r.axis,
+                    sync_ticks: r.sync_ticks,
+                    sweep_ticks: r.laser_ticks.wrapping_sub(r.sync_ticks),
+                }),
+                Ok(_) => {}
+                Err(_) => bad += 1,
+            }
+        });
+        (reports, bad)
+    }
+
+    /// The simulator's truth, asked in truth time (= simulated time, via the mote-time pairs of
+    /// the decoded reports).
+    struct SimTruth {
+        index: TruthIndex,
+        address: u64,
+        /// (mote time s, simulated time s) of the matched reports, sorted by mote time.
+        clock_map: Vec<(f64, f64)>,
+        /// Mote time minus simulated time used as the evaluation's truth offset.
+        offset_s: f64,
+        /// True angle of each measurement (index = `EvalMeasurement::row`).
+        angle_by_row: Vec<Option<f64>>,
+    }
+
+    impl SimTruth {
+        fn sim_time(&self, mote_time_s: f64) -> Option<f64> {
+            let m = &self.clock_map;
+            let (first, last) = (m.first()?, m.last()?);
+            if mote_time_s < first.0 || mote_time_s > last.0 {
+                return None;
+            }
+            let i = m
+                .partition_point(|p| p.0 <= mote_time_s)
+                .clamp(1, m.len() - 1);
+            let (a, b) = (m[i - 1], m[i]);
+            if b.0 <= a.0 {
+                return Some(a.1);
+            }
+            Some(a.1 + (b.1 - a.1) * (mote_time_s - a.0) / (b.0 - a.0))
+        }
+    }
+
+    impl TruthSource for SimTruth {
+        fn name(&self) -> &str {
+            "sim"
+        }
+        fn position_at(&self, truth_time_s: f64) -> Option<Point3<f64>> {
+            let t = self.sim_time(truth_time_s + self.offset_s)?;
+            self.index.position_at(self.address, t).map(Point3::from)
+        }
+        fn angle_of(&self, m: &EvalMeasurement, _truth_time_s: f64) -> Option<f64> {
+            self.angle_by_row.get(m.row?).copied().flatten()
+        }
+    }
+
+    pub(super) fn execute(path: &Path, args: &Args) -> anyhow::Result<Outcome> {
+        if !(args.duration.is_finite() && args.duration > 0.0) {
+            bail!("--duration must be positive, got {}", args.duration);
+        }
+        let scenario =
+            Scenario::load(path).with_context(|| format!("loading scenario {}", path.display()))?;
+        let mut sim = Simulation::new(scenario, args.seed).context("building the simulation")?;
+        let motes: Vec<_> = sim.motes().collect();
+        let Some(info) = motes.get(args.mote).copied() else {
+            bail!(
+                "--mote {}: the scenario has {} motes",
+                args.mote,
+                motes.len()
+            );
+        };
+        if let Some(other) = motes
+            .iter()
+            .find(|m| m.index != info.index && m.address == info.address)
+        {
+            bail!(
+                "motes {} and {} of the scenario share the address {:016x}: their reports cannot \
+                 be told apart (give each mote its own address)",
+                info.index,
+                other.index,
+                info.address
+            );
+        }
+        let poses = sim.station_poses().to_vec();
+        let mut out = lighthouse_sim::SimOutput::default();
+        sim.run_until(args.duration, &mut out);
+        let mut index = TruthIndex::new();
+        index.extend(out.truth.iter().copied());
+        let (reports, bad_frames) = decode(&out.gateway_bytes, info.address, motes.len() == 1);
+        if reports.is_empty() {
+            bail!("the simulation produced no report of mote {}", args.mote);
+        }
+
+        // Reports need not leave the gateway in time order: unwrap each laser tick by its
+        // signed 32-bit step from the previous report (good while two consecutive reports are
+        // less than 2^31 ticks, ~3 minutes, apart), then sort by it.
+        let mut unwrapped: Vec<(i64, Report)> = Vec::with_capacity(reports.len());
+        let mut last: Option<(u32, i64)> = None;
+        for r in &reports {
+            let laser = r.sync_ticks.wrapping_add(r.sweep_ticks);
+            let value = match last {
+                None => i64::from(laser),
+                Some((tick, value)) => value + i64::from(laser.wrapping_sub(tick) as i32),
+            };
+            last = Some((laser, value));
+            unwrapped.push((value, *r));
+        }
+        unwrapped.sort_by_key(|(value, _)| *value);
+
+        // The mote's tick rate, estimated from the lighthouse cadence over the whole run (the
+        // daemon's estimator, offline, in time order), converts ticks to angles and seconds.
+        let mut clock = lighthouse_track::clock::ClockEstimator::new(NOMINAL_TICK_HZ);
+        for (_, r) in &unwrapped {
+            clock.observe_sync(usize::from(r.lighthouse), r.sync_ticks);
+        }
+        let rate_hz = clock.rate_hz();
+        let true_hz = info.clock.base_hz();
+
+        let mut measurements = Vec::with_capacity(reports.len());
+        let mut angle_by_row = Vec::with_capacity(reports.len());
+        let mut clock_map = Vec::new();
+        for (row, (ticks, r)) in unwrapped.iter().enumerate() {
+            let mote_time_s = *ticks as f64 / rate_hz;
+            let truth = index.find_report(info.address, r.lighthouse, r.axis, r.sync_ticks, 200);
+            if let Some(t) = truth {
+                clock_map.push((mote_time_s, t.time_s));
+            }
+            angle_by_row.push(truth.map(|t| t.angle_rad));
+            measurements.push(EvalMeasurement {
+                measurement: lighthouse_track::Measurement {
+                    lighthouse: usize::from(r.lighthouse),
+                    axis: r.axis,
+                    angle_rad: pulse::sweep_ticks_to_angle_rad(r.sweep_ticks, rate_hz),
+                    time_s: mote_time_s,
+                },
+                row: Some(row),
+            });
+        }
+        clock_map.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let Some(&(m0, s0)) = clock_map.first() else {
+            bail!("no decoded report matched the simulated truth");
+        };
+        let truth = SimTruth {
+            index,
+            address: info.address,
+            offset_s: m0 - s0,
+            clock_map,
+            angle_by_row,
+        };
+        let window = pairs(&args.window, "--window")?.first().copied();
+        let evaluation = run_tracker(args, &measurements, &truth, &poses, truth.offset_s, window)?;
+        let note = format!(
+            "simulated {} s of {} (seed {}), mote {} ({:016x}): {} reports decoded, {} bad frames; \
+             clock estimate {:.1} Hz vs true {:.1} Hz ({:+.1} ppm)",
+            args.duration,
+            path.display(),
+            args.seed,
+            args.mote,
+            info.address,
+            reports.len(),
+            bad_frames,
+            rate_hz,
+            true_hz,
+            (rate_hz / true_hz - 1.0) * 1e6
+        );
+        Ok(Outcome {
+            log: None,
+            evaluation,
+            note: Some(note),
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -339,10 +616,14 @@ mod tests {
 
     fn args() -> Args {
         Args {
-            angles: data("take5_block_angles.csv"),
-            poses: data("take5_lighthouses.json"),
+            angles: Some(data("take5_block_angles.csv")),
+            poses: Some(data("take5_lighthouses.json")),
             truth_angles: Some(data("take5_block_truth.csv")),
             optitrack: None,
+            sim: None,
+            seed: 1,
+            duration: 60.0,
+            mote: 0,
             offset: None,
             window: vec![],
             exclude: vec![],
@@ -359,7 +640,7 @@ mod tests {
     #[test]
     fn excerpt_gives_json_with_the_required_fields_and_a_plot() {
         let outcome = execute(&args()).unwrap();
-        let json = to_json(&outcome.evaluation, Some(&outcome.log)).unwrap();
+        let json = to_json(&outcome.evaluation, outcome.log.as_ref()).unwrap();
         let mae = json["mae_m"].as_array().unwrap();
         assert_eq!(mae.len(), 3);
         assert!(mae.iter().all(|v| v.as_f64().unwrap() >= 0.0));
@@ -400,7 +681,7 @@ mod tests {
         let err = execute(&a).err().unwrap().to_string();
         assert!(err.contains("another log"), "{err}");
         let mut a = args();
-        a.poses = data("missing.json");
+        a.poses = Some(data("missing.json"));
         assert!(
             execute(&a)
                 .err()
@@ -408,6 +689,36 @@ mod tests {
                 .to_string()
                 .contains("missing.json")
         );
+    }
+
+    #[test]
+    fn simulated_scenario_is_scored_against_its_truth() {
+        let scenario =
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config/scenario-demo.toml");
+        let mut a = args();
+        a.angles = None;
+        a.poses = None;
+        a.truth_angles = None;
+        a.sim = Some(scenario.clone());
+        a.duration = 4.0;
+        // Mote 2 (the line): motes 0 and 1 of the demo share an address (see the report).
+        a.mote = 2;
+        let outcome = execute(&a).unwrap();
+        let r = &outcome.evaluation.report;
+        assert_eq!(r.truth, "sim");
+        assert!(r.fixes > 300, "{}", r.to_table());
+        // Exact poses, ~0.1 deg of jitter, fresh angles at 120 Hz: millimetres.
+        assert!(r.mae_m.iter().all(|v| *v < 0.01), "{}", r.to_table());
+        // The simulated receiver jitters by ~0.1 deg (and injects a few outliers).
+        for s in &r.angle_streams {
+            assert!(s.median_abs_deg.unwrap() < 0.1, "{s:?}");
+        }
+        let window = r.window_s.unwrap();
+        assert!(window[1] - window[0] > 3.5 && window[1] < 4.5, "{window:?}");
+        assert!(outcome.note.unwrap().contains("clock estimate"));
+        a.mote = 0;
+        let err = execute(&a).err().unwrap().to_string();
+        assert!(err.contains("share the address"), "{err}");
     }
 
     #[test]

@@ -52,6 +52,16 @@ pub struct EkfConfig {
     /// `sqrt(q dt)`. Default 0.3: a hand-moved mote, accelerations of ~0.8 m/s^2 RMS with a
     /// correlation time of ~0.4 s (`q ~ sigma_a^2 tau`); 0.1 m/s of velocity change per 33 ms.
     pub accel_psd_m2_s3: f64,
+    /// Velocity correlation time, seconds: between measurements the velocity decays as
+    /// `exp(-dt / tau)` (an Ornstein-Uhlenbeck velocity; 0 = pure constant velocity). Default
+    /// 0.5: a hand-moved mote reverses within about a second, and when only one lighthouse is
+    /// seen (its range unobservable) the estimate then stops instead of coasting away.
+    pub velocity_decay_s: f64,
+    /// A fix is published only while the position standard deviation (sqrt of the covariance
+    /// trace) is at most this, metres. Default 0.03, the project's 3 cm accuracy goal: with a
+    /// lighthouse hidden the range becomes unobservable and its uncertainty grows; a guess
+    /// whose 1-sigma uncertainty exceeds the goal is not published (the filter keeps running).
+    pub max_position_std_m: f64,
     /// Angle measurement noise (1 sigma) per lighthouse and axis `[az, el]`, degrees.
     /// Default [`DEFAULT_ANGLE_STD_DEG`].
     pub angle_std_deg: [[f64; 2]; MAX_LIGHTHOUSES],
@@ -59,6 +69,11 @@ pub struct EkfConfig {
     /// rejected. Default 16 (4 sigma; the chi-square(1) tail beyond it is 6e-5, so almost no
     /// good measurement is lost while the seed data's heavy error tail is).
     pub gate_chi2: f64,
+    /// Innovations beyond this many sigmas (and inside the gate) update the filter with the
+    /// weight of one at this distance (Huber's robust weighting). Default 1.345, Huber's
+    /// constant of 95% efficiency at Gaussian noise (Huber, *Robust Statistics*, 1981); the
+    /// seed data's angle errors are heavy-tailed (30% of B's elevations are over 1 deg off).
+    pub huber_sigma: f64,
     /// Recovery rule: after this many consecutive rejected measurements the filter is
     /// re-initialised from a fresh DLT fix (default 8, two rounds of the four streams: a mote
     /// that really jumped is re-acquired within ~0.3 s).
@@ -78,8 +93,11 @@ impl Default for EkfConfig {
     fn default() -> Self {
         EkfConfig {
             accel_psd_m2_s3: 0.3,
+            velocity_decay_s: 0.5,
+            max_position_std_m: 0.03,
             angle_std_deg: DEFAULT_ANGLE_STD_DEG,
             gate_chi2: 16.0,
+            huber_sigma: 1.345,
             max_consecutive_rejections: 8,
             max_coast_s: 0.5,
             initial_velocity_std_m_s: 0.5,
@@ -118,6 +136,15 @@ impl EkfConfig {
             }
         }
         positive("ekf.gate_chi2", self.gate_chi2)?;
+        positive("ekf.huber_sigma", self.huber_sigma)?;
+        positive("ekf.max_position_std_m", self.max_position_std_m)?;
+        if !(self.velocity_decay_s.is_finite() && self.velocity_decay_s >= 0.0) {
+            return Err(TrackError::InvalidConfig {
+                field: "ekf.velocity_decay_s",
+                value: self.velocity_decay_s,
+                reason: "must be finite and >= 0",
+            });
+        }
         positive("ekf.max_coast_s", self.max_coast_s)?;
         positive(
             "ekf.initial_velocity_std_m_s",

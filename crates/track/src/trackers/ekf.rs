@@ -29,6 +29,12 @@ use nalgebra::{Matrix3, Matrix6, Point3, Vector3, Vector6};
 /// re-initialise (half: far above any outlier rate the gate should see on a tracked mote).
 const RECENT_REJECTIONS_LOST: u32 = 8;
 
+/// Consecutive rejections of one stream that trigger the wrong-basin cross-check (four rounds
+/// of the streams, ~0.13 s: random outliers almost never hit one stream four times in a row).
+const STREAM_REJECTIONS_CHECK: u8 = 4;
+/// Gate of the cross-check: chi-square, 3 degrees of freedom, p = 0.001.
+const CROSS_CHECK_CHI2: f64 = 16.27;
+
 /// The filter's state at one time: mean and covariance of `[p; v]`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EkfState {
@@ -80,42 +86,63 @@ impl EkfState {
         self.covariance.fixed_view::<3, 3>(0, 0).into_owned()
     }
 
-    /// Propagates the state to `time_s` with the constant-velocity model and white-noise
-    /// acceleration of spectral density `accel_psd` (m^2/s^3). `accel_m_s2`, when given, is a
-    /// known world-frame acceleration over the step (gravity removed: the IMU input of a later
-    /// fusion; then `accel_psd` should be the accelerometer's noise density). A time at or
+    /// Propagates the state to `time_s` with the motion model `process`. `accel_m_s2`, when
+    /// given, is a known world-frame acceleration over the step (gravity removed: the IMU input
+    /// of a later fusion; then the process noise should be the accelerometer's). A time at or
     /// before the state's leaves it unchanged.
     #[inline]
-    pub fn predict(&mut self, time_s: f64, accel_psd: f64, accel_m_s2: Option<Vector3<f64>>) {
+    pub fn predict(
+        &mut self,
+        time_s: f64,
+        process: &ProcessModel,
+        accel_m_s2: Option<Vector3<f64>>,
+    ) {
         let dt = time_s - self.time_s;
         if dt.is_nan() || dt <= 0.0 {
             return;
         }
         self.time_s = time_s;
+        let q = process.accel_psd_m2_s3;
+        let tau = process.velocity_decay_s;
+        // F = [I f I; 0 a I] and the exact discrete Q of white acceleration (tau = 0) or of an
+        // Ornstein-Uhlenbeck velocity with correlation time tau (Bar-Shalom et al., sec. 8.2).
+        let (f, a, q_pp, q_pv, q_vv) = if tau > 0.0 {
+            let a = (-dt / tau).exp();
+            let one_minus_a = -(-dt / tau).exp_m1();
+            (
+                tau * one_minus_a,
+                a,
+                q * tau
+                    * tau
+                    * (dt - 2.0 * tau * one_minus_a + 0.5 * tau * one_minus_a * (1.0 + a)),
+                0.5 * q * tau * tau * one_minus_a * one_minus_a,
+                0.5 * q * tau * one_minus_a * (1.0 + a),
+            )
+        } else {
+            (dt, 1.0, q * dt * dt * dt / 3.0, q * dt * dt / 2.0, q * dt)
+        };
         for k in 0..3 {
-            self.mean[k] += self.mean[k + 3] * dt;
+            self.mean[k] += self.mean[k + 3] * f;
+            self.mean[k + 3] *= a;
         }
-        if let Some(a) = accel_m_s2 {
+        if let Some(acc) = accel_m_s2 {
             for k in 0..3 {
-                self.mean[k] += 0.5 * a[k] * dt * dt;
-                self.mean[k + 3] += a[k] * dt;
+                self.mean[k] += 0.5 * acc[k] * dt * dt;
+                self.mean[k + 3] += acc[k] * dt;
             }
         }
-        // P = F P F^T + Q, by blocks: P = [A B; B^T C] with F = [I dt I; 0 I].
+        // P = F P F^T + Q by blocks, P = [A B; B^T C].
         let p = &mut self.covariance;
-        let a = p.fixed_view::<3, 3>(0, 0).into_owned();
-        let b = p.fixed_view::<3, 3>(0, 3).into_owned();
-        let c = p.fixed_view::<3, 3>(3, 3).into_owned();
-        let q11 = accel_psd * dt * dt * dt / 3.0;
-        let q12 = accel_psd * dt * dt / 2.0;
-        let q22 = accel_psd * dt;
-        let mut a_new = a + (b + b.transpose()) * dt + c * (dt * dt);
-        let mut b_new = b + c * dt;
-        let mut c_new = c;
+        let pa = p.fixed_view::<3, 3>(0, 0).into_owned();
+        let pb = p.fixed_view::<3, 3>(0, 3).into_owned();
+        let pc = p.fixed_view::<3, 3>(3, 3).into_owned();
+        let mut a_new = pa + (pb + pb.transpose()) * f + pc * (f * f);
+        let mut b_new = (pb + pc * f) * a;
+        let mut c_new = pc * (a * a);
         for k in 0..3 {
-            a_new[(k, k)] += q11;
-            b_new[(k, k)] += q12;
-            c_new[(k, k)] += q22;
+            a_new[(k, k)] += q_pp;
+            b_new[(k, k)] += q_pv;
+            c_new[(k, k)] += q_vv;
         }
         p.fixed_view_mut::<3, 3>(0, 0).copy_from(&a_new);
         p.fixed_view_mut::<3, 3>(0, 3).copy_from(&b_new);
@@ -150,6 +177,16 @@ impl EkfState {
     }
 }
 
+/// The motion model of the prediction.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ProcessModel {
+    /// Power spectral density of the white acceleration, m^2/s^3 (per world axis).
+    pub accel_psd_m2_s3: f64,
+    /// Velocity correlation time, seconds: the velocity decays as `exp(-dt / tau)` between
+    /// measurements (an Ornstein-Uhlenbeck velocity); 0 = constant velocity.
+    pub velocity_decay_s: f64,
+}
+
 /// Counters of one EKF tracker.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct EkfStats {
@@ -159,6 +196,8 @@ pub struct EkfStats {
     pub rejected: u64,
     /// Times the filter was (re-)initialised from a DLT fix.
     pub initialisations: u64,
+    /// Of those, restarts by the wrong-basin cross-check.
+    pub cross_check_restarts: u64,
 }
 
 /// The EKF tracker of one mote (see the module docs). About 0.8 KiB, no heap per update.
@@ -166,10 +205,12 @@ pub struct EkfStats {
 pub struct EkfTracker {
     poses: Poses,
     max_age_s: f64,
-    accel_psd: f64,
+    process: ProcessModel,
+    max_position_std_m: f64,
     variance_rad2: [[f64; 2]; MAX_LIGHTHOUSES],
     noise_rad: [[f64; 2]; MAX_LIGHTHOUSES],
     gate_chi2: f64,
+    huber_sigma: f64,
     max_consecutive_rejections: u32,
     max_coast_s: f64,
     initial_velocity_std: f64,
@@ -179,6 +220,8 @@ pub struct EkfTracker {
     consecutive_rejections: u32,
     /// The last 16 gate decisions, bit set = rejected (newest in bit 0).
     recent_rejections: u16,
+    /// Consecutive rejections per stream.
+    stream_rejections: [[u8; 2]; MAX_LIGHTHOUSES],
     last_accepted_s: f64,
     last_accepted_by_lighthouse: [f64; MAX_LIGHTHOUSES],
     stats: EkfStats,
@@ -192,7 +235,10 @@ impl EkfTracker {
         check(&poses, config)?;
         let EkfConfig {
             accel_psd_m2_s3,
+            velocity_decay_s,
+            max_position_std_m,
             gate_chi2,
+            huber_sigma,
             max_consecutive_rejections,
             max_coast_s,
             initial_velocity_std_m_s,
@@ -203,10 +249,15 @@ impl EkfTracker {
         Ok(EkfTracker {
             poses,
             max_age_s: config.max_age_s,
-            accel_psd: accel_psd_m2_s3,
+            process: ProcessModel {
+                accel_psd_m2_s3,
+                velocity_decay_s,
+            },
+            max_position_std_m,
             variance_rad2: noise.map(|l| l.map(|s| s * s)),
             noise_rad: noise,
             gate_chi2,
+            huber_sigma,
             max_consecutive_rejections,
             max_coast_s,
             initial_velocity_std: initial_velocity_std_m_s,
@@ -215,6 +266,7 @@ impl EkfTracker {
             state: None,
             consecutive_rejections: 0,
             recent_rejections: 0,
+            stream_rejections: [[0; 2]; MAX_LIGHTHOUSES],
             last_accepted_s: f64::NEG_INFINITY,
             last_accepted_by_lighthouse: [f64::NEG_INFINITY; MAX_LIGHTHOUSES],
             stats: EkfStats::default(),
@@ -231,8 +283,10 @@ impl EkfTracker {
         self.stats
     }
 
-    /// (Re-)initialises from a DLT fix of fresh angles at `now_s`; returns that fix.
-    fn initialise(&mut self, now_s: f64) -> Option<Fix> {
+    /// A DLT fix of fresh angles at `now_s` whose angles agree with each other, with its
+    /// position covariance (the angles' CRB plus how far the mote may have moved since the
+    /// oldest of them).
+    fn fresh_fix(&self, now_s: f64) -> Option<(Fix, Matrix3<f64>)> {
         let selection = self
             .angles
             .select(self.poses.len(), now_s, Some(self.max_age_s));
@@ -246,43 +300,76 @@ impl EkfTracker {
         {
             return None;
         }
-        // The fix mixes angles up to `max_age_s` old: the mote may have moved meanwhile.
         let moved = self.initial_velocity_std * fix.max_age_s;
-        let position_cov =
-            Matrix3::from(fix.covariance_m2?) + Matrix3::identity() * (moved * moved);
+        let cov = Matrix3::from(fix.covariance_m2?) + Matrix3::identity() * (moved * moved);
+        Some((fix, cov))
+    }
+
+    /// Restarts the filter at rest at a DLT fix; returns the fix.
+    fn initialise_from(&mut self, fix: Fix, position_cov: Matrix3<f64>) -> Fix {
         self.state = Some(EkfState::at_rest(
             Point3::from(fix.position_m),
             position_cov,
             self.initial_velocity_std,
-            now_s,
+            fix.time_s,
         ));
         self.stats.initialisations += 1;
         self.consecutive_rejections = 0;
         self.recent_rejections = 0;
-        self.last_accepted_s = now_s;
-        for lighthouse in selection.lighthouses.iter() {
-            self.last_accepted_by_lighthouse[lighthouse] = now_s;
+        self.stream_rejections = [[0; 2]; MAX_LIGHTHOUSES];
+        self.last_accepted_s = fix.time_s;
+        for lighthouse in fix.lighthouses.iter() {
+            self.last_accepted_by_lighthouse[lighthouse] = fix.time_s;
         }
-        Some(fix)
+        fix
     }
 
-    fn fix(&self, state: &EkfState, innovation_rad: Option<f64>) -> Fix {
+    /// (Re-)initialises from a DLT fix of fresh angles at `now_s`; returns that fix.
+    fn initialise(&mut self, now_s: f64) -> Option<Fix> {
+        let (fix, cov) = self.fresh_fix(now_s)?;
+        Some(self.initialise_from(fix, cov))
+    }
+
+    /// The wrong-basin check: when one stream keeps being rejected while the others are
+    /// accepted, the filter may have settled on a position that explains three streams but not
+    /// the fourth. A consistent fresh DLT fix far outside the filter's uncertainty (Mahalanobis
+    /// distance over the 3-dof gate) restarts it there.
+    fn cross_check(&mut self, state: &EkfState) -> Option<Fix> {
+        let (fix, cov) = self.fresh_fix(state.time_s)?;
+        let d = Point3::from(fix.position_m) - state.position();
+        let combined = (state.position_covariance() + cov).try_inverse()?;
+        let d2 = (d.transpose() * combined * d)[(0, 0)];
+        if d2 > CROSS_CHECK_CHI2 {
+            self.stats.cross_check_restarts += 1;
+            Some(self.initialise_from(fix, cov))
+        } else {
+            None
+        }
+    }
+
+    /// The fix of a state, `None` while its position is too uncertain to publish.
+    fn fix(&self, state: &EkfState, innovation_rad: Option<f64>) -> Option<Fix> {
+        let position_cov = state.position_covariance();
+        let std = position_cov.trace().sqrt();
+        if std.is_nan() || std > self.max_position_std_m {
+            return None;
+        }
         let mut lighthouses = LighthouseSet::default();
         for (index, &t) in self.last_accepted_by_lighthouse.iter().enumerate() {
             if state.time_s - t <= self.max_age_s {
                 lighthouses.insert(index);
             }
         }
-        Fix {
+        Some(Fix {
             time_s: state.time_s,
             position_m: [state.mean[0], state.mean[1], state.mean[2]],
-            covariance_m2: Some(state.position_covariance().into()),
+            covariance_m2: Some(position_cov.into()),
             method: Method::Ekf,
             reprojection_rms_deg: innovation_rad.map(|r| r.abs().to_degrees()),
             ray_distance_m: None,
             max_age_s: 0.0,
             lighthouses,
-        }
+        })
     }
 }
 
@@ -305,7 +392,7 @@ impl Tracker for EkfTracker {
             self.state = None;
             return self.initialise(now);
         }
-        state.predict(now, self.accel_psd, None);
+        state.predict(now, &self.process, None);
         let lighthouse = measurement.lighthouse;
         let axis = measurement.axis;
         let accepted =
@@ -321,19 +408,32 @@ impl Tracker for EkfTracker {
             });
         match accepted {
             Some((nu, s, pht, true)) => {
-                state.correct(nu, s, &pht);
+                // Huber weighting: beyond `huber_sigma` the innovation's influence stays that of
+                // a `huber_sigma` one (the seed data's errors are heavy-tailed), so one bad
+                // angle that passes the gate cannot throw the filter into a wrong basin.
+                let d = nu.abs() / s.sqrt();
+                let s_eff = if d > self.huber_sigma {
+                    s * d / self.huber_sigma
+                } else {
+                    s
+                };
+                state.correct(nu, s_eff, &pht);
                 self.state = Some(state);
                 self.stats.accepted += 1;
                 self.consecutive_rejections = 0;
                 self.recent_rejections <<= 1;
+                self.stream_rejections[lighthouse][axis.index()] = 0;
                 self.last_accepted_s = now;
                 self.last_accepted_by_lighthouse[lighthouse] = now;
-                Some(self.fix(&state, Some(nu)))
+                self.fix(&state, Some(nu))
             }
             rejected => {
                 self.stats.rejected += 1;
                 self.consecutive_rejections += 1;
                 self.recent_rejections = (self.recent_rejections << 1) | 1;
+                let stream = &mut self.stream_rejections[lighthouse][axis.index()];
+                *stream = stream.saturating_add(1);
+                let stream_rejections = *stream;
                 self.state = Some(state);
                 if self.consecutive_rejections >= self.max_consecutive_rejections
                     || self.recent_rejections.count_ones() >= RECENT_REJECTIONS_LOST
@@ -344,8 +444,12 @@ impl Tracker for EkfTracker {
                     if let Some(fix) = self.initialise(now) {
                         return Some(fix);
                     }
+                } else if stream_rejections >= STREAM_REJECTIONS_CHECK
+                    && let Some(fix) = self.cross_check(&state)
+                {
+                    return Some(fix);
                 }
-                Some(self.fix(&state, rejected.map(|r| r.0)))
+                self.fix(&state, rejected.map(|r| r.0))
             }
         }
     }
@@ -355,6 +459,7 @@ impl Tracker for EkfTracker {
         self.state = None;
         self.consecutive_rejections = 0;
         self.recent_rejections = 0;
+        self.stream_rejections = [[0; 2]; MAX_LIGHTHOUSES];
         self.last_accepted_s = f64::NEG_INFINITY;
         self.last_accepted_by_lighthouse = [f64::NEG_INFINITY; MAX_LIGHTHOUSES];
     }
@@ -506,7 +611,9 @@ mod tests {
             assert!(n > 1800);
             assert!(
                 rmse_dirty <= 1.1 * rmse_clean,
-                "seed {seed}: clean {rmse_clean} dirty {rmse_dirty}"
+                "seed {seed}: clean {rmse_clean} dirty {rmse_dirty} {:?} {:?}",
+                a.stats(),
+                b.stats()
             );
             assert!(b.stats().rejected as usize >= outliers * 9 / 10);
         }
@@ -586,7 +693,11 @@ mod tests {
         );
         state.mean[3] = 0.2;
         let p0 = state.covariance;
-        state.predict(0.5, 2.0, Some(Vector3::new(0.0, 0.0, 1.0)));
+        let cv = ProcessModel {
+            accel_psd_m2_s3: 2.0,
+            velocity_decay_s: 0.0,
+        };
+        state.predict(0.5, &cv, Some(Vector3::new(0.0, 0.0, 1.0)));
         assert!((state.mean[0] - 1.1).abs() < 1e-12);
         assert!((state.mean[2] - (3.0 + 0.5 * 0.25)).abs() < 1e-12);
         assert!((state.mean[5] - 0.5).abs() < 1e-12);
@@ -606,7 +717,7 @@ mod tests {
         assert!((state.covariance - expected).abs().max() < 1e-15);
         // Going back in time changes nothing.
         let before = state;
-        state.predict(0.1, 2.0, None);
+        state.predict(0.1, &cv, None);
         assert_eq!(state, before);
     }
 }

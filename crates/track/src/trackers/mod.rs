@@ -4,7 +4,7 @@ mod dlt;
 mod ekf;
 
 pub use dlt::{FreshDltTracker, LatestTracker};
-pub use ekf::{EkfState, EkfStats, EkfTracker};
+pub use ekf::{EkfState, EkfStats, EkfTracker, ProcessModel};
 
 use crate::{MAX_LIGHTHOUSES, TrackError, Tracker, TrackerConfig};
 use lighthouse_geometry::LighthousePose;
@@ -51,3 +51,5 @@ fn check(poses: &Poses, config: &TrackerConfig) -> Result<(), TrackError> {
 
 #[cfg(test)]
 pub(crate) mod scene;
+#[cfg(test)]
+pub(crate) mod take5;

@@ -276,8 +276,8 @@ pub fn present(
     Ok(())
 }
 
-/// Draws Fig. 8 (X, Y, Z of the fixes against the truth over time) and Fig. 9 (3D error over
-/// time) into one SVG, four panels stacked.
+/// Draws Fig. 8 (X, Y, Z of the fixes against the truth over time) and Fig. 9 (the error of
+/// each axis over time) into one SVG, four panels stacked.
 pub fn plot(evaluation: &Evaluation, path: &Path) -> anyhow::Result<()> {
     use plotters::prelude::*;
 
@@ -346,7 +346,12 @@ pub fn plot(evaluation: &Evaluation, path: &Path) -> anyhow::Result<()> {
             ))
             .map_err(|e| anyhow::anyhow!("{e}"))?;
     }
-    let mut errors: Vec<f64> = fixes.iter().map(|f| f.error_3d_m * 100.0).collect();
+    // Fig. 9: the error of each axis over time, in cm, clipped at the 99.5th percentile of
+    // |error| so the periods of small error stay readable.
+    let mut errors: Vec<f64> = fixes
+        .iter()
+        .flat_map(|f| f.error_m.map(|e| (e * 100.0).abs()))
+        .collect();
     errors.sort_by(f64::total_cmp);
     let top = errors[errors.len() - 1 - errors.len() / 200].max(1.0) * 1.1;
     let mut chart = ChartBuilder::on(&panels[3])
@@ -354,25 +359,27 @@ pub fn plot(evaluation: &Evaluation, path: &Path) -> anyhow::Result<()> {
         .x_label_area_size(30)
         .y_label_area_size(70)
         .caption(
-            "Fig. 9: 3D error (red; clipped at the 99.5th percentile)",
+            "Fig. 9: error over time, X red, Y green, Z blue (clipped at the 99.5th percentile)",
             ("sans-serif", 18),
         )
-        .build_cartesian_2d(t0..t1, 0.0..top)
+        .build_cartesian_2d(t0..t1, -top..top)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     chart
         .configure_mesh()
         .x_desc("truth time (s)")
-        .y_desc("3D error (cm)")
+        .y_desc("fix - truth (cm)")
         .draw()
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    chart
-        .draw_series(LineSeries::new(
-            fixes
-                .iter()
-                .map(|f| (f.truth_time_s, (f.error_3d_m * 100.0).min(top))),
-            RED.stroke_width(1),
-        ))
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    for (k, colour) in [RED, GREEN, BLUE].into_iter().enumerate() {
+        chart
+            .draw_series(LineSeries::new(
+                fixes
+                    .iter()
+                    .map(|f| (f.truth_time_s, (f.error_m[k] * 100.0).clamp(-top, top))),
+                colour.stroke_width(1),
+            ))
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
     root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
 }

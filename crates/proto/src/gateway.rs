@@ -160,6 +160,22 @@ impl<'a> GatewayFrame<'a> {
     }
 }
 
+const fn special_table(xonxoff: bool) -> [bool; 256] {
+    let mut t = [false; 256];
+    t[HDLC_FLAG as usize] = true;
+    t[HDLC_ESCAPE as usize] = true;
+    if xonxoff {
+        t[XON as usize] = true;
+        t[XOFF as usize] = true;
+        t[XONXOFF_ESCAPE as usize] = true;
+    }
+    t
+}
+
+/// Bytes the decoder must look at one by one (flag, escapes, flow control).
+static SPECIAL_XONXOFF: [bool; 256] = special_table(true);
+static SPECIAL_HDLC: [bool; 256] = special_table(false);
+
 /// Counters of a [`StreamDecoder`].
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash)]
 pub struct DecoderStats {
@@ -263,7 +279,30 @@ impl<const N: usize> StreamDecoder<N> {
                 }
             }
         }
-        for &b in rest {
+        let special = if self.xonxoff {
+            &SPECIAL_XONXOFF
+        } else {
+            &SPECIAL_HDLC
+        };
+        let mut i = 0;
+        while i < rest.len() {
+            if !self.xon_escape && !self.hdlc_escape {
+                // fast path: copy a run of bytes that need no unescaping
+                let run = rest[i..]
+                    .iter()
+                    .position(|&b| special[b as usize])
+                    .unwrap_or(rest.len() - i);
+                if run > 0 {
+                    let take = run.min(N - self.len);
+                    self.buf[self.len..self.len + take].copy_from_slice(&rest[i..i + take]);
+                    self.len += take;
+                    self.overflow |= take < run;
+                    i += run;
+                    continue;
+                }
+            }
+            let b = rest[i];
+            i += 1;
             if b == HDLC_FLAG {
                 self.end_frame(&mut sink);
                 continue;

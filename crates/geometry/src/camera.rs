@@ -15,12 +15,9 @@ use nalgebra::{Matrix3, Matrix3x4, Point3, Vector3};
 pub const ROTATION_TOLERANCE: f64 = 1e-6;
 
 /// Image-plane coordinate of a sweep angle: `tan(angle - pi/2)` (seed convention).
-///
-/// Written as `-cos/sin` (the same value) so it costs one `sin_cos`.
 #[inline]
 pub fn angle_to_image(angle_rad: f64) -> f64 {
-    let (s, c) = angle_rad.sin_cos();
-    -c / s
+    (angle_rad - FRAC_PI_2).tan()
 }
 
 /// Sweep angle of an image-plane coordinate: `atan(u) + pi/2`, in (0, pi).

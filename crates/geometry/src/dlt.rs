@@ -267,92 +267,123 @@ pub fn triangulate2_image(
 }
 
 /// The Newton path of [`triangulate2_image`]; `None` when it must fall back to the SVD.
+///
+/// Written on scalars (no nalgebra temporaries): this is the per-fix hot path.
 #[inline]
 fn newton2(
     a: &LighthousePose,
     b: &LighthousePose,
     image: &[f64; 4],
 ) -> Option<Result<Triangulation>> {
-    if !image.iter().all(|u| u.is_finite()) {
+    let [xa, ya, xb, yb] = *image;
+    if !(xa.is_finite() && ya.is_finite() && xb.is_finite() && yb.is_finite()) {
         return Some(Err(GeometryError::NonFinite));
     }
-    let ray_distance_m = match ray_distance(a, b, image[0], image[1], image[2], image[3]) {
-        Ok(d) => d,
-        Err(e) => return Some(Err(e)),
-    };
-
-    // Rows of A: x p3 - p1 and y p3 - p2 with p_i = [R_i, -R_i . C]; split as (r, -r . C).
     let ra = a.rotation_world_to_lighthouse();
     let rb = b.rotation_world_to_lighthouse();
-    let (ca, cb) = (a.center_world_m().coords, b.center_world_m().coords);
-    let row = |r: &nalgebra::Matrix3<f64>, c: &Vector3<f64>, u: f64, k: usize| {
-        let v = Vector3::new(
+    let ca = a.center_world_m();
+    let cb = b.center_world_m();
+
+    // Rays (world): d = R^T (x, y, 1). Closest distance |(Cb - Ca) . n| / |n|, n = da x db.
+    let ray = |r: &nalgebra::Matrix3<f64>, x: f64, y: f64| {
+        [
+            x * r[(0, 0)] + y * r[(1, 0)] + r[(2, 0)],
+            x * r[(0, 1)] + y * r[(1, 1)] + r[(2, 1)],
+            x * r[(0, 2)] + y * r[(1, 2)] + r[(2, 2)],
+        ]
+    };
+    let da = ray(ra, xa, ya);
+    let db = ray(rb, xb, yb);
+    let n = [
+        da[1] * db[2] - da[2] * db[1],
+        da[2] * db[0] - da[0] * db[2],
+        da[0] * db[1] - da[1] * db[0],
+    ];
+    let n2 = n[0] * n[0] + n[1] * n[1] + n[2] * n[2];
+    let da2 = da[0] * da[0] + da[1] * da[1] + da[2] * da[2];
+    let db2 = db[0] * db[0] + db[1] * db[1] + db[2] * db[2];
+    if !(n2 > PARALLEL_TOLERANCE * PARALLEL_TOLERANCE * da2 * db2) {
+        return Some(Err(GeometryError::Degenerate("the two rays are parallel")));
+    }
+    let baseline = [cb.x - ca.x, cb.y - ca.y, cb.z - ca.z];
+    let ray_distance_m =
+        ((baseline[0] * n[0] + baseline[1] * n[1] + baseline[2] * n[2]) / n2.sqrt()).abs();
+
+    // Rows of A: x p3 - p1 and y p3 - p2 with p_i = [R_i, -R_i . C], as (v, w = -v . C).
+    let row = |r: &nalgebra::Matrix3<f64>, c: &Point3<f64>, u: f64, k: usize| {
+        let v = [
             u * r[(2, 0)] - r[(k, 0)],
             u * r[(2, 1)] - r[(k, 1)],
             u * r[(2, 2)] - r[(k, 2)],
-        );
-        let w = -v.dot(c);
+        ];
+        let w = -(v[0] * c.x + v[1] * c.y + v[2] * c.z);
         (v, w)
     };
     let rows = [
-        row(ra, &ca, image[0], 0),
-        row(ra, &ca, image[1], 1),
-        row(rb, &cb, image[2], 0),
-        row(rb, &cb, image[3], 1),
+        row(ra, ca, xa, 0),
+        row(ra, ca, ya, 1),
+        row(rb, cb, xb, 0),
+        row(rb, cb, yb, 1),
     ];
-    // A^T A = [[B, b], [b^T, c]], B symmetric: accumulate its 6 distinct entries as scalars.
+    // A^T A = [[B, b], [b^T, c]], B symmetric: its 6 distinct entries, b and c.
     let (mut b00, mut b01, mut b02, mut b11, mut b12, mut b22) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-    let mut bv = Vector3::<f64>::zeros();
-    let mut c = 0.0;
+    let (mut g0, mut g1, mut g2, mut c) = (0.0, 0.0, 0.0, 0.0);
     for (v, w) in &rows {
-        b00 += v.x * v.x;
-        b01 += v.x * v.y;
-        b02 += v.x * v.z;
-        b11 += v.y * v.y;
-        b12 += v.y * v.z;
-        b22 += v.z * v.z;
-        bv += v * *w;
+        b00 += v[0] * v[0];
+        b01 += v[0] * v[1];
+        b02 += v[0] * v[2];
+        b11 += v[1] * v[1];
+        b12 += v[1] * v[2];
+        b22 += v[2] * v[2];
+        g0 += v[0] * w;
+        g1 += v[1] * w;
+        g2 += v[2] * w;
         c += w * w;
     }
 
     let scale = b00 + b11 + b22 + c;
-    let (mut lambda, mut x) = (0.0, Vector3::zeros());
+    let det_floor = RANK_TOLERANCE * scale * scale * scale;
+    let mut lambda = 0.0;
+    let mut x = [0.0; 3];
     let mut converged = false;
     for _ in 0..MAX_ITERATIONS {
         // Adjugate of the symmetric S = B - l I; its leading minors s00, c22, det must be > 0
         // (S positive definite: l is below B's smallest eigenvalue).
         let (s00, s11, s22) = (b00 - lambda, b11 - lambda, b22 - lambda);
-        let (s01, s02, s12) = (b01, b02, b12);
-        let c00 = s11 * s22 - s12 * s12;
-        let c01 = s02 * s12 - s01 * s22;
-        let c02 = s01 * s12 - s02 * s11;
-        let c11 = s00 * s22 - s02 * s02;
-        let c12 = s01 * s02 - s00 * s12;
-        let c22 = s00 * s11 - s01 * s01;
-        let det = s00 * c00 + s01 * c01 + s02 * c02;
-        if !(s00 > 0.0 && c22 > 0.0 && det > RANK_TOLERANCE * scale * scale * scale) {
+        let c00 = s11 * s22 - b12 * b12;
+        let c01 = b02 * b12 - b01 * s22;
+        let c02 = b01 * b12 - b02 * s11;
+        let c11 = s00 * s22 - b02 * b02;
+        let c12 = b01 * b02 - s00 * b12;
+        let c22 = s00 * s11 - b01 * b01;
+        let det = s00 * c00 + b01 * c01 + b02 * c02;
+        if !(s00 > 0.0 && c22 > 0.0 && det > det_floor) {
             return None;
         }
         let inv_det = 1.0 / det;
-        let solve = |v: &Vector3<f64>| {
-            Vector3::new(
-                c00 * v.x + c01 * v.y + c02 * v.z,
-                c01 * v.x + c11 * v.y + c12 * v.z,
-                c02 * v.x + c12 * v.y + c22 * v.z,
-            ) * inv_det
+        let solve = |v: [f64; 3]| {
+            [
+                (c00 * v[0] + c01 * v[1] + c02 * v[2]) * inv_det,
+                (c01 * v[0] + c11 * v[1] + c12 * v[2]) * inv_det,
+                (c02 * v[0] + c12 * v[1] + c22 * v[2]) * inv_det,
+            ]
         };
-        x = -solve(&bv);
-        let f = c + bv.dot(&x) - lambda;
-        let step = f / (1.0 + x.norm_squared());
+        let s = solve([g0, g1, g2]);
+        x = [-s[0], -s[1], -s[2]];
+        let x2 = x[0] * x[0] + x[1] * x[1] + x[2] * x[2];
+        let f = c + g0 * x[0] + g1 * x[1] + g2 * x[2] - lambda;
+        let step = f / (1.0 + x2);
         // dX/dl = S^-1 X: the first-order move of X with this step. Once it is small the
         // remaining (second-order) error is negligible and the step is applied linearly.
-        let correction = solve(&x) * step;
+        let d = solve(x);
+        let corr = [d[0] * step, d[1] * step, d[2] * step];
         lambda += step;
-        if !(lambda.is_finite() && correction.iter().all(|v| v.is_finite())) {
+        let size = corr[0].abs().max(corr[1].abs()).max(corr[2].abs());
+        if !(size.is_finite() && lambda.is_finite()) {
             return None;
         }
-        if correction.amax() < NEWTON_LINEAR_M {
-            x += correction;
+        if size < NEWTON_LINEAR_M {
+            x = [x[0] + corr[0], x[1] + corr[1], x[2] + corr[2]];
             converged = true;
             break;
         }
@@ -361,31 +392,34 @@ fn newton2(
         return None;
     }
 
-    let position = Point3::from(x);
-    let algebraic_residual = (rows
+    let x2 = x[0] * x[0] + x[1] * x[1] + x[2] * x[2];
+    let residual2: f64 = rows
         .iter()
-        .map(|(v, w)| (v.dot(&x) + w).powi(2))
-        .sum::<f64>()
-        / (1.0 + x.norm_squared()))
-    .sqrt();
+        .map(|(v, w)| {
+            let r = v[0] * x[0] + v[1] * x[1] + v[2] * x[2] + w;
+            r * r
+        })
+        .sum();
+    let algebraic_residual = (residual2 / (1.0 + x2)).sqrt();
+    // Reprojection: p = R (X - C) per lighthouse.
     let mut sum_sq = 0.0;
-    for (k, pose) in [a, b].into_iter().enumerate() {
-        let p = pose.to_lighthouse(&position).0;
-        if !(p.z > 0.0) {
+    for (k, (r, cen)) in [(ra, ca), (rb, cb)].into_iter().enumerate() {
+        let q = [x[0] - cen.x, x[1] - cen.y, x[2] - cen.z];
+        let p = |i: usize| r[(i, 0)] * q[0] + r[(i, 1)] * q[1] + r[(i, 2)] * q[2];
+        let pz = p(2);
+        if !(pz > 0.0) {
             return Some(Err(GeometryError::BehindLighthouse { lighthouse: k }));
         }
-        let inv_z = 1.0 / p.z;
-        for axis in 0..2 {
-            let e = atan_difference(p[axis] * inv_z, image[2 * k + axis]);
-            sum_sq += e * e;
-        }
+        let inv_z = 1.0 / pz;
+        let e_az = atan_difference(p(0) * inv_z, image[2 * k]);
+        let e_el = atan_difference(p(1) * inv_z, image[2 * k + 1]);
+        sum_sq += e_az * e_az + e_el * e_el;
     }
-    let reprojection_rms_deg = (sum_sq * 0.25).sqrt().to_degrees();
     Some(Ok(Triangulation {
-        position,
+        position: Point3::new(x[0], x[1], x[2]),
         algebraic_residual,
         ray_distance_m: Some(ray_distance_m),
-        reprojection_rms_deg,
+        reprojection_rms_deg: (sum_sq * 0.25).sqrt().to_degrees(),
     }))
 }
 

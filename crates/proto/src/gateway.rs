@@ -755,6 +755,44 @@ pub(crate) mod tests {
         }
 
         #[test]
+        fn garbage_and_frames_any_chunking(
+            fs in frames(),
+            garbage in proptest::collection::vec(proptest::collection::vec(any::<u8>(), 0..30), 8),
+            cuts in proptest::collection::vec(any::<usize>(), 0..10),
+        ) {
+            // garbage before, between and after good frames: chunking never changes the output,
+            // and every good frame still comes out
+            let mut stream = Vec::new();
+            for (i, (k, body)) in fs.iter().enumerate() {
+                stream.extend_from_slice(&garbage[i % 8]);
+                let mut out = std::vec![0u8; max_encoded_len(body.len())];
+                let n = encode_frame(*k, &[body], true, &mut out).unwrap();
+                stream.extend_from_slice(&out[..n]);
+            }
+            stream.extend_from_slice(&garbage[7]);
+            let mut whole = StreamDecoder::new();
+            let all = decode_all(&mut whole, &stream);
+            let good: Vec<Owned> = fs.iter().map(|(k, b)| Owned::Other { kind: *k, body: b.clone() }).collect();
+            let oks: Vec<Owned> = all.iter().filter(|o| !matches!(o, Owned::Err(_))).cloned().collect();
+            // garbage can only add frames (a garbage run that happens to carry a valid CRC), never lose one
+            let mut it = oks.iter();
+            for g in &good {
+                prop_assert!(it.any(|o| o == g), "lost frame {:?}", g);
+            }
+            let mut cuts: Vec<usize> = cuts.iter().map(|c| c % (stream.len() + 1)).collect();
+            cuts.sort_unstable();
+            let mut d = StreamDecoder::new();
+            let mut got = Vec::new();
+            let mut last = 0;
+            for c in cuts.into_iter().chain([stream.len()]) {
+                d.push(&stream[last..c], |r| got.push(own(r)));
+                last = c;
+            }
+            prop_assert_eq!(&got, &all);
+            prop_assert_eq!(d.stats(), whole.stats());
+        }
+
+        #[test]
         fn random_bytes_never_panic(chunks in proptest::collection::vec(proptest::collection::vec(
             prop_oneof![any::<u8>(), Just(0x7E), Just(0x7D), Just(0x12)], 0..300), 0..6)) {
             let mut d: StreamDecoder<64> = StreamDecoder::with_capacity();

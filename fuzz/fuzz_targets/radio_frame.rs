@@ -10,13 +10,17 @@ use lighthouse_proto::report::{PayloadWriter, Record};
 
 fuzz_target!(|data: &[u8]| {
     for mode in [FcsMode::Check, FcsMode::Ignore, FcsMode::Absent] {
-        let Ok(frame) = RadioFrame::parse(data, mode) else { continue };
+        let Ok(frame) = RadioFrame::parse(data, mode) else {
+            continue;
+        };
         match frame {
             RadioFrame::Legacy(r) => {
                 let mut out = [0u8; 11];
                 assert_eq!(radio::emit_legacy(&r, &mut out), Ok(11));
                 assert_eq!(&out[..9], &data[..9]);
-                let back = lighthouse_proto::legacy::LegacyRepr::parse(&LegacyPacket::new_unchecked(&out[..9]));
+                let back = lighthouse_proto::legacy::LegacyRepr::parse(
+                    &LegacyPacket::new_unchecked(&out[..9]),
+                );
                 assert_eq!(back, Ok(r));
             }
             RadioFrame::LegacyImu(r) => {
@@ -40,14 +44,19 @@ fuzz_target!(|data: &[u8]| {
                 let mut w = PayloadWriter::new(&mut buf).expect("non-empty buffer");
                 let k = w.extend(&records);
                 let len = w.finish();
-                let p = lighthouse_proto::report::Payload::new_checked(&buf[..len]).expect("our payload");
-                let back: Vec<Record> = p.records().map(|r| r.expect("our records parse")).collect();
+                let p = lighthouse_proto::report::Payload::new_checked(&buf[..len])
+                    .expect("our payload");
+                let back: Vec<Record> =
+                    p.records().map(|r| r.expect("our records parse")).collect();
                 assert_eq!(&back[..], &records[..k]);
                 // and a whole framed PSDU with them parses back too
                 let mut psdu = [0u8; 127];
                 if let Ok((n, k)) = framed::emit_batch(&m, &records, &mut psdu) {
                     match RadioFrame::parse(&psdu[..n], FcsMode::Check) {
-                        Ok(RadioFrame::Framed { mac: m2, payload: p2 }) => {
+                        Ok(RadioFrame::Framed {
+                            mac: m2,
+                            payload: p2,
+                        }) => {
                             assert_eq!(m2, m);
                             assert_eq!(p2.records().count(), k);
                         }

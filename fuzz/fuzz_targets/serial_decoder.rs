@@ -18,25 +18,44 @@ fn own(r: lighthouse_proto::Result<GatewayFrame<'_>>) -> Out {
         Ok(GatewayFrame::Sniffer(s)) => {
             // the sniffed PSDU goes through the radio parser as well: must not panic
             for mode in [FcsMode::Check, FcsMode::Ignore, FcsMode::Absent] {
-                if let Ok(lighthouse_proto::radio::RadioFrame::Framed { payload, .. }) = s.radio_frame(mode) {
+                if let Ok(lighthouse_proto::radio::RadioFrame::Framed { payload, .. }) =
+                    s.radio_frame(mode)
+                {
                     payload.records().for_each(drop);
                 }
             }
             let mut body = s.gateway_addr.to_be_bytes().to_vec();
             body.extend_from_slice(s.psdu);
             body.push(s.channel);
-            Out::Frame { kind: gateway::kind::SNIFFER, body }
+            Out::Frame {
+                kind: gateway::kind::SNIFFER,
+                body,
+            }
         }
-        Ok(GatewayFrame::Data(b)) => Out::Frame { kind: gateway::kind::DATA, body: b.to_vec() },
-        Ok(GatewayFrame::Status(b)) => Out::Frame { kind: gateway::kind::STATUS, body: b.to_vec() },
-        Ok(GatewayFrame::Log { level, text }) => Out::Frame { kind: level, body: text.to_vec() },
-        Ok(GatewayFrame::Unknown { kind, body }) => Out::Frame { kind, body: body.to_vec() },
+        Ok(GatewayFrame::Data(b)) => Out::Frame {
+            kind: gateway::kind::DATA,
+            body: b.to_vec(),
+        },
+        Ok(GatewayFrame::Status(b)) => Out::Frame {
+            kind: gateway::kind::STATUS,
+            body: b.to_vec(),
+        },
+        Ok(GatewayFrame::Log { level, text }) => Out::Frame {
+            kind: level,
+            body: text.to_vec(),
+        },
+        Ok(GatewayFrame::Unknown { kind, body }) => Out::Frame {
+            kind,
+            body: body.to_vec(),
+        },
         Err(e) => Out::Err(e),
     }
 }
 
 fuzz_target!(|data: &[u8]| {
-    let Some((&first, bytes)) = data.split_first() else { return };
+    let Some((&first, bytes)) = data.split_first() else {
+        return;
+    };
     let chunk = first as usize % 64 + 1;
 
     let mut whole = StreamDecoder::new();
@@ -58,7 +77,8 @@ fuzz_target!(|data: &[u8]| {
     for out in &a {
         if let Out::Frame { kind, body } = out {
             let mut enc = vec![0u8; gateway::max_encoded_len(body.len())];
-            let n = gateway::encode_frame(*kind, &[body], true, &mut enc).expect("max_encoded_len is enough");
+            let n = gateway::encode_frame(*kind, &[body], true, &mut enc)
+                .expect("max_encoded_len is enough");
             let mut d = StreamDecoder::new();
             let mut back = Vec::new();
             d.push(&enc[..n], |r| back.push(own(r)));

@@ -109,6 +109,48 @@ impl MoteClock {
     }
 }
 
+/// The clock over one short interval (a slot) as a quadratic in time, without a `cos` per edge.
+/// The neglected cubic term is `f0 a w^2 dt^3 / 6`: ~1e-10 ticks over 10 ms for the default drift
+/// (40 ppm over 240 s), 5e-3 ticks for an extreme 2000 ppm over 5 s.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LocalClock {
+    t0: f64,
+    ticks0: f64,
+    rate0: f64,
+    half_slope: f64,
+}
+
+impl LocalClock {
+    /// `clock` around `t0_s`.
+    #[inline]
+    pub fn around(clock: &MoteClock, t0_s: f64) -> LocalClock {
+        let phase = clock.omega * t0_s + clock.phase;
+        let (s, c) = phase.sin_cos();
+        LocalClock {
+            t0: t0_s,
+            ticks0: clock.ticks_unwrapped(t0_s),
+            rate0: clock.base_hz * (1.0 + clock.drift * s),
+            half_slope: 0.5 * clock.base_hz * clock.drift * clock.omega * c,
+        }
+    }
+
+    /// The instantaneous rate at `t_s`, Hz.
+    #[inline]
+    pub fn rate_hz(&self, t_s: f64) -> f64 {
+        self.rate0 + 2.0 * self.half_slope * (t_s - self.t0)
+    }
+
+    /// The 32-bit counter at `t_s` (near `t0`).
+    #[inline]
+    pub fn ticks(&self, t_s: f64) -> u32 {
+        let dt = t_s - self.t0;
+        let t = self.ticks0 + dt * (self.rate0 + self.half_slope * dt);
+        // t >= 0 (the offset is, and time runs forward): truncation is the floor, and the
+        // cast to u32 keeps the low 32 bits (the counter wraps)
+        t.max(0.0) as u64 as u32
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -132,6 +174,29 @@ mod tests {
         let closed = clock.ticks_unwrapped(7.0) - clock.ticks_unwrapped(0.0);
         assert!((sum - closed).abs() < 1.0, "{sum} vs {closed}");
         assert!((clock.base_hz() - 10.82e6).abs() < 3.0 * 20.0e3 + 1.0);
+    }
+
+    #[test]
+    fn local_clock_matches_the_exact_one() {
+        let mut rng = rand::rngs::SmallRng::seed_from_u64(8);
+        let config = ClockConfig {
+            drift_ppm: 2000.0,
+            drift_period_s: 5.0,
+            ..ClockConfig::default()
+        };
+        let clock = MoteClock::draw(&config, &mut rng);
+        for k in 0..200 {
+            let t0 = k as f64 * 0.37;
+            let local = LocalClock::around(&clock, t0);
+            for i in 0..50 {
+                let t = t0 + i as f64 * 0.0002;
+                let exact = clock.ticks_unwrapped(t);
+                let dt = t - t0;
+                let approx = local.ticks0 + dt * (local.rate0 + local.half_slope * dt);
+                assert!((exact - approx).abs() < 1e-2, "{exact} vs {approx}");
+                assert!((local.rate_hz(t) / clock.rate_hz(t) - 1.0).abs() < 1e-6);
+            }
+        }
     }
 
     #[test]

@@ -54,8 +54,8 @@ struct Pending {
     backoffs: u8,
     be: u8,
     distance_m: f32,
-    len: u8,
-    psdu: [u8; 127],
+    /// Index into the PSDU slab.
+    slab: u32,
 }
 
 impl PartialEq for Pending {
@@ -94,6 +94,9 @@ pub struct VirtualOpenMote {
     rng: SmallRng,
     stats: GatewayStats,
     pending: BinaryHeap<Pending>,
+    /// PSDUs of the pending frames: byte 0 is the length, then the bytes.
+    slab: Vec<[u8; 128]>,
+    free: Vec<u32>,
     submitted: u64,
     psdu: [u8; 128],
     frame: [u8; 600],
@@ -116,6 +119,8 @@ impl VirtualOpenMote {
             rng,
             stats: GatewayStats::default(),
             pending: BinaryHeap::new(),
+            slab: Vec::new(),
+            free: Vec::new(),
             submitted: 0,
             psdu: [0; 128],
             frame: [0; 600],
@@ -144,8 +149,21 @@ impl VirtualOpenMote {
             self.stats.encode_errors += 1;
             return;
         }
-        let mut buf = [0u8; 127];
-        buf[..psdu.len()].copy_from_slice(psdu);
+        let slab = match self.free.pop() {
+            Some(i) => i,
+            None => {
+                self.slab.push([0; 128]);
+                (self.slab.len() - 1) as u32
+            }
+        };
+        let entry = &mut self.slab[slab as usize];
+        entry[0] = len;
+        entry[1..1 + psdu.len()].copy_from_slice(psdu);
+        let time_s = if time_s.is_finite() {
+            time_s.max(0.0)
+        } else {
+            0.0
+        };
         let attempt_s = if self.csma {
             time_s + self.backoff_s(MIN_BE)
         } else {
@@ -157,8 +175,7 @@ impl VirtualOpenMote {
             backoffs: 0,
             be: MIN_BE,
             distance_m,
-            len,
-            psdu: buf,
+            slab,
         });
         self.submitted += 1;
     }
@@ -174,12 +191,14 @@ impl VirtualOpenMote {
             let Some(mut p) = self.pending.pop() else {
                 break;
             };
-            let air_s = (PHY_OVERHEAD_BYTES + p.len as usize) as f64 * BYTE_AIR_S;
+            let len = self.slab[p.slab as usize][0] as usize;
+            let air_s = (PHY_OVERHEAD_BYTES + len) as f64 * BYTE_AIR_S;
             let start_s = if self.csma {
                 if p.attempt_s < self.busy_until_s {
                     // channel busy: back off again or give up
                     if p.backoffs >= MAX_CSMA_BACKOFFS {
                         self.stats.channel_access_failures += 1;
+                        self.free.push(p.slab);
                         continue;
                     }
                     p.backoffs += 1;
@@ -195,21 +214,23 @@ impl VirtualOpenMote {
             self.busy_until_s = self.busy_until_s.max(start_s + air_s);
             if self.collisions && start_s < self.receiving_until_s {
                 self.stats.frames_collided += 1;
-                continue;
+            } else {
+                self.receiving_until_s = start_s + air_s;
+                if self.loss_prob > 0.0 && self.rng.random::<f64>() < self.loss_prob {
+                    self.stats.frames_lost += 1;
+                } else {
+                    self.deliver(p, serial);
+                }
             }
-            self.receiving_until_s = start_s + air_s;
-            if self.loss_prob > 0.0 && self.rng.random::<f64>() < self.loss_prob {
-                self.stats.frames_lost += 1;
-                continue;
-            }
-            self.deliver(&p, serial);
+            self.free.push(p.slab);
         }
     }
 
-    fn deliver(&mut self, p: &Pending, serial: &mut Vec<u8>) {
-        let n = p.len as usize;
-        self.psdu[..n].copy_from_slice(&p.psdu[..n]);
-        let own_fcs = [p.psdu[n - 2], p.psdu[n - 1]];
+    fn deliver(&mut self, p: Pending, serial: &mut Vec<u8>) {
+        let entry = &self.slab[p.slab as usize];
+        let n = entry[0] as usize;
+        self.psdu[..n].copy_from_slice(&entry[1..1 + n]);
+        let own_fcs = [self.psdu[n - 2], self.psdu[n - 1]];
         match self.fcs_slots {
             FcsSlots::Forward => {}
             FcsSlots::Stale => self.psdu[n - 2..n].copy_from_slice(&self.last_fcs),

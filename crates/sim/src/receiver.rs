@@ -135,8 +135,15 @@ impl ReceiverConfig {
             return 0.0;
         }
         let ratio = cos_incidence * (range_m * range_m) / (distance_m * distance_m);
-        let margin = ratio.ln();
-        self.max_detect_prob / (1.0 + (-margin / self.softness).exp())
+        // exp(-ln(ratio) / s) = ratio^(-1/s): integer powers (s = 0.1 -> 10) need no ln/exp
+        let inv = 1.0 / self.softness;
+        let k = inv.round();
+        let tail = if (inv - k).abs() < 1e-12 && (1.0..=64.0).contains(&k) {
+            ratio.powi(-(k as i32))
+        } else {
+            (-ratio.ln() * inv).exp()
+        };
+        self.max_detect_prob / (1.0 + tail)
     }
 
     /// The laser detection probability (see [`detect_prob`](Self::detect_prob)).

@@ -174,6 +174,9 @@ pub struct FirmwareConfig {
     /// The seed's sweep-change filter, microseconds (None: off).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub delta_filter_us: Option<u32>,
+    /// Longest a report waits in a batch, microseconds (None: the firmware's default, one slot).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_report_age_us: Option<u32>,
 }
 
 impl Default for FirmwareConfig {
@@ -183,6 +186,7 @@ impl Default for FirmwareConfig {
             reports_per_frame: 4,
             legacy_frames: false,
             delta_filter_us: None,
+            max_report_age_us: None,
         }
     }
 }

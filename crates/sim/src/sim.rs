@@ -6,7 +6,7 @@
 //! one slot) allocates nothing: pulses live in a fixed array, frames and truth go to buffers that
 //! are reused from chunk to chunk.
 
-use crate::clock::MoteClock;
+use crate::clock::{LocalClock, MoteClock};
 use crate::error::{Result, invalid};
 use crate::gateway::{GatewayStats, VirtualOpenMote};
 use crate::receiver::{Occlusion, ReceiverConfig};
@@ -21,6 +21,9 @@ use lighthouse_proto::pulse::SLOT_S;
 use nalgebra::{Point3, Vector3};
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
+
+/// Slots per pass of [`Simulation::run_until`].
+const PASS_SLOTS: u64 = 12;
 
 /// Most pulses one mote can see in one slot: 4 syncs, 1 laser or outlier, 1 spurious.
 const MAX_PULSES: usize = 8;
@@ -190,6 +193,21 @@ struct Ctx<'a> {
     gateway_center: Vector3<f64>,
 }
 
+/// `atan(u) + pi/2` to within 0.004 rad (Rajan et al., "Efficient approximations for the
+/// arctangent function", 2006: `atan(x) ~ x (pi/4 + 0.273 (1 - |x|))` on [-1, 1]).
+#[inline]
+fn approx_image_to_angle(u: f64) -> f64 {
+    use core::f64::consts::{FRAC_PI_2, FRAC_PI_4};
+    let a = u.abs();
+    let atan = if a <= 1.0 {
+        a * (FRAC_PI_4 + 0.273 * (1.0 - a))
+    } else {
+        let r = 1.0 / a;
+        FRAC_PI_2 - r * (FRAC_PI_4 + 0.273 * (1.0 - r))
+    };
+    FRAC_PI_2 + atan.copysign(u)
+}
+
 fn ctx_end_s(slot: u64) -> f64 {
     slot as f64 * SLOT_S
 }
@@ -241,19 +259,20 @@ impl MoteRt {
     /// Runs one slot: the edges, then the firmware's timer tick just before the slot ends (it
     /// closes the slot's sweeps and sends batches that are old enough).
     fn run_slot(&mut self, slot: u64, ctx: &Ctx<'_>) {
-        self.slot_edges(slot, ctx);
+        let clock = LocalClock::around(&self.info.clock, ctx.schedule.slot_start_s(slot));
+        self.slot_edges(slot, ctx, &clock);
         let t_end = ctx.schedule.slot_start_s(slot + 1) - 20e-6;
         let mut radio = OutboxRadio {
             outbox: &mut self.outbox,
             now_s: t_end,
             distance_m: self.last_gateway_distance_m,
         };
-        self.firmware.poll(self.info.clock.ticks(t_end), &mut radio);
+        self.firmware.poll(clock.ticks(t_end), &mut radio);
     }
 
     /// Draws the pulses this mote's photodiode sees in one slot and feeds their edges to the
     /// firmware.
-    fn slot_edges(&mut self, slot: u64, ctx: &Ctx<'_>) {
+    fn slot_edges(&mut self, slot: u64, ctx: &Ctx<'_>, clock: &LocalClock) {
         let t0 = ctx.schedule.slot_start_s(slot);
         let plan: SlotPlan = ctx.schedule.plan(slot);
         let n = ctx.stations.len();
@@ -319,7 +338,7 @@ impl MoteRt {
         let axis_i = plan.axis.index();
         let mut hit = None;
         let mut p = p0;
-        for _ in 0..2 {
+        for iteration in 0..2 {
             let lp = st.pose.to_lighthouse(&Point3::from(p)).0;
             if lp.z <= 0.0 {
                 hit = None;
@@ -330,7 +349,14 @@ impl MoteRt {
                 hit = None;
                 break;
             }
-            let angle = image_to_angle(if plan.axis == Axis::Azimuth { x } else { y });
+            let u = if plan.axis == Axis::Azimuth { x } else { y };
+            // the first pass only finds when the rotor gets there (to ~10 us: the mote moves
+            // micrometres); the second, exact one at that time gives the angle
+            let angle = if iteration == 0 {
+                approx_image_to_angle(u)
+            } else {
+                image_to_angle(u)
+            };
             let t_hit = t_sync_j + Schedule::sweep_delay_s(angle);
             hit = Some((angle, t_hit));
             p = self.trajectory.position(t_hit).coords;
@@ -391,7 +417,6 @@ impl MoteRt {
             }
             let outlier = outlier || spurious;
             if ctx.record_truth {
-                let clock = &self.info.clock;
                 let sync_start = sweeper_sync_start.unwrap_or(t_sync_j);
                 let incidence_deg = cos.clamp(-1.0, 1.0).acos().to_degrees();
                 self.truth.push(TruthSample {
@@ -436,7 +461,6 @@ impl MoteRt {
                 end = end.max(pulses[i].end);
                 i += 1;
             }
-            let clock = &self.info.clock;
             radio.now_s = start;
             self.firmware.on_edge(clock.ticks(start), true, &mut radio);
             radio.now_s = end;
@@ -543,6 +567,9 @@ impl Simulation {
                 fw_config.reports_per_frame = scenario.firmware.reports_per_frame;
                 fw_config.legacy_frames = scenario.firmware.legacy_frames;
                 fw_config.delta_filter_us = scenario.firmware.delta_filter_us;
+                if let Some(age) = scenario.firmware.max_report_age_us {
+                    fw_config.max_report_age_us = age;
+                }
                 let rate = scenario.receiver.occlusion_rate_per_s;
                 let occ_next_s = if rate > 0.0 {
                     exp_draw(&mut rng, 1.0 / rate)
@@ -642,11 +669,17 @@ impl Simulation {
         } else {
             0
         };
-        // bound the work per pass so buffers stay small: at most one second of slots at a time
+        // passes of at most 12 slots (100 ms) keep the buffers small; the channel of one pass is
+        // run while the motes of the next one are
+        let start = self.next_slot;
         while self.next_slot < end_slot {
-            let s1 = end_slot.min(self.next_slot + 120);
+            let s1 = end_slot.min(self.next_slot + PASS_SLOTS);
             self.run_slots(self.next_slot, s1, out);
             self.next_slot = s1;
+        }
+        if self.next_slot > start {
+            self.gateway
+                .advance(ctx_end_s(self.next_slot), &mut out.gateway_bytes);
         }
     }
 
@@ -673,7 +706,8 @@ impl Simulation {
             };
             m.firmware.flush(&mut radio);
         }
-        self.route_frames(f64::INFINITY, out);
+        self.submit_frames();
+        self.gateway.advance(f64::INFINITY, &mut out.gateway_bytes);
     }
 
     fn run_slots(&mut self, s0: u64, s1: u64, out: &mut SimOutput) {
@@ -687,7 +721,11 @@ impl Simulation {
             gateway_center: self.gateway_center,
         };
         let threads = self.options.threads.max(1).min(self.motes.len().max(1));
+        // frames submitted so far all start before s0: run the channel up to there
+        let gateway = &mut self.gateway;
+        let serial = &mut out.gateway_bytes;
         if threads <= 1 {
+            gateway.advance(ctx_end_s(s0), serial);
             for m in &mut self.motes {
                 for s in s0..s1 {
                     m.run_slot(s, &ctx);
@@ -706,6 +744,7 @@ impl Simulation {
                         }
                     });
                 }
+                gateway.advance(ctx_end_s(s0), serial);
             });
         }
         if self.options.record_truth {
@@ -716,10 +755,10 @@ impl Simulation {
             out.truth[first..]
                 .sort_by(|a, b| a.time_s.total_cmp(&b.time_s).then(a.mote.cmp(&b.mote)));
         }
-        self.route_frames(ctx_end_s(s1), out);
+        self.submit_frames();
     }
 
-    fn route_frames(&mut self, until_s: f64, out: &mut SimOutput) {
+    fn submit_frames(&mut self) {
         self.order.clear();
         for (mi, m) in self.motes.iter().enumerate() {
             for (fi, f) in m.outbox.frames.iter().enumerate() {
@@ -737,10 +776,20 @@ impl Simulation {
         for m in &mut self.motes {
             m.outbox.clear();
         }
-        // every frame of a later pass is submitted at or after the current time
-        self.gateway.advance(until_s, &mut out.gateway_bytes);
     }
 }
 
 #[cfg(test)]
 mod tests;
+
+#[cfg(test)]
+mod approx_tests {
+    #[test]
+    fn approx_atan_is_close() {
+        for i in -4000..=4000 {
+            let u = i as f64 / 1000.0;
+            let err = super::approx_image_to_angle(u) - (u.atan() + core::f64::consts::FRAC_PI_2);
+            assert!(err.abs() < 0.004, "{u}: {err}");
+        }
+    }
+}

@@ -77,7 +77,9 @@ pub struct PnpConfig {
     pub seed: u64,
     /// Iteration limit of the final Levenberg-Marquardt refinement.
     pub max_lm_iterations: usize,
-    /// Also fit a gain and a phase per axis.
+    /// Also fit a gain and a phase per axis. Experimental: over a narrow field of view a phase
+    /// is nearly the same as a small rotation of the lighthouse, so the split between the two
+    /// is poorly determined (on take 3 it moves the centres by 2-4 cm for < 0.01 deg of RMS).
     pub fit_axis_corrections: bool,
     /// Fewer inliers than this is a failure.
     pub min_inliers: usize,

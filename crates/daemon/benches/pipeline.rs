@@ -1,5 +1,233 @@
-//! Bench of the whole host pipeline without network: gateway bytes in -> pose JSON out
-//! (filled in below as the simulator's bytes become available).
+//! Bench of the whole host pipeline without network: gateway bytes ('P' frames with framed
+//! 802.15.4 reports of many motes) in -> decode -> mote table -> tracker -> pose (and angle) JSON
+//! serialised. Prints reports/s on one core per tracker, and the bytes per tracked mote measured
+//! with a counting allocator.
+//!
+//! `cargo bench -p lighthoused --bench pipeline`
+#![allow(clippy::field_reassign_with_default)]
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicIsize, Ordering};
+
+use divan::counter::ItemsCount;
+use lighthouse_geometry::{LighthousePose, project};
+use lighthouse_proto::Axis;
+use lighthouse_proto::gateway::encode_sniffer;
+use lighthouse_proto::mac;
+use lighthouse_proto::pulse::angle_rad_to_sweep_ticks;
+use lighthouse_proto::radio::framed;
+use lighthouse_proto::report::{Record, ReportRepr};
+use lighthoused::config::Config;
+use lighthoused::{MoteId, Pipeline, Sink};
+use nalgebra::{Matrix3, Point3, Rotation3, Vector3};
+
+/// Counts live heap bytes (to measure the memory of a tracked mote).
+struct Counting;
+
+static LIVE: AtomicIsize = AtomicIsize::new(0);
+
+// SAFETY: forwards to the system allocator unchanged; only counts sizes.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        LIVE.fetch_add(layout.size() as isize, Ordering::Relaxed);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        LIVE.fetch_sub(layout.size() as isize, Ordering::Relaxed);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static ALLOC: Counting = Counting;
+
+const TICK_HZ: f64 = 10.82e6;
+const SLOT_TICKS: f64 = TICK_HZ / 120.0;
+const MOTES: u64 = 1000;
+const ROUNDS: u32 = 20;
+
+/// Two lighthouses 0.5 m apart at 1 m height looking at (0, 0.6, 0.9).
+fn poses() -> Vec<LighthousePose> {
+    let target = Vector3::new(0.0, 0.6, 0.9);
+    [-0.25, 0.25]
+        .iter()
+        .map(|&x| {
+            let c = Vector3::new(x, 0.0, 1.0);
+            // Lighthouse frame: z forward (to the target), x right, y down.
+            let z = (target - c).normalize();
+            let x_axis = z.cross(&Vector3::z()).normalize();
+            let y_axis = z.cross(&x_axis);
+            let r = Matrix3::from_rows(&[x_axis.transpose(), y_axis.transpose(), z.transpose()]);
+            let r = Rotation3::from_matrix(&r).into_inner();
+            LighthousePose::new(r, Point3::from(c)).expect("a rotation")
+        })
+        .collect()
+}
+
+/// `ROUNDS` rounds of four reports (one framed frame a round) for each of `MOTES` motes
+/// spread around the target, interleaved as a gateway would deliver them.
+fn gateway_bytes(poses: &[LighthousePose]) -> (Vec<u8>, u64) {
+    let mut out = Vec::new();
+    let mut reports = 0;
+    let mut psdu = [0u8; 127];
+    let mut frame = [0u8; 400];
+    for r in 0..ROUNDS {
+        for m in 0..MOTES {
+            let a = m as f64 * 0.618;
+            let p = Point3::new(
+                0.1 * a.cos(),
+                0.6 + 0.05 * (a * 0.7).sin(),
+                0.9 + 0.1 * a.sin(),
+            );
+            let mut records = Vec::with_capacity(4);
+            for (i, (l, axis)) in [
+                (0, Axis::Azimuth),
+                (0, Axis::Elevation),
+                (1, Axis::Azimuth),
+                (1, Axis::Elevation),
+            ]
+            .into_iter()
+            .enumerate()
+            {
+                let (az, el) = project(&poses[l], &p).expect("in front");
+                let angle = if axis == Axis::Azimuth { az } else { el };
+                let slot = f64::from(r * 4 + i as u32);
+                records.push(Record::Report(ReportRepr {
+                    lighthouse: l as u8,
+                    axis,
+                    sync_ticks: (1e6 + slot * SLOT_TICKS) as u32,
+                    sweep_ticks: angle_rad_to_sweep_ticks(angle, TICK_HZ),
+                    ootx_bit: None,
+                }));
+            }
+            let mac = mac::Repr::broadcast_data(0xCAFE, 0x1415_9200_0000_0000 + m, r as u8);
+            let n = framed::emit(&mac, &records, &mut psdu).expect("fits");
+            let k = encode_sniffer(1, &psdu[..n], 11, &mut frame).expect("fits");
+            out.extend_from_slice(&frame[..k]);
+            reports += 4;
+        }
+    }
+    (out, reports)
+}
+
+/// Consumes the JSON like a publisher would (counts its bytes).
+#[derive(Default)]
+struct CountingSink {
+    json_bytes: usize,
+    poses: usize,
+}
+
+impl Sink for CountingSink {
+    fn pose(&mut self, _mote: MoteId, json: &[u8]) {
+        self.json_bytes += json.len();
+        self.poses += 1;
+    }
+    fn angles(&mut self, _mote: MoteId, json: &[u8]) {
+        self.json_bytes += json.len();
+    }
+}
+
+fn config(tracker: &str, angles: bool) -> Config {
+    let mut c = Config::default();
+    c.tracking.tracker = tracker.to_string();
+    c.tracking.clock = lighthoused::config::ClockMode::Fixed;
+    c.zenoh.publish_angles = angles;
+    c.motes.max_motes = MOTES as usize * 2;
+    c
+}
+
+fn pipeline(c: &Config) -> Pipeline {
+    let mut p = Pipeline::new(c, poses()).expect("pipeline");
+    p.add_gateway("bench", MoteId::Extended(1), false);
+    p
+}
+
+/// Bytes in -> pose JSON out, `latest` / `fresh-dlt` / `ekf`, poses only or poses + angles.
+#[divan::bench(args = ["latest", "fresh-dlt", "ekf"], consts = [false, true], sample_count = 10)]
+fn bytes_to_json<const ANGLES: bool>(bencher: divan::Bencher, tracker: &str) {
+    let poses = poses();
+    let (bytes, reports) = gateway_bytes(&poses);
+    let c = config(tracker, ANGLES);
+    bencher
+        .counter(ItemsCount::new(reports))
+        .with_inputs(|| pipeline(&c))
+        .bench_local_values(|mut p| {
+            let mut sink = CountingSink::default();
+            for chunk in bytes.chunks(4096) {
+                p.push(0, chunk, 1, &mut sink);
+            }
+            assert!(sink.poses > 0);
+            (p, sink.json_bytes)
+        });
+}
+
+/// Memory of a tracked mote: live heap bytes after 10,000 motes are in the table, per mote.
+fn bytes_per_mote() {
+    for (tracker, clock) in [
+        ("latest", lighthoused::config::ClockMode::Fixed),
+        ("fresh-dlt", lighthoused::config::ClockMode::Estimate),
+        ("ekf", lighthoused::config::ClockMode::Estimate),
+    ] {
+        let mut c = config(tracker, true);
+        c.tracking.clock = clock;
+        c.motes.max_motes = 20_000;
+        let poses = poses();
+        let mut p = pipeline(&c);
+        let mut sink = CountingSink::default();
+        // One round per mote first (table growth happens here), then measure 10,000 more.
+        let (warm, _) = gateway_bytes(&poses);
+        p.push(0, &warm, 1, &mut sink);
+        let before = LIVE.load(Ordering::Relaxed);
+        let count = p.mote_count();
+        let mut psdu = [0u8; 127];
+        let mut frame = [0u8; 400];
+        let target = Point3::new(0.0, 0.6, 0.9);
+        for m in 0..10_000u64 {
+            let records: Vec<Record> = [
+                (0, Axis::Azimuth),
+                (0, Axis::Elevation),
+                (1, Axis::Azimuth),
+                (1, Axis::Elevation),
+            ]
+            .iter()
+            .enumerate()
+            .map(|(i, &(l, axis))| {
+                let (az, el) = project(&poses[l], &target).expect("in front");
+                Record::Report(ReportRepr {
+                    lighthouse: l as u8,
+                    axis,
+                    sync_ticks: (1e6 + i as f64 * SLOT_TICKS) as u32,
+                    sweep_ticks: angle_rad_to_sweep_ticks(
+                        if axis == Axis::Azimuth { az } else { el },
+                        TICK_HZ,
+                    ),
+                    ootx_bit: None,
+                })
+            })
+            .collect();
+            let mac = mac::Repr::broadcast_data(0xCAFE, 0x2000_0000_0000_0000 + m, 0);
+            let n = framed::emit(&mac, &records, &mut psdu).expect("fits");
+            let k = encode_sniffer(1, &psdu[..n], 11, &mut frame).expect("fits");
+            p.push(0, &frame[..k], 2, &mut sink);
+        }
+        let added = p.mote_count() - count;
+        let after = LIVE.load(Ordering::Relaxed);
+        let per_mote = (after - before) as f64 / added as f64;
+        let inline: usize = p
+            .motes()
+            .filter_map(|id| p.mote_state(id))
+            .map(|s| s.bytes)
+            .sum::<usize>()
+            / p.mote_count();
+        println!(
+            "bytes per tracked mote ({tracker}, clock {clock:?}): {per_mote:.0} B measured by the allocator \
+             (incl. hash-map growth), {inline} B inline estimate; {added} motes added"
+        );
+    }
+}
+
 fn main() {
+    bytes_per_mote();
     divan::main();
 }

@@ -223,7 +223,8 @@ pub struct TrackingConfig {
     /// Tracker per mote: `latest` (the paper's DLT on the latest angles), `fresh-dlt` (DLT only
     /// on angles younger than `max_angle_age_ms`), `ekf`.
     pub tracker: String,
-    /// `fixed` or `estimate` (see [`ClockMode`]).
+    /// `estimate` (default) or `fixed` (see [`ClockMode`]). An angle-log replay always decodes
+    /// at the fixed `replay.tick_hz` its angles were encoded with.
     pub clock: ClockMode,
     /// Nominal (fixed) tick rate of the motes, Hz.
     pub tick_hz: f64,
@@ -237,7 +238,7 @@ impl Default for TrackingConfig {
     fn default() -> Self {
         TrackingConfig {
             tracker: "fresh-dlt".to_string(),
-            clock: ClockMode::Fixed,
+            clock: ClockMode::Estimate,
             tick_hz: SEED_TICK_HZ,
             max_angle_age_ms: 100.0,
         }
@@ -424,6 +425,8 @@ impl Config {
 
     /// Checks values and their consistency (ranges, ids, required files for the source).
     /// Does not open files: a missing poses file is reported by [`crate::Daemon::start`].
+    // `!(x >= 0.0)` on purpose: NaN must fail every range check.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     pub fn validate(&self) -> Result<(), ConfigError> {
         let value = |key: &'static str, message: String| Err(ConfigError::Value { key, message });
         let source = self.effective_source();

@@ -14,7 +14,7 @@ use tokio::task::JoinHandle;
 use tracing::{debug, info, warn};
 
 use crate::MoteId;
-use crate::config::{Config, SourceKind};
+use crate::config::{ClockMode, Config, SourceKind};
 use crate::pipeline::{Pipeline, Sink};
 use crate::publish::Outlets;
 use crate::sources::{self, Chunk, SimRun};
@@ -119,6 +119,21 @@ impl Daemon {
             (None, Some(sim)) => sim.station_poses().to_vec(),
             (None, None) => bail!("no lighthouse poses: set `poses` in the config"),
         };
+        // An angle log holds angles, re-encoded as ticks at `replay.tick_hz`: decode them at
+        // that same fixed rate (an estimate of the recording's clock would distort them).
+        let mut config = config;
+        if source == SourceKind::Replay && config.replay.angle_log.is_some() {
+            if config.tracking.clock != ClockMode::Fixed
+                || config.tracking.tick_hz != config.replay.tick_hz
+            {
+                info!(
+                    tick_hz = config.replay.tick_hz,
+                    "angle-log replay: fixed tick rate"
+                );
+            }
+            config.tracking.clock = ClockMode::Fixed;
+            config.tracking.tick_hz = config.replay.tick_hz;
+        }
         let mut pipeline = Pipeline::new(&config, poses)?;
 
         // Sources -> gateway slots of the pipeline.
@@ -570,3 +585,7 @@ fn log_summary(shared: &Shared, (then, fixes_then): (Instant, u64)) -> (Instant,
     );
     (now, counters.fixes)
 }
+
+#[cfg(test)]
+#[path = "daemon_tests.rs"]
+mod tests;

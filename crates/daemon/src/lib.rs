@@ -33,6 +33,7 @@
 pub mod config;
 mod daemon;
 mod decode;
+mod json;
 pub mod keys;
 mod mote_id;
 pub mod pipeline;

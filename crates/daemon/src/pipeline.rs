@@ -7,12 +7,11 @@ use std::sync::Arc;
 use lighthouse_geometry::LighthousePose;
 use lighthouse_proto::Axis;
 use lighthouse_track::{Fix, MAX_LIGHTHOUSES, Measurement, TrackerConfig, trackers::Poses};
-use serde::Serialize;
 
 use crate::MoteId;
 use crate::config::{ClockMode, Config};
 use crate::decode::{Decoded, GatewayDecoder};
-use crate::sample::{AxisName, SampleTime, Uncertainty};
+use crate::sample::{SampleTime, Uncertainty};
 use crate::stats::PipelineCounters;
 use crate::table::{AngleSlot, LastPose, Mote, MoteTable, Removal, TickStep};
 
@@ -35,9 +34,6 @@ pub enum PipelineError {
         /// The most supported.
         max: usize,
     },
-    /// The tick-rate mode is not available.
-    #[error("{0}")]
-    Clock(String),
 }
 
 /// Receives what the pipeline produces. Default methods ignore the event.
@@ -53,23 +49,59 @@ pub trait Sink {
     fn mote_removed(&mut self, _mote: MoteId, _why: crate::table::Removal) {}
 }
 
-/// A mote's tick rate: fixed, or (mode `estimate`) estimated from the lighthouses' cadence.
+/// A mote's tick rate: fixed, or (mode `estimate`) estimated from the lighthouses' 120 Hz
+/// cadence by the track crate's [`ClockEstimator`](lighthouse_track::clock::ClockEstimator)
+/// (boxed: the fixed mode stays small).
 #[derive(Debug, Clone)]
-pub(crate) struct MoteClock {
-    nominal_hz: f64,
+pub(crate) enum MoteClock {
+    Fixed(f64),
+    Estimate(Box<lighthouse_track::clock::ClockEstimator>),
 }
 
 impl MoteClock {
-    fn rate_hz(&self) -> f64 {
-        self.nominal_hz
+    fn new(mode: ClockMode, nominal_hz: f64) -> MoteClock {
+        match mode {
+            ClockMode::Fixed => MoteClock::Fixed(nominal_hz),
+            ClockMode::Estimate => MoteClock::Estimate(Box::new(
+                lighthouse_track::clock::ClockEstimator::new(nominal_hz),
+            )),
+        }
     }
-    fn observe_sync(&mut self, _lighthouse: usize, _sync_ticks: u64) {}
-    pub(crate) fn reset(&mut self) {}
+    fn rate_hz(&self) -> f64 {
+        match self {
+            MoteClock::Fixed(hz) => *hz,
+            MoteClock::Estimate(e) => e.rate_hz(),
+        }
+    }
+    /// Takes a sync time; returns the measurement's mote time in seconds.
+    fn observe_sync(&mut self, lighthouse: usize, raw_ticks: u32, unwrapped: u64) -> f64 {
+        match self {
+            MoteClock::Fixed(hz) => unwrapped as f64 / *hz,
+            MoteClock::Estimate(e) => {
+                e.observe_sync(lighthouse, raw_ticks);
+                e.ticks_to_seconds(raw_ticks)
+            }
+        }
+    }
+    pub(crate) fn reset(&mut self) {
+        if let MoteClock::Estimate(e) = self {
+            **e = lighthouse_track::clock::ClockEstimator::new(e.nominal_hz());
+        }
+    }
+    /// Heap bytes besides the inline enum.
+    pub(crate) fn heap_bytes(&self) -> usize {
+        match self {
+            MoteClock::Fixed(_) => 0,
+            MoteClock::Estimate(e) => std::mem::size_of_val(&**e),
+        }
+    }
 }
 
 /// One gateway's decoder and name.
 struct Gateway {
     name: Arc<str>,
+    /// The name as a JSON string literal.
+    name_json: Box<[u8]>,
     decoder: GatewayDecoder,
 }
 
@@ -80,8 +112,10 @@ pub struct Pipeline {
     counters: PipelineCounters,
     poses: Poses,
     tracker_name: String,
+    tracker_json: Box<[u8]>,
     tracker_config: TrackerConfig,
     tick_hz: f64,
+    clock_mode: ClockMode,
     max_age_s: Option<f64>,
     min_angle_rad: f64,
     max_angle_rad: f64,
@@ -102,12 +136,6 @@ impl Pipeline {
             });
         }
         let tracking = &config.tracking;
-        if tracking.clock == ClockMode::Estimate {
-            return Err(PipelineError::Clock(
-                "tracking.clock = \"estimate\" is not available yet in this build; use \"fixed\""
-                    .into(),
-            ));
-        }
         let max_age_s =
             (tracking.max_angle_age_ms > 0.0).then_some(tracking.max_angle_age_ms / 1000.0);
         let tracker_config = TrackerConfig {
@@ -127,8 +155,10 @@ impl Pipeline {
             counters: PipelineCounters::default(),
             poses,
             tracker_name: tracking.tracker.clone(),
+            tracker_json: crate::json::string_literal(&tracking.tracker),
             tracker_config,
             tick_hz: tracking.tick_hz,
+            clock_mode: tracking.clock,
             max_age_s,
             min_angle_rad: config.validation.min_angle_deg.to_radians(),
             max_angle_rad: config.validation.max_angle_deg.to_radians(),
@@ -145,6 +175,7 @@ impl Pipeline {
     pub fn add_gateway(&mut self, name: &str, legacy_mote: MoteId, check_fcs: bool) -> usize {
         self.gateways.push(Gateway {
             name: name.into(),
+            name_json: crate::json::string_literal(name),
             decoder: GatewayDecoder::new(legacy_mote, check_fcs),
         });
         self.gateways.len() - 1
@@ -223,16 +254,16 @@ impl Pipeline {
     pub fn latest_pose_json(&self, mote: MoteId) -> Option<Vec<u8>> {
         let m = self.table.get(&mote)?;
         let last = m.last_pose.as_ref()?;
-        let gateway = self
+        let gateway: &[u8] = self
             .gateways
             .get(usize::from(last.gateway))
-            .map_or("", |g| &g.name);
+            .map_or(b"\"\"", |g| &g.name_json);
         let mut out = Vec::with_capacity(512);
         write_pose(
             &mut out,
             mote,
             last,
-            &self.tracker_name,
+            &self.tracker_json,
             gateway,
             &self.poses,
         );
@@ -323,9 +354,7 @@ impl Pipeline {
                     return;
                 }
             };
-            let clock = MoteClock {
-                nominal_hz: self.tick_hz,
-            };
+            let clock = MoteClock::new(self.clock_mode, self.tick_hz);
             self.table
                 .insert(mote_id, Mote::new(gateway, host_ns, clock, tracker));
             self.counters.motes_added += 1;
@@ -363,9 +392,11 @@ impl Pipeline {
                 }
             }
         };
-        mote.clock.observe_sync(lighthouse, ticks);
         // Keep the mote's time non-decreasing even if the rate estimate moves.
-        let mote_s = (ticks as f64 / rate).max(mote.last_mote_s);
+        let mote_s = mote
+            .clock
+            .observe_sync(lighthouse, sync_ticks, ticks)
+            .max(mote.last_mote_s);
         mote.last_mote_s = mote_s;
         mote.angles[lighthouse][axis.index()] = AngleSlot {
             angle_rad,
@@ -374,32 +405,27 @@ impl Pipeline {
             host_ns,
         };
         self.counters.measurements += 1;
-        let time = SampleTime {
-            host_unix_ns: host_ns,
-            mote_ticks: ticks,
-            mote_s,
-        };
-        let gateway_name = self
+        let gateway_json: &[u8] = self
             .gateways
             .get(usize::from(gateway))
-            .map_or("", |g| &g.name);
-
+            .map_or(b"\"\"", |g| &g.name_json);
         if self.publish_angles {
             self.json.clear();
-            let mut id_buf = IdBuf::default();
-            let sample = AnglesRef {
-                mote: id_buf.format(mote_id),
-                seq: mote.measurement_seq,
-                time,
-                lighthouse: lighthouse as u8,
-                axis: axis.into(),
-                angle_rad,
-                sweep_ticks,
-                gateway: gateway_name,
+            let time = SampleTime {
+                host_unix_ns: host_ns,
+                mote_ticks: ticks,
+                mote_s,
             };
-            if serde_json::to_writer(&mut self.json, &sample).is_ok() {
-                sink.angles(mote_id, &self.json);
-            }
+            let angle = (lighthouse as u8, axis, angle_rad, sweep_ticks);
+            write_angles(
+                &mut self.json,
+                mote_id,
+                mote.measurement_seq,
+                time,
+                angle,
+                gateway_json,
+            );
+            sink.angles(mote_id, &self.json);
         }
         mote.measurement_seq += 1;
 
@@ -446,8 +472,8 @@ impl Pipeline {
             &mut self.json,
             mote_id,
             &last,
-            &self.tracker_name,
-            gateway_name,
+            &self.tracker_json,
+            gateway_json,
             &self.poses,
         );
         sink.pose(mote_id, &self.json);
@@ -512,88 +538,176 @@ impl IdBuf {
     }
 }
 
-/// Borrowed form of [`crate::AnglesSample`] (same JSON), serialised without allocating.
-#[derive(Serialize)]
-struct AnglesRef<'a> {
-    mote: &'a str,
+/// Serialises an [`crate::AnglesSample`] into `out` (see [`crate::json`]); `angle` is
+/// (lighthouse, axis, radians, sweep ticks).
+fn write_angles(
+    out: &mut Vec<u8>,
+    mote: MoteId,
     seq: u64,
     time: SampleTime,
-    lighthouse: u8,
-    axis: AxisName,
-    angle_rad: f64,
-    sweep_ticks: u32,
-    gateway: &'a str,
+    angle: (u8, Axis, f64, u32),
+    gateway_json: &[u8],
+) {
+    use crate::json::{fixed, key, uint};
+    let (lighthouse, axis, angle_rad, sweep_ticks) = angle;
+    let mut id_buf = IdBuf::default();
+    out.extend_from_slice(b"{\"mote\":\"");
+    out.extend_from_slice(id_buf.format(mote).as_bytes());
+    out.extend_from_slice(b"\",");
+    key(out, "seq");
+    uint(out, seq);
+    out.push(b',');
+    write_time(out, &time);
+    out.push(b',');
+    key(out, "lighthouse");
+    uint(out, u64::from(lighthouse));
+    out.push(b',');
+    key(out, "axis");
+    out.extend_from_slice(match axis {
+        Axis::Azimuth => b"\"azimuth\"".as_slice(),
+        Axis::Elevation => b"\"elevation\"".as_slice(),
+    });
+    out.push(b',');
+    key(out, "angle_rad");
+    fixed(out, angle_rad, 9);
+    out.push(b',');
+    key(out, "sweep_ticks");
+    uint(out, u64::from(sweep_ticks));
+    out.push(b',');
+    key(out, "gateway");
+    out.extend_from_slice(gateway_json);
+    out.push(b'}');
 }
 
-/// Borrowed form of [`crate::PoseSample`] (same JSON), serialised without allocating.
-#[derive(Serialize)]
-struct PoseRef<'a> {
-    mote: &'a str,
-    seq: u64,
-    time: SampleTime,
-    position_m: [f64; 3],
-    uncertainty: Uncertainty,
-    method: lighthouse_track::Method,
-    tracker: &'a str,
-    quality: QualityRef<'a>,
-    lighthouses: &'a [u8],
-    gateway: &'a str,
+/// `"time":{...}` of a sample: ns and ticks as integers, mote seconds to the nanosecond.
+fn write_time(out: &mut Vec<u8>, time: &SampleTime) {
+    use crate::json::{fixed, key, uint};
+    key(out, "time");
+    out.push(b'{');
+    key(out, "host_unix_ns");
+    uint(out, time.host_unix_ns);
+    out.push(b',');
+    key(out, "mote_ticks");
+    uint(out, time.mote_ticks);
+    out.push(b',');
+    key(out, "mote_s");
+    fixed(out, time.mote_s, 9);
+    out.push(b'}');
 }
 
-#[derive(Serialize)]
-struct QualityRef<'a> {
-    reprojection_rms_deg: Option<f64>,
-    ray_distance_m: Option<f64>,
-    max_angle_age_s: f64,
-    angle_ages_s: &'a [[Option<f64>; 2]],
-}
-
-/// Serialises a pose sample into `out`.
+/// Serialises a [`crate::PoseSample`] into `out` (see [`crate::json`]): positions and
+/// uncertainties to the micrometre, ages to the microsecond, rms to 1e-6 deg.
 fn write_pose(
     out: &mut Vec<u8>,
     mote: MoteId,
     last: &LastPose,
-    tracker: &str,
-    gateway: &str,
+    tracker_json: &[u8],
+    gateway_json: &[u8],
     poses: &[LighthousePose],
 ) {
+    use crate::json::{fixed, fixed3, key, opt_fixed, uint};
     let fix: &Fix = &last.fix;
     let mut lighthouses = [0u8; MAX_LIGHTHOUSES];
-    let mut ages = [[None; 2]; MAX_LIGHTHOUSES];
     let mut n = 0;
     for l in fix.lighthouses.iter().filter(|l| *l < MAX_LIGHTHOUSES) {
         lighthouses[n] = l as u8;
-        for a in 0..2 {
-            let age = last.ages_s[l][a];
-            ages[n][a] = (!age.is_nan()).then_some(f64::from(age));
-        }
         n += 1;
     }
+    let lighthouses = &lighthouses[..n];
     let mut id_buf = IdBuf::default();
-    let sample = PoseRef {
-        mote: id_buf.format(mote),
-        seq: last.seq,
-        time: SampleTime {
-            host_unix_ns: last.host_ns,
-            mote_ticks: last.mote_ticks,
-            mote_s: fix.time_s,
-        },
-        position_m: fix.position_m,
-        uncertainty: uncertainty(fix, &lighthouses[..n], poses),
-        method: fix.method,
-        tracker,
-        quality: QualityRef {
-            reprojection_rms_deg: fix.reprojection_rms_deg.filter(|v| v.is_finite()),
-            ray_distance_m: fix.ray_distance_m.filter(|v| v.is_finite()),
-            max_angle_age_s: fix.max_age_s.max(0.0),
-            angle_ages_s: &ages[..n],
-        },
-        lighthouses: &lighthouses[..n],
-        gateway,
+    out.extend_from_slice(b"{\"mote\":\"");
+    out.extend_from_slice(id_buf.format(mote).as_bytes());
+    out.extend_from_slice(b"\",");
+    key(out, "seq");
+    uint(out, last.seq);
+    out.push(b',');
+    let time = SampleTime {
+        host_unix_ns: last.host_ns,
+        mote_ticks: last.mote_ticks,
+        mote_s: fix.time_s,
     };
-    // Serialising plain numbers and strings into a Vec cannot fail (non-finite floats are
-    // written as null, which the schema refuses only for position: positions are checked).
-    let _ = serde_json::to_writer(out, &sample);
+    write_time(out, &time);
+    out.push(b',');
+    key(out, "position_m");
+    fixed3(out, fix.position_m, 6);
+    out.push(b',');
+    let u = uncertainty(fix, lighthouses, poses);
+    key(out, "uncertainty");
+    out.push(b'{');
+    key(out, "std_m");
+    fixed3(out, u.std_m, 6);
+    out.push(b',');
+    key(out, "covariance_m2");
+    match &u.covariance_m2 {
+        Some(c) => {
+            let _ = serde_json::to_writer(&mut *out, c);
+        }
+        None => out.extend_from_slice(b"null"),
+    }
+    out.extend_from_slice(b"},");
+    key(out, "method");
+    let _ = serde_json::to_writer(&mut *out, &fix.method);
+    out.push(b',');
+    key(out, "tracker");
+    out.extend_from_slice(tracker_json);
+    out.push(b',');
+    key(out, "quality");
+    out.push(b'{');
+    key(out, "reprojection_rms_deg");
+    opt_fixed(
+        out,
+        fix.reprojection_rms_deg
+            .filter(|v| v.is_finite())
+            .map(|v| v.max(0.0)),
+        6,
+    );
+    out.push(b',');
+    key(out, "ray_distance_m");
+    opt_fixed(
+        out,
+        fix.ray_distance_m
+            .filter(|v| v.is_finite())
+            .map(|v| v.max(0.0)),
+        6,
+    );
+    out.push(b',');
+    key(out, "max_angle_age_s");
+    fixed(
+        out,
+        if fix.max_age_s.is_finite() {
+            fix.max_age_s.max(0.0)
+        } else {
+            0.0
+        },
+        6,
+    );
+    out.push(b',');
+    key(out, "angle_ages_s");
+    out.push(b'[');
+    for (i, &l) in lighthouses.iter().enumerate() {
+        if i > 0 {
+            out.push(b',');
+        }
+        let ages = last.ages_s[usize::from(l)];
+        out.push(b'[');
+        opt_fixed(out, (!ages[0].is_nan()).then_some(f64::from(ages[0])), 6);
+        out.push(b',');
+        opt_fixed(out, (!ages[1].is_nan()).then_some(f64::from(ages[1])), 6);
+        out.push(b']');
+    }
+    out.extend_from_slice(b"]},");
+    key(out, "lighthouses");
+    out.push(b'[');
+    for (i, &l) in lighthouses.iter().enumerate() {
+        if i > 0 {
+            out.push(b',');
+        }
+        uint(out, u64::from(l));
+    }
+    out.extend_from_slice(b"],");
+    key(out, "gateway");
+    out.extend_from_slice(gateway_json);
+    out.push(b'}');
 }
 
 /// Per-axis std of a fix: from the covariance, else (DLT) the reprojection RMS in radians
@@ -619,19 +733,15 @@ fn uncertainty(fix: &Fix, lighthouses: &[u8], poses: &[LighthousePose]) -> Uncer
         * PI
         / 180.0;
     let p = fix.position_m;
-    let ranges: Vec<f64> = lighthouses
+    let (sum, count) = lighthouses
         .iter()
         .filter_map(|l| poses.get(usize::from(*l)))
         .map(|pose| {
             let c = pose.center_world_m();
             ((p[0] - c.x).powi(2) + (p[1] - c.y).powi(2) + (p[2] - c.z).powi(2)).sqrt()
         })
-        .collect();
-    let mean_range = if ranges.is_empty() {
-        0.0
-    } else {
-        ranges.iter().sum::<f64>() / ranges.len() as f64
-    };
+        .fold((0.0, 0usize), |(s, n), r| (s + r, n + 1));
+    let mean_range = if count == 0 { 0.0 } else { sum / count as f64 };
     let std = (rms_rad * mean_range).max(0.0);
     Uncertainty {
         std_m: [std; 3],
@@ -651,4 +761,4 @@ impl Removal {
 
 #[cfg(test)]
 #[path = "pipeline_tests.rs"]
-mod tests;
+pub(crate) mod tests;

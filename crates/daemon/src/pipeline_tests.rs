@@ -1,5 +1,6 @@
 //! Tests of the synchronous pipeline with real proto frames: a known world point projected
 //! through real poses, encoded as the mote and gateway would, decoded back to fixes.
+#![allow(clippy::field_reassign_with_default)]
 use std::path::Path;
 
 use lighthouse_geometry::{LighthousePose, project};
@@ -16,12 +17,12 @@ use super::*;
 use crate::config::Config;
 use crate::sample::{AnglesSample, POSE_SCHEMA, PoseSample};
 
-const TICK_HZ: f64 = 10.82e6;
+pub(crate) const TICK_HZ: f64 = 10.82e6;
 /// Ticks between two slots (1/120 s).
-const SLOT_TICKS: u32 = (TICK_HZ / 120.0) as u32;
+pub(crate) const SLOT_TICKS: u32 = (TICK_HZ / 120.0) as u32;
 
 /// The take 5 poses (shared/data/take5/lighthouses.json).
-const POSES_JSON: &str = r#"{"lighthouses": [
+pub(crate) const POSES_JSON: &str = r#"{"lighthouses": [
  {"name": "A", "rotation_world_to_lighthouse": [[-0.9937829401886943, 0.0966559347291603, -0.05525484658875067],
    [0.10258671524927014, 0.9878043825092082, -0.11712586285687192], [0.0432600698598515, -0.1220660975751822, -0.9915787584344911]],
   "center_world_m": [0.2712112661907137, 0.9967747240410216, 1.5821252103809633]},
@@ -29,7 +30,7 @@ const POSES_JSON: &str = r#"{"lighthouses": [
    [-0.07580039904819502, 0.9970601640305352, -0.011195034950213357], [0.17128921826971036, 0.0019599938135957166, -0.9852188397147115]],
   "center_world_m": [0.8091122916258009, 0.9831063809507196, 1.5857261700424057]}]}"#;
 
-fn poses() -> Vec<LighthousePose> {
+pub(crate) fn poses() -> Vec<LighthousePose> {
     lighthouse_data::poses::parse_poses(POSES_JSON, Path::new("test"))
         .unwrap()
         .lighthouses
@@ -39,7 +40,7 @@ fn poses() -> Vec<LighthousePose> {
 }
 
 /// Sweep ticks of the four angles of `point` (A az, A el, B az, B el).
-fn sweeps(point: [f64; 3]) -> [(u8, Axis, u32); 4] {
+pub(crate) fn sweeps(point: [f64; 3]) -> [(u8, Axis, u32); 4] {
     let poses = poses();
     let p = Point3::from(point);
     let (az_a, el_a) = project(&poses[0], &p).unwrap();
@@ -53,7 +54,7 @@ fn sweeps(point: [f64; 3]) -> [(u8, Axis, u32); 4] {
 }
 
 /// A 'P' gateway frame with a framed PSDU of `records` from `src`.
-fn framed_frame(src: u64, seq: u8, records: &[Record]) -> Vec<u8> {
+pub(crate) fn framed_frame(src: u64, seq: u8, records: &[Record]) -> Vec<u8> {
     let mac = mac::Repr::broadcast_data(0xCAFE, src, seq);
     let mut psdu = [0u8; 127];
     let n = framed::emit(&mac, records, &mut psdu).unwrap();
@@ -63,7 +64,7 @@ fn framed_frame(src: u64, seq: u8, records: &[Record]) -> Vec<u8> {
 }
 
 /// One round (four slots) of reports of `point` starting at `sync0`, as one framed frame.
-fn round(src: u64, seq: u8, sync0: u32, point: [f64; 3]) -> Vec<u8> {
+pub(crate) fn round(src: u64, seq: u8, sync0: u32, point: [f64; 3]) -> Vec<u8> {
     let records: Vec<Record> = sweeps(point)
         .iter()
         .enumerate()
@@ -120,6 +121,7 @@ impl Sink for Collect {
 fn config(tracker: &str) -> Config {
     let mut c = Config::default();
     c.tracking.tracker = tracker.to_string();
+    c.tracking.clock = ClockMode::Fixed;
     c
 }
 
@@ -129,12 +131,12 @@ fn pipeline(c: &Config) -> Pipeline {
     p
 }
 
-const POINT_1: [f64; 3] = [0.5, 0.9, 0.4];
-const POINT_2: [f64; 3] = [0.6, 1.1, 0.6];
+pub(crate) const POINT_1: [f64; 3] = [0.5, 0.9, 0.4];
+pub(crate) const POINT_2: [f64; 3] = [0.6, 1.1, 0.6];
 /// Tick quantisation (1 tick = 0.002 deg) at ~1.2 m gives ~0.05 mm; allow 1 mm.
 const POSITION_TOL_M: f64 = 1e-3;
 
-fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
+pub(crate) fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
 
@@ -417,4 +419,56 @@ fn a_bad_tracker_name_is_a_startup_error() {
         .err()
         .unwrap();
     assert!(err.to_string().contains("poses"), "{err}");
+}
+
+#[test]
+fn the_clock_estimate_corrects_a_mote_running_off_its_nominal_rate() {
+    // The mote ticks 0.5 % fast of the configured 10.82 MHz: fixed-rate angles are 0.5 % off.
+    let true_hz = TICK_HZ * 1.005;
+    let slot = true_hz / 120.0;
+    let poses = poses();
+    let p3 = Point3::from(POINT_1);
+    let (az_a, el_a) = project(&poses[0], &p3).unwrap();
+    let (az_b, el_b) = project(&poses[1], &p3).unwrap();
+    let angles = [
+        (0u8, Axis::Azimuth, az_a),
+        (0, Axis::Elevation, el_a),
+        (1, Axis::Azimuth, az_b),
+        (1, Axis::Elevation, el_b),
+    ];
+    let mut errors = Vec::new();
+    for mode in [ClockMode::Fixed, ClockMode::Estimate] {
+        let mut c = config("latest");
+        c.tracking.clock = mode;
+        let mut p = pipeline(&c);
+        let mut sink = Collect::default();
+        for k in 0..480u64 {
+            let (lighthouse, axis, angle) = angles[(k % 4) as usize];
+            // Lighthouse B's syncs sit ~417 us after A's on the slot grid.
+            let offset = if lighthouse == 1 {
+                417e-6 * true_hz
+            } else {
+                0.0
+            };
+            let sync = (1_000_000.0 + k as f64 * slot + offset) as u32;
+            let record = Record::Report(ReportRepr {
+                lighthouse,
+                axis,
+                sync_ticks: sync,
+                sweep_ticks: angle_rad_to_sweep_ticks(angle, true_hz),
+                ootx_bit: None,
+            });
+            p.push(0, &framed_frame(1, k as u8, &[record]), 1, &mut sink);
+        }
+        let last: PoseSample = serde_json::from_slice(&sink.poses.last().unwrap().1).unwrap();
+        errors.push(dist(last.position_m, POINT_1));
+    }
+    // 0.5 % of ~90 deg is ~0.45 deg: centimetres at a metre. The estimate removes it.
+    assert!(errors[0] > 0.005, "fixed-rate error {} m", errors[0]);
+    assert!(
+        errors[1] < 0.002,
+        "estimated-rate error {} m (fixed: {} m)",
+        errors[1],
+        errors[0]
+    );
 }

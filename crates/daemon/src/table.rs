@@ -8,12 +8,15 @@ use lighthouse_track::{Fix, MAX_LIGHTHOUSES, Tracker};
 
 use crate::MoteId;
 
-/// Heap and inline bytes of one tracked mote besides its tracker: the table entry (key, value
-/// and the hash map's control byte). The tracker's own size is added at run time
+/// Bytes of one tracked mote besides its tracker and clock estimator: the table bucket (key,
+/// box pointer, the hash map's control byte) and the boxed entry. (Boxing keeps the table's
+/// empty buckets small.) The tracker's own size is added at run time
 /// (`size_of_val` of the boxed tracker); the bench measures the whole with a counting
 /// allocator.
-pub const MOTE_BYTES_ESTIMATE: usize =
-    std::mem::size_of::<MoteId>() + std::mem::size_of::<Mote>() + 1;
+pub const MOTE_BYTES_ESTIMATE: usize = std::mem::size_of::<MoteId>()
+    + std::mem::size_of::<Box<Mote>>()
+    + 1
+    + std::mem::size_of::<Mote>();
 
 /// The latest angle of one lighthouse axis.
 #[derive(Debug, Clone, Copy)]
@@ -160,7 +163,7 @@ impl Mote {
 
     /// Bytes this mote takes: the table entry plus its tracker (inline size of the boxed value).
     pub(crate) fn bytes(&self) -> usize {
-        MOTE_BYTES_ESTIMATE + std::mem::size_of_val(&*self.tracker)
+        MOTE_BYTES_ESTIMATE + std::mem::size_of_val(&*self.tracker) + self.clock.heap_bytes()
     }
 }
 
@@ -175,7 +178,7 @@ pub enum Removal {
 
 /// The bounded mote table.
 pub(crate) struct MoteTable {
-    motes: HashMap<MoteId, Mote>,
+    motes: HashMap<MoteId, Box<Mote>>,
     max_motes: usize,
     idle_ns: u64,
 }
@@ -194,15 +197,15 @@ impl MoteTable {
     }
 
     pub(crate) fn get(&self, id: &MoteId) -> Option<&Mote> {
-        self.motes.get(id)
+        self.motes.get(id).map(|m| &**m)
     }
 
     pub(crate) fn get_mut(&mut self, id: &MoteId) -> Option<&mut Mote> {
-        self.motes.get_mut(id)
+        self.motes.get_mut(id).map(|m| &mut **m)
     }
 
     pub(crate) fn iter(&self) -> impl Iterator<Item = (&MoteId, &Mote)> {
-        self.motes.iter()
+        self.motes.iter().map(|(id, m)| (id, &**m))
     }
 
     /// Makes room for one more mote: when at the cap, evicts the longest-idle sixteenth of the
@@ -227,8 +230,8 @@ impl MoteTable {
         }
     }
 
-    pub(crate) fn insert(&mut self, id: MoteId, mote: Mote) -> &mut Mote {
-        self.motes.entry(id).insert_entry(mote).into_mut()
+    pub(crate) fn insert(&mut self, id: MoteId, mote: Mote) -> &mut Box<Mote> {
+        self.motes.entry(id).insert_entry(Box::new(mote)).into_mut()
     }
 
     /// Removes motes silent since before `now_ns - idle expiry`.
@@ -245,7 +248,7 @@ impl MoteTable {
 
     /// Bytes of all motes (see [`Mote::bytes`]).
     pub(crate) fn bytes(&self) -> usize {
-        self.motes.values().map(Mote::bytes).sum()
+        self.motes.values().map(|m| m.bytes()).sum()
     }
 }
 

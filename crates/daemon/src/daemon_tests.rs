@@ -1,0 +1,237 @@
+//! Tests of the running daemon with a real Zenoh session on loopback (multicast scouting off):
+//! poses published live, the latest-pose queryable, liveliness tokens, status samples, clean
+//! shutdown with the final counters. The source is a paced replay of a capture written by the
+//! test, so the same decode path as a serial gateway runs.
+#![allow(clippy::field_reassign_with_default)]
+use std::time::Duration;
+
+use zenoh::Wait;
+
+use crate::config::{Config, SourceKind};
+use crate::pipeline::tests::{POINT_1, POINT_2, POSES_JSON, SLOT_TICKS, dist, round};
+use crate::sample::PoseSample;
+use crate::{Daemon, StatsSnapshot};
+
+/// A fresh temporary directory for one test.
+fn temp_dir(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("lighthoused-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// Three motes (two at POINT_1, one at POINT_2), `rounds` rounds of four reports each.
+fn capture(rounds: u32) -> Vec<u8> {
+    capture_rounds(0..rounds)
+}
+
+fn capture_rounds(rounds: std::ops::Range<u32>) -> Vec<u8> {
+    let mut bytes = Vec::new();
+    for r in rounds {
+        let sync0 = 2_000_000 + r * 4 * SLOT_TICKS;
+        bytes.extend(round(0x11, r as u8, sync0, POINT_1));
+        bytes.extend(round(0x22, r as u8, sync0 + 3, POINT_1));
+        bytes.extend(round(0x33, r as u8, sync0 + 9, POINT_2));
+    }
+    bytes
+}
+
+fn subscriber_session(port: u16) -> zenoh::Session {
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"peer\"").unwrap();
+    c.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
+        .unwrap();
+    c.insert_json5("listen/endpoints", "[]").unwrap();
+    c.insert_json5("scouting/multicast/enabled", "false")
+        .unwrap();
+    zenoh::open(c).wait().unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn publishes_poses_answers_queries_and_declares_liveliness() {
+    let dir = temp_dir("zenoh");
+    let capture_path = dir.join("capture.raw");
+    // ~140 bytes a round of three frames; at 11.5 kB/s (115200 baud) 400 rounds last ~5 s.
+    std::fs::write(&capture_path, capture(400)).unwrap();
+    let poses_path = dir.join("poses.json");
+    std::fs::write(&poses_path, POSES_JSON).unwrap();
+    let port = free_port();
+
+    let mut config = Config::default();
+    config.source = SourceKind::Replay;
+    config.poses = Some(poses_path);
+    config.replay.capture = Some(capture_path);
+    config.replay.speed = 1.0;
+    config.replay.exit_at_end = false;
+    config.tracking.tracker = "latest".into();
+    config.tracking.clock = crate::config::ClockMode::Fixed;
+    config.zenoh.listen = vec![format!("tcp/127.0.0.1:{port}")];
+    config.zenoh.multicast_scouting = Some(false);
+    config.zenoh.daemon_id = Some("test".into());
+    config.log.status_interval_s = 0.2;
+
+    let daemon = Daemon::start(config).await.unwrap();
+    let session = subscriber_session(port);
+    let poses = session
+        .declare_subscriber("lighthouse/mote/*/pose")
+        .wait()
+        .unwrap();
+    let status = session
+        .declare_subscriber("lighthouse/daemon/test/status")
+        .wait()
+        .unwrap();
+
+    // Live poses: wait for samples of all three motes.
+    let mut seen = std::collections::BTreeSet::new();
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+    while seen.len() < 3 {
+        let sample = tokio::time::timeout_at(deadline, poses.recv_async())
+            .await
+            .expect("poses of three motes within 20 s")
+            .unwrap();
+        let pose: PoseSample = serde_json::from_slice(&sample.payload().to_bytes()).unwrap();
+        assert_eq!(
+            sample.key_expr().as_str(),
+            format!("lighthouse/mote/{}/pose", pose.mote)
+        );
+        assert_eq!(sample.encoding(), &zenoh::bytes::Encoding::APPLICATION_JSON);
+        let truth = if pose.mote.ends_with("33") {
+            POINT_2
+        } else {
+            POINT_1
+        };
+        assert!(dist(pose.position_m, truth) < 1e-3, "{pose:?}");
+        seen.insert(pose.mote);
+    }
+
+    // A late query gets the latest pose of every matching mote at once.
+    let replies = session.get("lighthouse/mote/*/pose").wait().unwrap();
+    let mut answered = Vec::new();
+    while let Ok(reply) = replies.recv_async().await {
+        let sample = reply.result().unwrap();
+        let pose: PoseSample = serde_json::from_slice(&sample.payload().to_bytes()).unwrap();
+        answered.push(pose.mote);
+    }
+    answered.sort();
+    assert_eq!(
+        answered,
+        vec!["0000000000000011", "0000000000000022", "0000000000000033"]
+    );
+    // A narrower key expression matches one mote only.
+    let replies = session
+        .get("lighthouse/mote/0000000000000022/pose")
+        .wait()
+        .unwrap();
+    let mut count = 0;
+    while let Ok(reply) = replies.recv_async().await {
+        assert!(reply.result().is_ok());
+        count += 1;
+    }
+    assert_eq!(count, 1);
+
+    // One liveliness token per active mote.
+    let tokens = session
+        .liveliness()
+        .get("lighthouse/mote/*/alive")
+        .wait()
+        .unwrap();
+    let mut alive = Vec::new();
+    while let Ok(reply) = tokens.recv_async().await {
+        alive.push(reply.result().unwrap().key_expr().to_string());
+    }
+    alive.sort();
+    assert_eq!(alive.len(), 3, "{alive:?}");
+    assert_eq!(alive[0], "lighthouse/mote/0000000000000011/alive");
+
+    // Status samples carry the counters.
+    let sample = tokio::time::timeout(Duration::from_secs(5), status.recv_async())
+        .await
+        .expect("a status sample")
+        .unwrap();
+    let snapshot: StatsSnapshot = serde_json::from_slice(&sample.payload().to_bytes()).unwrap();
+    assert!(snapshot.pipeline.decoded_reports > 0);
+    assert_eq!(snapshot.gateways.len(), 1);
+
+    let live = daemon.stats();
+    assert_eq!(live.motes, 3);
+    let stats = daemon.shutdown().await.unwrap();
+    assert!(stats.pipeline.fixes >= live.pipeline.fixes);
+    assert_eq!(stats.pipeline.crc_errors, 0);
+    assert!(stats.published > 0);
+    assert!(stats.queries >= 2);
+
+    // After shutdown the tokens are gone.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let tokens = session
+        .liveliness()
+        .get("lighthouse/mote/*/alive")
+        .wait()
+        .unwrap();
+    let mut left = 0;
+    while tokens.recv_async().await.is_ok() {
+        left += 1;
+    }
+    assert_eq!(left, 0);
+    session.close().wait().unwrap();
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_fast_replay_runs_to_the_end_and_exits() {
+    let dir = temp_dir("fast");
+    let capture_path = dir.join("capture.raw");
+    // Garbage between two frames and a bit flip inside the next one: counted, then
+    // resynchronised; exactly one frame (four reports) is lost.
+    let mut bytes = capture_rounds(0..25);
+    bytes.extend_from_slice(&[0x7e, 0x01, 0x02, 0x7e, 0xff, 0x00]);
+    let flip_at = bytes.len() + 20;
+    bytes.extend(capture_rounds(25..50));
+    bytes[flip_at] ^= 0x01;
+    std::fs::write(&capture_path, &bytes).unwrap();
+    let poses_path = dir.join("poses.json");
+    std::fs::write(&poses_path, POSES_JSON).unwrap();
+    let mut config = Config::default();
+    config.poses = Some(poses_path);
+    config.replay.capture = Some(capture_path);
+    config.replay.speed = 0.0;
+    config.tracking.tracker = "latest".into();
+    config.tracking.clock = crate::config::ClockMode::Fixed;
+    config.zenoh.listen = vec![format!("tcp/127.0.0.1:{}", free_port())];
+    config.zenoh.multicast_scouting = Some(false);
+    // `run` returns by itself at the end of the replay (exit_at_end).
+    let stats = tokio::time::timeout(
+        Duration::from_secs(30),
+        crate::run(config, std::future::pending::<()>()),
+    )
+    .await
+    .expect("the replay ends")
+    .unwrap();
+    assert!(stats.sources_done);
+    assert_eq!(stats.pipeline.decoded_reports, 3 * 50 * 4 - 4);
+    assert!(stats.pipeline.crc_errors + stats.pipeline.framing_errors >= 1);
+    assert_eq!(stats.pipeline.bytes, bytes.len() as u64);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn startup_errors_name_the_problem() {
+    let mut config = Config::default();
+    config.source = SourceKind::Replay;
+    config.poses = Some("/nonexistent/lighthouses.json".into());
+    config.replay.capture = Some("/nonexistent/capture.raw".into());
+    let err = Daemon::start(config)
+        .await
+        .err()
+        .expect("a missing poses file fails");
+    assert!(
+        format!("{err:#}").contains("/nonexistent/lighthouses.json"),
+        "{err:#}"
+    );
+}

@@ -1,0 +1,148 @@
+//! A small JSON writer for the hot path (one pose or angle sample per report): keys are
+//! written as literals and numbers with a fixed number of decimals through integer
+//! formatting, several times faster than shortest-representation float formatting. Values too
+//! large for the fixed form, and covariances, go through serde_json.
+
+/// Appends `"key":` (the key must need no escaping: our keys are literals).
+#[inline]
+pub(crate) fn key(out: &mut Vec<u8>, key: &str) {
+    out.push(b'"');
+    out.extend_from_slice(key.as_bytes());
+    out.extend_from_slice(b"\":");
+}
+
+/// Appends a u64 in decimal.
+#[inline]
+pub(crate) fn uint(out: &mut Vec<u8>, mut v: u64) {
+    let mut buf = [0u8; 20];
+    let mut i = buf.len();
+    loop {
+        i -= 1;
+        buf[i] = b'0' + (v % 10) as u8;
+        v /= 10;
+        if v == 0 {
+            break;
+        }
+    }
+    out.extend_from_slice(&buf[i..]);
+}
+
+const POW10: [u64; 10] = [
+    1,
+    10,
+    100,
+    1_000,
+    10_000,
+    100_000,
+    1_000_000,
+    10_000_000,
+    100_000_000,
+    1_000_000_000,
+];
+
+/// Appends `v` rounded to `decimals` (at most 9) decimals, trailing zeros dropped; `null` if
+/// not finite; serde_json's shortest form when `v` is too large for the fixed form.
+#[inline]
+pub(crate) fn fixed(out: &mut Vec<u8>, v: f64, decimals: usize) {
+    if !v.is_finite() {
+        out.extend_from_slice(b"null");
+        return;
+    }
+    let decimals = decimals.min(9);
+    let scale = POW10[decimals];
+    let scaled = (v.abs() * scale as f64).round();
+    if scaled >= 9.0e18 {
+        let _ = serde_json::to_writer(&mut *out, &v);
+        return;
+    }
+    let scaled = scaled as u64;
+    if v < 0.0 && scaled != 0 {
+        out.push(b'-');
+    }
+    uint(out, scaled / scale);
+    let mut frac = scaled % scale;
+    if frac == 0 {
+        return;
+    }
+    let mut digits = decimals;
+    while frac.is_multiple_of(10) {
+        frac /= 10;
+        digits -= 1;
+    }
+    out.push(b'.');
+    let mut buf = [b'0'; 9];
+    let mut i = digits;
+    while frac > 0 {
+        i -= 1;
+        buf[i] = b'0' + (frac % 10) as u8;
+        frac /= 10;
+    }
+    out.extend_from_slice(&buf[..digits]);
+}
+
+/// Appends `v` as [`fixed`], or `null` for `None`.
+#[inline]
+pub(crate) fn opt_fixed(out: &mut Vec<u8>, v: Option<f64>, decimals: usize) {
+    match v {
+        Some(v) => fixed(out, v, decimals),
+        None => out.extend_from_slice(b"null"),
+    }
+}
+
+/// Appends `[a, b, c]` with [`fixed`] numbers.
+#[inline]
+pub(crate) fn fixed3(out: &mut Vec<u8>, v: [f64; 3], decimals: usize) {
+    out.push(b'[');
+    fixed(out, v[0], decimals);
+    out.push(b',');
+    fixed(out, v[1], decimals);
+    out.push(b',');
+    fixed(out, v[2], decimals);
+    out.push(b']');
+}
+
+/// A string as a JSON literal (with quotes, escaped), computed once for reuse.
+pub(crate) fn string_literal(s: &str) -> Box<[u8]> {
+    serde_json::to_vec(s)
+        .unwrap_or_else(|_| b"\"\"".to_vec())
+        .into_boxed_slice()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn f(v: f64, d: usize) -> String {
+        let mut out = Vec::new();
+        fixed(&mut out, v, d);
+        String::from_utf8(out).unwrap()
+    }
+
+    #[test]
+    fn fixed_numbers_are_valid_json_and_round_right() {
+        assert_eq!(f(0.0, 6), "0");
+        assert_eq!(f(-0.0, 6), "0");
+        assert_eq!(f(1.5, 6), "1.5");
+        assert_eq!(f(-0.25, 6), "-0.25");
+        assert_eq!(f(0.123456789, 6), "0.123457");
+        assert_eq!(f(0.9999999, 6), "1");
+        assert_eq!(f(-0.0000001, 6), "0");
+        assert_eq!(f(0.000001, 6), "0.000001");
+        assert_eq!(f(12345.000000001, 9), "12345.000000001");
+        assert_eq!(f(f64::NAN, 6), "null");
+        assert_eq!(f(f64::INFINITY, 6), "null");
+        assert_eq!(serde_json::from_str::<f64>(&f(1e300, 6)).unwrap(), 1e300);
+        for v in [3.25e-3, -7.5, 1234.5678, 0.1, 9.87654321e5] {
+            let back: f64 = serde_json::from_str(&f(v, 9)).unwrap();
+            assert!(
+                (back - v).abs() <= 0.5e-9 * v.abs().max(1.0),
+                "{v} -> {back}"
+            );
+        }
+        let mut out = Vec::new();
+        uint(&mut out, 0);
+        out.push(b' ');
+        uint(&mut out, u64::MAX);
+        assert_eq!(out, b"0 18446744073709551615");
+    }
+}

@@ -343,3 +343,63 @@ async fn the_queryable_gives_a_late_joiner_every_motes_current_pose() {
     }
     shutdown(daemon).await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn publishing_resumes_when_the_zenoh_peer_goes_away_and_comes_back() {
+    let mut sim = Simulation::new(scenario(2), 15).expect("scenario");
+    let mut rig = Rig::new("zenoh-back", &sim).await;
+    let daemon = rig.start().await;
+    let first = rig.feed(&mut sim, 1.0, |_| {}).await;
+    let before = rig
+        .poses_after(&any_pose(&first), 3, Duration::from_secs(10))
+        .await;
+    assert_eq!(
+        support::motes(&before).len(),
+        2,
+        "poses before the peer leaves"
+    );
+
+    // The subscriber's peer (the daemon's only connection) goes away ...
+    rig.session.close().await.expect("close the test session");
+    // ... the gateway keeps talking: the daemon must keep reading (nothing stalls on Zenoh).
+    let gone = rig.feed(&mut sim, 1.0, |_| {}).await;
+    let read_while_gone = daemon.stats().pipeline.decoded_reports;
+
+    // ... and comes back on the same endpoint.
+    rig.session = tokio::time::timeout(
+        Duration::from_secs(10),
+        zenoh::reopen_listening_session(rig.setup.zenoh_port),
+    )
+    .await
+    .expect("reopening the test session timed out");
+    rig.subscriber = rig
+        .session
+        .declare_subscriber("lighthouse/mote/*/pose")
+        .with(::zenoh::handlers::FifoChannel::new(1 << 16))
+        .await
+        .expect("subscriber");
+    // Zenoh retries the connect endpoint with a backoff of a few seconds: feed until it did.
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+    let mut after = Vec::new();
+    while support::motes(&after).len() < 2 && tokio::time::Instant::now() < deadline {
+        rig.feed(&mut sim, 0.1, |_| {}).await;
+        after.extend(
+            rig.poses_after(&after_ticks(&gone), usize::MAX, Duration::from_millis(100))
+                .await,
+        );
+    }
+    let stats = daemon.stats();
+    assert!(read_while_gone > 0, "{stats:?}");
+    assert_eq!(
+        support::motes(&after).len(),
+        2,
+        "poses of both motes once the peer is back (got {}): {stats:?}",
+        after.len()
+    );
+    println!(
+        "zenoh peer back: {} poses after reconnecting; publish errors {}",
+        after.len(),
+        stats.publish_errors
+    );
+    shutdown(daemon).await;
+}

@@ -9,12 +9,14 @@ use lighthouse_sim::{Scenario, Simulation};
 
 use crate::support::{self, daemon::Setup, pty::PtyGateway, schema::PoseSchema, zenoh};
 
-/// Every pose lies within this distance of the simulated truth at its measurement (the motes
-/// move up to 0.25 m/s and `fresh-dlt` uses angles up to 100 ms old; receiver jitter is
-/// +-5 us = +-0.1 deg at ~0.65 m).
-pub const MAX_ERROR_M: f64 = 0.05;
+/// Every pose lies within this distance of the simulated truth at its measurement: the motes
+/// random-walk at up to 0.2 m/s and `fresh-dlt` combines angles up to 100 ms old (2 cm of
+/// motion at worst, ~7 mm typically at 33 ms per angle); the receiver's jitter (+-5 us =
+/// +-0.1 deg, ~1 mm at 0.65 m) and the motes' clock spread (20 kHz std of 10.82 MHz: the
+/// daemon assumes 10.82 MHz) add a few mm.
+pub const MAX_ERROR_M: f64 = 0.03;
 /// ... and the median error is within this.
-pub const MEDIAN_ERROR_M: f64 = 0.015;
+pub const MEDIAN_ERROR_M: f64 = 0.01;
 
 /// Truth of one mote: (sync tick, position) of every simulated sweep, sorted by tick.
 pub type TruthTrack = Vec<(u32, [f64; 3])>;

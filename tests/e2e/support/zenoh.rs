@@ -45,3 +45,17 @@ pub async fn listening_session(port: u16) -> zenoh::Session {
         .expect("zenoh::open timed out")
         .unwrap_or_else(|e| panic!("zenoh::open on port {port}: {e}"))
 }
+
+/// Opens a listening session on `port` again after the previous one closed (retries while
+/// the port is still being released).
+pub async fn reopen_listening_session(port: u16) -> zenoh::Session {
+    let mut last_error = String::new();
+    for _ in 0..50 {
+        match zenoh::open(config(&[endpoint(port)], &[])).await {
+            Ok(session) => return session,
+            Err(e) => last_error = e.to_string(),
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    panic!("could not listen on port {port} again: {last_error}");
+}

@@ -491,6 +491,64 @@ mod tests {
     }
 
     #[test]
+    fn any_three_rows_from_two_lighthouses_are_exact() {
+        let mut rng = SmallRng::seed_from_u64(7);
+        let mut solved = 0;
+        let trials = 500;
+        for _ in 0..trials {
+            let n = rng.random_range(2..=4);
+            let poses = scene(&mut rng, n);
+            let x = random_point(&mut rng);
+            let all = observe(&poses, &x);
+            // A random subset of >= 3 rows that spans >= 2 lighthouses.
+            let subset: Vec<_> = loop {
+                let s: Vec<_> = all
+                    .iter()
+                    .copied()
+                    .filter(|_| rng.random_bool(0.6))
+                    .collect();
+                let first = s.first().map(|o| o.lighthouse);
+                if s.len() >= 3 && s.iter().any(|o| Some(o.lighthouse) != first) {
+                    break s;
+                }
+            };
+            match triangulate(&poses, &subset) {
+                Ok(t) => {
+                    assert!((t.position - x).norm() < EXACT_M, "{subset:?}");
+                    solved += 1;
+                }
+                Err(e) => assert!(matches!(e, GeometryError::Degenerate(_)), "{e:?}"),
+            }
+        }
+        // Generic positions: every subset determines the point.
+        assert_eq!(solved, trials);
+    }
+
+    #[test]
+    fn general_path_never_nan_on_random_input() {
+        let mut rng = SmallRng::seed_from_u64(8);
+        let poses = scene(&mut rng, 3);
+        for _ in 0..2000 {
+            let k = rng.random_range(0..8);
+            let obs: Vec<_> = (0..k)
+                .map(|_| AngleObservation {
+                    lighthouse: rng.random_range(0..3),
+                    axis: if rng.random_bool(0.5) {
+                        Axis::Azimuth
+                    } else {
+                        Axis::Elevation
+                    },
+                    angle_rad: rng.random_range(-0.2..3.4),
+                })
+                .collect();
+            if let Ok(t) = triangulate(&poses, &obs) {
+                assert!(t.position.iter().all(|c| c.is_finite()));
+                assert!(t.reprojection_rms_deg.is_finite() && t.algebraic_residual.is_finite());
+            }
+        }
+    }
+
+    #[test]
     fn three_rows_suffice() {
         let mut rng = SmallRng::seed_from_u64(2);
         let poses = scene(&mut rng, 2);

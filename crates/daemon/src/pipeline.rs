@@ -13,7 +13,7 @@ use crate::config::{ClockMode, Config};
 use crate::decode::{Decoded, GatewayDecoder};
 use crate::sample::{SampleTime, Uncertainty};
 use crate::stats::PipelineCounters;
-use crate::table::{AngleSlot, LastPose, Mote, MoteTable, Removal, TickStep};
+use crate::table::{AngleSlot, LastPose, Mote, MoteTable, Removal, StoredFix, TickStep};
 
 /// Errors of building a pipeline.
 #[derive(Debug, thiserror::Error)]
@@ -285,7 +285,7 @@ impl Pipeline {
                         } else {
                             Axis::Elevation
                         },
-                        angle_rad: slot.angle_rad,
+                        angle_rad: f64::from(slot.angle_rad),
                         mote_ticks: slot.mote_ticks,
                         mote_s: slot.mote_s,
                         host_unix_ns: slot.host_ns,
@@ -305,7 +305,7 @@ impl Pipeline {
             fixes: m.counters.fixes,
             refused_stale: m.counters.refused_stale,
             rejected: m.counters.rejected,
-            last_position_m: m.last_pose.map(|p| p.fix.position_m),
+            last_position_m: m.last_pose.map(|p| p.fix.position_m()),
             bytes: m.bytes(),
         })
     }
@@ -314,7 +314,7 @@ impl Pipeline {
     pub fn sample_position(&self) -> Option<(MoteId, [f64; 3])> {
         self.table
             .iter()
-            .filter_map(|(id, m)| m.last_pose.map(|p| (*id, p.fix.position_m)))
+            .filter_map(|(id, m)| m.last_pose.map(|p| (*id, p.fix.position_m())))
             .min_by_key(|(id, _)| *id)
     }
 
@@ -399,8 +399,8 @@ impl Pipeline {
             .max(mote.last_mote_s);
         mote.last_mote_s = mote_s;
         mote.angles[lighthouse][axis.index()] = AngleSlot {
-            angle_rad,
-            mote_ticks: ticks,
+            angle_rad: angle_rad as f32,
+            mote_ticks: sync_ticks,
             mote_s,
             host_ns,
         };
@@ -456,7 +456,7 @@ impl Pipeline {
             }
         }
         let last = LastPose {
-            fix,
+            fix: StoredFix::new(&fix),
             seq: mote.fix_seq,
             mote_ticks: ticks,
             host_ns,
@@ -489,8 +489,8 @@ pub struct LatestAngle {
     pub axis: Axis,
     /// The angle, radians.
     pub angle_rad: f64,
-    /// Unwrapped mote ticks of its sync pulse.
-    pub mote_ticks: u64,
+    /// The mote's raw u32 ticks of its sync pulse, as sent.
+    pub mote_ticks: u32,
     /// The same on the mote's clock, seconds.
     pub mote_s: f64,
     /// Host time the bytes were read, UNIX ns.
@@ -606,7 +606,7 @@ fn write_pose(
     poses: &[LighthousePose],
 ) {
     use crate::json::{fixed, fixed3, key, opt_fixed, uint};
-    let fix: &Fix = &last.fix;
+    let fix: &Fix = &last.fix.fix();
     let mut lighthouses = [0u8; MAX_LIGHTHOUSES];
     let mut n = 0;
     for l in fix.lighthouses.iter().filter(|l| *l < MAX_LIGHTHOUSES) {

@@ -18,22 +18,22 @@ pub const MOTE_BYTES_ESTIMATE: usize = std::mem::size_of::<MoteId>()
     + 1
     + std::mem::size_of::<Mote>();
 
-/// The latest angle of one lighthouse axis.
+/// The latest angle of one lighthouse axis (24 bytes).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct AngleSlot {
-    /// Radians; NaN = never measured (since the last reset).
-    pub angle_rad: f64,
-    /// Unwrapped mote ticks of its sync pulse.
-    pub mote_ticks: u64,
     /// The same on the mote's clock, seconds.
     pub mote_s: f64,
     /// Host time the bytes were read, UNIX ns.
     pub host_ns: u64,
+    /// Radians; NaN = never measured (since the last reset). f32: 1e-7 rad is 0.1 um at 1 m.
+    pub angle_rad: f32,
+    /// The mote's raw u32 ticks of its sync pulse, as sent.
+    pub mote_ticks: u32,
 }
 
 impl AngleSlot {
     pub(crate) const EMPTY: AngleSlot = AngleSlot {
-        angle_rad: f64::NAN,
+        angle_rad: f32::NAN,
         mote_ticks: 0,
         mote_s: 0.0,
         host_ns: 0,
@@ -44,10 +44,59 @@ impl AngleSlot {
     }
 }
 
+/// A [`Fix`] stored compactly (f32 for the quality figures and the covariance, NaN = none).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct StoredFix {
+    time_s: f64,
+    position_m: [f64; 3],
+    covariance_m2: Option<[[f32; 3]; 3]>,
+    reprojection_rms_deg: f32,
+    ray_distance_m: f32,
+    max_age_s: f32,
+    method: lighthouse_track::Method,
+    lighthouses: lighthouse_track::LighthouseSet,
+}
+
+impl StoredFix {
+    pub(crate) fn new(fix: &Fix) -> StoredFix {
+        let opt = |v: Option<f64>| v.map_or(f32::NAN, |v| v as f32);
+        StoredFix {
+            time_s: fix.time_s,
+            position_m: fix.position_m,
+            covariance_m2: fix
+                .covariance_m2
+                .map(|c| c.map(|row| row.map(|v| v as f32))),
+            reprojection_rms_deg: opt(fix.reprojection_rms_deg),
+            ray_distance_m: opt(fix.ray_distance_m),
+            max_age_s: fix.max_age_s as f32,
+            method: fix.method,
+            lighthouses: fix.lighthouses,
+        }
+    }
+
+    pub(crate) fn fix(&self) -> Fix {
+        let opt = |v: f32| (!v.is_nan()).then_some(f64::from(v));
+        Fix {
+            time_s: self.time_s,
+            position_m: self.position_m,
+            covariance_m2: self.covariance_m2.map(|c| c.map(|row| row.map(f64::from))),
+            method: self.method,
+            reprojection_rms_deg: opt(self.reprojection_rms_deg),
+            ray_distance_m: opt(self.ray_distance_m),
+            max_age_s: f64::from(self.max_age_s),
+            lighthouses: self.lighthouses,
+        }
+    }
+
+    pub(crate) fn position_m(&self) -> [f64; 3] {
+        self.position_m
+    }
+}
+
 /// The last published fix of a mote (the queryable answers with it).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct LastPose {
-    pub fix: Fix,
+    pub fix: StoredFix,
     pub seq: u64,
     pub mote_ticks: u64,
     pub host_ns: u64,

@@ -150,3 +150,102 @@ async fn take5_replayed_through_the_serial_path_matches_the_latest_tracker() {
         .expect("shutdown timed out")
         .expect("clean shutdown");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_daemons_own_replay_source_gives_the_latest_trackers_fixes() {
+    let Some(data) = support::shared_data() else {
+        println!("skipping take5 replay source: ../shared/data is absent");
+        return;
+    };
+    let angles = data.join("take5/angles.csv");
+    let rows = lighthouse_data::read_angle_log(&angles).expect("angles.csv");
+    let poses_path = data.join("take5/lighthouses.json");
+    let named = lighthouse_data::read_poses(&poses_path).expect("lighthouses.json");
+    let poses = lighthouse_eval::to_geometry_poses(&named).expect("poses");
+    let measurements = lighthouse_eval::measurements_from_log(&rows, TICK_HZ);
+    let mut tracker = tracker_by_name("latest", poses, &TrackerConfig::default()).expect("latest");
+    let expected: BTreeMap<u64, [f64; 3]> = measurements
+        .iter()
+        .filter_map(|m| tracker.update(&m.measurement))
+        .map(|fix| ((fix.time_s * TICK_HZ).round() as u64, fix.position_m))
+        .collect();
+
+    let port = zenoh::free_port();
+    let session = zenoh::listening_session(port).await;
+    let subscriber = session
+        .declare_subscriber("lighthouse/mote/*/pose")
+        .with(::zenoh::handlers::FifoChannel::new(1 << 16))
+        .await
+        .expect("subscriber");
+    let q = |p: &std::path::Path| serde_json::to_string(&p.display().to_string()).expect("json");
+    let config = lighthoused::Config::from_toml_str(&format!(
+        r#"source = "replay"
+poses = {poses}
+[replay]
+angle_log = {angles}
+speed = 0.0
+legacy_mote_id = "00000000000000c5"
+tick_hz = {TICK_HZ:?}
+exit_at_end = false
+[tracking]
+tracker = "latest"
+max_angle_age_ms = 0.0
+[zenoh]
+mode = "peer"
+connect = ["tcp/127.0.0.1:{port}"]
+multicast_scouting = false
+[log]
+summary_interval_s = 0.0
+"#,
+        poses = q(&poses_path),
+        angles = q(&angles),
+    ))
+    .expect("replay config");
+    let daemon = tokio::time::timeout(Duration::from_secs(10), lighthoused::Daemon::start(config))
+        .await
+        .expect("daemon start timed out")
+        .expect("daemon start");
+    let schema = PoseSchema::load();
+    let got = support::collect_until_quiet(
+        &subscriber,
+        &schema,
+        Duration::from_millis(1500),
+        Duration::from_secs(30),
+    )
+    .await;
+    let stats = daemon.stats();
+    assert!(stats.sources_done, "the replay finished: {stats:?}");
+    assert_eq!(
+        stats.pipeline.measurements as usize,
+        measurements.len(),
+        "{stats:?}"
+    );
+    assert_eq!(
+        stats.pipeline.fixes as usize,
+        expected.len(),
+        "the daemon computes one fix per fix of the latest tracker: {stats:?}"
+    );
+    // At max speed Zenoh may drop samples (`CongestionControl::Drop`, by design): every pose that
+    // arrives must be one of the latest tracker's.
+    assert!(!got.is_empty(), "no pose arrived: {stats:?}");
+    for pose in &got {
+        let ticks = pose.json["time"]["mote_ticks"]
+            .as_u64()
+            .expect("mote_ticks");
+        let want = expected.get(&ticks).unwrap_or_else(|| {
+            panic!("a pose at tick {ticks} that the latest tracker did not give")
+        });
+        let d = support::distance(pose.position_m, *want);
+        assert!(d <= MATCH_M, "pose at tick {ticks}: {d:.6} m from latest");
+    }
+    println!(
+        "take5 via [replay]: {} fixes (latest: {}), {} poses arrived at max speed",
+        stats.pipeline.fixes,
+        expected.len(),
+        got.len()
+    );
+    tokio::time::timeout(Duration::from_secs(10), daemon.shutdown())
+        .await
+        .expect("shutdown timed out")
+        .expect("clean shutdown");
+}

@@ -216,7 +216,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     output.flush().context("flushing gateway bytes")?;
     eprintln!(
-        "lighthouse replay: wrote {} frames, {bytes} bytes in {:.2} s",
+        "lighthouse replay: {} writes, {bytes} bytes in {:.2} s",
         frames.len(),
         start.elapsed().as_secs_f64()
     );
@@ -224,6 +224,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         // Give the reader a moment to drain the pty before closing it (a closed pty loses what
         // is still buffered).
         std::thread::sleep(Duration::from_millis(500));
+        if let Some(link) = &args.link {
+            let _ = std::fs::remove_file(link);
+        }
     }
     Ok(())
 }

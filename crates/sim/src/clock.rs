@@ -134,6 +134,16 @@ impl LocalClock {
         }
     }
 
+    /// How long after `t0` this stays within 1e-3 ticks of the exact clock (the cubic term).
+    pub fn valid_for_s(clock: &MoteClock) -> f64 {
+        let k = clock.base_hz * clock.drift.abs() * clock.omega * clock.omega;
+        if k > 0.0 {
+            (6e-3 / k).cbrt().min(1.0)
+        } else {
+            1.0
+        }
+    }
+
     /// The instantaneous rate at `t_s`, Hz.
     #[inline]
     pub fn rate_hz(&self, t_s: f64) -> f64 {
@@ -196,7 +206,14 @@ mod tests {
                 assert!((exact - approx).abs() < 1e-2, "{exact} vs {approx}");
                 assert!((local.rate_hz(t) / clock.rate_hz(t) - 1.0).abs() < 1e-6);
             }
+            // and up to the validity horizon it is within a few 1e-3 ticks
+            let t = t0 + LocalClock::valid_for_s(&clock);
+            let dt = t - t0;
+            let approx = local.ticks0 + dt * (local.rate0 + local.half_slope * dt);
+            assert!((clock.ticks_unwrapped(t) - approx).abs() < 2e-3);
         }
+        let default = MoteClock::draw(&ClockConfig::default(), &mut rng);
+        assert!(LocalClock::valid_for_s(&default) > 0.2);
     }
 
     #[test]

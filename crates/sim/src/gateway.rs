@@ -4,7 +4,8 @@
 //! The air (FACTS.md §4: 250 kbit/s, 6 bytes of PHY overhead, ~1,000 frames/s per channel):
 //! - with `csma`, each mote's radio runs 802.15.4 unslotted CSMA-CA: wait a random
 //!   `0..2^BE - 1` backoff periods of 320 us (BE from 3 to 5), assess the channel, send 192 us
-//!   later if clear, back off again if busy, give up after 5 busy assessments;
+//!   later if clear, back off again if busy, give up after 5 busy assessments (two radios that
+//!   assess within the same 192 us both send, and collide);
 //! - with `collisions`, a frame that starts while the gateway is still receiving another is lost
 //!   (the CC2538 stays locked on the first preamble);
 //! - any frame is lost with probability `loss_prob` (fading, interference).
@@ -88,6 +89,10 @@ pub struct VirtualOpenMote {
     loss_prob: f64,
     collisions: bool,
     csma: bool,
+    /// The channel carries energy from `busy_from_s` to `busy_until_s` (the latest run of
+    /// overlapping frames); an assessment in the 192 us turnaround before a frame starts sees
+    /// it idle, which is how CSMA still collides.
+    busy_from_s: f64,
     busy_until_s: f64,
     receiving_until_s: f64,
     last_fcs: [u8; 2],
@@ -113,6 +118,7 @@ impl VirtualOpenMote {
             loss_prob: radio.loss_prob,
             collisions: radio.collisions,
             csma: radio.csma,
+            busy_from_s: f64::NEG_INFINITY,
             busy_until_s: f64::NEG_INFINITY,
             receiving_until_s: f64::NEG_INFINITY,
             last_fcs: [0; 2],
@@ -194,23 +200,35 @@ impl VirtualOpenMote {
             let len = self.slab[p.slab as usize][0] as usize;
             let air_s = (PHY_OVERHEAD_BYTES + len) as f64 * BYTE_AIR_S;
             let start_s = if self.csma {
-                if p.attempt_s < self.busy_until_s {
-                    // channel busy: back off again or give up
-                    if p.backoffs >= MAX_CSMA_BACKOFFS {
+                if self.busy_from_s <= p.attempt_s && p.attempt_s < self.busy_until_s {
+                    // channel busy: back off again, or give up. The channel stays busy at least
+                    // until `busy_until_s`, so the assessments that fall before it fail without
+                    // looking at any other frame: run them here, not through the queue.
+                    let mut gave_up = false;
+                    while p.attempt_s < self.busy_until_s {
+                        if p.backoffs >= MAX_CSMA_BACKOFFS {
+                            gave_up = true;
+                            break;
+                        }
+                        p.backoffs += 1;
+                        p.be = (p.be + 1).min(MAX_BE);
+                        p.attempt_s += self.backoff_s(p.be);
+                    }
+                    if gave_up {
                         self.stats.channel_access_failures += 1;
                         self.free.push(p.slab);
-                        continue;
+                    } else {
+                        self.pending.push(p);
                     }
-                    p.backoffs += 1;
-                    p.be = (p.be + 1).min(MAX_BE);
-                    p.attempt_s += self.backoff_s(p.be);
-                    self.pending.push(p);
                     continue;
                 }
                 p.attempt_s + TURNAROUND_S
             } else {
                 p.attempt_s
             };
+            if start_s >= self.busy_until_s {
+                self.busy_from_s = start_s;
+            }
             self.busy_until_s = self.busy_until_s.max(start_s + air_s);
             if self.collisions && start_s < self.receiving_until_s {
                 self.stats.frames_collided += 1;
@@ -256,5 +274,79 @@ impl VirtualOpenMote {
             }
             Err(_) => self.stats.encode_errors += 1,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn gateway(csma: bool, collisions: bool) -> VirtualOpenMote {
+        let radio = RadioConfig {
+            channel: 15,
+            loss_prob: 0.0,
+            collisions,
+            csma,
+        };
+        VirtualOpenMote::new(
+            &radio,
+            &GatewayConfig {
+                fcs_slots: FcsSlots::Forward,
+                ..GatewayConfig::default()
+            },
+            SmallRng::seed_from_u64(1),
+        )
+    }
+
+    #[test]
+    fn blind_radios_collide_csma_spreads_them() {
+        let psdu = [0x41u8; 30];
+        // 20 motes answer the same sync flash at the same instant
+        let mut blind = gateway(false, true);
+        let mut csma = gateway(true, true);
+        let mut serial = Vec::new();
+        for g in [&mut blind, &mut csma] {
+            for _ in 0..20 {
+                g.submit(1.0, &psdu, 1.0);
+            }
+            g.advance(2.0, &mut serial);
+            assert_eq!(g.pending(), 0);
+            let s = g.stats();
+            assert_eq!(s.frames_transmitted, 20);
+            assert_eq!(
+                s.frames_delivered + s.frames_collided + s.channel_access_failures,
+                20
+            );
+        }
+        assert_eq!(blind.stats().frames_delivered, 1);
+        assert_eq!(blind.stats().frames_collided, 19);
+        // 20 frames of 1.1 ms fit in the ~10 ms of backoff: most get through
+        assert!(csma.stats().frames_delivered >= 5, "{:?}", csma.stats());
+        // every delivered frame is one escaped 'P' frame: the proto decoder reads them all back
+        let mut decoder = lighthouse_proto::gateway::StreamDecoder::new();
+        let mut n = 0;
+        decoder.push(&serial, |f| {
+            if let Ok(lighthouse_proto::gateway::GatewayFrame::Sniffer(s)) = f {
+                assert_eq!(s.psdu, &psdu[..]);
+                assert_eq!(s.channel, 15);
+                n += 1;
+            }
+        });
+        assert_eq!(
+            n as u64,
+            blind.stats().frames_delivered + csma.stats().frames_delivered
+        );
+    }
+
+    #[test]
+    fn frames_far_apart_all_arrive() {
+        let mut g = gateway(true, true);
+        let mut serial = Vec::new();
+        for i in 0..100 {
+            g.submit(i as f64 * 0.01, &[1, 2, 3, 4, 5], 1.0);
+        }
+        g.advance(10.0, &mut serial);
+        assert_eq!(g.stats().frames_delivered, 100);
     }
 }

@@ -180,6 +180,9 @@ struct MoteRt {
     truth: Vec<TruthSample>,
     stats: ReceptionStats,
     last_gateway_distance_m: f32,
+    /// The clock as a quadratic around a recent time, and until when it is good.
+    local_clock: (f64, LocalClock),
+    local_clock_until_s: f64,
 }
 
 /// Read-only per-run context shared by all motes.
@@ -259,7 +262,13 @@ impl MoteRt {
     /// Runs one slot: the edges, then the firmware's timer tick just before the slot ends (it
     /// closes the slot's sweeps and sends batches that are old enough).
     fn run_slot(&mut self, slot: u64, ctx: &Ctx<'_>) {
-        let clock = LocalClock::around(&self.info.clock, ctx.schedule.slot_start_s(slot));
+        let t0 = ctx.schedule.slot_start_s(slot);
+        if t0 + SLOT_S > self.local_clock_until_s || t0 < self.local_clock.0 {
+            let valid = LocalClock::valid_for_s(&self.info.clock);
+            self.local_clock = (t0, LocalClock::around(&self.info.clock, t0));
+            self.local_clock_until_s = t0 + valid;
+        }
+        let clock = self.local_clock.1;
         self.slot_edges(slot, ctx, &clock);
         let t_end = ctx.schedule.slot_start_s(slot + 1) - 20e-6;
         let mut radio = OutboxRadio {
@@ -599,6 +608,8 @@ impl Simulation {
                     truth: Vec::new(),
                     stats: ReceptionStats::default(),
                     last_gateway_distance_m: 1.0,
+                    local_clock: (0.0, LocalClock::around(&clock, 0.0)),
+                    local_clock_until_s: f64::NEG_INFINITY,
                 });
             }
         }

@@ -7,10 +7,11 @@
 //! the smallest singular value (the homogeneous method, as numpy's SVD reference does), so any
 //! >= 3 rows from >= 2 lighthouses determine a point.
 //!
-//! [`triangulate2`] / [`triangulate2_image`] are the fixed-size path for the common case of two
-//! lighthouses with all four angles: they find the same null vector from the 4x4 normal matrix
-//! `A^T A` by Newton's method on its smallest eigenvalue (3x3 solves, no heap, no SVD) and fall
-//! back to [`triangulate`] when that does not converge.
+//! The same null vector is found without an SVD from the 4x4 normal matrix `A^T A` by Newton's
+//! method on its smallest eigenvalue (3x3 adjugate solves on the stack); the SVD is the fallback
+//! whenever that system is ill-conditioned (condition > 1e4) or Newton does not converge, and
+//! the tests check both against the SVD to 1e-9 m. [`triangulate2`] / [`triangulate2_image`]
+//! are the fixed-size entry points for the common case of two lighthouses with all four angles.
 
 use crate::camera::{LighthousePose, angle_to_image, image_to_angle, is_valid_angle};
 use crate::{Axis, GeometryError, Result};
@@ -22,11 +23,13 @@ const RANK_TOLERANCE: f64 = 1e-10;
 const PARALLEL_TOLERANCE: f64 = 1e-9;
 /// `|w| / |(x, y, z)|` of the homogeneous solution below which the point is at infinity.
 const INFINITY_TOLERANCE: f64 = 1e-12;
+/// Largest condition number of `B - l I` the Newton path accepts (errors ~ 1e-16 times it).
+const MAX_NORMAL_CONDITION: f64 = 1e4;
 /// Newton iterations before [`triangulate2_image`] gives up and uses the SVD path.
 const MAX_ITERATIONS: usize = 12;
 /// First-order Newton correction (metres) below which it is applied linearly and the iteration
 /// stops: the neglected second-order term is ~ its square (times |S^-1| / |X|), far below 1e-12 m.
-const NEWTON_LINEAR_M: f64 = 1e-7;
+const NEWTON_LINEAR_M: f64 = 1e-9;
 
 /// One sweep angle measured from one lighthouse.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -64,9 +67,9 @@ fn dlt_row(p: &nalgebra::Matrix3x4<f64>, axis: Axis, angle_rad: f64) -> RowVecto
 ///
 /// Errors: an unknown lighthouse index, a non-finite angle or one outside (0, pi), too few rows
 /// or lighthouses, rank-deficient rows or parallel rays, a solution at infinity or behind a
-/// lighthouse that measured it. Never returns a NaN.
+/// lighthouse that measured it. Never returns a NaN. Up to 16 rows are solved without heap
+/// allocation (Newton, see the module doc), more by the SVD.
 pub fn triangulate(poses: &[LighthousePose], obs: &[AngleObservation]) -> Result<Triangulation> {
-    let mut lighthouses: Vec<usize> = Vec::with_capacity(obs.len());
     for (index, o) in obs.iter().enumerate() {
         if o.lighthouse >= poses.len() {
             return Err(GeometryError::UnknownLighthouse {
@@ -81,19 +84,52 @@ pub fn triangulate(poses: &[LighthousePose], obs: &[AngleObservation]) -> Result
                 angle_rad: o.angle_rad,
             });
         }
-        if !lighthouses.contains(&o.lighthouse) {
-            lighthouses.push(o.lighthouse);
-        }
     }
-    if obs.len() < 3 || lighthouses.len() < 2 {
+    let several_lighthouses = obs.iter().any(|o| o.lighthouse != obs[0].lighthouse);
+    if obs.len() < 3 || !several_lighthouses {
         return Err(GeometryError::TooFewObservations {
             rows: obs.len(),
-            lighthouses: lighthouses.len(),
+            lighthouses: usize::from(!obs.is_empty()),
             min_rows: 3,
         });
     }
-    let ray_distance_m = two_ray_distance(poses, obs, &lighthouses)?;
+    let ray_distance_m = two_ray_distance(poses, obs)?;
+    if obs.len() <= MAX_NEWTON_ROWS {
+        // Rows (v, w) of A on the stack; the Newton solve of the normal equations.
+        let mut rows = [([0.0; 3], 0.0); MAX_NEWTON_ROWS];
+        for (row, o) in rows.iter_mut().zip(obs) {
+            let pose = &poses[o.lighthouse];
+            *row = split_row(
+                pose.rotation_world_to_lighthouse(),
+                pose.center_world_m(),
+                angle_to_image(o.angle_rad),
+                o.axis.index(),
+            );
+        }
+        let rows = &rows[..obs.len()];
+        if let Some(x) = newton_null_vector(&normal_equations(rows)) {
+            let v = Vector4::new(x[0], x[1], x[2], 1.0);
+            return finish(
+                v / v.norm(),
+                row_residual(rows, &x),
+                ray_distance_m,
+                obs.iter()
+                    .map(|o| (&poses[o.lighthouse], o.lighthouse, o.axis, o.angle_rad)),
+            );
+        }
+    }
+    svd_solve(poses, obs, ray_distance_m)
+}
 
+/// Rows above which [`triangulate`] goes straight to the SVD.
+const MAX_NEWTON_ROWS: usize = 16;
+
+/// The reference solve: right singular vector of the smallest singular value of `A`.
+fn svd_solve(
+    poses: &[LighthousePose],
+    obs: &[AngleObservation],
+    ray_distance_m: Option<f64>,
+) -> Result<Triangulation> {
     // Pad to 4 rows so the SVD always yields the full 4x4 V.
     let n_rows = obs.len().max(4);
     let mut a = DMatrix::<f64>::zeros(n_rows, 4);
@@ -121,18 +157,152 @@ pub fn triangulate(poses: &[LighthousePose], obs: &[AngleObservation]) -> Result
     )
 }
 
-/// Ray distance for the two-lighthouse, one-azimuth-one-elevation-each case; `None` otherwise.
-fn two_ray_distance(
+/// [`triangulate`] by the SVD only (the reference the Newton paths are tested against).
+#[cfg(test)]
+pub(crate) fn triangulate_svd(
     poses: &[LighthousePose],
     obs: &[AngleObservation],
-    lighthouses: &[usize],
-) -> Result<Option<f64>> {
-    if lighthouses.len() != 2 || obs.len() != 4 {
+) -> Result<Triangulation> {
+    let ray_distance_m = two_ray_distance(poses, obs)?;
+    svd_solve(poses, obs, ray_distance_m)
+}
+
+/// One DLT row split as `(v, w)`: `v . X + w = 0`, `v = u R_2 - R_k`, `w = -v . C`.
+#[inline]
+fn split_row(r: &nalgebra::Matrix3<f64>, c: &Point3<f64>, u: f64, k: usize) -> ([f64; 3], f64) {
+    let v = [
+        u * r[(2, 0)] - r[(k, 0)],
+        u * r[(2, 1)] - r[(k, 1)],
+        u * r[(2, 2)] - r[(k, 2)],
+    ];
+    let w = -(v[0] * c.x + v[1] * c.y + v[2] * c.z);
+    (v, w)
+}
+
+/// `A^T A = [[B, g], [g^T, c]]` of split rows: B's six distinct entries
+/// `(b00, b01, b02, b11, b12, b22)`, `g` and `c`.
+#[derive(Clone, Copy)]
+struct Normal {
+    b: [f64; 6],
+    g: [f64; 3],
+    c: f64,
+}
+
+#[inline]
+fn normal_equations(rows: &[([f64; 3], f64)]) -> Normal {
+    let mut n = Normal {
+        b: [0.0; 6],
+        g: [0.0; 3],
+        c: 0.0,
+    };
+    for (v, w) in rows {
+        n.b[0] += v[0] * v[0];
+        n.b[1] += v[0] * v[1];
+        n.b[2] += v[0] * v[2];
+        n.b[3] += v[1] * v[1];
+        n.b[4] += v[1] * v[2];
+        n.b[5] += v[2] * v[2];
+        n.g[0] += v[0] * w;
+        n.g[1] += v[1] * w;
+        n.g[2] += v[2] * w;
+        n.c += w * w;
+    }
+    n
+}
+
+/// `|A v|` for the unit `v` along `(x, 1)`, from the rows (not from `v^T A^T A v`, which loses
+/// half the digits near zero).
+#[inline]
+fn row_residual(rows: &[([f64; 3], f64)], x: &[f64; 3]) -> f64 {
+    let x2 = x[0] * x[0] + x[1] * x[1] + x[2] * x[2];
+    let r2: f64 = rows
+        .iter()
+        .map(|(v, w)| {
+            let r = v[0] * x[0] + v[1] * x[1] + v[2] * x[2] + w;
+            r * r
+        })
+        .sum();
+    (r2 / (1.0 + x2)).sqrt()
+}
+
+/// The point `X` whose `(X, 1)` is the eigenvector of the smallest eigenvalue of `A^T A`.
+///
+/// That eigenvector satisfies `(B - l I) X = -g` and `l = c + g . X`. Newton's method on
+/// `f(l) = c + g . X(l) - l` (`f' = -(1 + |X|^2)`, concave below B's smallest eigenvalue) from
+/// `l = 0` (the inhomogeneous least-squares point) converges in 1-3 steps of a 3x3 adjugate
+/// solve. `None` (use the SVD) if `B - l I` stops being positive definite or it does not
+/// converge.
+#[inline]
+fn newton_null_vector(n: &Normal) -> Option<[f64; 3]> {
+    let [b00, b01, b02, b11, b12, b22] = n.b;
+    let [g0, g1, g2] = n.g;
+    let c = n.c;
+    let mut lambda = 0.0;
+    for _ in 0..MAX_ITERATIONS {
+        // Adjugate of the symmetric S = B - l I; its leading minors s00, c22, det must be > 0.
+        let (s00, s11, s22) = (b00 - lambda, b11 - lambda, b22 - lambda);
+        let c00 = s11 * s22 - b12 * b12;
+        let c01 = b02 * b12 - b01 * s22;
+        let c02 = b01 * b12 - b02 * s11;
+        let c11 = s00 * s22 - b02 * b02;
+        let c12 = b01 * b02 - s00 * b12;
+        let c22 = s00 * s11 - b01 * b01;
+        let det = s00 * c00 + b01 * c01 + b02 * c02;
+        if !(s00 > 0.0 && c22 > 0.0 && det > 0.0) {
+            return None;
+        }
+        // Normal equations square the condition number: leave ill-conditioned systems to the
+        // SVD. Frobenius condition |S| |adj S| / det.
+        let s_f2 = s00 * s00 + s11 * s11 + s22 * s22 + 2.0 * (b01 * b01 + b02 * b02 + b12 * b12);
+        let adj_f2 = c00 * c00 + c11 * c11 + c22 * c22 + 2.0 * (c01 * c01 + c02 * c02 + c12 * c12);
+        if !(s_f2 * adj_f2 < MAX_NORMAL_CONDITION * MAX_NORMAL_CONDITION * det * det) {
+            return None;
+        }
+        let inv_det = 1.0 / det;
+        let solve = |v: [f64; 3]| {
+            [
+                (c00 * v[0] + c01 * v[1] + c02 * v[2]) * inv_det,
+                (c01 * v[0] + c11 * v[1] + c12 * v[2]) * inv_det,
+                (c02 * v[0] + c12 * v[1] + c22 * v[2]) * inv_det,
+            ]
+        };
+        let s = solve([g0, g1, g2]);
+        let x = [-s[0], -s[1], -s[2]];
+        let x2 = x[0] * x[0] + x[1] * x[1] + x[2] * x[2];
+        let f = c + g0 * x[0] + g1 * x[1] + g2 * x[2] - lambda;
+        let step = f / (1.0 + x2);
+        // dX/dl = S^-1 X: the first-order move of X with this step. Once it is small the
+        // remaining (second-order) error is negligible and the step is applied linearly.
+        let d = solve(x);
+        let corr = [d[0] * step, d[1] * step, d[2] * step];
+        lambda += step;
+        let size = corr[0].abs().max(corr[1].abs()).max(corr[2].abs());
+        if !(size.is_finite() && lambda.is_finite()) {
+            return None;
+        }
+        if size < NEWTON_LINEAR_M {
+            return Some([x[0] + corr[0], x[1] + corr[1], x[2] + corr[2]]);
+        }
+    }
+    None
+}
+
+/// Ray distance for the two-lighthouse, one-azimuth-one-elevation-each case; `None` otherwise.
+fn two_ray_distance(poses: &[LighthousePose], obs: &[AngleObservation]) -> Result<Option<f64>> {
+    if obs.len() != 4 {
         return Ok(None);
     }
+    let first = obs[0].lighthouse;
+    let Some(second) = obs.iter().map(|o| o.lighthouse).find(|&l| l != first) else {
+        return Ok(None);
+    };
+    let lighthouses = [first, second];
     let mut image = [[f64::NAN; 2]; 2];
     for o in obs {
-        let k = usize::from(o.lighthouse == lighthouses[1]);
+        if o.lighthouse != first && o.lighthouse != second {
+            return Ok(None); // three lighthouses
+        }
+        let k = usize::from(o.lighthouse == second);
         if !image[k][o.axis.index()].is_nan() {
             return Ok(None); // the same angle twice: no pair of rays
         }
@@ -309,98 +479,14 @@ fn newton2(
     let ray_distance_m =
         ((baseline[0] * n[0] + baseline[1] * n[1] + baseline[2] * n[2]) / n2.sqrt()).abs();
 
-    // Rows of A: x p3 - p1 and y p3 - p2 with p_i = [R_i, -R_i . C], as (v, w = -v . C).
-    let row = |r: &nalgebra::Matrix3<f64>, c: &Point3<f64>, u: f64, k: usize| {
-        let v = [
-            u * r[(2, 0)] - r[(k, 0)],
-            u * r[(2, 1)] - r[(k, 1)],
-            u * r[(2, 2)] - r[(k, 2)],
-        ];
-        let w = -(v[0] * c.x + v[1] * c.y + v[2] * c.z);
-        (v, w)
-    };
     let rows = [
-        row(ra, ca, xa, 0),
-        row(ra, ca, ya, 1),
-        row(rb, cb, xb, 0),
-        row(rb, cb, yb, 1),
+        split_row(ra, ca, xa, 0),
+        split_row(ra, ca, ya, 1),
+        split_row(rb, cb, xb, 0),
+        split_row(rb, cb, yb, 1),
     ];
-    // A^T A = [[B, b], [b^T, c]], B symmetric: its 6 distinct entries, b and c.
-    let (mut b00, mut b01, mut b02, mut b11, mut b12, mut b22) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-    let (mut g0, mut g1, mut g2, mut c) = (0.0, 0.0, 0.0, 0.0);
-    for (v, w) in &rows {
-        b00 += v[0] * v[0];
-        b01 += v[0] * v[1];
-        b02 += v[0] * v[2];
-        b11 += v[1] * v[1];
-        b12 += v[1] * v[2];
-        b22 += v[2] * v[2];
-        g0 += v[0] * w;
-        g1 += v[1] * w;
-        g2 += v[2] * w;
-        c += w * w;
-    }
-
-    let scale = b00 + b11 + b22 + c;
-    let det_floor = RANK_TOLERANCE * scale * scale * scale;
-    let mut lambda = 0.0;
-    let mut x = [0.0; 3];
-    let mut converged = false;
-    for _ in 0..MAX_ITERATIONS {
-        // Adjugate of the symmetric S = B - l I; its leading minors s00, c22, det must be > 0
-        // (S positive definite: l is below B's smallest eigenvalue).
-        let (s00, s11, s22) = (b00 - lambda, b11 - lambda, b22 - lambda);
-        let c00 = s11 * s22 - b12 * b12;
-        let c01 = b02 * b12 - b01 * s22;
-        let c02 = b01 * b12 - b02 * s11;
-        let c11 = s00 * s22 - b02 * b02;
-        let c12 = b01 * b02 - s00 * b12;
-        let c22 = s00 * s11 - b01 * b01;
-        let det = s00 * c00 + b01 * c01 + b02 * c02;
-        if !(s00 > 0.0 && c22 > 0.0 && det > det_floor) {
-            return None;
-        }
-        let inv_det = 1.0 / det;
-        let solve = |v: [f64; 3]| {
-            [
-                (c00 * v[0] + c01 * v[1] + c02 * v[2]) * inv_det,
-                (c01 * v[0] + c11 * v[1] + c12 * v[2]) * inv_det,
-                (c02 * v[0] + c12 * v[1] + c22 * v[2]) * inv_det,
-            ]
-        };
-        let s = solve([g0, g1, g2]);
-        x = [-s[0], -s[1], -s[2]];
-        let x2 = x[0] * x[0] + x[1] * x[1] + x[2] * x[2];
-        let f = c + g0 * x[0] + g1 * x[1] + g2 * x[2] - lambda;
-        let step = f / (1.0 + x2);
-        // dX/dl = S^-1 X: the first-order move of X with this step. Once it is small the
-        // remaining (second-order) error is negligible and the step is applied linearly.
-        let d = solve(x);
-        let corr = [d[0] * step, d[1] * step, d[2] * step];
-        lambda += step;
-        let size = corr[0].abs().max(corr[1].abs()).max(corr[2].abs());
-        if !(size.is_finite() && lambda.is_finite()) {
-            return None;
-        }
-        if size < NEWTON_LINEAR_M {
-            x = [x[0] + corr[0], x[1] + corr[1], x[2] + corr[2]];
-            converged = true;
-            break;
-        }
-    }
-    if !converged {
-        return None;
-    }
-
-    let x2 = x[0] * x[0] + x[1] * x[1] + x[2] * x[2];
-    let residual2: f64 = rows
-        .iter()
-        .map(|(v, w)| {
-            let r = v[0] * x[0] + v[1] * x[1] + v[2] * x[2] + w;
-            r * r
-        })
-        .sum();
-    let algebraic_residual = (residual2 / (1.0 + x2)).sqrt();
+    let x = newton_null_vector(&normal_equations(&rows))?;
+    let algebraic_residual = row_residual(&rows, &x);
     // Reprojection: p = R (X - C) per lighthouse.
     let mut sum_sq = 0.0;
     for (k, (r, cen)) in [(ra, ca), (rb, cb)].into_iter().enumerate() {
@@ -514,7 +600,12 @@ mod tests {
             };
             match triangulate(&poses, &subset) {
                 Ok(t) => {
-                    assert!((t.position - x).norm() < EXACT_M, "{subset:?}");
+                    assert!(
+                        (t.position - x).norm() < EXACT_M,
+                        "{subset:?} {} {x} {:?}",
+                        t.position,
+                        triangulate_svd(&poses, &subset)
+                    );
                     solved += 1;
                 }
                 Err(e) => assert!(matches!(e, GeometryError::Degenerate(_)), "{e:?}"),
@@ -585,8 +676,14 @@ mod tests {
                 obs[2].angle_rad,
                 obs[3].angle_rad,
             ];
-            let general = triangulate(&poses, &obs);
+            // The reference is the SVD; both Newton paths must agree with it.
+            let general = triangulate_svd(&poses, &obs);
             let fast = triangulate2(&poses[0], &poses[1], &angles);
+            match (&general, &triangulate(&poses, &obs)) {
+                (Ok(g), Ok(n)) => assert!((g.position - n.position).norm() < EXACT_M),
+                (Err(g), Err(n)) => assert_eq!(g, n),
+                (g, n) => panic!("trial {trial}: svd {g:?} vs triangulate {n:?}"),
+            }
             if newton2(&poses[0], &poses[1], &angles.map(angle_to_image)).is_none() {
                 fallbacks += 1;
             }
@@ -609,6 +706,52 @@ mod tests {
         println!("worst fast-vs-general difference: {worst:e} m, {fallbacks} fallbacks to the SVD");
         // The fast path must really be the one answering.
         assert!(fallbacks <= 20, "{fallbacks} of 2000 fell back");
+    }
+
+    #[test]
+    fn newton_matches_svd_for_3_and_4_lighthouses() {
+        let mut rng = SmallRng::seed_from_u64(9);
+        let noise = Normal::new(0.0, 0.5f64.to_radians()).unwrap();
+        let mut worst: f64 = 0.0;
+        for trial in 0..1000 {
+            let n = 3 + trial % 2;
+            let poses = scene(&mut rng, n);
+            let x = random_point(&mut rng);
+            let mut obs = observe(&poses, &x);
+            for o in &mut obs {
+                o.angle_rad += noise.sample(&mut rng);
+            }
+            if trial % 5 == 0 {
+                let k = trial % obs.len();
+                obs[k].angle_rad += 12f64.to_radians();
+            }
+            let rows: Vec<_> = obs
+                .iter()
+                .map(|o| {
+                    let p = &poses[o.lighthouse];
+                    split_row(
+                        p.rotation_world_to_lighthouse(),
+                        p.center_world_m(),
+                        angle_to_image(o.angle_rad),
+                        o.axis.index(),
+                    )
+                })
+                .collect();
+            assert!(
+                newton_null_vector(&normal_equations(&rows)).is_some(),
+                "trial {trial} fell back"
+            );
+            let (g, t) = (
+                triangulate_svd(&poses, &obs).unwrap(),
+                triangulate(&poses, &obs).unwrap(),
+            );
+            let d = (g.position - t.position).norm();
+            worst = worst.max(d);
+            assert!(d < EXACT_M, "trial {trial}: {d}");
+            assert!((g.algebraic_residual - t.algebraic_residual).abs() < 1e-9);
+            assert!((g.reprojection_rms_deg - t.reprojection_rms_deg).abs() < 1e-6);
+        }
+        println!("worst Newton-vs-SVD difference (3, 4 lighthouses): {worst:e} m");
     }
 
     #[test]

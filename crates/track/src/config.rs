@@ -84,6 +84,9 @@ pub struct EkfConfig {
     /// Initial velocity standard deviation per axis, m/s (the DLT fix gives no velocity).
     /// Default 0.5.
     pub initial_velocity_std_m_s: f64,
+    /// Lag of the `ekf-smooth` tracker's fixed-lag smoother, in measurements. Default 8
+    /// (67 ms at the full 120 Hz report rate).
+    pub smoother_lag: usize,
     /// A DLT fix whose reprojection RMS exceeds this is not used to (re-)initialise, degrees.
     /// Default 2 (an outlier angle makes the fix inconsistent).
     pub init_max_reprojection_deg: f64,
@@ -102,6 +105,7 @@ impl Default for EkfConfig {
             max_coast_s: 0.5,
             initial_velocity_std_m_s: 0.5,
             init_max_reprojection_deg: 2.0,
+            smoother_lag: 8,
         }
     }
 }

@@ -20,7 +20,8 @@ pub use config::{DEFAULT_ANGLE_STD_DEG, DEFAULT_MAX_AGE_S, EkfConfig, TrackerCon
 pub use error::TrackError;
 pub use lighthouse_proto::Axis;
 pub use trackers::{
-    EkfTracker, FreshDltTracker, LatestTracker, Poses, TRACKER_NAMES, tracker_by_name,
+    EkfTracker, FreshDltTracker, LatestTracker, Poses, SmoothedEkfTracker, TRACKER_NAMES,
+    tracker_by_name,
 };
 
 /// The most lighthouses a tracker handles (poses are indexed 0..MAX_LIGHTHOUSES).

@@ -89,17 +89,18 @@ impl EkfState {
     /// Propagates the state to `time_s` with the motion model `process`. `accel_m_s2`, when
     /// given, is a known world-frame acceleration over the step (gravity removed: the IMU input
     /// of a later fusion; then the process noise should be the accelerometer's). A time at or
-    /// before the state's leaves it unchanged.
+    /// before the state's leaves it unchanged. Returns the transition's coefficients `(f, a)`
+    /// of `F = [I f I; 0 a I]` (`(0, 1)` when nothing changed), for a smoother.
     #[inline]
     pub fn predict(
         &mut self,
         time_s: f64,
         process: &ProcessModel,
         accel_m_s2: Option<Vector3<f64>>,
-    ) {
+    ) -> (f64, f64) {
         let dt = time_s - self.time_s;
         if dt.is_nan() || dt <= 0.0 {
-            return;
+            return (0.0, 1.0);
         }
         self.time_s = time_s;
         let q = process.accel_psd_m2_s3;
@@ -148,6 +149,7 @@ impl EkfState {
         p.fixed_view_mut::<3, 3>(0, 3).copy_from(&b_new);
         p.fixed_view_mut::<3, 3>(3, 0).copy_from(&b_new.transpose());
         p.fixed_view_mut::<3, 3>(3, 3).copy_from(&c_new);
+        (f, a)
     }
 
     /// The scalar innovation of a measurement with prediction `predicted`, position gradient
@@ -281,6 +283,16 @@ impl EkfTracker {
     /// The tracker's counters.
     pub fn stats(&self) -> EkfStats {
         self.stats
+    }
+
+    /// The motion model of the prediction.
+    pub fn process(&self) -> ProcessModel {
+        self.process
+    }
+
+    /// The largest position standard deviation (sqrt of the covariance trace) published, m.
+    pub fn max_position_std_m(&self) -> f64 {
+        self.max_position_std_m
     }
 
     /// A DLT fix of fresh angles at `now_s` whose angles agree with each other, with its
@@ -557,6 +569,10 @@ mod tests {
         }
         let rmse = scene::rmse(&errors);
         let bound = crb_rmse(&c);
+        eprintln!(
+            "single DLT fix: RMSE {rmse:.5} m, CRB {bound:.5} m, ratio {:.3}",
+            rmse / bound
+        );
         assert!(
             rmse < 1.3 * bound && rmse > 0.8 * bound,
             "DLT RMSE {rmse} vs CRB {bound}"
@@ -572,6 +588,7 @@ mod tests {
         let (rmse, n) = run(&mut tracker, &samples, 3.0);
         assert!(n > 800);
         let bound = crb_rmse(&c);
+        eprintln!("static EKF: steady-state RMSE {rmse:.5} m vs single-fix CRB {bound:.5} m");
         assert!(
             rmse < bound,
             "EKF steady-state RMSE {rmse} vs single-fix CRB {bound}"
@@ -589,6 +606,7 @@ mod tests {
         let (rmse, n) = run(&mut ekf, &samples, 2.0);
         assert!(n > 900, "fixes {n}");
         let bound = crb_rmse(&scene::centre());
+        eprintln!("moving EKF (0.16 m/s circle): RMSE {rmse:.5} m vs single-fix CRB {bound:.5} m");
         // The stated bound for a moving mote (0.16 m/s, 0.25 m/s^2): the single-fix CRB.
         assert!(rmse < bound, "moving EKF RMSE {rmse} vs CRB {bound}");
     }
@@ -609,6 +627,10 @@ mod tests {
             let (rmse_clean, _) = run(&mut a, &clean, 2.0);
             let (rmse_dirty, n) = run(&mut b, &dirty, 2.0);
             assert!(n > 1800);
+            eprintln!(
+                "outliers seed {seed}: clean RMSE {rmse_clean:.5} m, 5% outliers {rmse_dirty:.5} m ({:+.1}%)",
+                (rmse_dirty / rmse_clean - 1.0) * 100.0
+            );
             assert!(
                 rmse_dirty <= 1.1 * rmse_clean,
                 "seed {seed}: clean {rmse_clean} dirty {rmse_dirty} {:?} {:?}",

@@ -2,9 +2,11 @@
 
 mod dlt;
 mod ekf;
+mod smoother;
 
 pub use dlt::{FreshDltTracker, LatestTracker};
 pub use ekf::{EkfState, EkfStats, EkfTracker, ProcessModel};
+pub use smoother::SmoothedEkfTracker;
 
 use crate::{MAX_LIGHTHOUSES, TrackError, Tracker, TrackerConfig};
 use lighthouse_geometry::LighthousePose;
@@ -13,8 +15,9 @@ use std::sync::Arc;
 /// The lighthouse poses a tracker uses, shared between the trackers of many motes.
 pub type Poses = Arc<[LighthousePose]>;
 
-/// The names [`tracker_by_name`] accepts, the default (best) first.
-pub const TRACKER_NAMES: [&str; 3] = ["ekf", "fresh-dlt", "latest"];
+/// The names [`tracker_by_name`] accepts, the default (best live tracker) first. `ekf-smooth`
+/// publishes each fix [`crate::EkfConfig::smoother_lag`] measurements late (eval, recordings).
+pub const TRACKER_NAMES: [&str; 4] = ["ekf", "fresh-dlt", "latest", "ekf-smooth"];
 
 /// Builds the tracker called `name` (one of [`TRACKER_NAMES`]) for one mote.
 ///
@@ -30,6 +33,7 @@ pub fn tracker_by_name(
         "latest" => Box::new(LatestTracker::new(poses, config)?),
         "fresh-dlt" => Box::new(FreshDltTracker::new(poses, config)?),
         "ekf" => Box::new(EkfTracker::new(poses, config)?),
+        "ekf-smooth" => Box::new(SmoothedEkfTracker::new(poses, config)?),
         _ => {
             return Err(TrackError::UnknownTracker {
                 name: name.to_owned(),

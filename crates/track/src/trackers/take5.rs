@@ -230,7 +230,9 @@ mod sweep {
         if let Ok(v) = std::env::var("RALL") {
             config.ekf.angle_std_deg = [[v.parse().unwrap(); 2]; 4];
         }
-        let s = run("ekf", &config).unwrap();
+        config.ekf.smoother_lag = env("LAG", config.ekf.smoother_lag as f64) as usize;
+        let name = std::env::var("TRACKER").unwrap_or_else(|_| "ekf".to_owned());
+        let s = run(&name, &config).unwrap();
         eprintln!(
             "sweep {:?}: MAE {:.2} / {:.2} / {:.2} cm, p50 {:.2} cm, p99 {:.2} cm, {} fixes, {:.1}%",
             (

@@ -1,10 +1,202 @@
-//! `lighthouse sim`: not written yet (placeholder owned by the issue that builds it).
+//! `lighthouse sim`: run the simulator; gateway bytes on a pseudo-terminal or to a file, truth to CSV.
+//!
+//! `lighthouse sim --serial-pty` creates a pty pair, prints the slave's path on stdout (first
+//! line, flushed) and writes the virtual OpenMote's serial bytes to it, paced in real time by
+//! default, until `--duration` (forever if not given) or Ctrl-C. Point `lighthoused` at the
+//! printed path as if it were the OpenMote's USB serial port.
+
+use anyhow::Context as _;
+use lighthouse_sim::{Scenario, SimOptions, SimOutput, Simulation, TruthSample};
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+/// How fast simulated time runs.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Rate {
+    /// One simulated second per wall second.
+    Realtime,
+    /// As fast as the machine goes.
+    Max,
+}
 
 /// Arguments of `lighthouse sim`.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Scenario TOML (stations, motes, trajectories, noise); default: the built-in demo.
+    #[arg(long, value_name = "FILE")]
+    scenario: Option<PathBuf>,
+    /// Write the gateway bytes to a new pseudo-terminal and print its path.
+    #[arg(long)]
+    serial_pty: bool,
+    /// Replace the scenario's motes by N hand-held motes in front of its stations.
+    #[arg(long, value_name = "N")]
+    motes: Option<usize>,
+    /// Seed of every random draw (default: the scenario's).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Pace: `realtime` (default with --serial-pty) or `max` (default otherwise).
+    #[arg(long, value_enum)]
+    rate: Option<Rate>,
+    /// Simulated seconds to run (default: the scenario's `duration_s`; forever with --serial-pty).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Write the ground truth (one row per sweep a mote could see) as CSV.
+    #[arg(long, value_name = "FILE")]
+    truth: Option<PathBuf>,
+    /// Write the gateway bytes to a file (a capture `lighthouse decode` and the daemon can read).
+    #[arg(long, value_name = "FILE")]
+    out: Option<PathBuf>,
+    /// Write the stations' poses as lighthouses.json (the format of shared/data/take5).
+    #[arg(long, value_name = "FILE")]
+    poses_out: Option<PathBuf>,
+    /// Worker threads for the motes.
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
+}
 
 /// Runs `lighthouse sim`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`lighthouse sim` is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let mut scenario = match &args.scenario {
+        Some(path) => {
+            Scenario::load(path).with_context(|| format!("loading scenario {}", path.display()))?
+        }
+        None => Scenario::default_demo(),
+    };
+    if let Some(n) = args.motes {
+        scenario.motes = Scenario::swarm(n).motes;
+    }
+    let seed = args.seed.unwrap_or(scenario.seed);
+    let duration = match (args.duration, args.serial_pty) {
+        (Some(d), _) => d,
+        (None, true) => f64::INFINITY,
+        (None, false) => scenario.duration_s,
+    };
+    anyhow::ensure!(duration >= 0.0, "--duration must be >= 0");
+    let rate = args.rate.unwrap_or(if args.serial_pty {
+        Rate::Realtime
+    } else {
+        Rate::Max
+    });
+    let options = SimOptions {
+        record_truth: args.truth.is_some(),
+        threads: args.threads.max(1),
+    };
+    let mut sim =
+        Simulation::with_options(scenario, seed, options).context("building the simulation")?;
+
+    if let Some(path) = &args.poses_out {
+        std::fs::write(path, poses_json(&sim)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    let mut truth_out = match &args.truth {
+        Some(path) => {
+            let mut f = std::io::BufWriter::new(
+                std::fs::File::create(path)
+                    .with_context(|| format!("creating {}", path.display()))?,
+            );
+            writeln!(f, "{}", TruthSample::CSV_HEADER)?;
+            Some(f)
+        }
+        None => None,
+    };
+    let mut file_out = match &args.out {
+        Some(path) => Some(std::io::BufWriter::new(
+            std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
+        )),
+        None => None,
+    };
+    // keep both ends open: the slave so the pty is not hung up while no reader has it open
+    let mut pty = if args.serial_pty {
+        let (master, slave) =
+            serialport::TTYPort::pair().context("creating a pseudo-terminal pair")?;
+        let name = serialport::SerialPort::name(&slave).unwrap_or_default();
+        println!("{name}");
+        std::io::stdout().flush()?;
+        eprintln!(
+            "lighthouse sim: gateway bytes on {name} (seed {seed}, {} motes)",
+            sim.motes().len()
+        );
+        Some((master, slave))
+    } else {
+        None
+    };
+
+    let start = Instant::now();
+    let step_s = 0.02;
+    let mut out = SimOutput::default();
+    let mut bytes_total = 0u64;
+    let mut truth_rows = 0u64;
+    while sim.sim_time_s() < duration {
+        out.clear();
+        let target = (sim.sim_time_s() + step_s).min(duration);
+        sim.run_until(target, &mut out);
+        if rate == Rate::Realtime {
+            let due = Duration::from_secs_f64(sim.sim_time_s());
+            if let Some(wait) = due.checked_sub(start.elapsed()) {
+                std::thread::sleep(wait);
+            }
+        }
+        bytes_total += out.gateway_bytes.len() as u64;
+        if let Some((master, _)) = pty.as_mut() {
+            master
+                .write_all(&out.gateway_bytes)
+                .context("writing to the pseudo-terminal")?;
+        }
+        if let Some(f) = file_out.as_mut() {
+            f.write_all(&out.gateway_bytes)?;
+        }
+        if let Some(f) = truth_out.as_mut() {
+            for t in &out.truth {
+                t.write_csv_row(f)?;
+            }
+            truth_rows += out.truth.len() as u64;
+        }
+    }
+    if let Some(f) = file_out.as_mut() {
+        f.flush()?;
+    }
+    if let Some(f) = truth_out.as_mut() {
+        f.flush()?;
+    }
+    let wall = start.elapsed().as_secs_f64();
+    let g = sim.gateway_stats();
+    eprintln!(
+        "lighthouse sim: {:.2} s simulated in {:.3} s wall ({:.1}x real time), {} motes, frames sent {} delivered {} lost {} collided {}, {} serial bytes, {} truth rows",
+        sim.sim_time_s(),
+        wall,
+        sim.sim_time_s() / wall.max(1e-9),
+        sim.motes().len(),
+        g.frames_transmitted,
+        g.frames_delivered,
+        g.frames_lost,
+        g.frames_collided,
+        bytes_total,
+        truth_rows
+    );
+    Ok(())
+}
+
+/// The stations' poses in the lighthouses.json format.
+fn poses_json(sim: &Simulation) -> anyhow::Result<String> {
+    let lighthouses: Vec<serde_json::Value> = sim
+        .station_poses()
+        .iter()
+        .enumerate()
+        .map(|(i, pose)| {
+            let r = pose.rotation_world_to_lighthouse();
+            let c = pose.center_world_m();
+            serde_json::json!({
+                "name": sim.scenario().stations[i].display_name(i),
+                "rotation_world_to_lighthouse": (0..3).map(|row| (0..3).map(|col| r[(row, col)]).collect::<Vec<_>>()).collect::<Vec<_>>(),
+                "center_world_m": [c.x, c.y, c.z],
+            })
+        })
+        .collect();
+    let doc = serde_json::json!({
+        "frame": "simulated world frame, metres",
+        "projection": "P = R [I | -C]; image point (tan(az - pi/2), tan(el - pi/2))",
+        "lighthouses": lighthouses,
+    });
+    Ok(serde_json::to_string_pretty(&doc)?)
 }

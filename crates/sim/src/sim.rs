@@ -183,6 +183,9 @@ struct MoteRt {
     /// The clock as a quadratic around a recent time, and until when it is good.
     local_clock: (f64, LocalClock),
     local_clock_until_s: f64,
+    /// When in the slot the firmware's timer fires next, and its period, seconds.
+    poll_phase_s: f64,
+    poll_period_s: f64,
 }
 
 /// Read-only per-run context shared by all motes.
@@ -269,19 +272,58 @@ impl MoteRt {
             self.local_clock_until_s = t0 + valid;
         }
         let clock = self.local_clock.1;
-        self.slot_edges(slot, ctx, &clock);
-        let t_end = ctx.schedule.slot_start_s(slot + 1) - 20e-6;
+        let (mut pulses, count) = self.slot_pulses(slot, ctx, &clock);
+        // the firmware's timer: once per slot of its own (nominal) clock, at a phase that drifts
+        // through the slot as the true rate differs from the assumed one
+        let poll_s = t0 + self.poll_phase_s;
+        self.poll_phase_s = (self.poll_phase_s + self.poll_period_s - SLOT_S).rem_euclid(SLOT_S);
+        let mut polled = false;
         let mut radio = OutboxRadio {
             outbox: &mut self.outbox,
-            now_s: t_end,
+            now_s: t0,
             distance_m: self.last_gateway_distance_m,
         };
-        self.firmware.poll(clock.ticks(t_end), &mut radio);
+        // the photodiode sees the union of the light: sort, merge overlaps, emit edges
+        let pulses = &mut pulses[..count];
+        pulses.sort_unstable_by(|a, b| a.start.total_cmp(&b.start));
+        let mut i = 0;
+        while i < pulses.len() {
+            let start = pulses[i].start;
+            let mut end = pulses[i].end;
+            i += 1;
+            while i < pulses.len() && pulses[i].start <= end {
+                end = end.max(pulses[i].end);
+                i += 1;
+            }
+            if !polled && poll_s < start {
+                radio.now_s = poll_s;
+                self.firmware.poll(clock.ticks(poll_s), &mut radio);
+                polled = true;
+            }
+            radio.now_s = start;
+            self.firmware.on_edge(clock.ticks(start), true, &mut radio);
+            if !polled && poll_s < end {
+                radio.now_s = poll_s;
+                self.firmware.poll(clock.ticks(poll_s), &mut radio);
+                polled = true;
+            }
+            radio.now_s = end;
+            self.firmware.on_edge(clock.ticks(end), false, &mut radio);
+            self.stats.edges += 2;
+        }
+        if !polled {
+            radio.now_s = poll_s;
+            self.firmware.poll(clock.ticks(poll_s), &mut radio);
+        }
     }
 
-    /// Draws the pulses this mote's photodiode sees in one slot and feeds their edges to the
-    /// firmware.
-    fn slot_edges(&mut self, slot: u64, ctx: &Ctx<'_>, clock: &LocalClock) {
+    /// Draws the pulses this mote's photodiode sees in one slot (unsorted).
+    fn slot_pulses(
+        &mut self,
+        slot: u64,
+        ctx: &Ctx<'_>,
+        clock: &LocalClock,
+    ) -> ([Pulse; MAX_PULSES], usize) {
         let t0 = ctx.schedule.slot_start_s(slot);
         let plan: SlotPlan = ctx.schedule.plan(slot);
         let n = ctx.stations.len();
@@ -301,18 +343,18 @@ impl MoteRt {
             };
             nearest = nearest.min(norm);
         }
-        if nearest > ctx.cutoff_m {
-            self.stats.slots_out_of_reach += 1;
-            return;
-        }
-        let occluded = self.occlusion_mask(t0, ctx.receiver, n);
-        let rx = ctx.receiver;
-
         let mut pulses = [Pulse {
             start: 0.0,
             end: 0.0,
         }; MAX_PULSES];
         let mut count = 0usize;
+        if nearest > ctx.cutoff_m {
+            self.stats.slots_out_of_reach += 1;
+            return (pulses, count);
+        }
+        let occluded = self.occlusion_mask(t0, ctx.receiver, n);
+        let rx = ctx.receiver;
+
         let mut sweeper_sync_start = None;
         for (k, st) in ctx.stations.iter().enumerate() {
             let t_sync = t0 + ctx.schedule.sync_offset_s(k);
@@ -447,35 +489,8 @@ impl MoteRt {
                 });
             }
         }
-        if count == 0 {
-            return;
-        }
-
-        // the photodiode sees the union of the light: sort, merge overlaps, emit edges
-        let pulses = &mut pulses[..count];
-        pulses.sort_unstable_by(|a, b| a.start.total_cmp(&b.start));
-        let distance_gw = (ctx.gateway_center - p).norm() as f32;
-        self.last_gateway_distance_m = distance_gw;
-        let mut radio = OutboxRadio {
-            outbox: &mut self.outbox,
-            now_s: t0,
-            distance_m: distance_gw,
-        };
-        let mut i = 0;
-        while i < pulses.len() {
-            let start = pulses[i].start;
-            let mut end = pulses[i].end;
-            i += 1;
-            while i < pulses.len() && pulses[i].start <= end {
-                end = end.max(pulses[i].end);
-                i += 1;
-            }
-            radio.now_s = start;
-            self.firmware.on_edge(clock.ticks(start), true, &mut radio);
-            radio.now_s = end;
-            self.firmware.on_edge(clock.ticks(end), false, &mut radio);
-            self.stats.edges += 2;
-        }
+        self.last_gateway_distance_m = (ctx.gateway_center - p).norm() as f32;
+        (pulses, count)
     }
 }
 
@@ -579,6 +594,7 @@ impl Simulation {
                 if let Some(age) = scenario.firmware.max_report_age_us {
                     fw_config.max_report_age_us = age;
                 }
+                let poll_phase_s = rng.random_range(0.0..SLOT_S);
                 let rate = scenario.receiver.occlusion_rate_per_s;
                 let occ_next_s = if rate > 0.0 {
                     exp_draw(&mut rng, 1.0 / rate)
@@ -610,6 +626,8 @@ impl Simulation {
                     last_gateway_distance_m: 1.0,
                     local_clock: (0.0, LocalClock::around(&clock, 0.0)),
                     local_clock_until_s: f64::NEG_INFINITY,
+                    poll_phase_s,
+                    poll_period_s: (assumed_hz / 120) as f64 / clock.base_hz(),
                 });
             }
         }

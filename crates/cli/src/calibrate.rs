@@ -376,6 +376,71 @@ mod tests {
     }
 
     #[test]
+    fn run_writes_a_readable_poses_file() {
+        let truth = [
+            look_at(Point3::new(0.3, 1.0, 1.6), Point3::new(0.5, 1.0, 0.7)),
+            look_at(Point3::new(0.9, 0.9, 1.7), Point3::new(0.5, 1.0, 0.7)),
+        ];
+        let (motive, log) = synthetic(&truth, 10.0);
+        let dir =
+            std::env::temp_dir().join(format!("lighthouse-calibrate-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (angles, optitrack, output) = (
+            dir.join("angles.csv"),
+            dir.join("take.csv"),
+            dir.join("poses.json"),
+        );
+        std::fs::write(&angles, log).unwrap();
+        std::fs::write(&optitrack, motive).unwrap();
+        let args = Args {
+            angles,
+            optitrack,
+            offset: 10.0,
+            window: vec![0.0, 15.0],
+            output: output.clone(),
+            tick_hz: SEED_TICK_HZ,
+            inlier_deg: 2.0,
+            max_gap: 0.05,
+            axis_corrections: false,
+            seed: 1,
+        };
+        run(args).unwrap();
+        let poses = lighthouse_data::read_poses(&output).unwrap();
+        std::fs::remove_dir_all(&dir).ok();
+        assert_eq!(
+            poses.iter().map(|p| p.name.as_str()).collect::<Vec<_>>(),
+            ["A", "B"]
+        );
+        for (p, t) in poses.iter().zip(&truth) {
+            assert!((p.center_world_m - t.center_world_m()).norm() < 1e-3);
+            assert!(
+                (p.rotation_world_to_lighthouse - t.rotation_world_to_lighthouse())
+                    .abs()
+                    .max()
+                    < 1e-3
+            );
+        }
+    }
+
+    #[test]
+    fn run_rejects_a_bad_window() {
+        let args = Args {
+            angles: "/nonexistent/a.csv".into(),
+            optitrack: "/nonexistent/b.csv".into(),
+            offset: 0.0,
+            window: vec![5.0, 1.0],
+            output: "/nonexistent/o.json".into(),
+            tick_hz: SEED_TICK_HZ,
+            inlier_deg: 2.0,
+            max_gap: 0.05,
+            axis_corrections: false,
+            seed: 1,
+        };
+        let err = run(args).unwrap_err().to_string();
+        assert!(err.contains("--window"), "{err}");
+    }
+
+    #[test]
     fn names() {
         assert_eq!(lighthouse_name(0), "A");
         assert_eq!(lighthouse_name(1), "B");

@@ -403,3 +403,101 @@ async fn publishing_resumes_when_the_zenoh_peer_goes_away_and_comes_back() {
     );
     shutdown(daemon).await;
 }
+
+/// One legacy report as a whole `'P'` gateway frame (9-byte PSDU plus two FCS slots).
+fn legacy_frame(lighthouse: u8, sync_ticks: u32, laser_ticks: u32) -> Vec<u8> {
+    use lighthouse_proto::legacy::{LegacyPacket, LegacyRepr, PACKET_LEN};
+    let repr = LegacyRepr {
+        lighthouse,
+        axis: lighthouse_proto::Axis::Azimuth,
+        sync_ticks,
+        laser_ticks,
+    };
+    let mut psdu = [0u8; PACKET_LEN + 2];
+    repr.emit(&mut LegacyPacket::new_unchecked(&mut psdu[..PACKET_LEN]));
+    let mut out = [0u8; 64];
+    let n = lighthouse_proto::gateway::encode_sniffer(0x0001, &psdu, 11, &mut out).expect("encode");
+    out[..n].to_vec()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn bad_reports_are_counted_and_good_ones_go_on() {
+    let mut scenario = scenario(1);
+    scenario.firmware.legacy_frames = true;
+    let mut sim = Simulation::new(scenario, 16).expect("scenario");
+    let mut rig = Rig::new("bad-reports", &sim).await;
+    rig.setup.legacy_mote_id = "00000000000000b1".into();
+    let daemon = rig.start().await;
+    let fed = rig.feed(&mut sim, 1.0, |_| {}).await;
+    let tick = *fed.values().next().expect("a mote's tick");
+    let hz = rig.setup.tick_hz;
+    let deg = |d: f64| (d / 360.0 / 60.0 * hz) as u32;
+
+    let before = daemon.stats().pipeline;
+    let mut bad = Vec::new();
+    // A framed report (a real 802.15.4 data frame) from a lighthouse without a pose (3 of 2).
+    let mac = lighthouse_proto::mac::Repr::broadcast_data(0xCAFE, 0x00000000000000b2, 7);
+    let report = lighthouse_proto::report::Record::Report(lighthouse_proto::report::ReportRepr {
+        lighthouse: 3,
+        axis: lighthouse_proto::Axis::Azimuth,
+        sync_ticks: tick,
+        sweep_ticks: deg(90.0),
+        ootx_bit: None,
+    });
+    let mut psdu = [0u8; 127];
+    let (len, written) =
+        lighthouse_proto::radio::framed::emit_batch(&mac, &[report], &mut psdu).expect("emit");
+    assert_eq!(written, 1);
+    let mut out = [0u8; 300];
+    let n = lighthouse_proto::gateway::encode_sniffer(0x0001, &psdu[..len], 11, &mut out)
+        .expect("encode");
+    bad.extend_from_slice(&out[..n]);
+    // A sweep of 200 degrees: no such angle.
+    bad.extend(legacy_frame(0, tick + 20, tick + 20 + deg(200.0)));
+    // A laser before its sync: the sweep wraps to an impossible value.
+    bad.extend(legacy_frame(1, tick + 30, tick + 29));
+    // A 'P' frame whose PSDU is no radio frame we know (5 bytes).
+    let mut out = [0u8; 64];
+    let n = lighthouse_proto::gateway::encode_sniffer(0x0001, &[1, 2, 3, 4, 5], 11, &mut out)
+        .expect("encode");
+    bad.extend_from_slice(&out[..n]);
+    // A status frame: counted as not a sniffed frame.
+    let n = lighthouse_proto::gateway::encode_frame(b'S', &[&[0, 1, 2]], true, &mut out)
+        .expect("encode");
+    bad.extend_from_slice(&out[..n]);
+    tokio::time::timeout(Duration::from_secs(10), rig.pty.write_all(&bad))
+        .await
+        .expect("pty write timed out")
+        .expect("pty write");
+
+    let after_bad = rig.feed(&mut sim, 1.0, |_| {}).await;
+    let later = rig
+        .poses_after(
+            &after_ticks(&after_bad)
+                .into_keys()
+                .map(|_| ("00000000000000b1".to_string(), Some(tick + 30)))
+                .collect(),
+            5,
+            Duration::from_secs(10),
+        )
+        .await;
+    let p = daemon.stats().pipeline;
+    assert!(
+        later.len() >= 5,
+        "good reports after the bad ones still give poses: {p:?}"
+    );
+    assert!(
+        p.invalid_angles >= before.invalid_angles + 2,
+        "200 deg and the wrapped sweep: {p:?}"
+    );
+    assert!(p.radio_errors > before.radio_errors, "a 5-byte PSDU: {p:?}");
+    assert!(
+        p.bad_lighthouse > before.bad_lighthouse,
+        "lighthouse index 3: {p:?}"
+    );
+    assert!(
+        p.unknown_frames > before.unknown_frames,
+        "a status frame: {p:?}"
+    );
+    shutdown(daemon).await;
+}

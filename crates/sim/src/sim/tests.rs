@@ -444,3 +444,60 @@ fn static_mote_truth_is_the_projection() {
         assert!((t.angle_rad - expect).abs() < 1e-12);
     }
 }
+
+#[test]
+fn legacy_frames_decode_too() {
+    let mut s = quiet(Scenario::default_demo());
+    s.motes.truncate(1);
+    s.firmware.legacy_frames = true;
+    let (sim, out) = run(s, 3, 2.0);
+    let mut decoder = StreamDecoder::new();
+    let mut n = 0;
+    decoder.push(&out.gateway_bytes, |f| {
+        if let Ok(GatewayFrame::Sniffer(sn)) = f
+            && let Ok(RadioFrame::Legacy(r)) = sn.radio_frame(FcsMode::Ignore)
+        {
+            assert!(r.lighthouse < 2);
+            n += 1;
+        }
+    });
+    let fw = sim.firmware_stats(0).unwrap();
+    assert!(n > 200, "{n} legacy frames");
+    assert!(n as u32 <= fw.reports);
+}
+
+#[test]
+fn three_and_four_stations_run_on_the_round_robin() {
+    for stations in [3usize, 4] {
+        let mut s = quiet(Scenario::default_demo());
+        s.motes.truncate(1);
+        s.stations = (0..stations)
+            .map(|k| {
+                let x = -0.3 + 0.6 * k as f64 / (stations - 1) as f64;
+                StationConfig::looking_at([x, 0.0, 1.0], [0.0, 0.6, 0.9])
+            })
+            .collect();
+        let (sim, out) = run(s, 9, 2.0);
+        let rx = sim.reception_stats(0).unwrap();
+        // every station sweeps both axes in turn: 2 s x 120 / (2 N) sweeps each
+        for k in 0..stations {
+            for axis in 0..2 {
+                let expect = 240 / (2 * stations) as u64;
+                assert!(
+                    rx.sweeps_in_view[k][axis].abs_diff(expect) <= 1,
+                    "{stations} stations: {:?}",
+                    rx.sweeps_in_view
+                );
+            }
+            assert_eq!(rx.syncs_flashed[k], 240);
+        }
+        assert!(
+            out.truth
+                .iter()
+                .any(|t| t.lighthouse as usize == stations - 1)
+        );
+        // the firmware (lighthouse-firmware) decodes two stations only: record what it makes of more
+        let fw = sim.firmware_stats(0).unwrap();
+        eprintln!("{stations} stations: firmware {fw:?}");
+    }
+}

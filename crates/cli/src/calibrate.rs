@@ -32,7 +32,7 @@ pub struct Args {
     #[arg(long, allow_negative_numbers = true)]
     pub offset: f64,
     /// Use only angles whose OptiTrack time is in [T0, T1], seconds (the rest is for evaluation).
-    #[arg(long, num_args = 2, value_names = ["T0", "T1"], allow_negative_numbers = true)]
+    #[arg(long, num_args = 2, required = true, value_names = ["T0", "T1"], allow_negative_numbers = true)]
     pub window: Vec<f64>,
     /// Output poses file (JSON).
     #[arg(short = 'o', long)]

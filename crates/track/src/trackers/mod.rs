@@ -57,3 +57,76 @@ fn check(poses: &Poses, config: &TrackerConfig) -> Result<(), TrackError> {
 pub(crate) mod scene;
 #[cfg(test)]
 pub(crate) mod take5;
+
+#[cfg(test)]
+mod no_alloc {
+    //! The daemon keeps thousands of trackers: an update must not touch the heap. A counting
+    //! global allocator (per thread, so parallel tests do not interfere) checks it.
+    use super::scene::{self, Noise};
+    use super::*;
+    use crate::clock::ClockEstimator;
+    use std::alloc::{GlobalAlloc, Layout, System};
+    use std::cell::Cell;
+
+    struct Counting;
+
+    thread_local! {
+        static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
+    }
+
+    // SAFETY: forwards to the system allocator unchanged; only counts.
+    unsafe impl GlobalAlloc for Counting {
+        unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+            let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
+            // SAFETY: same contract as the caller's.
+            unsafe { System.alloc(layout) }
+        }
+        unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+            // SAFETY: same contract as the caller's.
+            unsafe { System.dealloc(ptr, layout) }
+        }
+    }
+
+    #[global_allocator]
+    static GLOBAL: Counting = Counting;
+
+    fn allocations() -> u64 {
+        ALLOCATIONS.with(Cell::get)
+    }
+
+    #[test]
+    fn updates_do_not_allocate() {
+        let poses = scene::take5_poses();
+        let noise = Noise {
+            sigma_rad: 0.002,
+            outlier_fraction: 0.05,
+            drop_fraction: 0.05,
+        };
+        let samples = scene::stream(&poses, |_| scene::centre(), 0.0, 2000, noise, 61);
+        let config = TrackerConfig::default();
+        let mut trackers: Vec<Box<dyn Tracker>> = ["latest", "fresh-dlt", "ekf"]
+            .iter()
+            .map(|name| tracker_by_name(name, poses.clone(), &config).unwrap())
+            .collect();
+        let mut clock = ClockEstimator::new(10e6);
+        let before = allocations();
+        let mut fixes = 0;
+        for (i, s) in samples.iter().enumerate() {
+            for tracker in trackers.iter_mut() {
+                fixes += tracker.update(&s.measurement).is_some() as usize;
+            }
+            clock.observe_sync(
+                s.measurement.lighthouse,
+                (s.measurement.time_s * 10.82e6) as u32,
+            );
+            if i == 1000 {
+                trackers[2].reset();
+            }
+        }
+        assert_eq!(allocations() - before, 0, "heap allocations during updates");
+        assert!(fixes > 3000);
+        // The counter does count.
+        let boxed = std::hint::black_box(Box::new(5u64));
+        assert!(allocations() > before && *boxed == 5);
+    }
+}

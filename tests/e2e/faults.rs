@@ -325,6 +325,31 @@ async fn the_queryable_gives_a_late_joiner_every_motes_current_pose() {
         "the query answers one current pose per mote"
     );
     assert_eq!(answered.len(), MOTES, "exactly one reply per mote");
+    // The liveliness tokens tell a late joiner which motes are active.
+    let tokens = tokio::time::timeout(
+        Duration::from_secs(10),
+        rig.session
+            .liveliness()
+            .get("lighthouse/mote/*/alive")
+            .timeout(Duration::from_secs(3)),
+    )
+    .await
+    .expect("liveliness get timed out")
+    .expect("liveliness get");
+    let mut alive = BTreeSet::new();
+    while let Ok(Ok(reply)) =
+        tokio::time::timeout(Duration::from_secs(4), tokens.recv_async()).await
+    {
+        let sample = reply.result().expect("a token");
+        let key = sample.key_expr().as_str();
+        alive.insert(
+            support::mote_of_key(key)
+                .unwrap_or_else(|| panic!("token on {key}"))
+                .to_owned(),
+        );
+    }
+    assert_eq!(alive, expected, "one liveliness token per active mote");
+
     // Each answer is that mote's latest published pose.
     let all = live;
     for reply in &answered {

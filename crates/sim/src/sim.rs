@@ -302,13 +302,14 @@ impl MoteRt {
             }
             radio.now_s = start;
             self.firmware.on_edge(clock.ticks(start), true, &mut radio);
-            if !polled && poll_s < end {
-                radio.now_s = poll_s;
-                self.firmware.poll(clock.ticks(poll_s), &mut radio);
-                polled = true;
-            }
             radio.now_s = end;
             self.firmware.on_edge(clock.ticks(end), false, &mut radio);
+            if !polled && poll_s < end {
+                // a timer tick during a pulse is taken once the pulse is over
+                radio.now_s = end;
+                self.firmware.poll(clock.ticks(end), &mut radio);
+                polled = true;
+            }
             self.stats.edges += 2;
         }
         if !polled {

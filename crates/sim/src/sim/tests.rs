@@ -193,8 +193,9 @@ fn reception_falls_with_distance_like_fig_10() {
         let model = s.receiver.laser_prob(d, 1.0) * s.receiver.sync_prob(d, 1.0);
         let rx = sim.reception_stats(0).unwrap();
         eprintln!(
-            "d = {d:.1} m: reports {rate:.3}, model {model:.3}, lasers {:?}",
-            rx.lasers_detected[0]
+            "d = {d:.1} m: reports {rate:.3}, model {model:.3}, lasers {:?}, firmware {:?}",
+            rx.lasers_detected[0],
+            sim.firmware_stats(0)
         );
         assert!(
             (rate - model).abs() < 0.06,

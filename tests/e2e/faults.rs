@@ -526,3 +526,84 @@ async fn bad_reports_are_counted_and_good_ones_go_on() {
     );
     shutdown(daemon).await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_recorded_capture_replays_to_the_same_fixes() {
+    let mut sim = Simulation::new(scenario(2), 18).expect("scenario");
+    let mut rig = Rig::new("record", &sim).await;
+    let capture = rig.pty.dir().join("capture.bin");
+    rig.setup.record = Some(capture.clone());
+    rig.setup.max_angle_age_ms = 0.0;
+    let daemon = rig.start().await;
+    let fed = rig.feed(&mut sim, 1.0, |_| {}).await;
+    let _ = rig
+        .poses_after(&any_pose(&fed), 5, Duration::from_secs(10))
+        .await;
+    let _ = support::collect_until_quiet(
+        &rig.subscriber,
+        &rig.schema,
+        Duration::from_millis(300),
+        Duration::from_secs(10),
+    )
+    .await;
+    let live = shutdown(daemon).await;
+    let recorded = std::fs::read(&capture).expect("the capture file");
+    assert_eq!(
+        recorded.len() as u64,
+        live.pipeline.bytes,
+        "every byte read is recorded"
+    );
+
+    // The capture through the daemon's own [replay] source, as fast as possible.
+    let q = |p: &std::path::Path| serde_json::to_string(&p.display().to_string()).expect("json");
+    let config = lighthoused::Config::from_toml_str(&format!(
+        r#"source = "replay"
+poses = {poses}
+[replay]
+capture = {capture}
+speed = 0.0
+exit_at_end = false
+[tracking]
+tracker = "fresh-dlt"
+max_angle_age_ms = 0.0
+[zenoh]
+mode = "peer"
+connect = ["tcp/127.0.0.1:{port}"]
+multicast_scouting = false
+[log]
+summary_interval_s = 0.0
+"#,
+        poses = q(&rig.setup.poses),
+        capture = q(&capture),
+        port = rig.setup.zenoh_port,
+    ))
+    .expect("replay config");
+    let replay = tokio::time::timeout(Duration::from_secs(10), lighthoused::Daemon::start(config))
+        .await
+        .expect("daemon start timed out")
+        .expect("daemon start");
+    let done = tokio::time::timeout(Duration::from_secs(15), async {
+        loop {
+            let s = replay.stats();
+            if s.sources_done && s.pipeline.bytes == live.pipeline.bytes {
+                return s;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    })
+    .await
+    .expect("the capture replay did not finish within 15 s");
+    let (a, b) = (&live.pipeline, &done.pipeline);
+    assert_eq!(
+        (a.frames, a.decoded_reports, a.measurements, a.fixes),
+        (b.frames, b.decoded_reports, b.measurements, b.fixes),
+        "the replayed capture decodes and tracks exactly as the live stream"
+    );
+    println!(
+        "capture: {} bytes, {} frames, {} fixes live and replayed",
+        recorded.len(),
+        b.frames,
+        b.fixes
+    );
+    shutdown(replay).await;
+}

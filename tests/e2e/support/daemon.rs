@@ -22,6 +22,8 @@ pub struct Setup {
     pub max_motes: usize,
     /// `[[gateway]] legacy_mote_id`.
     pub legacy_mote_id: String,
+    /// `[[gateway]] record`: append every byte read to this file.
+    pub record: Option<PathBuf>,
     /// Extra top-level TOML appended verbatim (new tables only).
     pub extra: String,
 }
@@ -38,6 +40,7 @@ impl Setup {
             tick_hz: 10.82e6,
             max_motes: 4096,
             legacy_mote_id: "0000000000000001".into(),
+            record: None,
             extra: String::new(),
         }
     }
@@ -53,7 +56,7 @@ poses = {poses}
 name = "gw0"
 path = {gateway}
 legacy_mote_id = "{legacy}"
-retry_initial_ms = 50
+{record}retry_initial_ms = 50
 retry_max_ms = 200
 
 [tracking]
@@ -79,6 +82,11 @@ status_interval_s = 0.2
             poses = q(&self.poses),
             gateway = q(&self.gateway),
             legacy = self.legacy_mote_id,
+            record = self
+                .record
+                .as_ref()
+                .map(|p| format!("record = {}\n", q(p)))
+                .unwrap_or_default(),
             tracker = self.tracker,
             tick_hz = self.tick_hz,
             age = self.max_angle_age_ms,

@@ -221,6 +221,8 @@ mod sweep {
         config.ekf.velocity_decay_s = env("TAU", config.ekf.velocity_decay_s);
         config.ekf.max_position_std_m = env("MAXSTD", config.ekf.max_position_std_m);
         config.max_age_s = env("MAXAGE", config.max_age_s);
+        config.ekf.init_max_reprojection_deg = env("INIT", config.ekf.init_max_reprojection_deg);
+        config.ekf.max_coast_s = env("COAST", config.ekf.max_coast_s);
         let scale = env("RSCALE", 1.0);
         for l in config.ekf.angle_std_deg.iter_mut() {
             for s in l.iter_mut() {
@@ -250,5 +252,50 @@ mod sweep {
             s.fixes,
             s.fraction_with_fix * 100.0
         );
+    }
+}
+
+#[cfg(test)]
+mod big_errors {
+    use super::*;
+
+    #[test]
+    #[ignore]
+    fn take5_big_errors() {
+        let ms = measurements().unwrap();
+        let truth = Truth::load().unwrap();
+        let name = std::env::var("TRACKER").unwrap_or_else(|_| "ekf".to_owned());
+        let mut tracker = tracker_by_name(&name, take5_poses(), &TrackerConfig::default()).unwrap();
+        let mut runs: Vec<(f64, f64, usize, f64)> = Vec::new();
+        for m in &ms {
+            let Some(fix) = tracker.update(m) else {
+                continue;
+            };
+            let t = fix.time_s - OFFSET_S;
+            if !(0.0..=123.0).contains(&t) {
+                continue;
+            }
+            let Some(p) = truth.position(t) else { continue };
+            let e = ((0..3)
+                .map(|k| (fix.position_m[k] - p[k]).powi(2))
+                .sum::<f64>())
+            .sqrt();
+            if e > 0.03 {
+                match runs.last_mut() {
+                    Some(r) if t - r.1 < 0.3 => {
+                        r.1 = t;
+                        r.2 += 1;
+                        r.3 = r.3.max(e);
+                    }
+                    _ => runs.push((t, t, 1, e)),
+                }
+            }
+        }
+        for (a, b, n, e) in runs {
+            eprintln!(
+                "big {a:7.2}..{b:7.2} s: {n} fixes > 3 cm, max {:.1} cm",
+                e * 100.0
+            );
+        }
     }
 }

@@ -15,7 +15,8 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use lighthouse_data::angles::SEED_TICK_HZ;
 use lighthouse_data::{AngleRow, MotiveTake, NamedPose};
 use lighthouse_geometry::pnp::{
-    Correspondence, PnpConfig, PnpResult, calibrate_with_progress, reprojection_errors,
+    CorrectionFit, Correspondence, PnpConfig, PnpResult, calibrate_with_progress,
+    reprojection_errors,
 };
 use nalgebra::Point3;
 
@@ -46,12 +47,34 @@ pub struct Args {
     /// Longest OptiTrack gap to interpolate across, seconds (tracking lost: angle skipped).
     #[arg(long, default_value_t = 0.05)]
     pub max_gap: f64,
-    /// Also fit a gain and phase per sweep axis (printed; the poses file has no field for them).
-    #[arg(long)]
-    pub axis_corrections: bool,
+    /// Also fit per-axis angle corrections: `gain`, or `gain-and-phase` (experimental: the phase
+    /// is nearly a rotation). Printed; the poses file has no field for them.
+    #[arg(long, value_enum, default_value_t = Corrections::None)]
+    pub axis_corrections: Corrections,
     /// Seed of the RANSAC sampler.
     #[arg(long, default_value_t = 0x5eed)]
     pub seed: u64,
+}
+
+/// `--axis-corrections` values.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Corrections {
+    /// The pinhole model alone.
+    None,
+    /// A gain per axis.
+    Gain,
+    /// A gain and a phase per axis.
+    GainAndPhase,
+}
+
+impl From<Corrections> for CorrectionFit {
+    fn from(c: Corrections) -> Self {
+        match c {
+            Corrections::None => CorrectionFit::None,
+            Corrections::Gain => CorrectionFit::Gain,
+            Corrections::GainAndPhase => CorrectionFit::GainAndPhase,
+        }
+    }
 }
 
 /// Correspondences of each lighthouse (index = lighthouse) and what was skipped.
@@ -158,7 +181,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let config = PnpConfig {
         inlier_threshold_deg: args.inlier_deg,
         seed: args.seed,
-        fit_axis_corrections: args.axis_corrections,
+        axis_corrections: args.axis_corrections.into(),
         ..PnpConfig::default()
     };
     let mut poses = Vec::new();
@@ -401,7 +424,7 @@ mod tests {
             tick_hz: SEED_TICK_HZ,
             inlier_deg: 2.0,
             max_gap: 0.05,
-            axis_corrections: false,
+            axis_corrections: Corrections::None,
             seed: 1,
         };
         run(args).unwrap();
@@ -433,7 +456,7 @@ mod tests {
             tick_hz: SEED_TICK_HZ,
             inlier_deg: 2.0,
             max_gap: 0.05,
-            axis_corrections: false,
+            axis_corrections: Corrections::None,
             seed: 1,
         };
         let err = run(args).unwrap_err().to_string();

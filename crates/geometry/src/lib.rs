@@ -19,7 +19,7 @@ pub use camera::{
 pub use dlt::{AngleObservation, Triangulation, triangulate, triangulate2, triangulate2_image};
 pub use error::GeometryError;
 pub use lighthouse_proto::Axis;
-pub use pnp::{AxisCorrection, Correspondence, PnpConfig, PnpResult, calibrate};
+pub use pnp::{AxisCorrection, CorrectionFit, Correspondence, PnpConfig, PnpResult, calibrate};
 
 /// The crate's result type.
 pub type Result<T, E = GeometryError> = core::result::Result<T, E>;

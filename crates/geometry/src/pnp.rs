@@ -63,6 +63,33 @@ impl Default for AxisCorrection {
     }
 }
 
+/// Which per-axis angle corrections [`calibrate`] / [`refine`] fit along with the pose.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum CorrectionFit {
+    /// The pinhole model alone.
+    #[default]
+    None,
+    /// A gain per axis (the phase stays 0).
+    Gain,
+    /// A gain and a phase per axis. Experimental: over a narrow field of view a phase is nearly
+    /// the same as a small rotation of the lighthouse, so the split between the two is poorly
+    /// determined (on take 3 it moves the centres by 2-4 cm for < 0.01 deg of RMS).
+    GainAndPhase,
+}
+
+impl CorrectionFit {
+    fn gain(self) -> bool {
+        self != CorrectionFit::None
+    }
+    fn phase(self) -> bool {
+        self == CorrectionFit::GainAndPhase
+    }
+    /// Number of fitted parameters, pose included.
+    fn parameters(self) -> usize {
+        6 + 2 * usize::from(self.gain()) + 2 * usize::from(self.phase())
+    }
+}
+
 /// Settings of [`calibrate`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PnpConfig {
@@ -77,10 +104,8 @@ pub struct PnpConfig {
     pub seed: u64,
     /// Iteration limit of the final Levenberg-Marquardt refinement.
     pub max_lm_iterations: usize,
-    /// Also fit a gain and a phase per axis. Experimental: over a narrow field of view a phase
-    /// is nearly the same as a small rotation of the lighthouse, so the split between the two
-    /// is poorly determined (on take 3 it moves the centres by 2-4 cm for < 0.01 deg of RMS).
-    pub fit_axis_corrections: bool,
+    /// Which per-axis corrections to fit with the pose (none by default).
+    pub axis_corrections: CorrectionFit,
     /// Fewer inliers than this is a failure.
     pub min_inliers: usize,
 }
@@ -93,7 +118,7 @@ impl Default for PnpConfig {
             sample_per_axis: 7,
             seed: 0x5eed,
             max_lm_iterations: 200,
-            fit_axis_corrections: false,
+            axis_corrections: CorrectionFit::None,
             min_inliers: 20,
         }
     }
@@ -330,19 +355,19 @@ fn apply_step(
     Some((pose, k))
 }
 
-/// Levenberg-Marquardt refinement of a pose (and, if `fit_corrections`, the per-axis
-/// corrections) minimising the squared angle residuals of `corr`.
+/// Levenberg-Marquardt refinement of a pose (and the per-axis corrections `fit` names)
+/// minimising the squared angle residuals of `corr`.
 ///
 /// Fails if the start pose has a point behind it or fewer than 6 correspondences are given.
 pub fn refine(
     pose: &LighthousePose,
     corrections: &[AxisCorrection; 2],
     corr: &[Correspondence],
-    fit_corrections: bool,
+    fit: CorrectionFit,
     max_iterations: usize,
 ) -> Result<Refinement> {
     validate(corr)?;
-    let n_params = if fit_corrections { NP } else { 6 };
+    let n_params = fit.parameters();
     if corr.len() < n_params {
         return Err(GeometryError::TooFewObservations {
             rows: corr.len(),
@@ -384,17 +409,22 @@ pub fn refine(
             j[3] = d_c.x;
             j[4] = d_c.y;
             j[5] = d_c.z;
-            if fit_corrections {
+            if fit.phase() {
                 j[6 + 2 * a] = 1.0;
+            }
+            if fit.gain() {
                 j[7 + 2 * a] = model - FRAC_PI_2;
             }
             h += j * j.transpose();
             g += j * r;
         }
-        if !fit_corrections {
-            // Pin the unused parameters.
-            for i in 6..NP {
-                h[(i, i)] = 1.0;
+        // Pin the parameters not fitted (their rows and columns of J^T J are zero).
+        for axis in 0..2 {
+            if !fit.phase() {
+                h[(6 + 2 * axis, 6 + 2 * axis)] = 1.0;
+            }
+            if !fit.gain() {
+                h[(7 + 2 * axis, 7 + 2 * axis)] = 1.0;
             }
         }
         let mut accepted = false;
@@ -531,7 +561,7 @@ pub fn calibrate_with_progress(
         let Ok(mut hyp) = linear_pose(&sample) else {
             continue;
         };
-        if let Ok(r) = refine(&hyp, &identity, &sample, false, 5) {
+        if let Ok(r) = refine(&hyp, &identity, &sample, CorrectionFit::None, 5) {
             hyp = r.pose;
         }
         let (count, msac) = score(&hyp, &identity, corr, thr, &mut mask);
@@ -572,7 +602,12 @@ pub fn calibrate_with_progress(
         if set.len() < config.min_inliers.max(6) {
             return Err(GeometryError::SolverFailed("too few inliers"));
         }
-        let fit_k = config.fit_axis_corrections && round > 0;
+        // The corrections are fitted from the second round on (a pose first).
+        let fit_k = if round > 0 {
+            config.axis_corrections
+        } else {
+            CorrectionFit::None
+        };
         let r = refine(&pose, &corrections, &set, fit_k, config.max_lm_iterations)?;
         pose = r.pose;
         corrections = r.corrections;
@@ -581,7 +616,7 @@ pub fn calibrate_with_progress(
         score(&pose, &corrections, corr, thr, &mut next);
         let stable = next == inliers;
         inliers = next;
-        if stable && (!config.fit_axis_corrections || round > 0) {
+        if stable && (config.axis_corrections == CorrectionFit::None || round > 0) {
             break;
         }
     }
@@ -681,7 +716,14 @@ mod tests {
             * t.rotation_world_to_lighthouse();
         let start =
             LighthousePose::new(r0, t.center_world_m() + Vector3::new(0.1, -0.05, 0.08)).unwrap();
-        let r = refine(&start, &[AxisCorrection::IDENTITY; 2], &corr, false, 100).unwrap();
+        let r = refine(
+            &start,
+            &[AxisCorrection::IDENTITY; 2],
+            &corr,
+            CorrectionFit::None,
+            100,
+        )
+        .unwrap();
         assert!((r.pose.center_world_m() - t.center_world_m()).norm() < EXACT);
         assert!(rotation_error(&r.pose, &t) < EXACT);
     }
@@ -731,6 +773,41 @@ mod tests {
     }
 
     #[test]
+    fn fits_gains_only() {
+        let mut rng = SmallRng::seed_from_u64(15);
+        let t = truth();
+        let k = [
+            AxisCorrection {
+                phase_rad: 0.0,
+                gain: 0.95,
+            },
+            AxisCorrection {
+                phase_rad: 0.0,
+                gain: 1.03,
+            },
+        ];
+        let mut corr = correspondences(&mut rng, &t, 400);
+        for c in &mut corr {
+            c.angle_rad = k[c.axis.index()].apply(c.angle_rad);
+        }
+        let config = PnpConfig {
+            axis_corrections: CorrectionFit::Gain,
+            ..PnpConfig::default()
+        };
+        let fitted = calibrate(&corr, &config).unwrap();
+        assert!(
+            fitted.reprojection_rms_all_deg < 1e-5,
+            "{}",
+            fitted.reprojection_rms_all_deg
+        );
+        for (fit, want) in fitted.corrections.iter().zip(&k) {
+            assert!((fit.gain - want.gain).abs() < 1e-6);
+            assert_eq!(fit.phase_rad, 0.0, "the phase is not fitted");
+        }
+        assert!((fitted.pose.center_world_m() - t.center_world_m()).norm() < 1e-5);
+    }
+
+    #[test]
     fn fits_axis_corrections() {
         let mut rng = SmallRng::seed_from_u64(13);
         let t = truth();
@@ -752,7 +829,7 @@ mod tests {
         let fitted = calibrate(
             &corr,
             &PnpConfig {
-                fit_axis_corrections: true,
+                axis_corrections: CorrectionFit::GainAndPhase,
                 ..PnpConfig::default()
             },
         )

@@ -2,7 +2,8 @@
 //! `tests/reference/opencv_pnp.py` (so the test needs neither Python nor `shared/`).
 
 use crate::pnp::{
-    AxisCorrection, Correspondence, PnpConfig, calibrate, refine, reprojection_rms_deg,
+    AxisCorrection, CorrectionFit, Correspondence, PnpConfig, calibrate, refine,
+    reprojection_rms_deg,
 };
 use crate::{Axis, LighthousePose};
 use nalgebra::{Matrix3, Point3};
@@ -84,7 +85,8 @@ fn take3_calibration_matches_or_beats_opencv() {
         };
         let ours = calibrate(&all, &config).unwrap();
         // Our LM on exactly OpenCV's inlier set, started from our own pose.
-        let ours_on_cv_set = refine(&ours.pose, &identity, &cv_set, false, 200).unwrap();
+        let ours_on_cv_set =
+            refine(&ours.pose, &identity, &cv_set, CorrectionFit::None, 200).unwrap();
 
         let d_full = (ours.pose.center_world_m() - cv_pose.center_world_m()).norm();
         let d_set = (ours_on_cv_set.pose.center_world_m() - cv_pose.center_world_m()).norm();

@@ -289,6 +289,50 @@ impl Scenario {
         self.motes.iter().map(|g| g.count).sum()
     }
 
+    /// The EUI-64 of every mote, groups expanded in order: a group with `address` counts up
+    /// from it; the others get the lowest free addresses from [`DEFAULT_ADDRESS_BASE`] up.
+    /// Two motes with one address are an error (their frames could not be told apart).
+    pub fn mote_addresses(&self) -> Result<Vec<u64>> {
+        let mut explicit = std::collections::HashSet::new();
+        for (i, g) in self.motes.iter().enumerate() {
+            if let Some(a) = &g.address {
+                let first = parse_eui64(a).ok_or_else(|| {
+                    invalid(format!(
+                        "mote group {i}: address {a:?} is not 16 hex digits"
+                    ))
+                })?;
+                for k in 0..g.count as u64 {
+                    if !explicit.insert(first.wrapping_add(k)) {
+                        return Err(invalid(format!(
+                            "mote group {i}: address {:016x} is used twice",
+                            first.wrapping_add(k)
+                        )));
+                    }
+                }
+            }
+        }
+        let mut next = DEFAULT_ADDRESS_BASE;
+        let mut out = Vec::with_capacity(self.mote_count());
+        for g in &self.motes {
+            match &g.address {
+                Some(a) => {
+                    let first = parse_eui64(a).unwrap_or_default();
+                    out.extend((0..g.count as u64).map(|k| first.wrapping_add(k)));
+                }
+                None => {
+                    for _ in 0..g.count {
+                        while explicit.contains(&next) {
+                            next = next.wrapping_add(1);
+                        }
+                        out.push(next);
+                        next = next.wrapping_add(1);
+                    }
+                }
+            }
+        }
+        Ok(out)
+    }
+
     /// Checks everything the simulator relies on.
     pub fn validate(&self) -> Result<()> {
         if !(2..=4).contains(&self.stations.len()) {
@@ -341,6 +385,7 @@ impl Scenario {
                 }
             }
         }
+        self.mote_addresses()?;
         self.receiver.validate().map_err(invalid)?;
         if !(11..=26).contains(&self.radio.channel) {
             return Err(invalid(format!(
@@ -413,6 +458,21 @@ mod tests {
         s.radio.channel = 27;
         assert!(s.validate().is_err());
         assert!(Scenario::from_toml_str("station = []\nbogus = 1").is_err());
+        // explicit addresses are skipped by the default ones, and must not repeat
+        let mut s = Scenario::default_demo();
+        s.motes[1].address = Some("14-15-92-00-00-00-00-01".into());
+        let a = s.mote_addresses().unwrap();
+        assert_eq!(
+            a,
+            vec![
+                0x1415_9200_0000_0002,
+                0x1415_9200_0000_0001,
+                0x1415_9200_0000_0003
+            ]
+        );
+        s.motes[0].address = Some("14-15-92-00-00-00-00-00".into());
+        s.motes[0].count = 2;
+        assert!(s.validate().is_err());
         assert_eq!(
             parse_eui64("14-15-92-00-00-00-00-2a"),
             Some(0x1415_9200_0000_002a)

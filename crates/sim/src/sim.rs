@@ -7,10 +7,10 @@
 //! are reused from chunk to chunk.
 
 use crate::clock::{LocalClock, MoteClock};
-use crate::error::{Result, invalid};
+use crate::error::Result;
 use crate::gateway::{GatewayStats, VirtualOpenMote};
 use crate::receiver::{Occlusion, ReceiverConfig};
-use crate::scenario::{DEFAULT_ADDRESS_BASE, Scenario, parse_eui64};
+use crate::scenario::Scenario;
 use crate::station::{Schedule, SlotPlan};
 use crate::trajectory::Trajectory;
 use crate::truth::TruthSample;
@@ -553,21 +553,13 @@ impl Simulation {
             .unwrap_or(scenario.clock.mean_hz)
             .round() as u32;
         let mut motes = Vec::with_capacity(scenario.mote_count());
-        let mut next_default_address = DEFAULT_ADDRESS_BASE;
+        let addresses = scenario.mote_addresses()?;
         for (g_index, group) in scenario.motes.iter().enumerate() {
             let mut group_rng =
                 SmallRng::seed_from_u64(splitmix(seed ^ splitmix(0xA11C_E000 + g_index as u64)));
-            let first = match &group.address {
-                Some(a) => parse_eui64(a)
-                    .ok_or_else(|| invalid(format!("mote group {g_index}: bad address")))?,
-                None => next_default_address,
-            };
-            for k in 0..group.count {
+            for _ in 0..group.count {
                 let index = motes.len();
-                let address = first.wrapping_add(k as u64);
-                if group.address.is_none() {
-                    next_default_address = address.wrapping_add(1);
-                }
+                let address = addresses[index];
                 let offset = if group.spread_m > 0.0 {
                     Vector3::from_fn(|_, _| {
                         group_rng.random_range(-group.spread_m..=group.spread_m)

@@ -27,9 +27,9 @@ const INFINITY_TOLERANCE: f64 = 1e-12;
 const MAX_NORMAL_CONDITION: f64 = 1e4;
 /// Newton iterations before [`triangulate2_image`] gives up and uses the SVD path.
 const MAX_ITERATIONS: usize = 12;
-/// First-order Newton correction (metres) below which it is applied linearly and the iteration
-/// stops: the neglected second-order term is ~ its square (times |S^-1| / |X|), far below 1e-12 m.
-const NEWTON_LINEAR_M: f64 = 1e-9;
+/// Bound on the error (metres) left when the iteration stops and applies its last step
+/// linearly (see [`newton_null_vector`]).
+const NEWTON_ERROR_M: f64 = 1e-13;
 
 /// One sweep angle measured from one lighthouse.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -276,11 +276,14 @@ fn newton_null_vector(n: &Normal) -> Option<[f64; 3]> {
         let d = solve(x);
         let corr = [d[0] * step, d[1] * step, d[2] * step];
         lambda += step;
-        let size = corr[0].abs().max(corr[1].abs()).max(corr[2].abs());
-        if !(size.is_finite() && lambda.is_finite()) {
+        let corr2 = corr[0] * corr[0] + corr[1] * corr[1] + corr[2] * corr[2];
+        if !(corr2.is_finite() && lambda.is_finite()) {
             return None;
         }
-        if size < NEWTON_LINEAR_M {
+        // Applying the step linearly leaves |X''| step^2 / 2 = |S^-2 X| step^2
+        // <= |S^-1| |step| |corr| (plus Newton's own O(step^2) error in l, of the same size);
+        // |S^-1| <= |adj S|_F / det. Compared squared.
+        if adj_f2 * step * step * corr2 < NEWTON_ERROR_M * NEWTON_ERROR_M * det * det {
             return Some([x[0] + corr[0], x[1] + corr[1], x[2] + corr[2]]);
         }
     }

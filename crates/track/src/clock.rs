@@ -567,6 +567,30 @@ mod tests {
     }
 
     #[test]
+    fn follows_a_temperature_cycle() {
+        // The simulator's drift model (lighthouse-sim `MoteClock`): 40 ppm amplitude over a
+        // 240 s cycle, here at its steepest (1.05 ppm/s), 60 s, 10% missed reports.
+        let rate = |t: f64| TRUE_HZ * (1.0 + 40e-6 * (core::f64::consts::TAU * t / 240.0).sin());
+        let s = Synth {
+            start_ticks: 7,
+            miss: 0.1,
+            outlier: 0.005,
+            jitter_s: 2e-6,
+        };
+        let events = synth(&s, rate, 60.0, 4);
+        let mut clock = ClockEstimator::new(10e6);
+        let mut worst: f64 = 0.0;
+        for (t, lighthouse, raw) in events {
+            clock.observe_sync(lighthouse, raw);
+            if t >= 10.0 {
+                worst = worst.max((clock.rate_hz() / rate(t) - 1.0).abs() * 1e6);
+            }
+        }
+        eprintln!("temperature cycle: worst error after 10 s {worst:.2} ppm");
+        assert!(worst < 20.0, "{worst} ppm");
+    }
+
+    #[test]
     fn converges_within_seconds() {
         let s = Synth {
             start_ticks: 12_345,

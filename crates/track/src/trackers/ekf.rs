@@ -1,19 +1,25 @@
 //! The EKF tracker: a constant-velocity Kalman filter per mote, updated by each single sweep
-//! angle at its own time, with a Mahalanobis gate and a re-acquisition rule.
+//! angle at its own time, with a Mahalanobis gate, Huber weighting and re-acquisition rules.
 //!
 //! State `x = [p; v]` (world position, m; velocity, m/s). Prediction over `dt` with white-noise
 //! acceleration of power spectral density `q` (Bar-Shalom, Li & Kirubarajan, *Estimation with
 //! Applications to Tracking and Navigation*, sec. 6.2.2): `F = [I, dt I; 0, I]`,
-//! `Q = q [dt^3/3 I, dt^2/2 I; dt^2/2 I, dt I]`. An accelerometer, when one is fused later,
-//! enters the same prediction as a control input ([`EkfState::predict`] takes it).
+//! `Q = q [dt^3/3 I, dt^2/2 I; dt^2/2 I, dt I]`; optionally (default 0.5 s) the velocity decays
+//! with a correlation time `tau` (an Ornstein-Uhlenbeck velocity, the exact discrete `F` and `Q`
+//! in [`EkfState::predict`]), so a direction no lighthouse observes stops instead of coasting.
+//! An accelerometer, when one is fused later, enters the same prediction as a control input
+//! ([`EkfState::predict`] takes it).
 //!
 //! Measurement: one angle of one lighthouse, `z = h(p) + n` with `h` the lighthouse camera model
 //! ([`crate::model::predict_angle`], analytic Jacobian) and `n ~ N(0, sigma^2)` per lighthouse
-//! axis. The innovation is gated by its Mahalanobis distance `nu^2 / S`. The filter starts from
-//! the first DLT fix of fresh angles, and restarts from one after
-//! `max_consecutive_rejections` rejected measurements in a row, half of the last 16 rejected, or
-//! `max_coast_s` without an accepted one (a mote that really jumped is re-acquired rather than
-//! lost).
+//! axis. The innovation is gated by its Mahalanobis distance `nu^2 / S`; inside the gate,
+//! innovations beyond `huber_sigma` get Huber's bounded influence. The filter starts from the
+//! first DLT fix of fresh angles, and restarts from one after `max_consecutive_rejections`
+//! rejected measurements in a row, half of the last 16 rejected, `max_coast_s` without an
+//! accepted one, or (the wrong-basin check) one stream rejected 4 times in a row while a
+//! self-consistent fresh DLT fix lies outside the filter's uncertainty: a mote that really jumped
+//! is re-acquired rather than lost. A fix is published while the position's standard deviation
+//! is at most `max_position_std_m`.
 
 use super::dlt::{dlt_fix, noise_rad};
 use super::{Poses, check};

@@ -1,8 +1,10 @@
 //! Per-mote tracking: the crystal-free clock estimate, measurement freshness, and the trackers
-//! (`latest`, `fresh-dlt`, `ekf`) that turn single angle measurements into position fixes.
+//! (`latest`, `fresh-dlt`, `ekf`, `ekf-smooth`) that turn single angle measurements into position
+//! fixes. Accuracy on the seed recordings: `docs/accuracy.md`.
 //!
-//! - [`trackers`]: [`LatestTracker`] (the paper's method), [`FreshDltTracker`], [`EkfTracker`],
-//!   chosen by name with [`tracker_by_name`].
+//! - [`trackers`]: [`LatestTracker`] (the paper's method), [`FreshDltTracker`], [`EkfTracker`]
+//!   and [`SmoothedEkfTracker`] (fixed-lag smoother, for eval), chosen by name with
+//!   [`tracker_by_name`].
 //! - [`model`]: the single-angle measurement model with its analytic Jacobian and the
 //!   Cramer-Rao bound of a set of angles.
 //! - [`clock`]: the crystal-free mote's tick rate from the lighthouse cadence.

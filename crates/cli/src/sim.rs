@@ -162,7 +162,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let wall = start.elapsed().as_secs_f64();
     let g = sim.gateway_stats();
     eprintln!(
-        "lighthouse sim: {:.2} s simulated in {:.3} s wall ({:.1}x real time), {} motes, frames sent {} delivered {} lost {} collided {}, {} serial bytes, {} truth rows",
+        "lighthouse sim: {:.2} s simulated in {:.3} s wall ({:.1}x real time), {} motes, frames sent {} delivered {} lost {} collided {} gave up {} serial overflow {}, {} serial bytes, {} truth rows",
         sim.sim_time_s(),
         wall,
         sim.sim_time_s() / wall.max(1e-9),
@@ -171,6 +171,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         g.frames_delivered,
         g.frames_lost,
         g.frames_collided,
+        g.channel_access_failures,
+        g.serial_overflows,
         bytes_total,
         truth_rows
     );

@@ -41,6 +41,8 @@ pub struct GatewayStats {
     pub frames_delivered: u64,
     /// Serial bytes written.
     pub serial_bytes: u64,
+    /// Frames dropped because the OpenMote's serial output buffer was full (with a baud rate).
+    pub serial_overflows: u64,
     /// Frames given up after too many busy channel assessments (CSMA-CA).
     pub channel_access_failures: u64,
     /// Frames the encoder refused (too long): a bug, counted rather than hidden.
@@ -96,6 +98,11 @@ pub struct VirtualOpenMote {
     busy_until_s: f64,
     receiving_until_s: f64,
     last_fcs: [u8; 2],
+    /// Seconds per serial byte (0: unlimited) and the buffer size.
+    byte_serial_s: f64,
+    serial_buffer: f64,
+    /// When the UART will have sent everything queued so far.
+    serial_free_at_s: f64,
     rng: SmallRng,
     stats: GatewayStats,
     pending: BinaryHeap<Pending>,
@@ -122,6 +129,13 @@ impl VirtualOpenMote {
             busy_until_s: f64::NEG_INFINITY,
             receiving_until_s: f64::NEG_INFINITY,
             last_fcs: [0; 2],
+            byte_serial_s: if gateway.baud > 0 {
+                10.0 / gateway.baud as f64
+            } else {
+                0.0
+            },
+            serial_buffer: gateway.serial_buffer_bytes as f64,
+            serial_free_at_s: f64::NEG_INFINITY,
             rng,
             stats: GatewayStats::default(),
             pending: BinaryHeap::new(),
@@ -237,14 +251,14 @@ impl VirtualOpenMote {
                 if self.loss_prob > 0.0 && self.rng.random::<f64>() < self.loss_prob {
                     self.stats.frames_lost += 1;
                 } else {
-                    self.deliver(p, serial);
+                    self.deliver(p, start_s + air_s, serial);
                 }
             }
             self.free.push(p.slab);
         }
     }
 
-    fn deliver(&mut self, p: Pending, serial: &mut Vec<u8>) {
+    fn deliver(&mut self, p: Pending, received_s: f64, serial: &mut Vec<u8>) {
         let entry = &self.slab[p.slab as usize];
         let n = entry[0] as usize;
         self.psdu[..n].copy_from_slice(&entry[1..1 + n]);
@@ -267,6 +281,9 @@ impl VirtualOpenMote {
             self.channel,
             &mut self.frame,
         ) {
+            Ok(len) if self.byte_serial_s > 0.0 && !self.serial_fits(received_s, len) => {
+                self.stats.serial_overflows += 1;
+            }
             Ok(len) => {
                 serial.extend_from_slice(&self.frame[..len]);
                 self.stats.frames_delivered += 1;
@@ -274,6 +291,18 @@ impl VirtualOpenMote {
             }
             Err(_) => self.stats.encode_errors += 1,
         }
+    }
+}
+
+impl VirtualOpenMote {
+    /// Queues `len` bytes on the UART at `t_s` if the output buffer has room.
+    fn serial_fits(&mut self, t_s: f64, len: usize) -> bool {
+        let backlog = ((self.serial_free_at_s - t_s) / self.byte_serial_s).max(0.0);
+        if backlog + len as f64 > self.serial_buffer {
+            return false;
+        }
+        self.serial_free_at_s = self.serial_free_at_s.max(t_s) + len as f64 * self.byte_serial_s;
+        true
     }
 }
 
@@ -336,6 +365,36 @@ mod tests {
         assert_eq!(
             n as u64,
             blind.stats().frames_delivered + csma.stats().frames_delivered
+        );
+    }
+
+    #[test]
+    fn a_115200_baud_link_drops_what_it_cannot_carry() {
+        let radio = RadioConfig {
+            channel: 11,
+            loss_prob: 0.0,
+            collisions: false,
+            csma: false,
+        };
+        let config = GatewayConfig {
+            baud: 115_200,
+            serial_buffer_bytes: 1024,
+            ..GatewayConfig::default()
+        };
+        let mut g = VirtualOpenMote::new(&radio, &config, SmallRng::seed_from_u64(2));
+        let mut serial = Vec::new();
+        // 2,000 frames of ~40 serial bytes in 1 s: 80 kB/s offered, 11.5 kB/s carried
+        for i in 0..2000 {
+            g.submit(i as f64 * 0.0005, &[0x41; 34], 1.0);
+        }
+        g.advance(2.0, &mut serial);
+        let s = g.stats();
+        assert_eq!(s.frames_delivered + s.serial_overflows, 2000);
+        let carried = serial.len() as f64;
+        // what 1 s at 11,520 B/s plus the 1 KiB buffer carry, within a frame
+        assert!(
+            (carried - (11_520.0 * 1.0 + 1024.0)).abs() < 200.0,
+            "{carried} bytes"
         );
     }
 

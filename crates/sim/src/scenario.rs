@@ -150,6 +150,12 @@ pub struct GatewayConfig {
     pub addr16: u16,
     /// What the two FCS slots carry.
     pub fcs_slots: FcsSlots,
+    /// UART rate, baud (8N1: 10 bits a byte). 0 = unlimited (the default: a pty has no baud
+    /// rate). 115200 models the real OpenMote link, whose ~11.5 kB/s the demo's 3 motes already
+    /// use most of.
+    pub baud: u32,
+    /// The OpenMote's serial output buffer, bytes: a frame that does not fit is dropped.
+    pub serial_buffer_bytes: u32,
 }
 
 impl Default for GatewayConfig {
@@ -157,6 +163,8 @@ impl Default for GatewayConfig {
         GatewayConfig {
             addr16: 0x0001,
             fcs_slots: FcsSlots::Stale,
+            baud: 0,
+            serial_buffer_bytes: 1024,
         }
     }
 }

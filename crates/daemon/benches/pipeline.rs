@@ -227,7 +227,55 @@ fn bytes_per_mote() {
     }
 }
 
+/// CPU time of this thread (user + system), seconds, from /proc (10 ms resolution): the
+/// machine may be shared, so wall-clock medians understate what one core does.
+fn thread_cpu_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").ok()?;
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let utime: f64 = fields.get(11)?.parse().ok()?;
+    let stime: f64 = fields.get(12)?.parse().ok()?;
+    Some((utime + stime) / 100.0)
+}
+
+/// Reports per CPU-second of one core: the byte stream run through fresh pipelines for about
+/// two CPU seconds per tracker.
+fn reports_per_cpu_second() {
+    let poses = poses();
+    let (bytes, reports) = gateway_bytes(&poses);
+    for tracker in ["latest", "fresh-dlt", "ekf"] {
+        for angles in [false, true] {
+            let c = config(tracker, angles);
+            let Some(start) = thread_cpu_s() else {
+                println!("no /proc/thread-self/stat: CPU-time figure skipped");
+                return;
+            };
+            let wall = std::time::Instant::now();
+            let mut runs = 0u64;
+            let mut json = 0usize;
+            while thread_cpu_s().unwrap_or(start) - start < 2.0 {
+                let mut p = pipeline(&c);
+                let mut sink = CountingSink::default();
+                for chunk in bytes.chunks(4096) {
+                    p.push(0, chunk, 1, &mut sink);
+                }
+                json += sink.json_bytes;
+                runs += 1;
+            }
+            let cpu = thread_cpu_s().unwrap_or(start) - start;
+            let n = runs * reports;
+            println!(
+                "{tracker:>9}, angles {angles:>5}: {:.0} reports per CPU second ({:.0} per wall second; {n} reports, {} JSON bytes)",
+                n as f64 / cpu,
+                n as f64 / wall.elapsed().as_secs_f64(),
+                json
+            );
+        }
+    }
+}
+
 fn main() {
     bytes_per_mote();
+    reports_per_cpu_second();
     divan::main();
 }

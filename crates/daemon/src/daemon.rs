@@ -34,16 +34,17 @@ pub(crate) struct Shared {
 
 impl Shared {
     fn snapshot(&self) -> StatsSnapshot {
-        let (pipeline, motes) = match self.pipeline.lock() {
-            Ok(p) => (p.counters(), p.mote_count()),
-            Err(poisoned) => {
-                let p = poisoned.into_inner();
-                (p.counters(), p.mote_count())
-            }
+        let (pipeline, motes, mote_table_bytes) = {
+            let p = match self.pipeline.lock() {
+                Ok(p) => p,
+                Err(poisoned) => poisoned.into_inner(),
+            };
+            (p.counters(), p.mote_count(), p.table_bytes())
         };
         StatsSnapshot {
             uptime_s: self.started.elapsed().as_secs_f64(),
             motes,
+            mote_table_bytes,
             pipeline,
             published: self.published.load(Ordering::Relaxed),
             publish_errors: self.publish_errors.load(Ordering::Relaxed),
@@ -576,12 +577,11 @@ fn log_summary(shared: &Shared, (then, fixes_then): (Instant, u64)) -> (Instant,
         None => "no pose yet".to_string(),
     };
     info!(
-        motes,
-        fixes_per_s = format_args!("{rate:.1}"),
-        reports = counters.decoded_reports,
-        crc_errors = counters.crc_errors,
-        stale = counters.refused_stale,
-        "{motes} motes, {rate:.1} fixes/s, {sample}"
+        target: "lighthoused::summary",
+        "{motes} motes, {rate:.1} fixes/s, {sample} ({} reports, {} CRC errors, {} stale refused)",
+        counters.decoded_reports,
+        counters.crc_errors,
+        counters.refused_stale
     );
     (now, counters.fixes)
 }

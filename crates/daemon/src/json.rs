@@ -11,23 +11,43 @@ pub(crate) fn key(out: &mut Vec<u8>, key: &str) {
     out.extend_from_slice(b"\":");
 }
 
-/// Appends a u64 in decimal.
+/// Two-digit pairs "00".."99" for writing two digits per division.
+const PAIRS: &[u8; 200] = b"0001020304050607080910111213141516171819\
+2021222324252627282930313233343536373839\
+4041424344454647484950515253545556575859\
+6061626364656667686970717273747576777879\
+8081828384858687888990919293949596979899";
+
+/// Writes the decimal digits of `v` ending at `buf[end]` (exclusive); returns the start.
 #[inline]
-pub(crate) fn uint(out: &mut Vec<u8>, mut v: u64) {
-    let mut buf = [0u8; 20];
-    let mut i = buf.len();
-    loop {
-        i -= 1;
-        buf[i] = b'0' + (v % 10) as u8;
-        v /= 10;
-        if v == 0 {
-            break;
-        }
+fn digits(buf: &mut [u8; 40], end: usize, mut v: u64) -> usize {
+    let mut i = end;
+    while v >= 100 {
+        let pair = (v % 100) as usize * 2;
+        v /= 100;
+        i -= 2;
+        buf[i..i + 2].copy_from_slice(&PAIRS[pair..pair + 2]);
     }
-    out.extend_from_slice(&buf[i..]);
+    if v >= 10 {
+        let pair = v as usize * 2;
+        i -= 2;
+        buf[i..i + 2].copy_from_slice(&PAIRS[pair..pair + 2]);
+    } else {
+        i -= 1;
+        buf[i] = b'0' + v as u8;
+    }
+    i
 }
 
-const POW10: [u64; 10] = [
+/// Appends a u64 in decimal.
+#[inline]
+pub(crate) fn uint(out: &mut Vec<u8>, v: u64) {
+    let mut buf = [0u8; 40];
+    let start = digits(&mut buf, 40, v);
+    out.extend_from_slice(&buf[start..]);
+}
+
+const POW10: [u64; 13] = [
     1,
     10,
     100,
@@ -38,9 +58,12 @@ const POW10: [u64; 10] = [
     10_000_000,
     100_000_000,
     1_000_000_000,
+    10_000_000_000,
+    100_000_000_000,
+    1_000_000_000_000,
 ];
 
-/// Appends `v` rounded to `decimals` (at most 9) decimals, trailing zeros dropped; `null` if
+/// Appends `v` rounded to `decimals` (at most 12) decimals, trailing zeros dropped; `null` if
 /// not finite; serde_json's shortest form when `v` is too large for the fixed form.
 #[inline]
 pub(crate) fn fixed(out: &mut Vec<u8>, v: f64, decimals: usize) {
@@ -48,7 +71,7 @@ pub(crate) fn fixed(out: &mut Vec<u8>, v: f64, decimals: usize) {
         out.extend_from_slice(b"null");
         return;
     }
-    let decimals = decimals.min(9);
+    let decimals = decimals.min(12);
     let scale = POW10[decimals];
     let scaled = (v.abs() * scale as f64).round();
     if scaled >= 9.0e18 {
@@ -56,28 +79,29 @@ pub(crate) fn fixed(out: &mut Vec<u8>, v: f64, decimals: usize) {
         return;
     }
     let scaled = scaled as u64;
+    let (int, mut frac) = (scaled / scale, scaled % scale);
+    // Layout in `buf`: [sign][integer digits][.][fraction digits], built from the end.
+    let mut buf = [0u8; 40];
+    let mut end = 40;
+    if frac != 0 {
+        let mut n = decimals;
+        while frac.is_multiple_of(10) {
+            frac /= 10;
+            n -= 1;
+        }
+        let start = digits(&mut buf, end, frac);
+        // Leading zeros of the fraction.
+        let first = end - n;
+        buf[first..start].fill(b'0');
+        end = first - 1;
+        buf[end] = b'.';
+    }
+    let mut start = digits(&mut buf, end, int);
     if v < 0.0 && scaled != 0 {
-        out.push(b'-');
+        start -= 1;
+        buf[start] = b'-';
     }
-    uint(out, scaled / scale);
-    let mut frac = scaled % scale;
-    if frac == 0 {
-        return;
-    }
-    let mut digits = decimals;
-    while frac.is_multiple_of(10) {
-        frac /= 10;
-        digits -= 1;
-    }
-    out.push(b'.');
-    let mut buf = [b'0'; 9];
-    let mut i = digits;
-    while frac > 0 {
-        i -= 1;
-        buf[i] = b'0' + (frac % 10) as u8;
-        frac /= 10;
-    }
-    out.extend_from_slice(&buf[..digits]);
+    out.extend_from_slice(&buf[start..]);
 }
 
 /// Appends `v` as [`fixed`], or `null` for `None`.
@@ -130,6 +154,9 @@ mod tests {
         assert_eq!(f(0.000001, 6), "0.000001");
         assert_eq!(f(12345.000000001, 9), "12345.000000001");
         assert_eq!(f(f64::NAN, 6), "null");
+        assert_eq!(f(1.5e-9, 12), "0.0000000015");
+        assert_eq!(f(-2.000000000001, 12), "-2.000000000001");
+        assert_eq!(f(123.456, 0), "123");
         assert_eq!(f(f64::INFINITY, 6), "null");
         assert_eq!(serde_json::from_str::<f64>(&f(1e300, 6)).unwrap(), 1e300);
         for v in [3.25e-3, -7.5, 1234.5678, 0.1, 9.87654321e5] {

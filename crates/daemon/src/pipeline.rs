@@ -640,7 +640,14 @@ fn write_pose(
     key(out, "covariance_m2");
     match &u.covariance_m2 {
         Some(c) => {
-            let _ = serde_json::to_writer(&mut *out, c);
+            // To 1e-12 m^2: a 1 um standard deviation still has six digits.
+            out.push(b'[');
+            fixed3(out, c[0], 12);
+            out.push(b',');
+            fixed3(out, c[1], 12);
+            out.push(b',');
+            fixed3(out, c[2], 12);
+            out.push(b']');
         }
         None => out.extend_from_slice(b"null"),
     }

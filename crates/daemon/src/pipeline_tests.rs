@@ -472,3 +472,43 @@ fn the_clock_estimate_corrects_a_mote_running_off_its_nominal_rate() {
         errors[0]
     );
 }
+
+#[test]
+fn ekf_poses_carry_a_covariance_and_match_the_schema() {
+    let c = config("ekf");
+    let mut p = pipeline(&c);
+    let mut sink = Collect::default();
+    let schema: serde_json::Value = serde_json::from_str(POSE_SCHEMA).unwrap();
+    let validator = jsonschema::validator_for(&schema).unwrap();
+    for r in 0..30u32 {
+        p.push(
+            0,
+            &round(5, r as u8, 10_000 + r * 4 * SLOT_TICKS, POINT_2),
+            1,
+            &mut sink,
+        );
+    }
+    assert!(!sink.poses.is_empty());
+    let mut with_covariance = 0;
+    for (_, json) in &sink.poses {
+        let value: serde_json::Value = serde_json::from_slice(json).unwrap();
+        let errors: Vec<String> = validator
+            .iter_errors(&value)
+            .map(|e| e.to_string())
+            .collect();
+        assert!(errors.is_empty(), "{errors:?} in {value}");
+        let s: PoseSample = serde_json::from_slice(json).unwrap();
+        if let Some(cov) = s.uncertainty.covariance_m2 {
+            with_covariance += 1;
+            // The std is the root of the diagonal (to the written precision).
+            assert!((s.uncertainty.std_m[0] - cov[0][0].sqrt()).abs() < 2e-6);
+        }
+    }
+    assert!(with_covariance > 0);
+    let last: PoseSample = serde_json::from_slice(&sink.poses.last().unwrap().1).unwrap();
+    assert!(
+        dist(last.position_m, POINT_2) < 5e-3,
+        "{:?}",
+        last.position_m
+    );
+}

@@ -101,6 +101,8 @@ pub struct StatsSnapshot {
     pub uptime_s: f64,
     /// Motes in the table now.
     pub motes: usize,
+    /// Bytes the mote table's entries, trackers and clock estimators take (inline sizes).
+    pub mote_table_bytes: usize,
     /// Decode and tracking counters.
     pub pipeline: PipelineCounters,
     /// Samples put on Zenoh (poses, angles, status).

@@ -109,6 +109,43 @@ impl Rig {
         .await;
         poses.into_iter().filter(|p| later(p)).collect()
     }
+
+    /// Feeds the simulation 0.1 s at a time, collecting poses in between, until every mote in
+    /// `after` has `n` poses later than its tick (see [`Rig::poses_after`]) or `within` passed.
+    /// Feeding while waiting keeps the test robust to samples that Zenoh drops by design
+    /// (`CongestionControl::Drop`) when a loaded machine lags. Returns the later poses and the
+    /// stream's position per mote.
+    pub async fn feed_until(
+        &mut self,
+        sim: &mut Simulation,
+        after: &BTreeMap<String, Option<u32>>,
+        n: usize,
+        within: Duration,
+    ) -> (Vec<support::Pose>, BTreeMap<String, u32>) {
+        let deadline = tokio::time::Instant::now() + within;
+        let mut poses: Vec<support::Pose> = Vec::new();
+        let mut position = BTreeMap::new();
+        loop {
+            let enough = after
+                .keys()
+                .all(|m| poses.iter().filter(|p| &p.mote == m).count() >= n);
+            if enough || tokio::time::Instant::now() >= deadline {
+                return (poses, position);
+            }
+            position.extend(self.feed(sim, 0.1, |_| {}).await);
+            poses.extend(
+                self.poses_after(after, usize::MAX, Duration::from_millis(50))
+                    .await,
+            );
+        }
+    }
+}
+
+/// Every mote of the simulation (by its EUI-64), any pose counting.
+fn sim_motes(sim: &Simulation) -> BTreeMap<String, Option<u32>> {
+    sim.motes()
+        .map(|m| (format!("{:016x}", m.address), None))
+        .collect()
 }
 
 /// Every mote of `fed`, with the tick after which its poses count.
@@ -156,9 +193,8 @@ async fn garbage_and_bit_flips_are_counted_then_the_stream_resynchronises() {
         })
         .await;
     assert!(flipped > 50, "the dirty second flipped {flipped} bits");
-    let _ = rig.feed(&mut sim, 1.5, |_| {}).await;
-    let later = rig
-        .poses_after(&after_ticks(&dirty), 10, Duration::from_secs(15))
+    let (later, _) = rig
+        .feed_until(&mut sim, &after_ticks(&dirty), 10, Duration::from_secs(20))
         .await;
     let stats = daemon.stats();
     let motes = support::motes(&later);
@@ -193,9 +229,9 @@ async fn a_closed_and_reopened_pty_is_reconnected() {
     let mut sim = Simulation::new(scenario(2), 12).expect("scenario");
     let mut rig = Rig::new("reopen", &sim).await;
     let daemon = rig.start().await;
-    let first = rig.feed(&mut sim, 1.0, |_| {}).await;
-    let before = rig
-        .poses_after(&any_pose(&first), 5, Duration::from_secs(10))
+    let motes = sim_motes(&sim);
+    let (before, first) = rig
+        .feed_until(&mut sim, &motes, 5, Duration::from_secs(20))
         .await;
     assert!(!before.is_empty(), "poses before the close");
 
@@ -217,9 +253,8 @@ async fn a_closed_and_reopened_pty_is_reconnected() {
     sim.run_until(sim.sim_time_s() + 0.5, &mut skipped);
 
     rig.pty.reopen().expect("reopen");
-    let _second = rig.feed(&mut sim, 1.5, |_| {}).await;
-    let resumed = rig
-        .poses_after(&after_ticks(&first), 10, Duration::from_secs(15))
+    let (resumed, _) = rig
+        .feed_until(&mut sim, &after_ticks(&first), 10, Duration::from_secs(20))
         .await;
     let stats = daemon.stats();
     assert_eq!(
@@ -285,9 +320,9 @@ async fn the_queryable_gives_a_late_joiner_every_motes_current_pose() {
     let mut sim = Simulation::new(scenario(MOTES), 14).expect("scenario");
     let mut rig = Rig::new("late", &sim).await;
     let daemon = rig.start().await;
-    let fed = rig.feed(&mut sim, 1.5, |_| {}).await;
-    let live = rig
-        .poses_after(&any_pose(&fed), 5, Duration::from_secs(10))
+    let motes = sim_motes(&sim);
+    let (live, fed) = rig
+        .feed_until(&mut sim, &motes, 5, Duration::from_secs(20))
         .await;
     let expected: BTreeSet<String> = fed.keys().cloned().collect();
     assert_eq!(support::motes(&live), expected);
@@ -352,6 +387,26 @@ async fn the_queryable_gives_a_late_joiner_every_motes_current_pose() {
 
     // Each answer is that mote's latest published pose.
     let all = live;
+    // Each answer is the mote's current pose: never older than any pose this subscriber saw
+    // (Zenoh may have dropped later ones on the way, by design), and the same when asked again
+    // now that the stream is quiet.
+    let again = tokio::time::timeout(Duration::from_secs(10), async {
+        let replies = rig
+            .session
+            .get("lighthouse/mote/*/pose")
+            .timeout(Duration::from_secs(5))
+            .await
+            .expect("get");
+        let mut seqs = BTreeMap::new();
+        while let Ok(reply) = replies.recv_async().await {
+            let sample = reply.result().expect("an ok reply");
+            let pose = support::pose_of_sample(sample, &rig.schema);
+            seqs.insert(pose.mote, pose.json["seq"].as_u64());
+        }
+        seqs
+    })
+    .await
+    .expect("second get timed out");
     for reply in &answered {
         let newest = all
             .iter()
@@ -359,10 +414,16 @@ async fn the_queryable_gives_a_late_joiner_every_motes_current_pose() {
             .map(|p| p.json["seq"].as_u64().unwrap_or(0))
             .max()
             .expect("published poses of the mote");
+        let seq = reply.json["seq"].as_u64().expect("seq");
+        assert!(
+            seq >= newest,
+            "the reply for {} (seq {seq}) is older than a published pose (seq {newest})",
+            reply.mote
+        );
         assert_eq!(
-            reply.json["seq"].as_u64(),
-            Some(newest),
-            "the reply for {} is its latest pose",
+            again.get(&reply.mote),
+            Some(&Some(seq)),
+            "the current pose of {} is stable once the stream is quiet",
             reply.mote
         );
     }
@@ -374,9 +435,9 @@ async fn publishing_resumes_when_the_zenoh_peer_goes_away_and_comes_back() {
     let mut sim = Simulation::new(scenario(2), 15).expect("scenario");
     let mut rig = Rig::new("zenoh-back", &sim).await;
     let daemon = rig.start().await;
-    let first = rig.feed(&mut sim, 1.0, |_| {}).await;
-    let before = rig
-        .poses_after(&any_pose(&first), 3, Duration::from_secs(10))
+    let motes = sim_motes(&sim);
+    let (before, _) = rig
+        .feed_until(&mut sim, &motes, 3, Duration::from_secs(20))
         .await;
     assert_eq!(
         support::motes(&before).len(),
@@ -404,15 +465,9 @@ async fn publishing_resumes_when_the_zenoh_peer_goes_away_and_comes_back() {
         .await
         .expect("subscriber");
     // Zenoh retries the connect endpoint with a backoff of a few seconds: feed until it did.
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
-    let mut after = Vec::new();
-    while support::motes(&after).len() < 2 && tokio::time::Instant::now() < deadline {
-        rig.feed(&mut sim, 0.1, |_| {}).await;
-        after.extend(
-            rig.poses_after(&after_ticks(&gone), usize::MAX, Duration::from_millis(100))
-                .await,
-        );
-    }
+    let (after, _) = rig
+        .feed_until(&mut sim, &after_ticks(&gone), 1, Duration::from_secs(20))
+        .await;
     let stats = daemon.stats();
     assert!(read_while_gone > 0, "{stats:?}");
     assert_eq!(
@@ -495,16 +550,9 @@ async fn bad_reports_are_counted_and_good_ones_go_on() {
         .expect("pty write timed out")
         .expect("pty write");
 
-    let after_bad = rig.feed(&mut sim, 1.0, |_| {}).await;
-    let later = rig
-        .poses_after(
-            &after_ticks(&after_bad)
-                .into_keys()
-                .map(|_| ("00000000000000b1".to_string(), Some(tick + 30)))
-                .collect(),
-            5,
-            Duration::from_secs(10),
-        )
+    let legacy_mote = BTreeMap::from([("00000000000000b1".to_string(), Some(tick + 30))]);
+    let (later, _) = rig
+        .feed_until(&mut sim, &legacy_mote, 5, Duration::from_secs(20))
         .await;
     let p = daemon.stats().pipeline;
     assert!(

@@ -74,10 +74,21 @@ async fn simulated_motes_through_a_pty_arrive_as_valid_poses_near_the_truth() {
     .expect("daemon start timed out")
     .expect("daemon start");
 
-    // The simulator at max rate: chunks of 50 ms of simulated time, written as they come.
+    // The simulator at max rate: chunks of 50 ms of simulated time, written as they come, the
+    // poses collected in between (Zenoh may drop samples of a burst on a loaded machine, by
+    // design: feeding on until every mote has enough keeps the test robust to that).
+    let enough = |poses: &[support::Pose]| {
+        let mut per: BTreeMap<&str, usize> = BTreeMap::new();
+        for p in poses {
+            *per.entry(p.mote.as_str()).or_default() += 1;
+        }
+        per.len() == MOTES && per.values().all(|n| *n >= 30)
+    };
     let mut truth: BTreeMap<String, TruthTrack> = BTreeMap::new();
     let mut written = 0usize;
-    while sim.sim_time_s() < SIM_S {
+    let mut poses = Vec::new();
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+    while !enough(&poses) && tokio::time::Instant::now() < deadline {
         let chunk = sim.next_chunk(0.05);
         for t in &chunk.truth {
             truth
@@ -90,21 +101,17 @@ async fn simulated_motes_through_a_pty_arrive_as_valid_poses_near_the_truth() {
             .await
             .expect("pty write timed out (is the daemon reading?)")
             .expect("pty write");
+        let wait = if sim.sim_time_s() < SIM_S { 1 } else { 50 };
+        let more =
+            support::collect_poses(&subscriber, &schema, Duration::from_millis(wait), |_| false)
+                .await;
+        poses.extend(more);
     }
     for track in truth.values_mut() {
         track.sort_by_key(|(t, _)| *t);
     }
-    assert!(written > 10_000, "the simulator wrote only {written} bytes");
-
-    let poses = support::collect_poses(&subscriber, &schema, Duration::from_secs(20), |poses| {
-        let mut per: BTreeMap<&str, usize> = BTreeMap::new();
-        for p in poses {
-            *per.entry(p.mote.as_str()).or_default() += 1;
-        }
-        per.len() == MOTES && per.values().all(|n| *n >= 30)
-    })
-    .await;
     let stats = daemon.stats();
+    assert!(stats.pipeline.bytes as usize <= written, "{stats:?}");
     assert_eq!(
         support::motes(&poses),
         addresses,

@@ -3,7 +3,8 @@
 //! `lighthouse sim --serial-pty` creates a pty pair, prints the slave's path on stdout (first
 //! line, flushed) and writes the virtual OpenMote's serial bytes to it, paced in real time by
 //! default, until `--duration` (forever if not given) or Ctrl-C. Point `lighthoused` at the
-//! printed path as if it were the OpenMote's USB serial port.
+//! printed path as if it were the OpenMote's USB serial port. A scenario with
+//! `radio.extra_channels` has one OpenMote per channel: one pty (one line) each.
 
 use anyhow::Context as _;
 use lighthouse_sim::{Scenario, SimOptions, SimOutput, Simulation, TruthSample};
@@ -100,27 +101,39 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         None => None,
     };
-    let mut file_out = match &args.out {
-        Some(path) => Some(std::io::BufWriter::new(
-            std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
-        )),
-        None => None,
-    };
-    // keep both ends open: the slave so the pty is not hung up while no reader has it open
-    let mut pty = if args.serial_pty {
-        let (master, slave) =
-            serialport::TTYPort::pair().context("creating a pseudo-terminal pair")?;
-        let name = serialport::SerialPort::name(&slave).unwrap_or_default();
-        println!("{name}");
+    let gateways = sim.gateway_count();
+    // gateway 0 writes to FILE, gateway k > 0 (one per extra channel) to FILE.k
+    let mut file_out = Vec::new();
+    if let Some(path) = &args.out {
+        for k in 0..gateways {
+            let p = if k == 0 {
+                path.clone()
+            } else {
+                PathBuf::from(format!("{}.{k}", path.display()))
+            };
+            let f =
+                std::fs::File::create(&p).with_context(|| format!("creating {}", p.display()))?;
+            file_out.push(std::io::BufWriter::new(f));
+        }
+    }
+    // one pty per gateway, one path per line; keep both ends open: the slave so the pty is not
+    // hung up while no reader has it open
+    let mut ptys = Vec::new();
+    if args.serial_pty {
+        let channels = sim.scenario().radio.channel_list();
+        for (k, channel) in channels.iter().enumerate() {
+            let (master, slave) =
+                serialport::TTYPort::pair().context("creating a pseudo-terminal pair")?;
+            let name = serialport::SerialPort::name(&slave).unwrap_or_default();
+            println!("{name}");
+            eprintln!(
+                "lighthouse sim: gateway {k} (channel {channel}) bytes on {name} (seed {seed}, {} motes)",
+                sim.motes().filter(|m| m.gateway == k).count()
+            );
+            ptys.push((master, slave));
+        }
         std::io::stdout().flush()?;
-        eprintln!(
-            "lighthouse sim: gateway bytes on {name} (seed {seed}, {} motes)",
-            sim.motes().len()
-        );
-        Some((master, slave))
-    } else {
-        None
-    };
+    }
 
     let start = Instant::now();
     let step_s = 0.02;
@@ -137,14 +150,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 std::thread::sleep(wait);
             }
         }
-        bytes_total += out.gateway_bytes.len() as u64;
-        if let Some((master, _)) = pty.as_mut() {
-            master
-                .write_all(&out.gateway_bytes)
-                .context("writing to the pseudo-terminal")?;
-        }
-        if let Some(f) = file_out.as_mut() {
-            f.write_all(&out.gateway_bytes)?;
+        for k in 0..gateways {
+            let bytes = out.gateway(k);
+            bytes_total += bytes.len() as u64;
+            if let Some((master, _)) = ptys.get_mut(k) {
+                master
+                    .write_all(bytes)
+                    .context("writing to the pseudo-terminal")?;
+            }
+            if let Some(f) = file_out.get_mut(k) {
+                f.write_all(bytes)?;
+            }
         }
         if let Some(f) = truth_out.as_mut() {
             for t in &out.truth {
@@ -153,7 +169,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             truth_rows += out.truth.len() as u64;
         }
     }
-    if let Some(f) = file_out.as_mut() {
+    for f in &mut file_out {
         f.flush()?;
     }
     if let Some(f) = truth_out.as_mut() {

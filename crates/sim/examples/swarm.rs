@@ -1,7 +1,11 @@
 //! Swarm throughput: 1,000 motes x 60 s of simulated time through the real firmware and the
 //! virtual OpenMote; prints the wall time, the speed-up over real time and the allocations made.
 //!
-//! `cargo run --release -p lighthouse-sim --example swarm [-- MOTES SECONDS THREADS]`
+//! `cargo run --release -p lighthouse-sim --example swarm [-- MOTES SECONDS THREADS CHANNELS BATCH]`
+//!
+//! CHANNELS (default 1) spreads the motes over that many 802.15.4 channels, one OpenMote each;
+//! BATCH (default: the firmware's 4 per frame, sent after one slot) is the reports per frame,
+//! with a batch age of BATCH / 2 slots.
 
 use lighthouse_sim::{Scenario, SimOptions, SimOutput, Simulation};
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -44,7 +48,23 @@ fn main() {
             .unwrap_or(1)
     });
 
-    let scenario = Scenario::swarm(motes);
+    let channels: u8 = args
+        .next()
+        .and_then(|a| a.parse().ok())
+        .unwrap_or(1)
+        .clamp(1, 16);
+    let batch: Option<u8> = args
+        .next()
+        .and_then(|a| a.parse::<u8>().ok())
+        .map(|b| b.clamp(1, 8));
+
+    let mut scenario = Scenario::swarm(motes);
+    scenario.radio.extra_channels = (1..channels).map(|k| 11 + k).collect();
+    if let Some(batch) = batch {
+        scenario.firmware.reports_per_frame = batch;
+        scenario.firmware.max_report_age_us = Some((8_333 * u32::from(batch)).div_ceil(2));
+    }
+    let batch = scenario.firmware.reports_per_frame;
     let options = SimOptions {
         record_truth: false,
         threads,
@@ -59,7 +79,13 @@ fn main() {
     let mut out = SimOutput::default();
     // warm-up second: buffers reach their working size
     sim.run_until(1.0, &mut out);
-    let mut bytes = out.gateway_bytes.len() as u64;
+    let gateways = sim.gateway_count();
+    let serial_len = |out: &SimOutput| {
+        (0..gateways)
+            .map(|k| out.gateway(k).len() as u64)
+            .sum::<u64>()
+    };
+    let mut bytes = serial_len(&out);
     let allocs_before = ALLOCATIONS.load(Ordering::Relaxed);
     let start = Instant::now();
     let mut t = 1.0;
@@ -67,7 +93,7 @@ fn main() {
         out.clear();
         t += 1.0;
         sim.run_until(t, &mut out);
-        bytes += out.gateway_bytes.len() as u64;
+        bytes += serial_len(&out);
     }
     let wall = start.elapsed().as_secs_f64();
     let allocs = ALLOCATIONS.load(Ordering::Relaxed) - allocs_before;
@@ -85,7 +111,8 @@ fn main() {
     let g = sim.gateway_stats();
     let mote_slots = motes as f64 * seconds * 120.0;
     println!(
-        "swarm: {motes} motes x {seconds} s simulated in {wall:.2} s wall on {threads} threads"
+        "swarm: {motes} motes x {seconds} s simulated in {wall:.2} s wall on {threads} threads \
+         ({gateways} channel(s) and OpenMote(s), {batch} reports per frame)"
     );
     println!(
         "  ratio: {:.1}x faster than real time (target: 60 s in < 10 s, i.e. > 6x)",

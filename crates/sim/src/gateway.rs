@@ -317,6 +317,7 @@ mod tests {
             loss_prob: 0.0,
             collisions,
             csma,
+            extra_channels: Vec::new(),
         };
         VirtualOpenMote::new(
             &radio,
@@ -375,6 +376,7 @@ mod tests {
             loss_prob: 0.0,
             collisions: false,
             csma: false,
+            extra_channels: Vec::new(),
         };
         let config = GatewayConfig {
             baud: 115_200,

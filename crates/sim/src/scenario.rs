@@ -113,6 +113,10 @@ pub struct RadioConfig {
     /// Model collisions: a frame that starts while the gateway is still receiving another is lost
     /// (the receiver stays locked on the first; 250 kbit/s, 6 bytes of PHY overhead).
     pub collisions: bool,
+    /// More channels, each with its own OpenMote: motes are spread over `channel` and these,
+    /// round robin by index (a swarm needs them: one channel carries ~1,000 frames/s).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub extra_channels: Vec<u8>,
     /// The motes' radios do 802.15.4 unslotted CSMA-CA (random backoff, clear channel
     /// assessment) before sending. The paper's firmware sends blindly (`false`); without CSMA
     /// every mote answers the same sync flash at the same instant and a swarm collides.
@@ -125,8 +129,18 @@ impl Default for RadioConfig {
             channel: 11,
             loss_prob: 0.01,
             collisions: true,
+            extra_channels: Vec::new(),
             csma: true,
         }
+    }
+}
+
+impl RadioConfig {
+    /// `channel` then `extra_channels`: the channel of gateway k.
+    pub fn channel_list(&self) -> Vec<u8> {
+        let mut v = vec![self.channel];
+        v.extend(self.extra_channels.iter().copied());
+        v
     }
 }
 
@@ -395,11 +409,14 @@ impl Scenario {
         }
         self.mote_addresses()?;
         self.receiver.validate().map_err(invalid)?;
-        if !(11..=26).contains(&self.radio.channel) {
-            return Err(invalid(format!(
-                "radio.channel {} is not 11..=26",
-                self.radio.channel
-            )));
+        let channels = self.radio.channel_list();
+        for (k, c) in channels.iter().enumerate() {
+            if !(11..=26).contains(c) {
+                return Err(invalid(format!("radio channel {c} is not 11..=26")));
+            }
+            if channels[..k].contains(c) {
+                return Err(invalid(format!("radio channel {c} is listed twice")));
+            }
         }
         if !(0.0..=1.0).contains(&self.radio.loss_prob) {
             return Err(invalid("radio.loss_prob must be in [0, 1]"));

@@ -10,7 +10,7 @@ use crate::clock::{LocalClock, MoteClock};
 use crate::error::Result;
 use crate::gateway::{GatewayStats, VirtualOpenMote};
 use crate::receiver::{Occlusion, ReceiverConfig};
-use crate::scenario::Scenario;
+use crate::scenario::{GatewayConfig, RadioConfig, Scenario};
 use crate::station::{Schedule, SlotPlan};
 use crate::trajectory::Trajectory;
 use crate::truth::TruthSample;
@@ -51,8 +51,11 @@ impl Default for SimOptions {
 pub struct SimChunk {
     /// Simulated time at the end of the chunk, seconds (a whole number of slots).
     pub sim_time_s: f64,
-    /// Serial bytes of the virtual OpenMote, in the order they leave it.
+    /// Serial bytes of the (first) virtual OpenMote, in the order they leave it.
     pub gateway_bytes: Vec<u8>,
+    /// Serial bytes of the other OpenMotes, one per further channel of `radio.channels`
+    /// (empty with one channel): `extra_gateway_bytes[k]` is gateway `k + 1`.
+    pub extra_gateway_bytes: Vec<Vec<u8>>,
     /// Ground truth of the sweeps in this chunk, in time order (empty without `record_truth`).
     pub truth: Vec<TruthSample>,
 }
@@ -60,17 +63,44 @@ pub struct SimChunk {
 /// Buffers [`Simulation::run_until`] appends to (reuse them to avoid allocating).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct SimOutput {
-    /// Serial bytes of the virtual OpenMote.
+    /// Serial bytes of the (first) virtual OpenMote.
     pub gateway_bytes: Vec<u8>,
+    /// Serial bytes of gateways 1.. (one per further channel), created as needed.
+    pub extra_gateway_bytes: Vec<Vec<u8>>,
     /// Ground truth, in time order.
     pub truth: Vec<TruthSample>,
 }
 
 impl SimOutput {
-    /// Empties both buffers (keeping their capacity).
+    /// Empties the buffers (keeping their capacity).
     pub fn clear(&mut self) {
         self.gateway_bytes.clear();
+        for b in &mut self.extra_gateway_bytes {
+            b.clear();
+        }
         self.truth.clear();
+    }
+
+    /// The serial bytes of gateway `k` (0 = the first).
+    pub fn gateway(&self, k: usize) -> &[u8] {
+        match k {
+            0 => &self.gateway_bytes,
+            _ => self
+                .extra_gateway_bytes
+                .get(k - 1)
+                .map(Vec::as_slice)
+                .unwrap_or(&[]),
+        }
+    }
+
+    fn serial_mut(&mut self, k: usize) -> &mut Vec<u8> {
+        if k == 0 {
+            return &mut self.gateway_bytes;
+        }
+        while self.extra_gateway_bytes.len() < k {
+            self.extra_gateway_bytes.push(Vec::new());
+        }
+        &mut self.extra_gateway_bytes[k - 1]
     }
 }
 
@@ -106,6 +136,10 @@ pub struct MoteInfo {
     pub clock: MoteClock,
     /// The face normal, unit vector in the world frame.
     pub normal_world: [f64; 3],
+    /// The 802.15.4 channel it sends on.
+    pub channel: u8,
+    /// Index of the gateway listening to that channel.
+    pub gateway: usize,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -502,7 +536,7 @@ pub struct Simulation {
     stations: Vec<StationRt>,
     poses: Vec<LighthousePose>,
     motes: Vec<MoteRt>,
-    gateway: VirtualOpenMote,
+    gateways: Vec<VirtualOpenMote>,
     options: SimOptions,
     next_slot: u64,
     order: Vec<(f64, u32, u32)>,
@@ -552,6 +586,7 @@ impl Simulation {
             .firmware_assumed_hz
             .unwrap_or(scenario.clock.mean_hz)
             .round() as u32;
+        let channels = scenario.radio.channel_list();
         let mut motes = Vec::with_capacity(scenario.mote_count());
         let addresses = scenario.mote_addresses()?;
         for (g_index, group) in scenario.motes.iter().enumerate() {
@@ -596,6 +631,8 @@ impl Simulation {
                 };
                 motes.push(MoteRt {
                     info: MoteInfo {
+                        channel: channels[index % channels.len()],
+                        gateway: index % channels.len(),
                         index,
                         address,
                         clock,
@@ -624,15 +661,30 @@ impl Simulation {
                 });
             }
         }
-        let gateway_rng = SmallRng::seed_from_u64(splitmix(seed ^ 0x6A7E_3A1E_u64));
-        let gateway = VirtualOpenMote::new(&scenario.radio, &scenario.gateway, gateway_rng);
+        let gateways = channels
+            .iter()
+            .enumerate()
+            .map(|(k, &channel)| {
+                let rng =
+                    SmallRng::seed_from_u64(splitmix(seed ^ 0x6A7E_3A1E_u64 ^ ((k as u64) << 40)));
+                let radio = RadioConfig {
+                    channel,
+                    ..scenario.radio.clone()
+                };
+                let gateway = GatewayConfig {
+                    addr16: scenario.gateway.addr16.wrapping_add(k as u16),
+                    ..scenario.gateway.clone()
+                };
+                VirtualOpenMote::new(&radio, &gateway, rng)
+            })
+            .collect();
         Ok(Simulation {
             scenario,
             schedule,
             stations,
             poses,
             motes,
-            gateway,
+            gateways,
             options,
             next_slot: 0,
             order: Vec::new(),
@@ -676,7 +728,29 @@ impl Simulation {
 
     /// The virtual gateway's counters.
     pub fn gateway_stats(&self) -> GatewayStats {
-        self.gateway.stats()
+        let mut sum = GatewayStats::default();
+        for g in &self.gateways {
+            let s = g.stats();
+            sum.frames_transmitted += s.frames_transmitted;
+            sum.frames_lost += s.frames_lost;
+            sum.frames_collided += s.frames_collided;
+            sum.frames_delivered += s.frames_delivered;
+            sum.serial_bytes += s.serial_bytes;
+            sum.serial_overflows += s.serial_overflows;
+            sum.channel_access_failures += s.channel_access_failures;
+            sum.encode_errors += s.encode_errors;
+        }
+        sum
+    }
+
+    /// Number of virtual gateways (one per channel of `radio.channels`).
+    pub fn gateway_count(&self) -> usize {
+        self.gateways.len()
+    }
+
+    /// The counters of gateway `k`.
+    pub fn gateway_stats_of(&self, k: usize) -> Option<GatewayStats> {
+        self.gateways.get(k).map(VirtualOpenMote::stats)
     }
 
     /// Simulated time reached, seconds (the end of the last slot run).
@@ -700,8 +774,10 @@ impl Simulation {
             self.next_slot = s1;
         }
         if self.next_slot > start {
-            self.gateway
-                .advance(ctx_end_s(self.next_slot), &mut out.gateway_bytes);
+            let until = ctx_end_s(self.next_slot);
+            for (k, g) in self.gateways.iter_mut().enumerate() {
+                g.advance(until, out.serial_mut(k));
+            }
         }
     }
 
@@ -713,6 +789,7 @@ impl Simulation {
         SimChunk {
             sim_time_s: self.sim_time_s(),
             gateway_bytes: out.gateway_bytes,
+            extra_gateway_bytes: out.extra_gateway_bytes,
             truth: out.truth,
         }
     }
@@ -729,7 +806,9 @@ impl Simulation {
             m.firmware.flush(&mut radio);
         }
         self.submit_frames();
-        self.gateway.advance(f64::INFINITY, &mut out.gateway_bytes);
+        for (k, g) in self.gateways.iter_mut().enumerate() {
+            g.advance(f64::INFINITY, out.serial_mut(k));
+        }
     }
 
     fn run_slots(&mut self, s0: u64, s1: u64, out: &mut SimOutput) {
@@ -744,10 +823,18 @@ impl Simulation {
         };
         let threads = self.options.threads.max(1).min(self.motes.len().max(1));
         // frames submitted so far all start before s0: run the channel up to there
-        let gateway = &mut self.gateway;
-        let serial = &mut out.gateway_bytes;
+        for k in 0..self.gateways.len() {
+            out.serial_mut(k);
+        }
+        let gateways = &mut self.gateways;
+        let serial_out = &mut *out;
+        let mut run_channels = move || {
+            for (k, g) in gateways.iter_mut().enumerate() {
+                g.advance(ctx_end_s(s0), serial_out.serial_mut(k));
+            }
+        };
         if threads <= 1 {
-            gateway.advance(ctx_end_s(s0), serial);
+            run_channels();
             for m in &mut self.motes {
                 for s in s0..s1 {
                     m.run_slot(s, &ctx);
@@ -766,7 +853,7 @@ impl Simulation {
                         }
                     });
                 }
-                gateway.advance(ctx_end_s(s0), serial);
+                run_channels();
             });
         }
         if self.options.record_truth {
@@ -793,7 +880,7 @@ impl Simulation {
             let m = &self.motes[mi as usize];
             let f = m.outbox.frames[fi as usize];
             let psdu = &m.outbox.bytes[f.start as usize..f.start as usize + f.len as usize];
-            self.gateway.submit(t, psdu, f.distance_m);
+            self.gateways[m.info.gateway].submit(t, psdu, f.distance_m);
         }
         for m in &mut self.motes {
             m.outbox.clear();

@@ -502,3 +502,41 @@ fn three_and_four_stations_run_on_the_round_robin() {
         eprintln!("{stations} stations: firmware {fw:?}");
     }
 }
+
+#[test]
+fn more_channels_carry_more_of_a_swarm() {
+    let delivered = |extra: Vec<u8>| {
+        let mut s = Scenario::swarm(40);
+        s.radio.extra_channels = extra;
+        let gateways = 1 + s.radio.extra_channels.len();
+        let (sim, out) = run(s, 5, 2.0);
+        assert_eq!(sim.gateway_count(), gateways);
+        let motes: Vec<MoteInfo> = sim.motes().collect();
+        for k in 0..gateways {
+            let mut decoder = StreamDecoder::new();
+            let mut frames = 0;
+            decoder.push(out.gateway(k), |f| {
+                let Ok(GatewayFrame::Sniffer(sn)) = f else {
+                    panic!("gateway {k}: {f:?}");
+                };
+                let Ok(RadioFrame::Framed { mac, .. }) = sn.radio_frame(FcsMode::Ignore) else {
+                    panic!("gateway {k}: bad radio frame");
+                };
+                let Address::Extended(a) = mac.src_addr else {
+                    panic!("no address")
+                };
+                // only motes on this gateway's channel, and the 'P' frame names the channel
+                let m = motes.iter().find(|m| m.address == a).unwrap();
+                assert_eq!(m.gateway, k);
+                assert_eq!(sn.channel, m.channel);
+                frames += 1;
+            });
+            assert_eq!(frames, sim.gateway_stats_of(k).unwrap().frames_delivered);
+        }
+        sim.gateway_stats().frames_delivered
+    };
+    let one = delivered(vec![]);
+    let four = delivered(vec![15, 20, 25]);
+    eprintln!("40 motes, 2 s: {one} frames on 1 channel, {four} on 4");
+    assert!(four as f64 > 2.0 * one as f64);
+}

@@ -1,5 +1,19 @@
 //! The project's one integration-test binary: end-to-end runs of lighthoused with a real
 //! pseudo-terminal, a real Zenoh session and the recorded data.
+//!
+//! Run: `cargo test -p lighthoused --test e2e` (a few seconds; `-- --nocapture` prints the
+//! figures). Every test uses a pty pair read by the daemon through tokio-serial, a Zenoh
+//! session of its own in peer mode with multicast scouting off on a free loopback port, and
+//! bounds every wait with `tokio::time::timeout`.
+//! - `sim_serial`: simulated motes -> pty -> daemon -> poses valid against the JSON Schema and
+//!   near the simulated truth;
+//! - `take5`: the seed's take 5 replayed as legacy frames (through the pty, and through the
+//!   daemon's own replay source) gives exactly the `latest` tracker's fixes (skipped when
+//!   `../shared/data` is absent);
+//! - `faults`: garbage and bit flips, bad reports, a closed and reopened pty, the mote cap,
+//!   the Zenoh peer going away and back, the late joiner's query and liveliness, a recorded
+//!   capture replayed;
+//! - `binary`: the real `lighthoused` binary under SIGTERM and with bad configurations.
 
 mod binary;
 mod faults;

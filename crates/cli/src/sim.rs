@@ -218,3 +218,59 @@ fn poses_json(sim: &Simulation) -> anyhow::Result<String> {
     });
     Ok(serde_json::to_string_pretty(&doc)?)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(dir: &std::path::Path) -> Args {
+        Args {
+            scenario: Some(PathBuf::from(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/../../config/scenario-demo.toml"
+            ))),
+            serial_pty: false,
+            motes: None,
+            seed: Some(4),
+            rate: Some(Rate::Max),
+            duration: Some(1.0),
+            truth: Some(dir.join("truth.csv")),
+            out: Some(dir.join("gateway.bin")),
+            poses_out: Some(dir.join("lighthouses.json")),
+            threads: 1,
+        }
+    }
+
+    #[test]
+    fn writes_bytes_truth_and_poses_others_can_read() {
+        let dir = std::env::temp_dir().join(format!("lighthouse-sim-cli-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        run(args(&dir)).unwrap();
+        // the poses file is the lighthouses.json format the data crate reads
+        let poses = lighthouse_data::poses::read_poses(dir.join("lighthouses.json")).unwrap();
+        assert_eq!(poses.len(), 2);
+        assert_eq!(poses[0].name, "A");
+        let sim =
+            Simulation::new(Scenario::load(args(&dir).scenario.unwrap()).unwrap(), 4).unwrap();
+        let expect = sim.station_poses()[1];
+        assert!((poses[1].center_world_m - expect.center_world_m()).norm() < 1e-12);
+        // the capture decodes to sniffed frames; the truth has one row per sweep in view
+        let bytes = std::fs::read(dir.join("gateway.bin")).unwrap();
+        let mut decoder = lighthouse_proto::gateway::StreamDecoder::new();
+        let mut frames = 0;
+        decoder.push(&bytes, |f| {
+            assert!(matches!(
+                f,
+                Ok(lighthouse_proto::gateway::GatewayFrame::Sniffer(_))
+            ));
+            frames += 1;
+        });
+        assert!(frames > 100, "{frames} frames");
+        let truth = std::fs::read_to_string(dir.join("truth.csv")).unwrap();
+        let mut lines = truth.lines();
+        assert_eq!(lines.next(), Some(TruthSample::CSV_HEADER));
+        // 3 motes x 120 sweeps in 1 s
+        assert!(lines.count() >= 300);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}

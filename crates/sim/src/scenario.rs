@@ -58,6 +58,9 @@ fn default_up() -> [f64; 3] {
 fn one() -> usize {
     1
 }
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
 
 /// One or more motes that share a trajectory (each offset at random within `spread_m`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -79,6 +82,10 @@ pub struct MoteGroup {
     /// toward the centroid of the stations (facing them).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub normal: Option<[f64; 3]>,
+    /// Hand wobble of the face normal, degrees (standard deviation of the tilt about two axes,
+    /// changing over ~1 s); 0 = the normal stays fixed.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub wobble_deg: f64,
     /// Forced true clock rate, Hz (default: drawn from `[clock]`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub clock_hz: Option<f64>,
@@ -96,6 +103,7 @@ impl MoteGroup {
             trajectory,
             spread_m: 0.0,
             normal: None,
+            wobble_deg: 0.0,
             clock_hz: None,
             occlusions: vec![],
         }
@@ -380,6 +388,11 @@ impl Scenario {
                         "mote group {i}: address {a:?} is not 16 hex digits"
                     ))
                 })?;
+            }
+            if !(g.wobble_deg.is_finite() && (0.0..=45.0).contains(&g.wobble_deg)) {
+                return Err(invalid(format!(
+                    "mote group {i}: wobble_deg must be in [0, 45]"
+                )));
             }
             if !(g.spread_m.is_finite() && g.spread_m >= 0.0) {
                 return Err(invalid(format!("mote group {i}: spread_m must be >= 0")));

@@ -21,6 +21,7 @@ use lighthouse_proto::pulse::SLOT_S;
 use nalgebra::{Point3, Vector3};
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
+use rand_distr::Distribution;
 
 /// Slots per pass of [`Simulation::run_until`].
 const PASS_SLOTS: u64 = 12;
@@ -203,6 +204,12 @@ struct StationRt {
 struct MoteRt {
     info: MoteInfo,
     normal: Vector3<f64>,
+    /// The nominal normal and two unit vectors across it (the axes of the wobble).
+    normal0: Vector3<f64>,
+    wobble_axes: [Vector3<f64>; 2],
+    /// Hand wobble: standard deviation (rad) and the current tilt about each axis.
+    wobble_rad: f64,
+    tilt: [f64; 2],
     firmware: Mote,
     trajectory: Trajectory,
     rng: SmallRng,
@@ -296,6 +303,21 @@ impl MoteRt {
         mask
     }
 
+    /// Turns the face by the hand's wobble: each tilt angle is an Ornstein-Uhlenbeck process
+    /// (time constant 1 s, stationary standard deviation `wobble_rad`), stepped by `dt_s`.
+    fn wobble(&mut self, dt_s: f64) {
+        let decay = (-dt_s).exp();
+        let kick = self.wobble_rad * (1.0 - decay * decay).sqrt();
+        for t in &mut self.tilt {
+            let z: f64 = rand_distr::StandardNormal.sample(&mut self.rng);
+            *t = *t * decay + kick * z;
+        }
+        let n = self.normal0
+            + self.wobble_axes[0] * self.tilt[0].tan()
+            + self.wobble_axes[1] * self.tilt[1].tan();
+        self.normal = n.normalize();
+    }
+
     /// Runs one slot: the edges, then the firmware's timer tick just before the slot ends (it
     /// closes the slot's sweeps and sends batches that are old enough).
     fn run_slot(&mut self, slot: u64, ctx: &Ctx<'_>) {
@@ -363,6 +385,9 @@ impl MoteRt {
         let plan: SlotPlan = ctx.schedule.plan(slot);
         let n = ctx.stations.len();
         let p0 = self.trajectory.position(t0).coords;
+        if self.wobble_rad > 0.0 {
+            self.wobble(ctx.schedule.slot_start_s(slot + 1) - t0);
+        }
 
         let mut dist = [0.0f64; 4];
         let mut cos_inc = [0.0f64; 4];
@@ -639,6 +664,18 @@ impl Simulation {
                         normal_world: [normal.x, normal.y, normal.z],
                     },
                     normal,
+                    normal0: normal,
+                    wobble_axes: {
+                        let helper = if normal.x.abs() < 0.9 {
+                            Vector3::x()
+                        } else {
+                            Vector3::y()
+                        };
+                        let u = normal.cross(&helper).normalize();
+                        [u, normal.cross(&u)]
+                    },
+                    wobble_rad: group.wobble_deg.to_radians(),
+                    tilt: [0.0; 2],
                     firmware: Mote::new(fw_config),
                     trajectory: Trajectory::new(
                         &group.trajectory,

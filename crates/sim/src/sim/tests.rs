@@ -540,3 +540,28 @@ fn more_channels_carry_more_of_a_swarm() {
     eprintln!("40 motes, 2 s: {one} frames on 1 channel, {four} on 4");
     assert!(four as f64 > 2.0 * one as f64);
 }
+
+#[test]
+fn hand_wobble_turns_the_face() {
+    let mut mote = MoteGroup::single(TrajectoryConfig::Static {
+        position_m: [0.0, 0.6, 0.0],
+    });
+    mote.normal = Some([0.0, -1.0, 0.0]);
+    mote.wobble_deg = 10.0;
+    let (_, out) = run(quiet(scenario(facing_stations(0.5), vec![mote])), 6, 120.0);
+    let inc: Vec<f64> = out
+        .truth
+        .iter()
+        .filter(|t| t.lighthouse == 0)
+        .map(|t| t.incidence_deg)
+        .collect();
+    let mean = inc.iter().sum::<f64>() / inc.len() as f64;
+    // facing the station, two independent tilts of 10 deg: a Rayleigh incidence of mean
+    // 10 sqrt(pi / 2) = 12.5 deg (the OU process has ~1 s memory: +-25 % over 120 s)
+    eprintln!(
+        "wobble: mean incidence {mean:.2} deg over {} sweeps",
+        inc.len()
+    );
+    assert!((mean / 12.53 - 1.0).abs() < 0.25, "mean incidence {mean}");
+    assert!(inc.iter().all(|&i| i < 60.0));
+}

@@ -40,7 +40,7 @@ pub struct ReceiverConfig {
     pub width_jitter_std_us: f64,
     /// Half of the lighthouse's field of view, per axis, degrees (v1: ~120 deg in total).
     pub fov_half_deg: f64,
-    /// Laser line thickness at the rotor, metres (pulse width model, see [`laser_width_s`]).
+    /// Laser line thickness at the rotor, metres (pulse width model, see [`ReceiverConfig::laser_width_s`]).
     pub beam_width_m: f64,
     /// Laser line divergence, radians.
     pub beam_divergence_rad: f64,

@@ -47,6 +47,10 @@ pub(crate) fn uint(out: &mut Vec<u8>, v: u64) {
     out.extend_from_slice(&buf[start..]);
 }
 
+const POW10_F: [f64; 13] = [
+    1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12,
+];
+
 const POW10: [u64; 13] = [
     1,
     10,
@@ -73,13 +77,20 @@ pub(crate) fn fixed(out: &mut Vec<u8>, v: f64, decimals: usize) {
     }
     let decimals = decimals.min(12);
     let scale = POW10[decimals];
-    let scaled = (v.abs() * scale as f64).round();
-    if scaled >= 9.0e18 {
+    let scale_f = POW10_F[decimals];
+    let a = v.abs();
+    if a * scale_f >= 9.0e18 {
         let _ = serde_json::to_writer(&mut *out, &v);
         return;
     }
-    let scaled = scaled as u64;
-    let (int, mut frac) = (scaled / scale, scaled % scale);
+    // Integer and fraction apart: no 64-bit division by a variable, no libm call.
+    let mut int = a as u64;
+    let mut frac = ((a - int as f64) * scale_f + 0.5) as u64;
+    if frac >= scale {
+        frac -= scale;
+        int += 1;
+    }
+    let scaled = int | frac;
     // Layout in `buf`: [sign][integer digits][.][fraction digits], built from the end.
     let mut buf = [0u8; 40];
     let mut end = 40;

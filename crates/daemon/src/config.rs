@@ -388,17 +388,24 @@ impl Config {
     /// Reads, parses and checks a TOML configuration file. Relative paths inside it stay
     /// relative to the working directory.
     pub fn load(path: impl AsRef<Path>) -> Result<Config, ConfigError> {
+        let config = Config::load_unchecked(path)?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Reads and parses a TOML configuration file (unknown keys are still errors) without the
+    /// consistency checks of [`Config::validate`], for callers that apply overrides first (the
+    /// command line) and validate after.
+    pub fn load_unchecked(path: impl AsRef<Path>) -> Result<Config, ConfigError> {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
             path: path.to_path_buf(),
             source,
         })?;
-        let config: Config = toml::from_str(&text).map_err(|e| ConfigError::Toml {
+        toml::from_str(&text).map_err(|e| ConfigError::Toml {
             path: Some(path.to_path_buf()),
             message: e.to_string(),
-        })?;
-        config.validate()?;
-        Ok(config)
+        })
     }
 
     /// The source that will run, with `auto` resolved.

@@ -80,7 +80,7 @@ impl Drop for Daemon {
 /// Loads the lighthouse poses of a pose file.
 fn load_poses(path: &std::path::Path) -> anyhow::Result<Vec<LighthousePose>> {
     let named = lighthouse_data::read_poses(path)
-        .with_context(|| format!("cannot load the lighthouse poses file {}", path.display()))?;
+        .map_err(|e| anyhow!("cannot load the lighthouse poses file: {e}"))?;
     named
         .iter()
         .map(|p| {

@@ -96,7 +96,7 @@ impl Cli {
     /// The config file (or the defaults) with the flags applied.
     fn config(&self) -> anyhow::Result<Config> {
         let mut config = match &self.config {
-            Some(path) => Config::load(path)?,
+            Some(path) => Config::load_unchecked(path)?,
             None => Config::default(),
         };
         if let Some(s) = self.source {
@@ -241,7 +241,6 @@ fn main() -> ExitCode {
     match runtime.block_on(lighthoused::run(config, shutdown_signal())) {
         Ok(_) => ExitCode::SUCCESS,
         Err(err) => {
-            tracing::error!("{err:#}");
             eprintln!("lighthoused: {err:#}");
             ExitCode::FAILURE
         }

@@ -257,3 +257,50 @@ fn answer_query(shared: &Shared, prefix: &str, query: &zenoh::query::Query) {
             .wait();
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shipped_zenoh_files_and_the_toml_keys_make_valid_configs() {
+        let deploy = concat!(env!("CARGO_MANIFEST_DIR"), "/../../deploy/");
+        for file in ["lighthoused-client.json5", "zenohd.json5"] {
+            let config = ZenohConfig {
+                config_file: Some(format!("{deploy}{file}").into()),
+                ..ZenohConfig::default()
+            };
+            let zc = zenoh_config(&config).unwrap_or_else(|e| panic!("{file}: {e:#}"));
+            assert!(
+                zc.get_json("mode")
+                    .unwrap()
+                    .contains(if file.starts_with("zenohd") {
+                        "router"
+                    } else {
+                        "client"
+                    })
+            );
+        }
+        let config = ZenohConfig {
+            mode: Some(ZenohMode::Client),
+            connect: vec!["tcp/127.0.0.1:7447".into()],
+            listen: vec!["tcp/127.0.0.1:0".into()],
+            multicast_scouting: Some(false),
+            ..ZenohConfig::default()
+        };
+        let zc = zenoh_config(&config).unwrap();
+        assert!(zc.get_json("mode").unwrap().contains("client"));
+        assert!(
+            zc.get_json("connect/endpoints")
+                .unwrap()
+                .contains("tcp/127.0.0.1:7447")
+        );
+        assert_eq!(zc.get_json("scouting/multicast/enabled").unwrap(), "false");
+        // A bad endpoint is a startup error, not a panic.
+        let bad = ZenohConfig {
+            connect: vec!["nonsense".into()],
+            ..ZenohConfig::default()
+        };
+        assert!(zenoh_config(&bad).is_err());
+    }
+}

@@ -64,6 +64,14 @@ pub(crate) fn us_to_ticks(us: u32, hz: u32) -> u32 {
     u32::try_from(ticks).unwrap_or(u32::MAX)
 }
 
+/// The widest valid pulse in ticks of `hz`: the last bound of the classifier's windows
+/// (`WINDOW_BOUNDS_10MHZ`, 10 MHz ticks) scaled to `hz`, rounded up.
+fn max_pulse_ticks(hz: u32) -> u32 {
+    use lighthouse_proto::pulse::{NOMINAL_TICK_HZ, WINDOW_BOUNDS_10MHZ};
+    let top = WINDOW_BOUNDS_10MHZ[WINDOW_BOUNDS_10MHZ.len() - 1] as u64;
+    u32::try_from((top * hz as u64).div_ceil(NOMINAL_TICK_HZ as u64)).unwrap_or(u32::MAX)
+}
+
 /// Timing windows of the two-lighthouse protocol in ticks of the nominal clock.
 ///
 /// FACTS.md §2: one sweep slot every 1/120 s; the syncs of station A and B are ~417 us apart.
@@ -101,6 +109,9 @@ pub(crate) struct Timing {
     pub delta_filter: Option<u32>,
     /// Window within which several laser candidates are told apart by the previous sweep.
     pub disambiguation: u32,
+    /// Widest pulse any class accepts (the top of the last sync window): a pulse open longer
+    /// than this is invalid whatever its falling edge.
+    pub max_pulse: u32,
 }
 
 impl Timing {
@@ -122,6 +133,7 @@ impl Timing {
             max_report_age: us_to_ticks(config.max_report_age_us, hz),
             delta_filter: config.delta_filter_us.map(|us| us_to_ticks(us, hz)),
             disambiguation: us_to_ticks(SEED_DELTA_FILTER_US, hz),
+            max_pulse: max_pulse_ticks(hz),
         }
     }
 }
@@ -138,6 +150,7 @@ mod tests {
         assert_eq!(t10.disambiguation, 4_630); // the seed's 4630 ticks at 10 MHz
         assert_eq!(t10.max_report_age, 83_330);
         assert_eq!(t10.delta_filter, None);
+        assert_eq!(t10.max_pulse, 1_400); // 140 us: the top of the last sync window
         let mut c = MoteConfig::new(1, 10_820_000);
         c.delta_filter_us = Some(SEED_DELTA_FILTER_US);
         let t = Timing::new(&c);

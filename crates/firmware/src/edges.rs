@@ -46,6 +46,11 @@ impl EdgeDecoder {
         }
     }
 
+    /// The rising edge of the pulse in progress (light is on now), if any.
+    pub const fn open_rise(&self) -> Option<u32> {
+        self.rise
+    }
+
     /// Edges that did not form a pulse.
     pub const fn unpaired_edges(&self) -> u32 {
         self.unpaired

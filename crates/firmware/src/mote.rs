@@ -153,9 +153,19 @@ impl Mote {
 
     /// Let time pass without an edge (call it from a timer now and then, e.g. every few ms):
     /// closes finished sweeps and sends a batch that has waited long enough.
+    ///
+    /// A call while a pulse is open (between its rising and falling edge) moves the lighthouse
+    /// state machine only up to that pulse's rising edge: the pulse is judged at its own rise
+    /// when its falling edge comes, so a timer tick in the middle of a sync or laser pulse
+    /// cannot close the sweep or slot that pulse belongs to. A pulse open longer than any valid
+    /// pulse (140 us at 10 MHz) no longer holds time back: it will be invalid anyway.
     pub fn poll(&mut self, now: u32, radio: &mut impl Radio) {
+        let horizon = match self.edges.open_rise() {
+            Some(rise) if now.wrapping_sub(rise) <= self.timing.max_pulse => rise,
+            _ => now,
+        };
         let mut out = Reports::default();
-        self.tracker.advance(now, &mut |r| out.push(r));
+        self.tracker.advance(horizon, &mut |r| out.push(r));
         self.emit_all(out, now, radio);
     }
 

@@ -161,6 +161,78 @@ fn one_second(true_hz: f64) {
     assert!(radio.frames.len() < 120, "{} frames", radio.frames.len());
 }
 
+/// One second of edges through a mote that also gets `poll(now)` inside every pulse, at
+/// `rise + (width * num) / den` (a timer tick between the rising and the falling edge).
+fn one_second_polled_mid_pulse(num: u32, den: u32) -> (Vec<Report>, crate::MoteStats) {
+    let scene = Scene::two_stations(10.82e6);
+    let (edges, _) = synthesise(&scene, 120);
+    let config = MoteConfig::new(0x0012_4b00_0a0b_0c0d, 10_820_000);
+    let mut mote = Mote::new(config);
+    let mut radio = FakeRadio::default();
+    let mut open: Option<u32> = None;
+    for e in &edges {
+        if e.rising {
+            open = Some(e.tick);
+        } else if let Some(rise) = open.take() {
+            let width = e.tick.wrapping_sub(rise);
+            mote.poll(rise.wrapping_add(width / den * num), &mut radio);
+        }
+        mote.on_edge(e.tick, e.rising, &mut radio);
+    }
+    let end = edges.last().map_or(0, |e| e.tick);
+    mote.finish(end.wrapping_add(config.nominal_tick_hz / 60), &mut radio);
+    (decode_framed(&radio, config.address).0, mote.stats())
+}
+
+#[test]
+fn poll_between_the_edges_of_a_pulse_loses_no_sweep() {
+    let scene = Scene::two_stations(10.82e6);
+    let (_, truth) = synthesise(&scene, 120);
+    for (num, den) in [(1, 2), (1, 8), (7, 8)] {
+        let (reports, stats) = one_second_polled_mid_pulse(num, den);
+        // every sweep, as without the polls
+        assert_eq!(
+            reports.len(),
+            120,
+            "poll at {num}/{den} of each pulse: {stats:?}"
+        );
+        for lh in [LIGHTHOUSE_A, LIGHTHOUSE_B] {
+            for axis in [Axis::Azimuth, Axis::Elevation] {
+                assert_eq!(count(&reports, lh, axis), 30, "{num}/{den}: {lh} {axis:?}");
+            }
+        }
+        check_reports(&reports, &truth, &scene, 0.05);
+        assert_eq!(stats.stray_lasers, 0, "{num}/{den}: {stats:?}");
+        assert_eq!(stats.empty_sweeps, 0, "{num}/{den}: {stats:?}");
+        assert_eq!(stats.spurious_syncs, 0, "{num}/{den}: {stats:?}");
+    }
+}
+
+#[test]
+fn a_pulse_stuck_open_does_not_hold_time_back() {
+    // a lost falling edge: the light seems on for ever; polls past the widest valid pulse still
+    // close the sweep and send the batch
+    let scene = Scene::two_stations(10.0e6);
+    let (edges, _) = synthesise(&scene, 8);
+    let mut config = MoteConfig::new(1, 10_000_000);
+    config.reports_per_frame = 8;
+    let mut mote = Mote::new(config);
+    let mut radio = FakeRadio::default();
+    for e in &edges {
+        mote.on_edge(e.tick, e.rising, &mut radio);
+    }
+    let end = edges.last().map_or(0, |e| e.tick);
+    let before = mote.stats().reports;
+    mote.on_edge(end.wrapping_add(100), true, &mut radio);
+    // inside a would-be pulse: the sweep of the last slot stays open
+    mote.poll(end.wrapping_add(1_000), &mut radio);
+    assert_eq!(mote.stats().reports, before);
+    // far past any valid pulse: time moves on
+    mote.poll(end.wrapping_add(200_000), &mut radio);
+    assert_eq!(mote.stats().reports, before + 1);
+    assert!(!radio.frames.is_empty());
+}
+
 #[test]
 fn one_second_of_two_lighthouses_at_10_mhz() {
     one_second(10.0e6);

@@ -358,14 +358,15 @@ impl MoteRt {
             }
             radio.now_s = start;
             self.firmware.on_edge(clock.ticks(start), true, &mut radio);
-            radio.now_s = end;
-            self.firmware.on_edge(clock.ticks(end), false, &mut radio);
             if !polled && poll_s < end {
-                // a timer tick during a pulse is taken once the pulse is over
-                radio.now_s = end;
-                self.firmware.poll(clock.ticks(end), &mut radio);
+                // a timer tick while the light is on: the firmware defers its timeout work to
+                // the pulse's own rising edge
+                radio.now_s = poll_s;
+                self.firmware.poll(clock.ticks(poll_s), &mut radio);
                 polled = true;
             }
+            radio.now_s = end;
+            self.firmware.on_edge(clock.ticks(end), false, &mut radio);
             self.stats.edges += 2;
         }
         if !polled {

@@ -1,11 +1,12 @@
-//! Benchmarks: a two-lighthouse fix (fast path and general DLT), N-lighthouse DLT, one PnP
-//! calibration. Run with `cargo bench -p lighthouse-geometry`; divan prints the medians.
+//! Benchmarks: a two-lighthouse fix (the previous iterative path `old_*`, the closed-form
+//! `triangulate2*` and `PreparedPair`), N-lighthouse DLT, one PnP calibration. Run with
+//! `cargo bench -p lighthouse-geometry`; divan prints the medians.
 
 use divan::black_box;
 use lighthouse_geometry::pnp::{Correspondence, PnpConfig, calibrate};
 use lighthouse_geometry::{
-    AngleObservation, Axis, LighthousePose, angle_to_image, project, triangulate, triangulate2,
-    triangulate2_image,
+    AngleObservation, Axis, LighthousePose, PreparedPair, angle_to_image, angle_to_image_fast,
+    project, triangulate, triangulate2, triangulate2_image, triangulate2_image_iterative,
 };
 use nalgebra::{Matrix3, Point3, Vector3};
 use rand::{Rng, SeedableRng, rngs::SmallRng};
@@ -116,6 +117,126 @@ fn fix_two_lighthouses_image(bencher: divan::Bencher) {
             black_box(&poses[1]),
             black_box(&sets[i]),
         )
+    });
+}
+
+/// The 1024 angle sets `[az_a, el_a, az_b, el_b]` of two lighthouses.
+fn angle_sets(poses: &[LighthousePose]) -> Vec<[f64; 4]> {
+    observations(poses)
+        .iter()
+        .map(|o| core::array::from_fn(|k| o[k].angle_rad))
+        .collect()
+}
+
+/// Baseline: the previous `triangulate2` (library `tan` per angle, iterative Newton).
+#[divan::bench]
+fn old_fix_two_lighthouses(bencher: divan::Bencher) {
+    let poses = poses(2);
+    let sets = angle_sets(&poses);
+    let mut i = 0;
+    bencher.bench_local(|| {
+        i = (i + 1) & 1023;
+        let image = black_box(&sets[i]).map(angle_to_image);
+        triangulate2_image_iterative(black_box(&poses[0]), black_box(&poses[1]), &image)
+    });
+}
+
+/// Baseline: the previous `triangulate2_image` (iterative Newton, 3x3 solve per step).
+#[divan::bench]
+fn old_fix_two_lighthouses_image(bencher: divan::Bencher) {
+    let poses = poses(2);
+    let sets: Vec<[f64; 4]> = angle_sets(&poses)
+        .iter()
+        .map(|a| a.map(angle_to_image))
+        .collect();
+    let mut i = 0;
+    bencher.bench_local(|| {
+        i = (i + 1) & 1023;
+        triangulate2_image_iterative(
+            black_box(&poses[0]),
+            black_box(&poses[1]),
+            black_box(&sets[i]),
+        )
+    });
+}
+
+/// `PreparedPair` from angles: fix and quality figures.
+#[divan::bench]
+fn prepared_fix(bencher: divan::Bencher) {
+    let poses = poses(2);
+    let pair = PreparedPair::new(&poses[0], &poses[1]);
+    let sets = angle_sets(&poses);
+    let mut i = 0;
+    bencher.bench_local(|| {
+        i = (i + 1) & 1023;
+        black_box(&pair).triangulate(black_box(&sets[i]))
+    });
+}
+
+/// `PreparedPair` from image coordinates: fix and quality figures.
+#[divan::bench]
+fn prepared_fix_image(bencher: divan::Bencher) {
+    let poses = poses(2);
+    let pair = PreparedPair::new(&poses[0], &poses[1]);
+    let sets: Vec<[f64; 4]> = angle_sets(&poses)
+        .iter()
+        .map(|a| a.map(angle_to_image))
+        .collect();
+    let mut i = 0;
+    bencher.bench_local(|| {
+        i = (i + 1) & 1023;
+        black_box(&pair).triangulate_image(black_box(&sets[i]))
+    });
+}
+
+/// `PreparedPair` from angles, position only.
+#[divan::bench]
+fn prepared_position(bencher: divan::Bencher) {
+    let poses = poses(2);
+    let pair = PreparedPair::new(&poses[0], &poses[1]);
+    let sets = angle_sets(&poses);
+    let mut i = 0;
+    bencher.bench_local(|| {
+        i = (i + 1) & 1023;
+        black_box(&pair).position(black_box(&sets[i]))
+    });
+}
+
+/// `PreparedPair` from image coordinates, position only.
+#[divan::bench]
+fn prepared_position_image(bencher: divan::Bencher) {
+    let poses = poses(2);
+    let pair = PreparedPair::new(&poses[0], &poses[1]);
+    let sets: Vec<[f64; 4]> = angle_sets(&poses)
+        .iter()
+        .map(|a| a.map(angle_to_image))
+        .collect();
+    let mut i = 0;
+    bencher.bench_local(|| {
+        i = (i + 1) & 1023;
+        black_box(&pair).position_image(black_box(&sets[i]))
+    });
+}
+
+/// Four angles to image coordinates with the library `tan`.
+#[divan::bench]
+fn image_from_angles_libm(bencher: divan::Bencher) {
+    let sets = angle_sets(&poses(2));
+    let mut i = 0;
+    bencher.bench_local(|| {
+        i = (i + 1) & 1023;
+        black_box(&sets[i]).map(angle_to_image)
+    });
+}
+
+/// Four angles to image coordinates with `angle_to_image_fast`.
+#[divan::bench]
+fn image_from_angles_fast(bencher: divan::Bencher) {
+    let sets = angle_sets(&poses(2));
+    let mut i = 0;
+    bencher.bench_local(|| {
+        i = (i + 1) & 1023;
+        black_box(&sets[i]).map(angle_to_image_fast)
     });
 }
 

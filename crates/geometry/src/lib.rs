@@ -16,7 +16,10 @@ pub mod pnp;
 pub use camera::{
     ImagePoint, LighthousePoint, LighthousePose, angle_to_image, image_to_angle, project,
 };
-pub use dlt::{AngleObservation, Triangulation, triangulate, triangulate2, triangulate2_image};
+pub use dlt::{
+    AngleObservation, PreparedPair, Triangulation, angle_to_image_fast, triangulate, triangulate2,
+    triangulate2_image, triangulate2_image_iterative,
+};
 pub use error::GeometryError;
 pub use lighthouse_proto::Axis;
 pub use pnp::{AxisCorrection, CorrectionFit, Correspondence, PnpConfig, PnpResult, calibrate};

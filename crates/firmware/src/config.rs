@@ -39,11 +39,22 @@ pub struct MoteConfig {
     /// knows more than the mote does; the seed's filter also drops the first sweep after every
     /// gap and, after one spurious sweep, the good one that follows it.
     pub delta_filter_us: Option<u32>,
+    /// Longest random delay, microseconds (converted to ticks at the nominal rate), between a
+    /// frame being ready and the mote handing it to the radio. Motes answer the same optical
+    /// events (a slot's syncs close everybody's sweeps at once), so without it their frames start
+    /// together and collide. Each frame waits a delay drawn uniformly from `0..=` this many ticks
+    /// by a small PRNG seeded from [`Self::address`] (deterministic per mote); it becomes due
+    /// then and leaves from the first [`crate::Mote::on_edge`] / [`crate::Mote::poll`] at or
+    /// after that tick ([`crate::Mote::tx_due_tick`] says when). Default 2000 us; 0 sends at once.
+    /// A report therefore leaves the mote at most `max_report_age_us + tx_delay_max_us` (plus
+    /// the time to the next edge or poll) after it was made.
+    pub tx_delay_max_us: u32,
 }
 
 impl MoteConfig {
     /// A configuration with the defaults: PAN 0xCAFE (as scum-test-code's `radio.c`
-    /// `DEFAULT_PANID`), 4 reports per frame, framed frames, one slot of batching, no delta filter.
+    /// `DEFAULT_PANID`), 4 reports per frame, framed frames, one slot of batching, no delta filter,
+    /// a random transmit delay of up to 2 ms.
     pub const fn new(address: u64, nominal_tick_hz: u32) -> MoteConfig {
         MoteConfig {
             address,
@@ -54,6 +65,7 @@ impl MoteConfig {
             legacy_frames: false,
             max_report_age_us: 8_333,
             delta_filter_us: None,
+            tx_delay_max_us: 2_000,
         }
     }
 }
@@ -109,6 +121,8 @@ pub(crate) struct Timing {
     pub delta_filter: Option<u32>,
     /// Window within which several laser candidates are told apart by the previous sweep.
     pub disambiguation: u32,
+    /// Longest random transmit delay.
+    pub tx_delay_max: u32,
     /// Widest pulse any class accepts (the top of the last sync window): a pulse open longer
     /// than this is invalid whatever its falling edge.
     pub max_pulse: u32,
@@ -134,6 +148,7 @@ impl Timing {
             delta_filter: config.delta_filter_us.map(|us| us_to_ticks(us, hz)),
             disambiguation: us_to_ticks(SEED_DELTA_FILTER_US, hz),
             max_pulse: max_pulse_ticks(hz),
+            tx_delay_max: us_to_ticks(config.tx_delay_max_us, hz),
         }
     }
 }
@@ -151,6 +166,7 @@ mod tests {
         assert_eq!(t10.max_report_age, 83_330);
         assert_eq!(t10.delta_filter, None);
         assert_eq!(t10.max_pulse, 1_400); // 140 us: the top of the last sync window
+        assert_eq!(t10.tx_delay_max, 20_000); // 2 ms
         let mut c = MoteConfig::new(1, 10_820_000);
         c.delta_filter_us = Some(SEED_DELTA_FILTER_US);
         let t = Timing::new(&c);

@@ -15,7 +15,8 @@
 //! 4. [`Mote`]: reports are batched into IEEE 802.15.4-2015 data frames carrying the mote's
 //!    EUI-64 and a sequence number (`lighthouse_proto` framed payload), sent when the frame is
 //!    full or its oldest report is one slot old, or sent one by one as the paper's 9-byte legacy
-//!    frames.
+//!    frames; each frame waits a random 0..2 ms ([`MoteConfig::tx_delay_max_us`]) before it goes
+//!    to the radio, so motes that saw the same sync do not all transmit at once.
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![deny(unsafe_code)]
 #![deny(missing_docs)]

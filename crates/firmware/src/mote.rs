@@ -73,6 +73,9 @@ pub struct MoteStats {
     pub frames_sent: u32,
     /// Transmit calls that failed.
     pub radio_errors: u32,
+    /// Frames handed to the radio before their random delay was over, because a newer frame
+    /// needed the buffer (only with a delay longer than the time between frames).
+    pub early_frames: u32,
 }
 
 /// The SCuM lighthouse mote program (pure logic; see the crate docs).
@@ -89,7 +92,18 @@ pub struct Mote {
     per_frame: usize,
     sequence: u8,
     psdu: [u8; PSDU_MAX],
+    /// The frame in `psdu` waiting for its random transmit delay.
+    pending: Option<PendingFrame>,
+    rng: XorShift,
     stats: MoteStats,
+}
+
+/// A frame built in [`Mote::psdu`] that leaves once `due` has come.
+#[derive(Debug, Clone, Copy)]
+struct PendingFrame {
+    due: u32,
+    len: usize,
+    reports: usize,
 }
 
 impl Mote {
@@ -109,6 +123,8 @@ impl Mote {
             per_frame,
             sequence: 0,
             psdu: [0; PSDU_MAX],
+            pending: None,
+            rng: XorShift::from_address(config.address),
             stats: MoteStats::default(),
         }
     }
@@ -126,6 +142,12 @@ impl Mote {
     /// The sequence number the next framed frame will carry.
     pub const fn next_sequence_number(&self) -> u8 {
         self.sequence
+    }
+
+    /// The tick at which a frame waiting for its random transmit delay becomes due, if one is
+    /// waiting: arm a timer for it and call [`Self::poll`] then (or let the next edge send it).
+    pub fn tx_due_tick(&self) -> Option<u32> {
+        self.pending.map(|p| p.due)
     }
 
     /// The slot length the mote has measured, in its own ticks (nominal until measured).
@@ -169,9 +191,11 @@ impl Mote {
         self.emit_all(out, now, radio);
     }
 
-    /// Send the batched reports now, even if the frame is not full.
+    /// Send the batched reports now, even if the frame is not full (and a frame waiting for its
+    /// transmit delay before them).
     pub fn flush(&mut self, radio: &mut impl Radio) {
-        self.send_batch(radio);
+        self.release_pending(radio);
+        self.send_batch(None, radio);
     }
 
     /// Close the sweep in progress (reporting it if it had a hit) and send everything.
@@ -179,7 +203,7 @@ impl Mote {
         let mut out = Reports::default();
         self.tracker.close_sweep(&mut |r| out.push(r));
         self.emit_all(out, now, radio);
-        self.send_batch(radio);
+        self.flush(radio);
     }
 
     /// The counters so far.
@@ -200,6 +224,12 @@ impl Mote {
     }
 
     fn emit_all(&mut self, out: Reports, now: u32, radio: &mut impl Radio) {
+        if let Some(p) = self.pending {
+            // due once `now` has reached `due` (a difference past 2^31 is a tick before it)
+            if now.wrapping_sub(p.due) < 1 << 31 {
+                self.release_pending(radio);
+            }
+        }
         for report in out.iter() {
             self.queue(report, now, radio);
         }
@@ -207,7 +237,7 @@ impl Mote {
             let age = now.wrapping_sub(self.batch_since);
             // an `age` past 2^31 is a tick from before the batch (edges slightly out of order)
             if age < 1 << 31 && age >= self.timing.max_report_age {
-                self.send_batch(radio);
+                self.send_batch(Some(now), radio);
             }
         }
     }
@@ -219,8 +249,9 @@ impl Mote {
                 self.stats.dropped_reports = self.stats.dropped_reports.wrapping_add(1);
                 return;
             }
+            self.release_early(radio);
             match frames::emit_legacy(&report, &mut self.psdu) {
-                Ok(len) => self.transmit(len, 1, radio),
+                Ok(len) => self.schedule(len, 1, Some(now), radio),
                 Err(_) => self.stats.dropped_reports = self.stats.dropped_reports.wrapping_add(1),
             }
             return;
@@ -233,25 +264,60 @@ impl Mote {
             self.batch_len += 1;
         }
         if self.batch_len >= self.per_frame {
-            self.send_batch(radio);
+            self.send_batch(Some(now), radio);
         }
     }
 
-    fn send_batch(&mut self, radio: &mut impl Radio) {
+    /// Builds the batch into a frame: due after a random delay from `now`, or sent at once
+    /// without a `now`.
+    fn send_batch(&mut self, now: Option<u32>, radio: &mut impl Radio) {
         let n = self.batch_len;
         if n == 0 {
             return;
         }
         self.batch_len = 0;
+        // one frame buffer: a frame still waiting goes out first (early), so nothing is lost
+        self.release_early(radio);
         let mut reports = [None; MAX_REPORTS_PER_FRAME];
         reports[..n].copy_from_slice(&self.batch[..n]);
         let seq = self.sequence;
         self.sequence = self.sequence.wrapping_add(1);
         match frames::emit_framed(&self.config, seq, &reports[..n], &mut self.psdu) {
-            Ok(len) => self.transmit(len, n, radio),
+            Ok(len) => self.schedule(len, n, now, radio),
             Err(_) => {
                 self.stats.dropped_reports = self.stats.dropped_reports.wrapping_add(n as u32)
             }
+        }
+    }
+
+    /// The frame just built in `psdu` (`len` bytes, `reports` reports): due `now` plus a random
+    /// delay, or sent at once (no `now`, or a zero delay).
+    fn schedule(&mut self, len: usize, reports: usize, now: Option<u32>, radio: &mut impl Radio) {
+        let delay = self.rng.below_or_eq(self.timing.tx_delay_max);
+        match now {
+            Some(now) if delay > 0 => {
+                self.pending = Some(PendingFrame {
+                    due: now.wrapping_add(delay),
+                    len,
+                    reports,
+                })
+            }
+            _ => self.transmit(len, reports, radio),
+        }
+    }
+
+    /// Sends the waiting frame before its delay is over because a newer one needs the buffer.
+    fn release_early(&mut self, radio: &mut impl Radio) {
+        if self.pending.is_some() {
+            self.stats.early_frames = self.stats.early_frames.wrapping_add(1);
+            self.release_pending(radio);
+        }
+    }
+
+    /// Sends the waiting frame now, whether or not its delay is over.
+    fn release_pending(&mut self, radio: &mut impl Radio) {
+        if let Some(p) = self.pending.take() {
+            self.transmit(p.len, p.reports, radio);
         }
     }
 
@@ -265,6 +331,40 @@ impl Mote {
                     self.stats.dropped_reports.wrapping_add(reports as u32);
             }
         }
+    }
+}
+
+/// xorshift32 (Marsaglia 2003) behind a splitmix64-style mix of the mote's address, so motes
+/// with neighbouring addresses still draw unrelated delays. Deterministic per address.
+#[derive(Debug, Clone, Copy)]
+struct XorShift(u32);
+
+impl XorShift {
+    fn from_address(address: u64) -> XorShift {
+        let mut z = address.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        let seed = (z ^ (z >> 32)) as u32;
+        // xorshift's only fixed point is 0
+        XorShift(if seed == 0 { 0x6D2B_79F5 } else { seed })
+    }
+
+    fn next(&mut self) -> u32 {
+        let mut x = self.0;
+        x ^= x << 13;
+        x ^= x >> 17;
+        x ^= x << 5;
+        self.0 = x;
+        x
+    }
+
+    /// Uniform in `0..=max` by multiply-shift (no division: Cortex-M0 has none).
+    fn below_or_eq(&mut self, max: u32) -> u32 {
+        if max == 0 {
+            return 0;
+        }
+        ((self.next() as u64 * (max as u64 + 1)) >> 32) as u32
     }
 }
 

@@ -233,6 +233,165 @@ fn a_pulse_stuck_open_does_not_hold_time_back() {
     assert!(!radio.frames.is_empty());
 }
 
+/// Feeds `edges`, calling `poll` exactly at every `tx_due_tick` that comes before the next edge
+/// (as the chip's timer does). Returns each frame with the tick it was handed to the radio.
+fn drive_with_timer(config: MoteConfig, edges: &[Edge]) -> (Vec<(u32, Vec<u8>)>, crate::MoteStats) {
+    let mut mote = Mote::new(config);
+    let mut radio = FakeRadio::default();
+    let mut sent = Vec::new();
+    let record = |radio: &FakeRadio, tick: u32, sent: &mut Vec<(u32, Vec<u8>)>| {
+        for f in &radio.frames[sent.len()..] {
+            sent.push((tick, f.clone()));
+        }
+    };
+    for e in edges {
+        if let Some(due) = mote.tx_due_tick()
+            && e.tick.wrapping_sub(due) < 1 << 31
+        {
+            mote.poll(due, &mut radio);
+            record(&radio, due, &mut sent);
+        }
+        mote.on_edge(e.tick, e.rising, &mut radio);
+        record(&radio, e.tick, &mut sent);
+    }
+    let end = edges.last().map_or(0, |e| e.tick).wrapping_add(200_000);
+    while let Some(due) = mote.tx_due_tick() {
+        mote.poll(due, &mut radio);
+        record(&radio, due, &mut sent);
+    }
+    mote.finish(end, &mut radio);
+    record(&radio, end, &mut sent);
+    (sent, mote.stats())
+}
+
+/// The transmit delays of the frames of `config` on `edges`: send tick with the delay minus the
+/// send tick of the same frame without it.
+fn transmit_delays(config: MoteConfig, edges: &[Edge]) -> Vec<u32> {
+    let mut at_once = config;
+    at_once.tx_delay_max_us = 0;
+    let (plain, _) = drive_with_timer(at_once, edges);
+    let (delayed, stats) = drive_with_timer(config, edges);
+    // the same frames, byte for byte, in the same order: nothing lost, nothing reordered
+    assert_eq!(plain.len(), delayed.len());
+    assert_eq!(stats.early_frames, 0);
+    plain
+        .iter()
+        .zip(&delayed)
+        .map(|((t0, f0), (t1, f1))| {
+            assert_eq!(f0, f1);
+            t1.wrapping_sub(*t0)
+        })
+        .collect()
+}
+
+#[test]
+fn random_transmit_delay_is_bounded_spread_and_deterministic_per_address() {
+    let scene = Scene::two_stations(10.0e6);
+    // 4 s: a frame every other slot (the one-slot age limit sends 2 reports per frame)
+    let (edges, _) = synthesise(&scene, 480);
+    let config = MoteConfig::new(0x0012_4b00_0000_0001, 10_000_000);
+    assert_eq!(config.tx_delay_max_us, 2_000);
+    let delays = transmit_delays(config, &edges);
+    assert_eq!(delays.len(), 240);
+    // 0..=2 ms of 10 MHz ticks
+    assert!(delays.iter().all(|&d| d <= 20_000), "{delays:?}");
+    // uniform: mean 10,000 ticks (std of the mean of 240 draws ~370), both ends reached
+    let mean = delays.iter().map(|&d| d as f64).sum::<f64>() / delays.len() as f64;
+    assert!((mean - 10_000.0).abs() < 2_500.0, "mean delay {mean}");
+    assert!(delays.iter().any(|&d| d < 4_000) && delays.iter().any(|&d| d > 16_000));
+    // deterministic per address, different for the neighbouring address
+    assert_eq!(transmit_delays(config, &edges), delays);
+    let next = MoteConfig::new(config.address + 1, 10_000_000);
+    let other = transmit_delays(next, &edges);
+    assert_ne!(other, delays);
+    let same = other
+        .iter()
+        .zip(&delays)
+        .filter(|(a, b)| a.abs_diff(**b) < 500)
+        .count();
+    // independent draws: ~2.5 % of pairs within 50 us of each other
+    assert!(
+        same < 30,
+        "{same} of 240 delays within 50 us of the neighbour's"
+    );
+    // a shorter bound scales the delays; 0 sends at once
+    let mut short = config;
+    short.tx_delay_max_us = 500;
+    assert!(transmit_delays(short, &edges).iter().all(|&d| d <= 5_000));
+    let mut none = config;
+    none.tx_delay_max_us = 0;
+    assert!(transmit_delays(none, &edges).iter().all(|&d| d == 0));
+}
+
+#[test]
+fn a_due_frame_waits_for_its_tick_and_leaves_from_the_next_edge_or_poll() {
+    let scene = Scene::two_stations(10.0e6);
+    let (edges, _) = synthesise(&scene, 40);
+    let mut config = MoteConfig::new(9, 10_000_000);
+    config.reports_per_frame = 1;
+    let mut mote = Mote::new(config);
+    let mut radio = FakeRadio::default();
+    let mut checked = 0;
+    let mut early_polls = 0;
+    for (i, e) in edges.iter().enumerate() {
+        let before = radio.frames.len();
+        let due = mote.tx_due_tick();
+        mote.on_edge(e.tick, e.rising, &mut radio);
+        if let Some(due) = due {
+            // the edge sends the waiting frame exactly when it is at or past the due tick
+            let reached = e.tick.wrapping_sub(due) < 1 << 31;
+            assert_eq!(
+                radio.frames.len() > before,
+                reached,
+                "edge {} due {due}",
+                e.tick
+            );
+            checked += reached as u32;
+        }
+        // a poll one tick before the due tick (time in order: only before the next edge)
+        if let (Some(due), Some(next)) = (mote.tx_due_tick(), edges.get(i + 1))
+            && next.tick.wrapping_sub(due) < 1 << 31
+            && due != e.tick
+        {
+            let before = radio.frames.len();
+            mote.poll(due.wrapping_sub(1), &mut radio);
+            assert_eq!(radio.frames.len(), before, "sent a tick early");
+            early_polls += 1;
+        }
+    }
+    mote.finish(edges.last().map_or(0, |e| e.tick), &mut radio);
+    assert!(checked > 10 && early_polls > 5, "{checked} {early_polls}");
+    let stats = mote.stats();
+    assert_eq!(stats.reports, 40);
+    assert_eq!(decode_framed(&radio, 9).0.len(), 40);
+    assert_eq!(mote.tx_due_tick(), None);
+}
+
+#[test]
+fn a_delay_longer_than_the_frame_interval_sends_early_and_loses_nothing() {
+    let scene = Scene::two_stations(10.0e6);
+    let (edges, truth) = synthesise(&scene, 120);
+    for legacy in [false, true] {
+        let mut config = MoteConfig::new(5, 10_000_000);
+        config.reports_per_frame = 1;
+        config.legacy_frames = legacy;
+        config.tx_delay_max_us = 100_000; // 12 slots: frames overtake each other's delays
+        let (sent, stats) = drive_with_timer(config, &edges);
+        assert!(stats.early_frames > 50, "{stats:?}");
+        assert_eq!(stats.frames_sent, 120);
+        let frames: Vec<Vec<u8>> = sent.into_iter().map(|(_, f)| f).collect();
+        let reports = if legacy {
+            crate::frames::decode_legacy_for_tests(&frames)
+        } else {
+            let (reports, seqs) = crate::frames::decode_for_tests(&frames, 5);
+            assert!(seqs.iter().enumerate().all(|(i, &s)| s == i as u8));
+            reports
+        };
+        assert_eq!(reports.len(), 120);
+        check_reports_ootx(&reports, &truth, &scene, 0.05, !legacy);
+    }
+}
+
 #[test]
 fn one_second_of_two_lighthouses_at_10_mhz() {
     one_second(10.0e6);
@@ -663,12 +822,25 @@ fn batching_respects_reports_per_frame_and_the_age_limit() {
         let (reports, _) = decode_framed(&radio, 1);
         assert_eq!(reports.len(), 120);
     }
-    // with the default one-slot age limit no report waits for more than a slot plus an edge
+    // with the default one-slot age limit no report waits for more than a slot plus an edge,
+    // plus the random transmit delay (the timer is armed for `tx_due_tick`)
     let config = MoteConfig::new(1, 10_000_000);
     let mut mote = Mote::new(config);
     let mut radio = FakeRadio::default();
     let mut sent_at = Vec::new();
     for e in &edges {
+        if let Some(due) = mote.tx_due_tick()
+            && e.tick.wrapping_sub(due) < 1 << 31
+        {
+            let before = radio.frames.len();
+            mote.poll(due, &mut radio);
+            assert_eq!(
+                radio.frames.len(),
+                before + 1,
+                "a due frame leaves at its tick"
+            );
+            sent_at.push(due);
+        }
         let before = radio.frames.len();
         mote.on_edge(e.tick, e.rising, &mut radio);
         if radio.frames.len() > before {
@@ -687,10 +859,11 @@ fn batching_respects_reports_per_frame_and_the_age_limit() {
     for (r, sent) in frame_of_report {
         // a report is made when the next slot's first sync ends (at most a slot plus a sync
         // width after its own sync) and sent at the first edge at least one slot later (the next
-        // edges are at most a B sync, ~417 us + 140 us, apart): well under two slots + 1 ms
+        // edges are at most a B sync, ~417 us + 140 us, apart): well under two slots + 1 ms,
+        // plus at most 2 ms of transmit delay
         let waited = sent.wrapping_sub(r.sync_ticks);
         assert!(
-            waited <= 2 * 83_333 + 10_000,
+            waited <= 2 * 83_333 + 10_000 + 20_000,
             "{r:?} sent {waited} ticks after its sync"
         );
         // and never before its sweep window (up to slot - 650 us after the sync) was over

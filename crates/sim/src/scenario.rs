@@ -207,6 +207,10 @@ pub struct FirmwareConfig {
     /// Longest a report waits in a batch, microseconds (None: the firmware's default, one slot).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_report_age_us: Option<u32>,
+    /// Longest random delay before a frame goes to the radio, microseconds (None: the
+    /// firmware's default, 2 ms; 0: frames leave at once, as the paper's firmware).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tx_delay_max_us: Option<u32>,
 }
 
 impl Default for FirmwareConfig {
@@ -217,6 +221,7 @@ impl Default for FirmwareConfig {
             legacy_frames: false,
             delta_filter_us: None,
             max_report_age_us: None,
+            tx_delay_max_us: None,
         }
     }
 }

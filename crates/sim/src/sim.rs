@@ -271,6 +271,23 @@ fn exp_draw(rng: &mut SmallRng, mean: f64) -> f64 {
     -u.ln() * mean
 }
 
+/// The firmware's timer armed for its random transmit delay (`Mote::tx_due_tick`): a frame due
+/// at or before `t_s` leaves at its own due tick (converted back to seconds with the local rate).
+fn poll_due_frames(firmware: &mut Mote, radio: &mut OutboxRadio<'_>, clock: &LocalClock, t_s: f64) {
+    let now = clock.ticks(t_s);
+    while let Some(due) = firmware.tx_due_tick() {
+        let late = now.wrapping_sub(due);
+        if late >= 1 << 31 {
+            return; // not due yet
+        }
+        radio.now_s = t_s - late as f64 / clock.rate_hz(t_s);
+        firmware.poll(due, radio);
+        if firmware.tx_due_tick() == Some(due) {
+            return;
+        }
+    }
+}
+
 impl MoteRt {
     fn occlusion_mask(&mut self, t: f64, receiver: &ReceiverConfig, stations: usize) -> u8 {
         if t >= self.occ_until_s && t >= self.occ_next_s && receiver.occlusion_rate_per_s > 0.0 {
@@ -352,27 +369,39 @@ impl MoteRt {
                 i += 1;
             }
             if !polled && poll_s < start {
+                poll_due_frames(&mut self.firmware, &mut radio, &clock, poll_s);
                 radio.now_s = poll_s;
                 self.firmware.poll(clock.ticks(poll_s), &mut radio);
                 polled = true;
             }
+            poll_due_frames(&mut self.firmware, &mut radio, &clock, start);
             radio.now_s = start;
             self.firmware.on_edge(clock.ticks(start), true, &mut radio);
             if !polled && poll_s < end {
                 // a timer tick while the light is on: the firmware defers its timeout work to
                 // the pulse's own rising edge
+                poll_due_frames(&mut self.firmware, &mut radio, &clock, poll_s);
                 radio.now_s = poll_s;
                 self.firmware.poll(clock.ticks(poll_s), &mut radio);
                 polled = true;
             }
+            poll_due_frames(&mut self.firmware, &mut radio, &clock, end);
             radio.now_s = end;
             self.firmware.on_edge(clock.ticks(end), false, &mut radio);
             self.stats.edges += 2;
         }
         if !polled {
+            poll_due_frames(&mut self.firmware, &mut radio, &clock, poll_s);
             radio.now_s = poll_s;
             self.firmware.poll(clock.ticks(poll_s), &mut radio);
         }
+        // frames due before the slot ends leave in it (the channel is run slot by slot)
+        poll_due_frames(
+            &mut self.firmware,
+            &mut radio,
+            &clock,
+            ctx.schedule.slot_start_s(slot + 1),
+        );
     }
 
     /// Draws the pulses this mote's photodiode sees in one slot (unsorted).
@@ -647,6 +676,9 @@ impl Simulation {
                 fw_config.delta_filter_us = scenario.firmware.delta_filter_us;
                 if let Some(age) = scenario.firmware.max_report_age_us {
                     fw_config.max_report_age_us = age;
+                }
+                if let Some(delay) = scenario.firmware.tx_delay_max_us {
+                    fw_config.tx_delay_max_us = delay;
                 }
                 let poll_phase_s = rng.random_range(0.0..SLOT_S);
                 let rate = scenario.receiver.occlusion_rate_per_s;

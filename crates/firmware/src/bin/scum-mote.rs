@@ -237,7 +237,10 @@ mod chip {
         write(reg::NVIC_ICER, irq::GPIO8_HIGH);
         write(reg::NVIC_ICPR, irq::GPIO9_LOW);
         write(reg::NVIC_ISER, irq::GPIO9_LOW);
-        with_mote(|mote, radio| mote.on_edge(tick, true, radio));
+        with_mote(|mote, radio| {
+            mote.on_edge(tick, true, radio);
+            arm_for_tx(mote);
+        });
     }
 
     /// Optical receiver went low.
@@ -246,7 +249,10 @@ mod chip {
         write(reg::NVIC_ICER, irq::GPIO9_LOW);
         write(reg::NVIC_ICPR, irq::GPIO8_HIGH);
         write(reg::NVIC_ISER, irq::GPIO8_HIGH);
-        with_mote(|mote, radio| mote.on_edge(tick, false, radio));
+        with_mote(|mote, radio| {
+            mote.on_edge(tick, false, radio);
+            arm_for_tx(mote);
+        });
     }
 
     /// RF timer compare 0: let time pass in the mote, re-arm.
@@ -254,9 +260,27 @@ mod chip {
         let flags = read(reg::RFTIMER_INT);
         write(reg::RFTIMER_INT_CLEAR, flags);
         let tick = now();
-        with_mote(|mote, radio| mote.poll(tick, radio));
         write(reg::RFTIMER_COMPARE0, tick.wrapping_add(POLL_TICKS));
         write(reg::RFTIMER_COMPARE0_CONTROL, reg::RFTIMER_COMPARE_ARM);
+        with_mote(|mote, radio| {
+            mote.poll(tick, radio);
+            arm_for_tx(mote);
+        });
+    }
+
+    /// A frame waits for its random transmit delay (`Mote::tx_due_tick`): if it is due before the
+    /// armed poll, move the compare to its tick so it leaves on time.
+    fn arm_for_tx(mote: &Mote) {
+        let Some(due) = mote.tx_due_tick() else {
+            return;
+        };
+        let now = now();
+        let armed = read(reg::RFTIMER_COMPARE0);
+        // both ahead of `now` (wrapping), the due tick first
+        if due.wrapping_sub(now) < armed.wrapping_sub(now) {
+            write(reg::RFTIMER_COMPARE0, due);
+            write(reg::RFTIMER_COMPARE0_CONTROL, reg::RFTIMER_COMPARE_ARM);
+        }
     }
 
     /// Radio controller: a frame went out, power the transmitter down.

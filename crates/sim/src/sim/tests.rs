@@ -565,3 +565,50 @@ fn hand_wobble_turns_the_face() {
     assert!((mean / 12.53 - 1.0).abs() < 0.25, "mean incidence {mean}");
     assert!(inc.iter().all(|&i| i < 60.0));
 }
+
+#[test]
+fn random_transmit_delay_cuts_collisions_of_motes_on_the_same_optical_events() {
+    // hand-held motes (CSMA on, collisions on, no random loss) with the firmware's transmit
+    // delay off (frames leave when a slot's syncs close everybody's sweeps), at its 2 ms default
+    // and at one slot. Returns (collided, collided + CSMA give-ups) as fractions of frames sent.
+    let loss = |motes: usize, seconds: f64, delay_us: Option<u32>| {
+        let mut s = Scenario::swarm(motes);
+        s.radio.loss_prob = 0.0;
+        s.firmware.tx_delay_max_us = delay_us;
+        let (sim, out) = run(s, 17, seconds);
+        let g = sim.gateway_stats();
+        let mut decoded = 0;
+        StreamDecoder::new().push(&out.gateway_bytes, |f| decoded += f.is_ok() as u64);
+        assert_eq!(decoded, g.frames_delivered);
+        let sent = g.frames_transmitted as f64;
+        let collided = g.frames_collided as f64 / sent;
+        let lost = (g.frames_collided + g.channel_access_failures) as f64 / sent;
+        eprintln!(
+            "{motes} motes, {seconds} s, tx delay {}: {} frames sent, {} collided ({:.1} %), \
+             {} gave up; {:.1} % lost",
+            delay_us.map_or("default 2000 us".to_string(), |d| format!("{d} us")),
+            g.frames_transmitted,
+            g.frames_collided,
+            100.0 * collided,
+            g.channel_access_failures,
+            100.0 * lost
+        );
+        (collided, lost)
+    };
+    let (before, _) = loss(3, 60.0, Some(0));
+    let (after, _) = loss(3, 60.0, None);
+    let (slot, _) = loss(3, 60.0, Some(8_333));
+    assert!(
+        before > 0.03,
+        "3 motes: {before} collided without the delay"
+    );
+    assert!(after < 0.9 * before, "3 motes: {before} -> {after}");
+    assert!(
+        slot < before / 2.0,
+        "3 motes: {before} -> {slot} with a slot of delay"
+    );
+    // 10 motes of 2-report frames keep ~90 % of the channel busy: mostly load, not alignment
+    let (before, _) = loss(10, 20.0, Some(0));
+    let (after, _) = loss(10, 20.0, None);
+    assert!(after < before, "10 motes: {before} -> {after}");
+}

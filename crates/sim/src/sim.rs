@@ -670,6 +670,9 @@ impl Simulation {
                         .unwrap_or_else(Vector3::z),
                 };
                 let mut fw_config = MoteConfig::new(address, assumed_hz);
+                // the firmware tells up to 4 stations apart by their sync's position in the slot
+                // (1 station: its default 2, which locks on to a lone station by itself)
+                fw_config.stations = stations.len().clamp(2, 4) as u8;
                 fw_config.pan_id = scenario.firmware.pan_id;
                 fw_config.reports_per_frame = scenario.firmware.reports_per_frame;
                 fw_config.legacy_frames = scenario.firmware.legacy_frames;

@@ -497,9 +497,60 @@ fn three_and_four_stations_run_on_the_round_robin() {
                 .iter()
                 .any(|t| t.lighthouse as usize == stations - 1)
         );
-        // the firmware (lighthouse-firmware) decodes two stations only: record what it makes of more
         let fw = sim.firmware_stats(0).unwrap();
         eprintln!("{stations} stations: firmware {fw:?}");
+    }
+}
+
+#[test]
+fn three_and_four_stations_are_all_decoded_within_the_jitter_bound() {
+    for stations in [3usize, 4] {
+        let mut s = quiet(Scenario::default_demo());
+        s.motes.truncate(1); // the hand-held random walk
+        s.stations = (0..stations)
+            .map(|k| {
+                let x = -0.3 + 0.6 * k as f64 / (stations - 1) as f64;
+                StationConfig::looking_at([x, 0.0, 1.0], [0.0, 0.6, 0.9])
+            })
+            .collect();
+        let seconds = 5.0;
+        let (sim, out) = run(s.clone(), 9, seconds);
+        let mote = sim.motes().next().unwrap();
+        let decoded = decode(&out.gateway_bytes);
+        let mut truth = TruthIndex::new();
+        truth.extend(out.truth.iter().copied());
+        let bound = jitter_bound_rad(s.receiver.jitter_max_us, mote.clock.base_hz());
+        let mut per_station = vec![[0usize; 2]; stations];
+        let mut worst: f64 = 0.0;
+        for d in &decoded {
+            let r = d.report;
+            assert!((r.lighthouse as usize) < stations, "{r:?}");
+            let t = truth
+                .find_report(d.address, r.lighthouse, r.axis, r.sync_ticks, 0)
+                .unwrap_or_else(|| panic!("{stations} stations: no truth for {r:?}"));
+            let angle = sweep_ticks_to_angle_rad(r.sweep_ticks, t.clock_hz);
+            let err = (angle - t.angle_rad).abs();
+            assert!(err <= bound, "{r:?}: error {err} > {bound}");
+            worst = worst.max(err);
+            per_station[r.lighthouse as usize][r.axis.index()] += 1;
+        }
+        // each angle of each station is swept 120 / (2 N) times a second; most reach the host
+        let swept = (seconds * 120.0 / (2 * stations) as f64) as usize;
+        let fw = sim.firmware_stats(0).unwrap();
+        eprintln!(
+            "{stations} stations, {seconds} s: reports per station and axis {per_station:?} of \
+             {swept} sweeps each, worst error {:.3} deg (bound {:.3}); firmware {fw:?}",
+            worst.to_degrees(),
+            bound.to_degrees()
+        );
+        for (k, axes) in per_station.iter().enumerate() {
+            for &n in axes {
+                assert!(
+                    n * 10 >= swept * 8,
+                    "{stations} stations: station {k} {per_station:?} of {swept}"
+                );
+            }
+        }
     }
 }
 

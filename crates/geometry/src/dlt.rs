@@ -565,6 +565,21 @@ fn atan_ratio(num: f64, den: f64) -> f64 {
     }
 }
 
+/// `atan2(num, den)^2`; for the usual small ratios (`den > 0`, `|num| < 0.1 den`) the series
+/// `atan(t)^2 = t^2 (1 - 2/3 t^2 + 23/45 t^4 - 44/105 t^6 + ...)` in `t^2 = num^2 / den^2`
+/// (relative truncation below 4e-9 there) instead of the library call.
+#[inline(always)]
+fn atan_ratio_squared(num: f64, den: f64) -> f64 {
+    if den > 0.0 && num.abs() < 0.1 * den {
+        let t2 = (num * num) / (den * den);
+        let t4 = t2 * t2;
+        t2 * ((1.0 - (2.0 / 3.0) * t2) + t4 * (23.0 / 45.0 - (44.0 / 105.0) * t2))
+    } else {
+        let e = num.atan2(den);
+        e * e
+    }
+}
+
 /// [`angle_to_image`] (`tan(angle - pi/2)`) without the library `tan`, for angles in (0, pi):
 /// relative error below 2e-15 (tested against `tan`), branch-free, one division.
 ///
@@ -615,9 +630,9 @@ const FAST_ERROR_M: f64 = 1e-11;
 /// and finds its smallest eigenvector `(X, 1)` in closed form: the eigenvalue `l` from the
 /// series of the secular equation `c - l + g.X(l) = 0`, `X(l) = -(B - l I)^-1 g`, whose
 /// coefficients are dot products of `X0 = -B^-1 g` and `X1 = B^-1 X0` (one adjugate of B),
-/// then `X = X(l)` from its series in `l` (see `closed_form_point` in the source). For the small `l`
-/// of real fixes (`l |B^-1|` around 1e-4) the error is about `(l |B^-1|)^4 |X|`, and a bound
-/// of that is checked on every fix: anything larger (outliers of many degrees), an
+/// then `X = X(l)` from its series in `l` (`closed_form_point` in the source has the
+/// derivation). For the small `l` of real fixes (`l |B^-1|` below about 1e-3 at sub-degree
+/// noise) the error is about `(l |B^-1|)^4 |X|`, and a bound of that is checked on every fix: anything larger (outliers of many degrees), an
 /// ill-conditioned `B` (condition > 1e4) or a `B` that is not positive definite goes to
 /// [`triangulate2_image_iterative`] (Newton with a 3x3 solve per step, then the SVD), so the
 /// answer and the errors are always those of [`triangulate`], to 1e-9 m (tested).
@@ -794,14 +809,11 @@ fn figures(
     ];
     let algebraic_residual =
         ((r[0] * r[0] + r[1] * r[1] + r[2] * r[2] + r[3] * r[3]) / (1.0 + dot3(x, x))).sqrt();
-    // atan(p_k / p_2) - atan(m) = atan2(p_k - m p_2, p_2 + m p_k) for p_2 > 0.
-    let e = [
-        atan_ratio(-r[0], p[2] + xa * p[0]),
-        atan_ratio(-r[1], p[2] + ya * p[1]),
-        atan_ratio(-r[2], q[2] + xb * q[0]),
-        atan_ratio(-r[3], q[2] + yb * q[1]),
-    ];
-    let sum_sq = e[0] * e[0] + e[1] * e[1] + e[2] * e[2] + e[3] * e[3];
+    // atan(p_k / p_2) - atan(m) = atan2(p_k - m p_2, p_2 + m p_k) for p_2 > 0; only squares.
+    let sum_sq = atan_ratio_squared(-r[0], p[2] + xa * p[0])
+        + atan_ratio_squared(-r[1], p[2] + ya * p[1])
+        + atan_ratio_squared(-r[2], q[2] + xb * q[0])
+        + atan_ratio_squared(-r[3], q[2] + yb * q[1]);
     Triangulation {
         position,
         algebraic_residual,
@@ -954,12 +966,18 @@ fn closed_form_solve(normal: &Normal) -> Option<[f64; 3]> {
     let t = (c * det - dot3(&g, &a1)) * det * inv_d;
     let k2 = dot3(&a1, &a2) * inv_det * inv_d;
     let k3 = dot3(&a2, &a2) * (inv_det * inv_det) * inv_d;
-    // Reversion of s = (1 + m1) l + m2 l^2 + m3 l^3: l = t - k2 t^2 + (2 k2^2 - k3) t^3.
-    let l = t * (1.0 - t * (k2 - t * (2.0 * k2 * k2 - k3)));
-    // X = X0 + l X1 + l^2 X2 + l^3 X3 = -(a1 + e (a2 + e (a3 + e a4))) / det, e = l / det.
+    // Reversion of s = (1 + m1) l + m2 l^2 + m3 l^3: l = t - k2 t^2 + (2 k2^2 - k3) t^3
+    // (Estrin's scheme here and below: shorter dependency chains than Horner's).
+    let t2 = t * t;
+    let l = t + t2 * (t * (2.0 * k2 * k2 - k3) - k2);
+    // X = X0 + l X1 + l^2 X2 + l^3 X3, X_k = -a_(k+1) / det^(k+1) (scaled off the l chain).
+    let (p1, p2) = (inv_det, inv_det * inv_det);
+    let (p3, p4) = (p1 * p2, p2 * p2);
+    let l_2 = l * l;
+    let x: [f64; 3] = core::array::from_fn(|i| {
+        -((a1[i] * p1 + l * (a2[i] * p2)) + l_2 * (a3[i] * p3 + l * (a4[i] * p4)))
+    });
     let e = l * inv_det;
-    let x: [f64; 3] =
-        core::array::from_fn(|i| -(a1[i] + e * (a2[i] + e * (a3[i] + e * a4[i]))) * inv_det);
     // r^2 = (l |adj B|_F / det)^2 >= (l / mu)^2; accept when r <= 1/4 and
     // 16 r^4 |X0| < FAST_ERROR_M (squared), |X0|^2 = |a1|^2 / det^2.
     let r2 = e * e * adj_f2;

@@ -237,7 +237,7 @@ pub struct TrackingConfig {
 impl Default for TrackingConfig {
     fn default() -> Self {
         TrackingConfig {
-            tracker: "fresh-dlt".to_string(),
+            tracker: "ekf".to_string(),
             clock: ClockMode::Estimate,
             tick_hz: SEED_TICK_HZ,
             max_angle_age_ms: 100.0,

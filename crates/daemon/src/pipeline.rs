@@ -49,51 +49,50 @@ pub trait Sink {
     fn mote_removed(&mut self, _mote: MoteId, _why: crate::table::Removal) {}
 }
 
-/// A mote's tick rate: fixed, or (mode `estimate`) estimated from the lighthouses' 120 Hz
-/// cadence by the track crate's [`ClockEstimator`](lighthouse_track::clock::ClockEstimator)
-/// (boxed: the fixed mode stays small).
+/// A mote's tick rate: the pipeline's fixed rate, or (mode `estimate`) estimated from the
+/// lighthouses' 120 Hz cadence by the track crate's
+/// [`ClockEstimator`](lighthouse_track::clock::ClockEstimator) (boxed: the fixed mode stays
+/// 8 bytes).
 #[derive(Debug, Clone)]
-pub(crate) enum MoteClock {
-    Fixed(f64),
-    Estimate(Box<lighthouse_track::clock::ClockEstimator>),
-}
+pub(crate) struct MoteClock(Option<Box<lighthouse_track::clock::ClockEstimator>>);
 
 impl MoteClock {
     fn new(mode: ClockMode, nominal_hz: f64) -> MoteClock {
-        match mode {
-            ClockMode::Fixed => MoteClock::Fixed(nominal_hz),
-            ClockMode::Estimate => MoteClock::Estimate(Box::new(
-                lighthouse_track::clock::ClockEstimator::new(nominal_hz),
-            )),
-        }
+        MoteClock(match mode {
+            ClockMode::Fixed => None,
+            ClockMode::Estimate => Some(Box::new(lighthouse_track::clock::ClockEstimator::new(
+                nominal_hz,
+            ))),
+        })
     }
-    fn rate_hz(&self) -> f64 {
-        match self {
-            MoteClock::Fixed(hz) => *hz,
-            MoteClock::Estimate(e) => e.rate_hz(),
-        }
+    /// The rate, Hz (`fixed_hz` in the fixed mode).
+    fn rate_hz(&self, fixed_hz: f64) -> f64 {
+        self.0.as_ref().map_or(fixed_hz, |e| e.rate_hz())
     }
     /// Takes a sync time; returns the measurement's mote time in seconds.
-    fn observe_sync(&mut self, lighthouse: usize, raw_ticks: u32, unwrapped: u64) -> f64 {
-        match self {
-            MoteClock::Fixed(hz) => unwrapped as f64 / *hz,
-            MoteClock::Estimate(e) => {
+    fn observe_sync(
+        &mut self,
+        lighthouse: usize,
+        raw_ticks: u32,
+        unwrapped: u64,
+        fixed_hz: f64,
+    ) -> f64 {
+        match &mut self.0 {
+            None => unwrapped as f64 / fixed_hz,
+            Some(e) => {
                 e.observe_sync(lighthouse, raw_ticks);
                 e.ticks_to_seconds(raw_ticks)
             }
         }
     }
     pub(crate) fn reset(&mut self) {
-        if let MoteClock::Estimate(e) = self {
+        if let Some(e) = &mut self.0 {
             **e = lighthouse_track::clock::ClockEstimator::new(e.nominal_hz());
         }
     }
-    /// Heap bytes besides the inline enum.
+    /// Heap bytes besides the inline pointer.
     pub(crate) fn heap_bytes(&self) -> usize {
-        match self {
-            MoteClock::Fixed(_) => 0,
-            MoteClock::Estimate(e) => std::mem::size_of_val(&**e),
-        }
+        self.0.as_ref().map_or(0, |e| std::mem::size_of_val(&**e))
     }
 }
 
@@ -111,9 +110,8 @@ pub struct Pipeline {
     table: MoteTable,
     counters: PipelineCounters,
     poses: Poses,
-    tracker_name: String,
+    trackers: lighthouse_track::TrackerFactory,
     tracker_json: Box<[u8]>,
-    tracker_config: TrackerConfig,
     tick_hz: f64,
     clock_mode: ClockMode,
     max_age_s: Option<f64>,
@@ -143,20 +141,24 @@ impl Pipeline {
             ..TrackerConfig::default()
         };
         let poses: Poses = poses.into();
-        // Build one tracker now so a bad name or config is a startup error, not a per-mote one.
-        lighthouse_track::tracker_by_name(&tracking.tracker, poses.clone(), &tracker_config)
-            .map_err(|source| PipelineError::Tracker {
-                name: tracking.tracker.clone(),
-                source,
-            })?;
+        // Checked once here (a bad name or config is a startup error, not a per-mote one); every
+        // mote's tracker shares the factory's parameters.
+        let trackers = lighthouse_track::TrackerFactory::new(
+            &tracking.tracker,
+            poses.clone(),
+            &tracker_config,
+        )
+        .map_err(|source| PipelineError::Tracker {
+            name: tracking.tracker.clone(),
+            source,
+        })?;
         Ok(Pipeline {
             gateways: Vec::new(),
             table: MoteTable::new(config.motes.max_motes, config.motes.idle_expiry_s),
             counters: PipelineCounters::default(),
             poses,
-            tracker_name: tracking.tracker.clone(),
+            trackers,
             tracker_json: crate::json::string_literal(&tracking.tracker),
-            tracker_config,
             tick_hz: tracking.tick_hz,
             clock_mode: tracking.clock,
             max_age_s,
@@ -342,21 +344,12 @@ impl Pipeline {
                 tracing::debug!(mote = %id, "mote evicted: table full");
                 sink.mote_removed(id, why);
             });
-            let tracker = match lighthouse_track::tracker_by_name(
-                &self.tracker_name,
-                self.poses.clone(),
-                &self.tracker_config,
-            ) {
-                Ok(t) => t,
-                // Cannot happen after the check in `new`; count rather than panic.
-                Err(_) => {
-                    self.counters.bad_lighthouse += 1;
-                    return;
-                }
-            };
+            let tracker = self.trackers.build();
             let clock = MoteClock::new(self.clock_mode, self.tick_hz);
-            self.table
-                .insert(mote_id, Mote::new(gateway, host_ns, clock, tracker));
+            self.table.insert(
+                mote_id,
+                Mote::new(gateway, host_ns, self.poses.len(), clock, tracker),
+            );
             self.counters.motes_added += 1;
             sink.mote_added(mote_id);
         }
@@ -367,7 +360,7 @@ impl Pipeline {
         mote.last_host_ns = host_ns;
         mote.counters.reports = mote.counters.reports.wrapping_add(1);
 
-        let rate = mote.clock.rate_hz();
+        let rate = mote.clock.rate_hz(self.tick_hz);
         let angle_rad = lighthouse_proto::pulse::sweep_ticks_to_angle_rad(sweep_ticks, rate);
         if !(angle_rad > self.min_angle_rad && angle_rad < self.max_angle_rad) {
             self.counters.invalid_angles += 1;
@@ -395,7 +388,7 @@ impl Pipeline {
         // Keep the mote's time non-decreasing even if the rate estimate moves.
         let mote_s = mote
             .clock
-            .observe_sync(lighthouse, sync_ticks, ticks)
+            .observe_sync(lighthouse, sync_ticks, ticks, self.tick_hz)
             .max(mote.last_mote_s);
         mote.last_mote_s = mote_s;
         mote.angles[lighthouse][axis.index()] = AngleSlot {
@@ -457,14 +450,13 @@ impl Pipeline {
         }
         let last = LastPose {
             fix: StoredFix::new(&fix),
-            seq: mote.fix_seq,
+            seq: mote.next_fix_seq(),
             mote_ticks: ticks,
             host_ns,
             gateway,
             ages_s,
         };
         mote.last_pose = Some(last);
-        mote.fix_seq += 1;
         mote.counters.fixes = mote.counters.fixes.wrapping_add(1);
         self.counters.fixes += 1;
         self.json.clear();

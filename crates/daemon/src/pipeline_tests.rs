@@ -512,3 +512,27 @@ fn ekf_poses_carry_a_covariance_and_match_the_schema() {
         last.position_m
     );
 }
+
+#[test]
+fn the_default_is_the_ekf_with_the_clock_estimate_and_a_mote_takes_at_most_1_kib() {
+    let c = Config::default();
+    assert_eq!(c.tracking.tracker, "ekf");
+    assert_eq!(c.tracking.clock, ClockMode::Estimate);
+    let mut p = pipeline(&c);
+    let mut sink = Collect::default();
+    for r in 0..40u32 {
+        let sync0 = 1_000_000 + r * 4 * SLOT_TICKS;
+        p.push(
+            0,
+            &round(1, r as u8, sync0, POINT_1),
+            1_000 + u64::from(r),
+            &mut sink,
+        );
+    }
+    let state = p.mote_state(MoteId::Extended(1)).unwrap();
+    assert_eq!(state.reports, 160);
+    // Everything the mote owns: table bucket and entry, angle slots, EKF, clock estimator
+    // (the bench measures the same with a counting allocator).
+    assert!(state.bytes <= 1024, "{} B per mote", state.bytes);
+    assert_eq!(p.table_bytes(), state.bytes);
+}

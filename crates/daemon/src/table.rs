@@ -8,11 +8,11 @@ use lighthouse_track::{Fix, MAX_LIGHTHOUSES, Tracker};
 
 use crate::MoteId;
 
-/// Bytes of one tracked mote besides its tracker and clock estimator: the table bucket (key,
-/// box pointer, the hash map's control byte) and the boxed entry. (Boxing keeps the table's
-/// empty buckets small.) The tracker's own size is added at run time
-/// (`size_of_val` of the boxed tracker); the bench measures the whole with a counting
-/// allocator.
+/// Bytes of one tracked mote besides its tracker, clock estimator and angle slots: the table
+/// bucket (key, box pointer, the hash map's control byte) and the boxed entry. (Boxing keeps
+/// the table's empty buckets small.) The heap parts are added at run time ([`Mote::bytes`]:
+/// `size_of_val` of the boxed tracker, estimator and slots); the bench measures the whole with
+/// a counting allocator.
 pub const MOTE_BYTES_ESTIMATE: usize = std::mem::size_of::<MoteId>()
     + std::mem::size_of::<Box<Mote>>()
     + 1
@@ -49,7 +49,8 @@ impl AngleSlot {
 pub(crate) struct StoredFix {
     time_s: f64,
     position_m: [f64; 3],
-    covariance_m2: Option<[[f32; 3]; 3]>,
+    /// Upper triangle `[xx, xy, xz, yy, yz, zz]` of the symmetric covariance; NaN = none.
+    covariance_m2: [f32; 6],
     reprojection_rms_deg: f32,
     ray_distance_m: f32,
     max_age_s: f32,
@@ -63,9 +64,9 @@ impl StoredFix {
         StoredFix {
             time_s: fix.time_s,
             position_m: fix.position_m,
-            covariance_m2: fix
-                .covariance_m2
-                .map(|c| c.map(|row| row.map(|v| v as f32))),
+            covariance_m2: fix.covariance_m2.map_or([f32::NAN; 6], |c| {
+                [c[0][0], c[0][1], c[0][2], c[1][1], c[1][2], c[2][2]].map(|v| v as f32)
+            }),
             reprojection_rms_deg: opt(fix.reprojection_rms_deg),
             ray_distance_m: opt(fix.ray_distance_m),
             max_age_s: fix.max_age_s as f32,
@@ -79,7 +80,10 @@ impl StoredFix {
         Fix {
             time_s: self.time_s,
             position_m: self.position_m,
-            covariance_m2: self.covariance_m2.map(|c| c.map(|row| row.map(f64::from))),
+            covariance_m2: (!self.covariance_m2[0].is_nan()).then(|| {
+                let [xx, xy, xz, yy, yz, zz] = self.covariance_m2.map(f64::from);
+                [[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]]
+            }),
             method: self.method,
             reprojection_rms_deg: opt(self.reprojection_rms_deg),
             ray_distance_m: opt(self.ray_distance_m),
@@ -117,18 +121,24 @@ pub(crate) enum TickStep {
 }
 
 /// Unwraps a mote's u32 tick counter into a u64 (wraps every 2^32 ticks, ~397 s at 10.82 MHz).
-#[derive(Debug, Clone, Copy, Default)]
+/// `u64::MAX` = not started (8 bytes instead of 16 with a flag; the counter cannot get there:
+/// 54,000 years at 10.82 MHz).
+#[derive(Debug, Clone, Copy)]
 pub(crate) struct TickUnwrap {
     last: u64,
-    started: bool,
+}
+
+impl Default for TickUnwrap {
+    fn default() -> Self {
+        TickUnwrap { last: u64::MAX }
+    }
 }
 
 impl TickUnwrap {
     /// Takes the next raw value. A step is read as signed 32-bit, so forward jumps of up to
     /// 2^31 ticks (~198 s at 10.82 MHz) are time moving on, and bigger ones a restart.
     pub(crate) fn step(&mut self, raw: u32, restart_backstep_ticks: u64) -> TickStep {
-        if !self.started {
-            self.started = true;
+        if self.last == u64::MAX {
             self.last = u64::from(raw);
             return TickStep::Forward(self.last);
         }
@@ -167,11 +177,10 @@ pub(crate) struct Mote {
     pub ticks: TickUnwrap,
     /// Mote time of its latest measurement, seconds (kept non-decreasing).
     pub last_mote_s: f64,
-    /// Latest angle per lighthouse and axis.
-    pub angles: [[AngleSlot; 2]; MAX_LIGHTHOUSES],
+    /// Latest angle per lighthouse (as many as there are poses) and axis.
+    pub angles: Box<[[AngleSlot; 2]]>,
+    /// The last published fix; its `seq` + 1 is the next fix's sequence number.
     pub last_pose: Option<LastPose>,
-    /// Sequence number of the next fix.
-    pub fix_seq: u64,
     /// Sequence number of the next measurement.
     pub measurement_seq: u64,
     pub counters: MoteCounters,
@@ -179,10 +188,16 @@ pub(crate) struct Mote {
     pub tracker: Box<dyn Tracker>,
 }
 
+/// The empty slots of `lighthouses` lighthouses.
+fn empty_angles(lighthouses: usize) -> Box<[[AngleSlot; 2]]> {
+    vec![[AngleSlot::EMPTY; 2]; lighthouses.min(MAX_LIGHTHOUSES)].into_boxed_slice()
+}
+
 impl Mote {
     pub(crate) fn new(
         gateway: u16,
         host_ns: u64,
+        lighthouses: usize,
         clock: crate::pipeline::MoteClock,
         tracker: Box<dyn Tracker>,
     ) -> Mote {
@@ -191,9 +206,8 @@ impl Mote {
             last_host_ns: host_ns,
             ticks: TickUnwrap::default(),
             last_mote_s: f64::NEG_INFINITY,
-            angles: [[AngleSlot::EMPTY; 2]; MAX_LIGHTHOUSES],
+            angles: empty_angles(lighthouses),
             last_pose: None,
-            fix_seq: 0,
             measurement_seq: 0,
             counters: MoteCounters::default(),
             clock,
@@ -205,14 +219,23 @@ impl Mote {
     pub(crate) fn reset(&mut self) {
         self.ticks.reset();
         self.last_mote_s = f64::NEG_INFINITY;
-        self.angles = [[AngleSlot::EMPTY; 2]; MAX_LIGHTHOUSES];
+        self.angles.fill([AngleSlot::EMPTY; 2]);
         self.tracker.reset();
         self.clock.reset();
     }
 
-    /// Bytes this mote takes: the table entry plus its tracker (inline size of the boxed value).
+    /// Bytes this mote takes: the table entry plus what it owns on the heap (its tracker, clock
+    /// estimator and angle slots).
     pub(crate) fn bytes(&self) -> usize {
-        MOTE_BYTES_ESTIMATE + std::mem::size_of_val(&*self.tracker) + self.clock.heap_bytes()
+        MOTE_BYTES_ESTIMATE
+            + std::mem::size_of_val(&*self.tracker)
+            + self.clock.heap_bytes()
+            + std::mem::size_of_val(&*self.angles)
+    }
+
+    /// Sequence number of the next fix.
+    pub(crate) fn next_fix_seq(&self) -> u64 {
+        self.last_pose.map_or(0, |p| p.seq.wrapping_add(1))
     }
 }
 

@@ -24,10 +24,31 @@ pub fn is_usable(measurement: &Measurement, lighthouses: usize) -> bool {
         && measurement.angle_rad < core::f64::consts::PI
 }
 
-/// The latest angle of every stream (fixed size, no heap).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+/// The latest angle of every stream (fixed size, no heap; an empty stream is a NaN angle, so
+/// a stream takes 16 bytes rather than the 24 of an `Option`).
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LatestAngles {
-    slots: [[Option<StampedAngle>; 2]; MAX_LIGHTHOUSES],
+    slots: [[StampedAngle; 2]; MAX_LIGHTHOUSES],
+}
+
+/// The stored value of a stream never measured.
+const EMPTY: StampedAngle = StampedAngle {
+    angle_rad: f64::NAN,
+    time_s: f64::NAN,
+};
+
+impl Default for LatestAngles {
+    fn default() -> Self {
+        LatestAngles {
+            slots: [[EMPTY; 2]; MAX_LIGHTHOUSES],
+        }
+    }
+}
+
+/// A stored slot as an `Option` (NaN angle = never measured).
+#[inline]
+fn stored(slot: &StampedAngle) -> Option<StampedAngle> {
+    (!slot.angle_rad.is_nan()).then_some(*slot)
 }
 
 /// A set of angles chosen for a DLT fix, on the stack.
@@ -62,16 +83,18 @@ impl LatestAngles {
     #[inline]
     pub fn insert(&mut self, measurement: &Measurement) {
         if let Some(lighthouse) = self.slots.get_mut(measurement.lighthouse) {
-            lighthouse[measurement.axis.index()] = Some(StampedAngle {
+            lighthouse[measurement.axis.index()] = StampedAngle {
                 angle_rad: measurement.angle_rad,
                 time_s: measurement.time_s,
-            });
+            };
         }
     }
 
     /// The latest angle of one stream.
     pub fn get(&self, lighthouse: usize, axis: Axis) -> Option<StampedAngle> {
-        self.slots.get(lighthouse).and_then(|l| l[axis.index()])
+        self.slots
+            .get(lighthouse)
+            .and_then(|l| stored(&l[axis.index()]))
     }
 
     /// Forgets every angle.
@@ -97,7 +120,8 @@ impl LatestAngles {
         for (lighthouse, streams) in self.slots.iter().enumerate().take(lighthouses) {
             let mut both = true;
             for (axis_index, slot) in streams.iter().enumerate() {
-                let fresh = slot.filter(|s| max_age_s.is_none_or(|max| now_s - s.time_s <= max));
+                let fresh =
+                    stored(slot).filter(|s| max_age_s.is_none_or(|max| now_s - s.time_s <= max));
                 match fresh {
                     Some(s) => {
                         selection.observations[selection.rows] = AngleObservation {
@@ -156,6 +180,14 @@ mod tests {
         assert_eq!(fresh.oldest_time_s, 0.5);
         // Lighthouses beyond the pose count are not selected.
         assert_eq!(store.select(1, 0.6, None).rows, 2);
+        assert!(store.get(1, Axis::Elevation).is_none());
+        store.clear();
+        assert!(store.get(0, Axis::Azimuth).is_none());
+        assert_eq!(store.select(2, 0.6, None).rows, 0);
+        assert_eq!(
+            std::mem::size_of::<LatestAngles>(),
+            16 * 2 * MAX_LIGHTHOUSES
+        );
     }
 
     #[test]

@@ -50,15 +50,18 @@ pub struct ClockConfig {
     pub gate_sigma: f64,
 }
 
+/// The default noise model (see the fields of [`ClockConfig`]).
+const DEFAULT_CONFIG: ClockConfig = ClockConfig {
+    initial_rate_std: 0.1,
+    event_jitter_s: 3e-6,
+    rate_walk_ppm_per_sqrt_s: 2.0,
+    phase_walk_s_per_sqrt_s: 1e-6,
+    gate_sigma: 5.0,
+};
+
 impl Default for ClockConfig {
     fn default() -> Self {
-        ClockConfig {
-            initial_rate_std: 0.1,
-            event_jitter_s: 3e-6,
-            rate_walk_ppm_per_sqrt_s: 2.0,
-            phase_walk_s_per_sqrt_s: 1e-6,
-            gate_sigma: 5.0,
-        }
+        DEFAULT_CONFIG
     }
 }
 
@@ -106,35 +109,91 @@ struct Grid {
 #[derive(Debug, Clone, PartialEq)]
 pub struct ClockEstimator {
     nominal_hz: f64,
-    config: ClockConfig,
+    /// `None` = the default noise model (what the daemon's thousands of estimators use: no
+    /// copy of it in each); a custom one is boxed.
+    config: Option<Box<ClockConfig>>,
     grid: Option<Grid>,
-    offsets: [Option<f64>; MAX_CLOCK_STREAMS],
-    reference_stream: usize,
+    offsets: Offsets,
+    reference_stream: u8,
     last_raw: u32,
     last_ext: f64,
     consecutive_rejections: u32,
     pending: Option<Pending>,
     acquisition: Acquisition,
-    stats: ClockStats,
+    stats: Counters,
+}
+
+/// The counters as stored (u32, wrapping: 414 days at 120 events/s); [`ClockStats`] widens them.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+struct Counters {
+    accepted: u32,
+    anchored: u32,
+    rejected: u32,
 }
 
 /// Coarse rate acquisition from consecutive events of any stream (see the module docs).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+/// (NaN marks an absent value: 16 bytes less than `Option`s; extended ticks are finite.)
+#[derive(Debug, Clone, Copy, PartialEq)]
 struct Acquisition {
     /// Sum of the resolved gaps, ticks.
     ticks: f64,
     /// Sum of their slot counts.
     slots: f64,
-    /// Extended ticks of the previous event.
-    last: Option<f64>,
-    /// Extended ticks of the acquisition's first event and its time, seconds.
-    origin: Option<(f64, f64)>,
+    /// Extended ticks of the previous event (NaN: none yet).
+    last: f64,
+    /// Extended ticks of the acquisition's first event and its time, seconds (NaN: none yet).
+    origin: (f64, f64),
+}
+
+impl Default for Acquisition {
+    fn default() -> Self {
+        Acquisition {
+            ticks: 0.0,
+            slots: 0.0,
+            last: f64::NAN,
+            origin: (f64::NAN, f64::NAN),
+        }
+    }
+}
+
+impl Acquisition {
+    fn last(&self) -> Option<f64> {
+        (!self.last.is_nan()).then_some(self.last)
+    }
+
+    fn origin(&self) -> Option<(f64, f64)> {
+        (!self.origin.0.is_nan()).then_some(self.origin)
+    }
+}
+
+/// Each stream's offset from the grid, ticks; NaN = not learnt yet. Stored as f32 (32 bytes
+/// for eight streams instead of 128 as `Option<f64>`): an offset is under one slot (~9e4
+/// ticks), where an f32 resolves 0.008 ticks (under 1 ns), far below the 3 us event jitter.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Offsets([f32; MAX_CLOCK_STREAMS]);
+
+impl Offsets {
+    const NONE: Offsets = Offsets([f32::NAN; MAX_CLOCK_STREAMS]);
+
+    fn get(&self, stream: usize) -> Option<f64> {
+        self.0
+            .get(stream)
+            .filter(|o| !o.is_nan())
+            .map(|&o| f64::from(o))
+    }
+
+    fn set(&mut self, stream: usize, offset_ticks: f64) {
+        if let Some(o) = self.0.get_mut(stream) {
+            *o = offset_ticks as f32;
+        }
+    }
 }
 
 /// An event held as a possible new anchor.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Pending {
-    stream: usize,
+    /// Stream index (< [`MAX_CLOCK_STREAMS`]).
+    stream: u8,
     raw: u32,
     ext: f64,
 }
@@ -174,16 +233,16 @@ impl ClockEstimator {
         };
         ClockEstimator {
             nominal_hz,
-            config,
+            config: (config != DEFAULT_CONFIG).then(|| Box::new(config)),
             grid: None,
-            offsets: [None; MAX_CLOCK_STREAMS],
+            offsets: Offsets::NONE,
             reference_stream: 0,
             last_raw: 0,
             last_ext: 0.0,
             consecutive_rejections: 0,
             pending: None,
             acquisition: Acquisition::default(),
-            stats: ClockStats::default(),
+            stats: Counters::default(),
         }
     }
 
@@ -198,9 +257,11 @@ impl ClockEstimator {
     pub fn observe_stream(&mut self, stream: usize, ticks: u32) -> ClockEvent {
         let event = self.observe_inner(stream, ticks);
         match event {
-            ClockEvent::Accepted { .. } => self.stats.accepted += 1,
-            ClockEvent::Anchored => self.stats.anchored += 1,
-            ClockEvent::Rejected => self.stats.rejected += 1,
+            ClockEvent::Accepted { .. } => {
+                self.stats.accepted = self.stats.accepted.wrapping_add(1)
+            }
+            ClockEvent::Anchored => self.stats.anchored = self.stats.anchored.wrapping_add(1),
+            ClockEvent::Rejected => self.stats.rejected = self.stats.rejected.wrapping_add(1),
         }
         event
     }
@@ -211,17 +272,23 @@ impl ClockEstimator {
     }
 
     fn jitter_ticks2(&self, period: f64) -> f64 {
-        let jitter = self.config.event_jitter_s / SLOT_S * period;
+        let jitter = self.config().event_jitter_s / SLOT_S * period;
         jitter * jitter
     }
 
     fn anchor(&mut self, stream: usize, raw: u32, ext: f64) {
         let period = self.grid.map_or(self.nominal_hz * SLOT_S, |g| g.period);
         let period_var = self.grid.map_or_else(
-            || (self.config.initial_rate_std * period).powi(2),
+            || (self.config().initial_rate_std * period).powi(2),
             |g| g.cov[1][1],
         );
-        let offset = *self.offsets[stream].get_or_insert(0.0);
+        let offset = match self.offsets.get(stream) {
+            Some(o) => o,
+            None => {
+                self.offsets.set(stream, 0.0);
+                0.0
+            }
+        };
         // Keep the slot count roughly continuous across the re-anchor (for the time base).
         let slot_index = self.grid.map_or(0.0, |g| {
             g.slot_index + ((ext - offset - g.phase) / g.period).round().max(0.0)
@@ -242,9 +309,11 @@ impl ClockEstimator {
     /// Whether event `b` lies on the grid relative to the earlier event `a` (a small, resolvable
     /// whole number of slots later): confirms `a` as a new anchor.
     fn consistent(&self, a: &Pending, stream: usize, ext: f64) -> bool {
-        let (Some(grid), Some(offset_a), Some(offset_b)) =
-            (self.grid, self.offsets[a.stream], self.offsets[stream])
-        else {
+        let (Some(grid), Some(offset_a), Some(offset_b)) = (
+            self.grid,
+            self.offsets.get(usize::from(a.stream)),
+            self.offsets.get(stream),
+        ) else {
             return false;
         };
         let y = ((ext - offset_b) - (a.ext - offset_a)) / grid.period;
@@ -253,7 +322,7 @@ impl ClockEstimator {
         let sigma = var.sqrt();
         n >= 1.0
             && sigma / grid.period <= MAX_SLOT_SIGMA
-            && ((y - n) * grid.period).abs() <= self.config.gate_sigma * sigma
+            && ((y - n) * grid.period).abs() <= self.config().gate_sigma * sigma
     }
 
     /// An event the grid cannot take: it may be the first of a new phase (after a long gap or
@@ -268,18 +337,23 @@ impl ClockEstimator {
                 let time_s = self.ticks_to_seconds(pending.raw);
                 self.grid = None;
                 self.acquisition = Acquisition {
-                    last: Some(pending.ext),
-                    origin: Some((pending.ext, time_s)),
+                    last: pending.ext,
+                    origin: (pending.ext, time_s),
                     ..Acquisition::default()
                 };
                 self.consecutive_rejections = 0;
                 self.pending = None;
                 return self.acquire(stream, raw, ext);
             }
-            self.anchor(pending.stream, pending.raw, pending.ext);
+            self.anchor(usize::from(pending.stream), pending.raw, pending.ext);
             return self.observe_inner(stream, raw);
         }
-        self.pending = Some(Pending { stream, raw, ext });
+        // `stream < MAX_CLOCK_STREAMS` (checked in `observe_inner`), so it fits a u8.
+        self.pending = Some(Pending {
+            stream: stream as u8,
+            raw,
+            ext,
+        });
         ClockEvent::Rejected
     }
 
@@ -295,13 +369,19 @@ impl ClockEstimator {
         } else {
             self.nominal_hz * SLOT_S
         };
-        let mut event = if acq.last.is_none() {
+        let mut event = if acq.last().is_none() {
             ClockEvent::Anchored
         } else {
             ClockEvent::Rejected
         };
-        let origin = *acq.origin.get_or_insert((ext, 0.0));
-        if let Some(previous) = acq.last {
+        let origin = match acq.origin() {
+            Some(o) => o,
+            None => {
+                acq.origin = (ext, 0.0);
+                acq.origin
+            }
+        };
+        if let Some(previous) = acq.last() {
             let y = (ext - previous) / period;
             let n = y.round();
             if (1.0..=3.0).contains(&n) && (y - n).abs() < ACQUISITION_TOLERANCE {
@@ -314,16 +394,16 @@ impl ClockEstimator {
             }
         }
         // Always move on to the newest event, so a garbage value costs two gaps, no more.
-        acq.last = Some(ext);
+        acq.last = ext;
         self.last_raw = raw;
         self.last_ext = ext;
         if acq.slots > 0.0 && ACQUISITION_TOLERANCE / acq.slots < ACQUIRED_REL_STD {
             let period = acq.ticks / acq.slots;
             let rel_std = ACQUISITION_TOLERANCE / acq.slots;
             let slots = origin.1 / SLOT_S + (ext - origin.0) / period;
-            self.reference_stream = stream;
-            self.offsets = [None; MAX_CLOCK_STREAMS];
-            self.offsets[stream] = Some(0.0);
+            self.reference_stream = stream as u8;
+            self.offsets = Offsets::NONE;
+            self.offsets.set(stream, 0.0);
             self.grid = Some(Grid {
                 phase: ext,
                 period,
@@ -353,13 +433,13 @@ impl ClockEstimator {
             let var = grid.cov[0][0] + 2.0 * n * grid.cov[0][1] + n * n * grid.cov[1][1] + r;
             var.max(0.0).sqrt() / grid.period
         };
-        let Some(offset) = self.offsets[stream] else {
+        let Some(offset) = self.offsets.get(stream) else {
             // A new stream: learn its offset from the grid when the grid is sharp enough.
             let x = (ext - grid.phase) / grid.period;
             if x < 0.0 || predicted_sigma_slots(x) > MAX_SLOT_SIGMA {
                 return ClockEvent::Rejected;
             }
-            self.offsets[stream] = Some((x - x.round()) * grid.period);
+            self.offsets.set(stream, (x - x.round()) * grid.period);
             return ClockEvent::Anchored;
         };
         let x = (ext - grid.phase - offset) / grid.period;
@@ -371,8 +451,8 @@ impl ClockEstimator {
         }
         // Time update: move the epoch n slots, F = [1 n; 0 1], plus drift and wander.
         let dt_s = n * SLOT_S;
-        let rate_walk = self.config.rate_walk_ppm_per_sqrt_s * 1e-6 * grid.period;
-        let phase_walk = self.config.phase_walk_s_per_sqrt_s / SLOT_S * grid.period;
+        let rate_walk = self.config().rate_walk_ppm_per_sqrt_s * 1e-6 * grid.period;
+        let phase_walk = self.config().phase_walk_s_per_sqrt_s / SLOT_S * grid.period;
         let c = grid.cov;
         let mut cov = [
             [
@@ -388,7 +468,7 @@ impl ClockEstimator {
         let phase = grid.phase + n * grid.period;
         let residual = ext - offset - phase;
         let s = cov[0][0] + r;
-        if residual * residual > self.config.gate_sigma * self.config.gate_sigma * s {
+        if residual * residual > self.config().gate_sigma * self.config().gate_sigma * s {
             self.consecutive_rejections += 1;
             if self.consecutive_rejections >= MAX_CONSECUTIVE_REJECTIONS {
                 return self.hold(stream, raw, ext);
@@ -407,10 +487,11 @@ impl ClockEstimator {
             cov: [[new_cov[0][0], sym], [sym, new_cov[1][1]]],
             slot_index: grid.slot_index + n,
         });
-        if stream != self.reference_stream
-            && let Some(o) = self.offsets[stream].as_mut()
+        if stream != usize::from(self.reference_stream)
+            && let Some(o) = self.offsets.get(stream)
         {
-            *o += OFFSET_GAIN * (1.0 - k[0]) * residual;
+            self.offsets
+                .set(stream, o + OFFSET_GAIN * (1.0 - k[0]) * residual);
         }
         self.last_raw = raw;
         self.last_ext = ext;
@@ -438,10 +519,10 @@ impl ClockEstimator {
         match self.grid {
             Some(g) => g.cov[1][1].max(0.0).sqrt() / g.period * 1e6,
             None if self.acquisition.slots > 0.0 => {
-                (ACQUISITION_TOLERANCE / self.acquisition.slots).min(self.config.initial_rate_std)
+                (ACQUISITION_TOLERANCE / self.acquisition.slots).min(self.config().initial_rate_std)
                     * 1e6
             }
-            None => self.config.initial_rate_std * 1e6,
+            None => self.config().initial_rate_std * 1e6,
         }
     }
 
@@ -461,7 +542,7 @@ impl ClockEstimator {
     /// nominal rate.
     pub fn ticks_to_seconds(&self, ticks: u32) -> f64 {
         let ext = self.unwrap_ticks(ticks);
-        match (self.grid, self.acquisition.origin) {
+        match (self.grid, self.acquisition.origin()) {
             (Some(g), _) => (g.slot_index + (ext - g.phase) / g.period) * SLOT_S,
             (None, Some((origin_ext, origin_s))) => origin_s + (ext - origin_ext) / self.rate_hz(),
             (None, None) => f64::from(ticks) / self.nominal_hz,
@@ -473,9 +554,18 @@ impl ClockEstimator {
         f64::from(ticks) / self.rate_hz()
     }
 
-    /// The estimator's counters.
+    /// The estimator's counters (each wraps at 2^32).
     pub fn stats(&self) -> ClockStats {
-        self.stats
+        ClockStats {
+            accepted: u64::from(self.stats.accepted),
+            anchored: u64::from(self.stats.anchored),
+            rejected: u64::from(self.stats.rejected),
+        }
+    }
+
+    /// The noise model.
+    pub fn config(&self) -> &ClockConfig {
+        self.config.as_deref().unwrap_or(&DEFAULT_CONFIG)
     }
 }
 
@@ -533,6 +623,26 @@ mod tests {
     }
 
     const TRUE_HZ: f64 = 10.82e6;
+
+    #[test]
+    fn is_small() {
+        // The daemon keeps one per mote (issue 5: <= 1 KiB per tracked mote in all).
+        let size = std::mem::size_of::<ClockEstimator>();
+        assert!(size <= 208, "{size} B");
+        // A custom noise model is kept (boxed), the default one is not copied.
+        let custom = ClockConfig {
+            gate_sigma: 4.0,
+            ..ClockConfig::default()
+        };
+        assert_eq!(ClockEstimator::with_config(10e6, custom).config(), &custom);
+        assert_eq!(ClockEstimator::new(10e6).config(), &ClockConfig::default());
+        assert_eq!(Offsets::NONE.get(3), None);
+        let mut o = Offsets::NONE;
+        o.set(3, 4512.25);
+        o.set(MAX_CLOCK_STREAMS, 1.0);
+        assert_eq!(o.get(3), Some(4512.25));
+        assert_eq!(o.get(MAX_CLOCK_STREAMS), None);
+    }
 
     #[test]
     fn converges_from_nominal_within_20_ppm_in_10_s_with_drift() {

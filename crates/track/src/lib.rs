@@ -23,7 +23,7 @@ pub use error::TrackError;
 pub use lighthouse_proto::Axis;
 pub use trackers::{
     EkfTracker, FreshDltTracker, LatestTracker, Poses, SmoothedEkfTracker, TRACKER_NAMES,
-    tracker_by_name,
+    TrackerFactory, tracker_by_name,
 };
 
 /// The most lighthouses a tracker handles (poses are indexed 0..MAX_LIGHTHOUSES).

@@ -6,6 +6,31 @@ use crate::angles::{LatestAngles, Selection, is_usable};
 use crate::model::position_crb;
 use crate::{Fix, MAX_LIGHTHOUSES, Measurement, Method, Tracker, TrackerConfig};
 use lighthouse_geometry::{LighthousePose, triangulate, triangulate2};
+use std::sync::Arc;
+
+/// What a DLT tracker needs besides its angles, built once and shared by the trackers of many
+/// motes (an `Arc`: a tracker holds 8 bytes of it, not a copy of the config).
+#[derive(Debug)]
+pub(crate) struct DltParams {
+    poses: Poses,
+    max_age_s: f64,
+    noise_rad: [[f64; 2]; MAX_LIGHTHOUSES],
+}
+
+impl DltParams {
+    /// Checks the poses and the config.
+    pub(crate) fn new(
+        poses: Poses,
+        config: &TrackerConfig,
+    ) -> Result<Arc<DltParams>, crate::TrackError> {
+        check(&poses, config)?;
+        Ok(Arc::new(DltParams {
+            poses,
+            max_age_s: config.max_age_s,
+            noise_rad: noise_rad(config),
+        }))
+    }
+}
 
 /// Angle noise per lighthouse and axis in radians, from the config's degrees.
 pub(crate) fn noise_rad(config: &TrackerConfig) -> [[f64; 2]; MAX_LIGHTHOUSES] {
@@ -60,22 +85,23 @@ pub(crate) fn dlt_fix(
 /// are. The fix's time is the new measurement's; `max_age_s` is the age of the oldest angle.
 #[derive(Debug, Clone)]
 pub struct LatestTracker {
-    poses: Poses,
+    params: Arc<DltParams>,
     angles: LatestAngles,
-    noise_rad: [[f64; 2]; MAX_LIGHTHOUSES],
 }
 
 impl LatestTracker {
     /// A tracker for one mote. Fails on fewer than 2 or more than [`MAX_LIGHTHOUSES`] poses or
     /// an invalid config (its angle noise gives the fixes' covariance).
     pub fn new(poses: impl Into<Poses>, config: &TrackerConfig) -> Result<Self, crate::TrackError> {
-        let poses = poses.into();
-        check(&poses, config)?;
-        Ok(LatestTracker {
-            poses,
+        Ok(Self::with_params(DltParams::new(poses.into(), config)?))
+    }
+
+    /// A tracker on already checked, shared parameters.
+    pub(crate) fn with_params(params: Arc<DltParams>) -> Self {
+        LatestTracker {
+            params,
             angles: LatestAngles::new(),
-            noise_rad: noise_rad(config),
-        })
+        }
     }
 
     /// The latest angle of every stream.
@@ -90,17 +116,22 @@ impl Tracker for LatestTracker {
     }
 
     fn update(&mut self, measurement: &Measurement) -> Option<Fix> {
-        if !is_usable(measurement, self.poses.len()) {
+        if !is_usable(measurement, self.params.poses.len()) {
             return None;
         }
         self.angles.insert(measurement);
         let selection = self
             .angles
-            .select(self.poses.len(), measurement.time_s, None);
-        if selection.complete.len() != self.poses.len() {
+            .select(self.params.poses.len(), measurement.time_s, None);
+        if selection.complete.len() != self.params.poses.len() {
             return None;
         }
-        dlt_fix(&self.poses, &selection, measurement.time_s, &self.noise_rad)
+        dlt_fix(
+            &self.params.poses,
+            &selection,
+            measurement.time_s,
+            &self.params.noise_rad,
+        )
     }
 
     fn reset(&mut self) {
@@ -114,29 +145,28 @@ impl Tracker for LatestTracker {
 /// other fresh angle (a single angle of a third lighthouse) is used too.
 #[derive(Debug, Clone)]
 pub struct FreshDltTracker {
-    poses: Poses,
+    params: Arc<DltParams>,
     angles: LatestAngles,
-    max_age_s: f64,
-    noise_rad: [[f64; 2]; MAX_LIGHTHOUSES],
 }
 
 impl FreshDltTracker {
     /// A tracker for one mote. Fails on fewer than 2 or more than [`MAX_LIGHTHOUSES`] poses or
     /// an invalid config.
     pub fn new(poses: impl Into<Poses>, config: &TrackerConfig) -> Result<Self, crate::TrackError> {
-        let poses = poses.into();
-        check(&poses, config)?;
-        Ok(FreshDltTracker {
-            poses,
+        Ok(Self::with_params(DltParams::new(poses.into(), config)?))
+    }
+
+    /// A tracker on already checked, shared parameters.
+    pub(crate) fn with_params(params: Arc<DltParams>) -> Self {
+        FreshDltTracker {
+            params,
             angles: LatestAngles::new(),
-            max_age_s: config.max_age_s,
-            noise_rad: noise_rad(config),
-        })
+        }
     }
 
     /// The maximum angle age used, seconds.
     pub fn max_age_s(&self) -> f64 {
-        self.max_age_s
+        self.params.max_age_s
     }
 }
 
@@ -146,17 +176,24 @@ impl Tracker for FreshDltTracker {
     }
 
     fn update(&mut self, measurement: &Measurement) -> Option<Fix> {
-        if !is_usable(measurement, self.poses.len()) {
+        if !is_usable(measurement, self.params.poses.len()) {
             return None;
         }
         self.angles.insert(measurement);
-        let selection =
-            self.angles
-                .select(self.poses.len(), measurement.time_s, Some(self.max_age_s));
+        let selection = self.angles.select(
+            self.params.poses.len(),
+            measurement.time_s,
+            Some(self.params.max_age_s),
+        );
         if selection.complete.len() < 2 {
             return None;
         }
-        dlt_fix(&self.poses, &selection, measurement.time_s, &self.noise_rad)
+        dlt_fix(
+            &self.params.poses,
+            &selection,
+            measurement.time_s,
+            &self.params.noise_rad,
+        )
     }
 
     fn reset(&mut self) {

@@ -30,6 +30,7 @@ use crate::{
     TrackerConfig,
 };
 use nalgebra::{Matrix3, Matrix6, Point3, Vector3, Vector6};
+use std::sync::Arc;
 
 /// Rejections among the last 16 gate decisions at which the filter counts as lost and tries to
 /// re-initialise (half: far above any outlier rate the gate should see on a tracked mote).
@@ -195,22 +196,23 @@ pub struct ProcessModel {
     pub velocity_decay_s: f64,
 }
 
-/// Counters of one EKF tracker.
+/// Counters of one EKF tracker (wrapping).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct EkfStats {
     /// Measurements that updated the filter.
-    pub accepted: u64,
+    pub accepted: u32,
     /// Measurements the gate rejected.
-    pub rejected: u64,
+    pub rejected: u32,
     /// Times the filter was (re-)initialised from a DLT fix.
-    pub initialisations: u64,
+    pub initialisations: u32,
     /// Of those, restarts by the wrong-basin cross-check.
-    pub cross_check_restarts: u64,
+    pub cross_check_restarts: u32,
 }
 
-/// The EKF tracker of one mote (see the module docs). About 0.8 KiB, no heap per update.
-#[derive(Debug, Clone)]
-pub struct EkfTracker {
+/// The EKF's configuration in the form the update uses, built once and shared by the trackers
+/// of many motes (an `Arc`: a tracker holds 8 bytes of it, not a copy of the config).
+#[derive(Debug)]
+pub(crate) struct EkfParams {
     poses: Poses,
     max_age_s: f64,
     process: ProcessModel,
@@ -223,23 +225,11 @@ pub struct EkfTracker {
     max_coast_s: f64,
     initial_velocity_std: f64,
     init_max_reprojection_deg: f64,
-    angles: LatestAngles,
-    state: Option<EkfState>,
-    consecutive_rejections: u32,
-    /// The last 16 gate decisions, bit set = rejected (newest in bit 0).
-    recent_rejections: u16,
-    /// Consecutive rejections per stream.
-    stream_rejections: [[u8; 2]; MAX_LIGHTHOUSES],
-    last_accepted_s: f64,
-    last_accepted_by_lighthouse: [f64; MAX_LIGHTHOUSES],
-    stats: EkfStats,
 }
 
-impl EkfTracker {
-    /// A tracker for one mote. Fails on fewer than 2 or more than [`MAX_LIGHTHOUSES`] poses or
-    /// an invalid config.
-    pub fn new(poses: impl Into<Poses>, config: &TrackerConfig) -> Result<Self, TrackError> {
-        let poses = poses.into();
+impl EkfParams {
+    /// Checks the poses and the config.
+    pub(crate) fn new(poses: Poses, config: &TrackerConfig) -> Result<Arc<EkfParams>, TrackError> {
         check(&poses, config)?;
         let EkfConfig {
             accel_psd_m2_s3,
@@ -254,7 +244,7 @@ impl EkfTracker {
             ..
         } = config.ekf;
         let noise = noise_rad(config);
-        Ok(EkfTracker {
+        Ok(Arc::new(EkfParams {
             poses,
             max_age_s: config.max_age_s,
             process: ProcessModel {
@@ -270,20 +260,108 @@ impl EkfTracker {
             max_coast_s,
             initial_velocity_std: initial_velocity_std_m_s,
             init_max_reprojection_deg,
+        }))
+    }
+}
+
+/// An [`EkfState`] as stored between updates: the covariance as its upper triangle (it is
+/// symmetric; 21 numbers instead of 36), 224 bytes instead of the 352 of an
+/// `Option<EkfState>`. A NaN time marks "no state" (a state's time is a finite measurement
+/// time).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct PackedState {
+    mean: [f64; 6],
+    covariance_upper: [f64; 21],
+    time_s: f64,
+}
+
+impl PackedState {
+    const NONE: PackedState = PackedState {
+        mean: [0.0; 6],
+        covariance_upper: [0.0; 21],
+        time_s: f64::NAN,
+    };
+
+    fn get(&self) -> Option<EkfState> {
+        (!self.time_s.is_nan()).then(|| self.unpack())
+    }
+
+    fn pack(state: &EkfState) -> Self {
+        let mut covariance_upper = [0.0; 21];
+        let mut k = 0;
+        for i in 0..6 {
+            for j in i..6 {
+                covariance_upper[k] = state.covariance[(i, j)];
+                k += 1;
+            }
+        }
+        PackedState {
+            mean: state.mean.into(),
+            covariance_upper,
+            time_s: state.time_s,
+        }
+    }
+
+    fn unpack(&self) -> EkfState {
+        let mut covariance = Matrix6::zeros();
+        let mut k = 0;
+        for i in 0..6 {
+            for j in i..6 {
+                covariance[(i, j)] = self.covariance_upper[k];
+                covariance[(j, i)] = self.covariance_upper[k];
+                k += 1;
+            }
+        }
+        EkfState {
+            mean: Vector6::from(self.mean),
+            covariance,
+            time_s: self.time_s,
+        }
+    }
+}
+
+/// The EKF tracker of one mote (see the module docs). About 0.4 KiB (the configuration is
+/// shared, the covariance stored as its upper triangle), no heap per update.
+#[derive(Debug, Clone)]
+pub struct EkfTracker {
+    params: Arc<EkfParams>,
+    angles: LatestAngles,
+    state: PackedState,
+    consecutive_rejections: u32,
+    /// The last 16 gate decisions, bit set = rejected (newest in bit 0).
+    recent_rejections: u16,
+    /// Consecutive rejections per stream.
+    stream_rejections: [[u8; 2]; MAX_LIGHTHOUSES],
+    last_accepted_s: f64,
+    last_accepted_by_lighthouse: [f64; MAX_LIGHTHOUSES],
+    stats: EkfStats,
+}
+
+impl EkfTracker {
+    /// A tracker for one mote. Fails on fewer than 2 or more than [`MAX_LIGHTHOUSES`] poses or
+    /// an invalid config.
+    pub fn new(poses: impl Into<Poses>, config: &TrackerConfig) -> Result<Self, TrackError> {
+        Ok(Self::with_params(EkfParams::new(poses.into(), config)?))
+    }
+
+    /// A tracker on already checked, shared parameters.
+    pub(crate) fn with_params(params: Arc<EkfParams>) -> Self {
+        EkfTracker {
+            params,
             angles: LatestAngles::new(),
-            state: None,
+            state: PackedState::NONE,
             consecutive_rejections: 0,
             recent_rejections: 0,
             stream_rejections: [[0; 2]; MAX_LIGHTHOUSES],
             last_accepted_s: f64::NEG_INFINITY,
             last_accepted_by_lighthouse: [f64::NEG_INFINITY; MAX_LIGHTHOUSES],
             stats: EkfStats::default(),
-        })
+        }
     }
 
     /// The filter state, once initialised.
-    pub fn state(&self) -> Option<&EkfState> {
-        self.state.as_ref()
+    pub fn state(&self) -> Option<EkfState> {
+        self.state.get()
     }
 
     /// The tracker's counters.
@@ -293,45 +371,50 @@ impl EkfTracker {
 
     /// The motion model of the prediction.
     pub fn process(&self) -> ProcessModel {
-        self.process
+        self.params.process
     }
 
     /// The largest position standard deviation (sqrt of the covariance trace) published, m.
     pub fn max_position_std_m(&self) -> f64 {
-        self.max_position_std_m
+        self.params.max_position_std_m
     }
 
     /// A DLT fix of fresh angles at `now_s` whose angles agree with each other, with its
     /// position covariance (the angles' CRB plus how far the mote may have moved since the
     /// oldest of them).
     fn fresh_fix(&self, now_s: f64) -> Option<(Fix, Matrix3<f64>)> {
-        let selection = self
-            .angles
-            .select(self.poses.len(), now_s, Some(self.max_age_s));
+        let selection =
+            self.angles
+                .select(self.params.poses.len(), now_s, Some(self.params.max_age_s));
         if selection.complete.len() < 2 {
             return None;
         }
-        let fix = dlt_fix(&self.poses, &selection, now_s, &self.noise_rad)?;
+        let fix = dlt_fix(
+            &self.params.poses,
+            &selection,
+            now_s,
+            &self.params.noise_rad,
+        )?;
         if fix
             .reprojection_rms_deg
-            .is_some_and(|r| r.is_nan() || r > self.init_max_reprojection_deg)
+            .is_some_and(|r| r.is_nan() || r > self.params.init_max_reprojection_deg)
         {
             return None;
         }
-        let moved = self.initial_velocity_std * fix.max_age_s;
+        let moved = self.params.initial_velocity_std * fix.max_age_s;
         let cov = Matrix3::from(fix.covariance_m2?) + Matrix3::identity() * (moved * moved);
         Some((fix, cov))
     }
 
     /// Restarts the filter at rest at a DLT fix; returns the fix.
     fn initialise_from(&mut self, fix: Fix, position_cov: Matrix3<f64>) -> Fix {
-        self.state = Some(EkfState::at_rest(
+        self.state = PackedState::pack(&EkfState::at_rest(
             Point3::from(fix.position_m),
             position_cov,
-            self.initial_velocity_std,
+            self.params.initial_velocity_std,
             fix.time_s,
         ));
-        self.stats.initialisations += 1;
+        self.stats.initialisations = self.stats.initialisations.wrapping_add(1);
         self.consecutive_rejections = 0;
         self.recent_rejections = 0;
         self.stream_rejections = [[0; 2]; MAX_LIGHTHOUSES];
@@ -358,7 +441,7 @@ impl EkfTracker {
         let combined = (state.position_covariance() + cov).try_inverse()?;
         let d2 = (d.transpose() * combined * d)[(0, 0)];
         if d2 > CROSS_CHECK_CHI2 {
-            self.stats.cross_check_restarts += 1;
+            self.stats.cross_check_restarts = self.stats.cross_check_restarts.wrapping_add(1);
             Some(self.initialise_from(fix, cov))
         } else {
             None
@@ -369,12 +452,12 @@ impl EkfTracker {
     fn fix(&self, state: &EkfState, innovation_rad: Option<f64>) -> Option<Fix> {
         let position_cov = state.position_covariance();
         let std = position_cov.trace().sqrt();
-        if std.is_nan() || std > self.max_position_std_m {
+        if std.is_nan() || std > self.params.max_position_std_m {
             return None;
         }
         let mut lighthouses = LighthouseSet::default();
         for (index, &t) in self.last_accepted_by_lighthouse.iter().enumerate() {
-            if state.time_s - t <= self.max_age_s {
+            if state.time_s - t <= self.params.max_age_s {
                 lighthouses.insert(index);
             }
         }
@@ -397,47 +480,48 @@ impl Tracker for EkfTracker {
     }
 
     fn update(&mut self, measurement: &Measurement) -> Option<Fix> {
-        if !is_usable(measurement, self.poses.len()) {
+        if !is_usable(measurement, self.params.poses.len()) {
             return None;
         }
         self.angles.insert(measurement);
         let now = measurement.time_s;
-        let Some(mut state) = self.state else {
+        let Some(mut state) = self.state.get() else {
             return self.initialise(now);
         };
-        if now - self.last_accepted_s > self.max_coast_s {
+        if now - self.last_accepted_s > self.params.max_coast_s {
             // Too long without an accepted angle: the prediction is no longer trusted.
-            self.state = None;
+            self.state = PackedState::NONE;
             return self.initialise(now);
         }
-        state.predict(now, &self.process, None);
+        state.predict(now, &self.params.process, None);
         let lighthouse = measurement.lighthouse;
         let axis = measurement.axis;
-        let accepted =
-            predict_angle(&self.poses[lighthouse], &state.position(), axis).map(|prediction| {
-                let variance = self.variance_rad2[lighthouse][axis.index()];
+        let accepted = predict_angle(&self.params.poses[lighthouse], &state.position(), axis).map(
+            |prediction| {
+                let variance = self.params.variance_rad2[lighthouse][axis.index()];
                 let (nu, s, pht) = state.innovation(
                     measurement.angle_rad,
                     prediction.angle_rad,
                     &prediction.gradient,
                     variance,
                 );
-                (nu, s, pht, nu * nu <= self.gate_chi2 * s)
-            });
+                (nu, s, pht, nu * nu <= self.params.gate_chi2 * s)
+            },
+        );
         match accepted {
             Some((nu, s, pht, true)) => {
                 // Huber weighting: beyond `huber_sigma` the innovation's influence stays that of
                 // a `huber_sigma` one (the seed data's errors are heavy-tailed), so one bad
                 // angle that passes the gate cannot throw the filter into a wrong basin.
                 let d = nu.abs() / s.sqrt();
-                let s_eff = if d > self.huber_sigma {
-                    s * d / self.huber_sigma
+                let s_eff = if d > self.params.huber_sigma {
+                    s * d / self.params.huber_sigma
                 } else {
                     s
                 };
                 state.correct(nu, s_eff, &pht);
-                self.state = Some(state);
-                self.stats.accepted += 1;
+                self.state = PackedState::pack(&state);
+                self.stats.accepted = self.stats.accepted.wrapping_add(1);
                 self.consecutive_rejections = 0;
                 self.recent_rejections <<= 1;
                 self.stream_rejections[lighthouse][axis.index()] = 0;
@@ -446,14 +530,14 @@ impl Tracker for EkfTracker {
                 self.fix(&state, Some(nu))
             }
             rejected => {
-                self.stats.rejected += 1;
+                self.stats.rejected = self.stats.rejected.wrapping_add(1);
                 self.consecutive_rejections += 1;
                 self.recent_rejections = (self.recent_rejections << 1) | 1;
                 let stream = &mut self.stream_rejections[lighthouse][axis.index()];
                 *stream = stream.saturating_add(1);
                 let stream_rejections = *stream;
-                self.state = Some(state);
-                if self.consecutive_rejections >= self.max_consecutive_rejections
+                self.state = PackedState::pack(&state);
+                if self.consecutive_rejections >= self.params.max_consecutive_rejections
                     || self.recent_rejections.count_ones() >= RECENT_REJECTIONS_LOST
                 {
                     // Many rejections in a row, or most of the recent ones: the mote has
@@ -474,7 +558,7 @@ impl Tracker for EkfTracker {
 
     fn reset(&mut self) {
         self.angles.clear();
-        self.state = None;
+        self.state = PackedState::NONE;
         self.consecutive_rejections = 0;
         self.recent_rejections = 0;
         self.stream_rejections = [[0; 2]; MAX_LIGHTHOUSES];
@@ -747,5 +831,20 @@ mod tests {
         let before = state;
         state.predict(0.1, &cv, None);
         assert_eq!(state, before);
+    }
+
+    #[test]
+    fn a_packed_state_round_trips_a_symmetric_covariance_exactly() {
+        let mut cov = Matrix6::from_fn(|i, j| 1e-3 * (i as f64 + 1.0) / (1.0 + (i + j) as f64));
+        cov = (cov + cov.transpose()) * 0.5;
+        let state = EkfState {
+            mean: Vector6::from_fn(|i, _| i as f64 - 2.5),
+            covariance: cov,
+            time_s: 12.5,
+        };
+        let packed = PackedState::pack(&state);
+        assert_eq!(packed.get(), Some(state));
+        assert_eq!(PackedState::NONE.get(), None);
+        assert!(std::mem::size_of::<PackedState>() <= 224);
     }
 }

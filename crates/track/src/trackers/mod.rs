@@ -42,6 +42,73 @@ pub fn tracker_by_name(
     })
 }
 
+/// Builds trackers of one kind for many motes (the daemon's mote table): the configuration is
+/// checked and converted once, and every tracker built shares it (an `Arc`) instead of holding
+/// its own copy.
+#[derive(Debug, Clone)]
+pub struct TrackerFactory {
+    template: Template,
+}
+
+/// A fresh tracker of each kind, cloned for every new mote (the clone shares the parameters).
+#[derive(Debug, Clone)]
+enum Template {
+    Latest(LatestTracker),
+    FreshDlt(FreshDltTracker),
+    Ekf(Box<EkfTracker>),
+    EkfSmooth(Box<SmoothedEkfTracker>),
+}
+
+impl TrackerFactory {
+    /// A factory of the tracker called `name` (one of [`TRACKER_NAMES`]); the same checks and
+    /// errors as [`tracker_by_name`].
+    pub fn new(
+        name: &str,
+        poses: impl Into<Poses>,
+        config: &TrackerConfig,
+    ) -> Result<TrackerFactory, TrackError> {
+        let poses = poses.into();
+        let template = match name {
+            "latest" => Template::Latest(LatestTracker::with_params(dlt::DltParams::new(
+                poses, config,
+            )?)),
+            "fresh-dlt" => Template::FreshDlt(FreshDltTracker::with_params(dlt::DltParams::new(
+                poses, config,
+            )?)),
+            "ekf" => Template::Ekf(Box::new(EkfTracker::with_params(ekf::EkfParams::new(
+                poses, config,
+            )?))),
+            "ekf-smooth" => Template::EkfSmooth(Box::new(SmoothedEkfTracker::new(poses, config)?)),
+            _ => {
+                return Err(TrackError::UnknownTracker {
+                    name: name.to_owned(),
+                });
+            }
+        };
+        Ok(TrackerFactory { template })
+    }
+
+    /// The tracker's name.
+    pub fn name(&self) -> &'static str {
+        match &self.template {
+            Template::Latest(t) => t.name(),
+            Template::FreshDlt(t) => t.name(),
+            Template::Ekf(t) => t.name(),
+            Template::EkfSmooth(t) => t.name(),
+        }
+    }
+
+    /// A new tracker (no state yet) sharing the factory's parameters.
+    pub fn build(&self) -> Box<dyn Tracker> {
+        match &self.template {
+            Template::Latest(t) => Box::new(t.clone()),
+            Template::FreshDlt(t) => Box::new(t.clone()),
+            Template::Ekf(t) => Box::new((**t).clone()),
+            Template::EkfSmooth(t) => Box::new((**t).clone()),
+        }
+    }
+}
+
 /// Checks the pose count and the config, shared by every constructor.
 fn check(poses: &Poses, config: &TrackerConfig) -> Result<(), TrackError> {
     if poses.len() < 2 || poses.len() > MAX_LIGHTHOUSES {
@@ -57,6 +124,51 @@ fn check(poses: &Poses, config: &TrackerConfig) -> Result<(), TrackError> {
 pub(crate) mod scene;
 #[cfg(test)]
 pub(crate) mod take5;
+
+#[cfg(test)]
+mod factory_tests {
+    use super::scene::{self, Noise};
+    use super::*;
+
+    #[test]
+    fn factory_trackers_share_the_config_and_match_tracker_by_name() {
+        let poses = scene::take5_poses();
+        let noise = Noise {
+            sigma_rad: 0.002,
+            outlier_fraction: 0.05,
+            drop_fraction: 0.0,
+        };
+        let samples = scene::stream(&poses, |_| scene::centre(), 0.0, 400, noise, 7);
+        let config = TrackerConfig::default();
+        for name in TRACKER_NAMES {
+            let factory = TrackerFactory::new(name, poses.clone(), &config).unwrap();
+            assert_eq!(factory.name(), name);
+            let mut a = factory.build();
+            let mut b = factory.build();
+            let mut reference = tracker_by_name(name, poses.clone(), &config).unwrap();
+            let mut fixes = 0;
+            for s in &samples {
+                let want = reference.update(&s.measurement);
+                assert_eq!(a.update(&s.measurement), want, "{name}");
+                fixes += want.is_some() as usize;
+            }
+            assert!(fixes > 100, "{name}: {fixes} fixes");
+            // A second tracker of the factory starts fresh (the first one's state is its own).
+            assert_eq!(b.update(&samples[0].measurement), None, "{name}");
+        }
+        // The EKF's state is small: the config is shared, not copied into every tracker.
+        assert!(
+            std::mem::size_of::<EkfTracker>() <= 464,
+            "{}",
+            std::mem::size_of::<EkfTracker>()
+        );
+        assert!(std::mem::size_of::<FreshDltTracker>() <= 16 * 8 + 8);
+        assert!(matches!(
+            TrackerFactory::new("nope", poses.clone(), &config),
+            Err(TrackError::UnknownTracker { .. })
+        ));
+    }
+}
 
 #[cfg(test)]
 mod no_alloc {

@@ -71,10 +71,10 @@ impl Tracker for SmoothedEkfTracker {
     }
 
     fn update(&mut self, measurement: &Measurement) -> Option<Fix> {
-        let prior = self.ekf.state().copied();
+        let prior = self.ekf.state();
         let initialisations = self.ekf.stats().initialisations;
         let fix = self.ekf.update(measurement);
-        let Some(posterior) = self.ekf.state().copied() else {
+        let Some(posterior) = self.ekf.state() else {
             self.window.clear();
             return None;
         };

@@ -131,30 +131,6 @@ fn open_output(args: &Args) -> anyhow::Result<Output> {
     anyhow::bail!("--serial-pty needs a Unix pseudo-terminal")
 }
 
-/// The replay time of each row, seconds from the first, paced by the mote's clock: a tick
-/// count that steps backwards (a corrupt row, e.g. take 5's rows with ticks 0) or jumps more
-/// than half the 32-bit range ahead does not move the clock; a 32-bit wrap does.
-pub fn pace_by_ticks(ticks: impl IntoIterator<Item = u32>, tick_hz: f64) -> Vec<f64> {
-    let mut clock: Option<u32> = None;
-    let mut offset_s = 0.0;
-    ticks
-        .into_iter()
-        .map(|t| {
-            match clock {
-                None => clock = Some(t),
-                Some(c) => {
-                    let step = t.wrapping_sub(c);
-                    if step < 1 << 31 {
-                        offset_s += f64::from(step) / tick_hz;
-                        clock = Some(t);
-                    }
-                }
-            }
-            offset_s
-        })
-        .collect()
-}
-
 /// Sleeps until `offset_s` after `start` (no-op when that is past).
 fn pace(start: Instant, offset_s: f64) {
     if !(offset_s.is_finite() && offset_s > 0.0) {
@@ -184,7 +160,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             rows.len(),
             encoded.len(),
         );
-        pace_by_ticks(encoded.iter().map(|r| r.mote_ticks), args.mote_tick_hz)
+        lighthoused::pace_by_ticks(encoded.iter().map(|r| r.mote_ticks), args.mote_tick_hz)
             .into_iter()
             .zip(encoded)
             .map(|(offset_s, r)| (offset_s, r.bytes))
@@ -233,28 +209,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use super::*;
-
-    #[test]
-    fn pacing_follows_the_mote_clock_and_ignores_corrupt_ticks() {
-        let hz = 10.0e6;
-        let t = pace_by_ticks(
-            [1_000_000, 2_000_000, 0, 3_000_000, 2_500_000, 4_000_000],
-            hz,
-        );
-        let want = [0.0, 0.1, 0.1, 0.2, 0.2, 0.3];
-        assert_eq!(t.len(), want.len());
-        for (got, want) in t.iter().zip(want) {
-            assert!((got - want).abs() < 1e-9, "{t:?}");
-        }
-    }
-
-    #[test]
-    fn pacing_crosses_a_32_bit_wrap() {
-        let t = pace_by_ticks([u32::MAX - 499_999, 500_000], 10.0e6);
-        assert!((t[1] - 0.1).abs() < 1e-9, "{t:?}");
-    }
-
     #[test]
     fn take5_rows_become_gateway_frames_the_decoder_reads_back() {
         let text = "azA_deg,elA_deg,azB_deg,elB_deg,mote_ticks\n\

@@ -344,12 +344,14 @@ pub(crate) async fn replay_angle_log(
     link.opens.fetch_add(1, Ordering::Relaxed);
     link.connected.store(true, Ordering::Relaxed);
     let start = Instant::now();
-    let first_ticks = rows.first().map_or(0, |r| r.mote_ticks);
+    // Paced by the rows' ticks, ignoring corrupt values (take 5 has rows with ticks 0, which
+    // `ticks - first` would put ~6 minutes ahead).
+    let mut pacer = crate::pace::TickPacer::new();
     let batch = if speed > 0.0 { 1 } else { 64 };
     for group in rows.chunks(batch) {
         if speed > 0.0 {
-            let elapsed_ticks = group[0].mote_ticks.wrapping_sub(first_ticks);
-            let due = Duration::from_secs_f64(f64::from(elapsed_ticks) / tick_hz / speed);
+            let offset_s = pacer.offset_s(group[0].mote_ticks, tick_hz);
+            let due = Duration::try_from_secs_f64(offset_s / speed).unwrap_or(Duration::ZERO);
             if let Some(wait) = due.checked_sub(start.elapsed())
                 && sleep_or_stop(wait, &mut stop).await
             {

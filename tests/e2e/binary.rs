@@ -8,8 +8,8 @@ use std::time::Duration;
 
 use lighthouse_sim::Simulation;
 
-use crate::faults::Rig;
 use crate::sim_serial::scenario;
+use crate::support::rig::Rig;
 
 /// Starts `lighthoused --config <config>` with piped output.
 fn spawn_daemon(config: &Path) -> Child {

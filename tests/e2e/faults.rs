@@ -7,145 +7,22 @@ use std::time::Duration;
 use lighthouse_sim::Simulation;
 
 use crate::sim_serial::scenario;
-use crate::support::{self, daemon::Setup, pty::PtyGateway, schema::PoseSchema, zenoh};
+use crate::support::daemon::{self, ReplayInput, shutdown};
+use crate::support::{self, rig::Rig, zenoh};
 
-/// A pty gateway, a listening test session with a pose subscriber, and the poses file of
-/// `sim`'s stations: what every serial fault test starts from.
-pub struct Rig {
-    /// The simulated gateway.
-    pub pty: PtyGateway,
-    /// The test's Zenoh session (the daemon connects to it).
-    pub session: ::zenoh::Session,
-    /// Subscriber on `lighthouse/mote/*/pose`.
-    pub subscriber: support::PoseSubscriber,
-    /// The daemon's configuration.
-    pub setup: Setup,
-    /// The pose schema.
-    pub schema: PoseSchema,
-}
-
-impl Rig {
-    /// Builds the rig for `sim`, named `name`.
-    pub async fn new(name: &str, sim: &Simulation) -> Rig {
-        let pty = PtyGateway::new(name).expect("pty");
-        let poses = pty.dir().join("poses.json");
-        support::daemon::write_poses(&poses, sim.station_poses());
-        let port = zenoh::free_port();
-        let session = zenoh::listening_session(port).await;
-        let subscriber = session
-            .declare_subscriber("lighthouse/mote/*/pose")
-            .with(::zenoh::handlers::FifoChannel::new(1 << 16))
-            .await
-            .expect("subscriber");
-        let setup = Setup::serial(pty.path(), &poses, port);
-        Rig {
-            pty,
-            session,
-            subscriber,
-            setup,
-            schema: PoseSchema::load(),
-        }
-    }
-
-    /// Starts the daemon in this process.
-    pub async fn start(&self) -> lighthoused::Daemon {
-        tokio::time::timeout(
-            Duration::from_secs(10),
-            lighthoused::Daemon::start(self.setup.config()),
-        )
-        .await
-        .expect("daemon start timed out")
-        .expect("daemon start")
-    }
-
-    /// Writes `seconds` of simulation into the pty, `mutate` may alter each chunk's bytes.
-    /// Returns the largest sync tick of the truth per mote (the stream's position).
-    pub async fn feed(
-        &mut self,
-        sim: &mut Simulation,
-        seconds: f64,
-        mut mutate: impl FnMut(&mut Vec<u8>),
-    ) -> BTreeMap<String, u32> {
-        let mut last = BTreeMap::new();
-        let end = sim.sim_time_s() + seconds;
-        while sim.sim_time_s() < end - 1e-9 {
-            let mut chunk = sim.next_chunk(0.05);
-            for t in &chunk.truth {
-                last.insert(format!("{:016x}", t.address), t.sync_tick);
-            }
-            mutate(&mut chunk.gateway_bytes);
-            tokio::time::timeout(
-                Duration::from_secs(10),
-                self.pty.write_all(&chunk.gateway_bytes),
-            )
-            .await
-            .expect("pty write timed out (is the daemon reading?)")
-            .expect("pty write");
-        }
-        last
-    }
-
-    /// Waits until every mote in `after` has at least `n` poses whose measurement is later than
-    /// the tick given for it (any pose for `None`); returns those poses.
-    pub async fn poses_after(
-        &self,
-        after: &BTreeMap<String, Option<u32>>,
-        n: usize,
-        within: Duration,
-    ) -> Vec<support::Pose> {
-        let later = |p: &support::Pose| {
-            let tick = p.json["time"]["mote_ticks"].as_u64().unwrap_or(0) as u32;
-            match after.get(&p.mote) {
-                Some(Some(b)) => (tick.wrapping_sub(*b) as i32) > 0,
-                Some(None) => true,
-                None => false,
-            }
-        };
-        let poses = support::collect_poses(&self.subscriber, &self.schema, within, |poses| {
-            after
-                .keys()
-                .all(|m| poses.iter().filter(|p| &p.mote == m && later(p)).count() >= n)
-        })
-        .await;
-        poses.into_iter().filter(|p| later(p)).collect()
-    }
-
-    /// Feeds the simulation 0.1 s at a time, collecting poses in between, until every mote in
-    /// `after` has `n` poses later than its tick (see [`Rig::poses_after`]) or `within` passed.
-    /// Feeding while waiting keeps the test robust to samples that Zenoh drops by design
-    /// (`CongestionControl::Drop`) when a loaded machine lags. Returns the later poses and the
-    /// stream's position per mote.
-    pub async fn feed_until(
-        &mut self,
-        sim: &mut Simulation,
-        after: &BTreeMap<String, Option<u32>>,
-        n: usize,
-        within: Duration,
-    ) -> (Vec<support::Pose>, BTreeMap<String, u32>) {
-        let deadline = tokio::time::Instant::now() + within;
-        let mut poses: Vec<support::Pose> = Vec::new();
-        let mut position = BTreeMap::new();
-        loop {
-            let enough = after
-                .keys()
-                .all(|m| poses.iter().filter(|p| &p.mote == m).count() >= n);
-            if enough || tokio::time::Instant::now() >= deadline {
-                return (poses, position);
-            }
-            position.extend(self.feed(sim, 0.1, |_| {}).await);
-            poses.extend(
-                self.poses_after(after, usize::MAX, Duration::from_millis(50))
-                    .await,
-            );
-        }
-    }
-}
-
-/// Every mote of the simulation (by its EUI-64), any pose counting.
-fn sim_motes(sim: &Simulation) -> BTreeMap<String, Option<u32>> {
-    sim.motes()
+/// Feeds `sim` until every one of its motes (by its EUI-64) has `n` poses, any pose counting,
+/// at most 20 s (see [`Rig::feed_until`]).
+async fn feed_until_every_mote(
+    rig: &mut Rig,
+    sim: &mut Simulation,
+    n: usize,
+) -> (Vec<support::Pose>, BTreeMap<String, u32>) {
+    let motes = sim
+        .motes()
         .map(|m| (format!("{:016x}", m.address), None))
-        .collect()
+        .collect();
+    rig.feed_until(sim, &motes, n, Duration::from_secs(20))
+        .await
 }
 
 /// Every mote of `fed`, with the tick after which its poses count.
@@ -158,18 +35,18 @@ fn any_pose(fed: &BTreeMap<String, u32>) -> BTreeMap<String, Option<u32>> {
     fed.keys().map(|k| (k.clone(), None)).collect()
 }
 
-async fn shutdown(daemon: lighthoused::Daemon) -> lighthoused::StatsSnapshot {
-    tokio::time::timeout(Duration::from_secs(10), daemon.shutdown())
-        .await
-        .expect("shutdown timed out")
-        .expect("clean shutdown")
+/// A simulation of `motes` motes (seed `seed`), its rig named `name`, and the daemon started
+/// on the rig's default setup.
+async fn started(name: &str, motes: usize, seed: u64) -> (Simulation, Rig, lighthoused::Daemon) {
+    let sim = Simulation::new(scenario(motes), seed).expect("scenario");
+    let rig = Rig::new(name, &sim).await;
+    let daemon = rig.start().await;
+    (sim, rig, daemon)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn garbage_and_bit_flips_are_counted_then_the_stream_resynchronises() {
-    let mut sim = Simulation::new(scenario(2), 11).expect("scenario");
-    let mut rig = Rig::new("garbage", &sim).await;
-    let daemon = rig.start().await;
+    let (mut sim, mut rig, daemon) = started("garbage", 2, 11).await;
     let mut rng = support::Xorshift::new(5);
 
     // A clean second, then garbage (with frame flags in it) and bit flips, then clean again.
@@ -226,13 +103,8 @@ async fn garbage_and_bit_flips_are_counted_then_the_stream_resynchronises() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_closed_and_reopened_pty_is_reconnected() {
-    let mut sim = Simulation::new(scenario(2), 12).expect("scenario");
-    let mut rig = Rig::new("reopen", &sim).await;
-    let daemon = rig.start().await;
-    let motes = sim_motes(&sim);
-    let (before, first) = rig
-        .feed_until(&mut sim, &motes, 5, Duration::from_secs(20))
-        .await;
+    let (mut sim, mut rig, daemon) = started("reopen", 2, 12).await;
+    let (before, first) = feed_until_every_mote(&mut rig, &mut sim, 5).await;
     assert!(!before.is_empty(), "poses before the close");
 
     rig.pty.close();
@@ -317,13 +189,8 @@ async fn the_mote_cap_evicts_and_bounds_the_table() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_queryable_gives_a_late_joiner_every_motes_current_pose() {
     const MOTES: usize = 3;
-    let mut sim = Simulation::new(scenario(MOTES), 14).expect("scenario");
-    let mut rig = Rig::new("late", &sim).await;
-    let daemon = rig.start().await;
-    let motes = sim_motes(&sim);
-    let (live, fed) = rig
-        .feed_until(&mut sim, &motes, 5, Duration::from_secs(20))
-        .await;
+    let (mut sim, mut rig, daemon) = started("late", MOTES, 14).await;
+    let (live, fed) = feed_until_every_mote(&mut rig, &mut sim, 5).await;
     let expected: BTreeSet<String> = fed.keys().cloned().collect();
     assert_eq!(support::motes(&live), expected);
     // Let the daemon drain: the latest pose it holds is then the last one published.
@@ -432,13 +299,8 @@ async fn the_queryable_gives_a_late_joiner_every_motes_current_pose() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn publishing_resumes_when_the_zenoh_peer_goes_away_and_comes_back() {
-    let mut sim = Simulation::new(scenario(2), 15).expect("scenario");
-    let mut rig = Rig::new("zenoh-back", &sim).await;
-    let daemon = rig.start().await;
-    let motes = sim_motes(&sim);
-    let (before, _) = rig
-        .feed_until(&mut sim, &motes, 3, Duration::from_secs(20))
-        .await;
+    let (mut sim, mut rig, daemon) = started("zenoh-back", 2, 15).await;
+    let (before, _) = feed_until_every_mote(&mut rig, &mut sim, 3).await;
     assert_eq!(
         support::motes(&before).len(),
         2,
@@ -458,12 +320,7 @@ async fn publishing_resumes_when_the_zenoh_peer_goes_away_and_comes_back() {
     )
     .await
     .expect("reopening the test session timed out");
-    rig.subscriber = rig
-        .session
-        .declare_subscriber("lighthouse/mote/*/pose")
-        .with(::zenoh::handlers::FifoChannel::new(1 << 16))
-        .await
-        .expect("subscriber");
+    rig.subscriber = zenoh::pose_subscriber(&rig.session).await;
     // Zenoh retries the connect endpoint with a backoff of a few seconds: feed until it did.
     let (after, _) = rig
         .feed_until(&mut sim, &after_ticks(&gone), 1, Duration::from_secs(20))
@@ -545,10 +402,7 @@ async fn bad_reports_are_counted_and_good_ones_go_on() {
     let n = lighthouse_proto::gateway::encode_frame(b'S', &[&[0, 1, 2]], true, &mut out)
         .expect("encode");
     bad.extend_from_slice(&out[..n]);
-    tokio::time::timeout(Duration::from_secs(10), rig.pty.write_all(&bad))
-        .await
-        .expect("pty write timed out")
-        .expect("pty write");
+    rig.pty.write_bounded(&bad).await;
 
     let legacy_mote = BTreeMap::from([("00000000000000b1".to_string(), Some(tick + 30))]);
     let (later, _) = rig
@@ -603,33 +457,13 @@ async fn a_recorded_capture_replays_to_the_same_fixes() {
     );
 
     // The capture through the daemon's own [replay] source, as fast as possible.
-    let q = |p: &std::path::Path| serde_json::to_string(&p.display().to_string()).expect("json");
-    let config = lighthoused::Config::from_toml_str(&format!(
-        r#"source = "replay"
-poses = {poses}
-[replay]
-capture = {capture}
-speed = 0.0
-exit_at_end = false
-[tracking]
-tracker = "fresh-dlt"
-max_angle_age_ms = 0.0
-[zenoh]
-mode = "peer"
-connect = ["tcp/127.0.0.1:{port}"]
-multicast_scouting = false
-[log]
-summary_interval_s = 0.0
-"#,
-        poses = q(&rig.setup.poses),
-        capture = q(&capture),
-        port = rig.setup.zenoh_port,
-    ))
-    .expect("replay config");
-    let replay = tokio::time::timeout(Duration::from_secs(10), lighthoused::Daemon::start(config))
-        .await
-        .expect("daemon start timed out")
-        .expect("daemon start");
+    let config = daemon::replay_config(
+        &rig.setup.poses,
+        ReplayInput::Capture(&capture),
+        "fresh-dlt",
+        rig.setup.zenoh_port,
+    );
+    let replay = daemon::start(config).await;
     let done = tokio::time::timeout(Duration::from_secs(15), async {
         loop {
             let s = replay.stats();

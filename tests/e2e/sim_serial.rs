@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use lighthouse_sim::{Scenario, Simulation};
 
-use crate::support::{self, daemon::Setup, pty::PtyGateway, schema::PoseSchema, zenoh};
+use crate::support::{self, daemon, rig::Rig};
 
 /// Every pose lies within this distance of the simulated truth at its measurement: the motes
 /// random-walk at up to 0.2 m/s and `fresh-dlt` combines angles up to 100 ms old (2 cm of
@@ -47,32 +47,13 @@ pub fn scenario(motes: usize) -> Scenario {
 async fn simulated_motes_through_a_pty_arrive_as_valid_poses_near_the_truth() {
     const MOTES: usize = 4;
     const SIM_S: f64 = 3.0;
-    let schema = PoseSchema::load();
     let mut sim = Simulation::new(scenario(MOTES), 7).expect("scenario");
     let addresses: BTreeSet<String> = sim.motes().map(|m| format!("{:016x}", m.address)).collect();
     assert_eq!(addresses.len(), MOTES);
 
-    let mut pty = PtyGateway::new("sim").expect("pty");
-    let poses_path = pty.dir().join("poses.json");
-    support::daemon::write_poses(&poses_path, sim.station_poses());
-
-    let port = zenoh::free_port();
-    let session = zenoh::listening_session(port).await;
-    let subscriber = session
-        .declare_subscriber("lighthouse/mote/*/pose")
-        .with(::zenoh::handlers::FifoChannel::new(1 << 16))
-        .await
-        .expect("subscriber");
-
-    let setup = Setup::serial(pty.path(), &poses_path, port);
-    let tick_hz = setup.tick_hz;
-    let daemon = tokio::time::timeout(
-        Duration::from_secs(10),
-        lighthoused::Daemon::start(setup.config()),
-    )
-    .await
-    .expect("daemon start timed out")
-    .expect("daemon start");
+    let mut rig = Rig::new("sim", &sim).await;
+    let tick_hz = rig.setup.tick_hz;
+    let daemon = rig.start().await;
 
     // The simulator at max rate: chunks of 50 ms of simulated time, written as they come, the
     // poses collected in between (Zenoh may drop samples of a burst on a loaded machine, by
@@ -97,14 +78,15 @@ async fn simulated_motes_through_a_pty_arrive_as_valid_poses_near_the_truth() {
                 .push((t.sync_tick, t.position_m));
         }
         written += chunk.gateway_bytes.len();
-        tokio::time::timeout(Duration::from_secs(10), pty.write_all(&chunk.gateway_bytes))
-            .await
-            .expect("pty write timed out (is the daemon reading?)")
-            .expect("pty write");
+        rig.pty.write_bounded(&chunk.gateway_bytes).await;
         let wait = if sim.sim_time_s() < SIM_S { 1 } else { 50 };
-        let more =
-            support::collect_poses(&subscriber, &schema, Duration::from_millis(wait), |_| false)
-                .await;
+        let more = support::collect_poses(
+            &rig.subscriber,
+            &rig.schema,
+            Duration::from_millis(wait),
+            |_| false,
+        )
+        .await;
         poses.extend(more);
     }
     for track in truth.values_mut() {
@@ -151,9 +133,6 @@ async fn simulated_motes_through_a_pty_arrive_as_valid_poses_near_the_truth() {
     let stats = daemon.stats();
     assert_eq!(stats.pipeline.crc_errors, 0, "clean stream: {stats:?}");
     assert!(stats.pipeline.fixes as usize >= poses.len(), "{stats:?}");
-    tokio::time::timeout(Duration::from_secs(10), daemon.shutdown())
-        .await
-        .expect("shutdown timed out")
-        .expect("clean shutdown");
-    drop(pty);
+    daemon::shutdown(daemon).await;
+    drop(rig);
 }

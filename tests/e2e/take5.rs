@@ -3,11 +3,13 @@
 //! over the same log, the way `lighthouse eval --tracker latest` runs it.
 
 use std::collections::BTreeMap;
+use std::path::PathBuf;
 use std::time::Duration;
 
 use lighthouse_track::{TrackerConfig, trackers::tracker_by_name};
 
-use crate::support::{self, daemon::Setup, pty::PtyGateway, schema::PoseSchema, zenoh};
+use crate::support::daemon::{self, ReplayInput, Setup};
+use crate::support::{self, pty::PtyGateway, schema::PoseSchema, zenoh};
 
 /// The daemon turns the log's degrees into ticks and back (1 tick = 0.002 deg at 10.82 MHz):
 /// its positions may differ from the direct run by this much.
@@ -16,55 +18,87 @@ pub const MATCH_M: f64 = 0.001;
 /// The seed's tick rate.
 const TICK_HZ: f64 = 10.82e6;
 
+/// Take 5 of `shared/data` and what eval's `latest` gives on it: every valid row in time order
+/// through the tracker.
+struct Take5 {
+    /// `take5/angles.csv`.
+    angles: PathBuf,
+    /// `take5/lighthouses.json`.
+    poses_path: PathBuf,
+    /// The rows of the angle log.
+    rows: Vec<lighthouse_data::AngleRow>,
+    /// How many measurements the valid rows give.
+    measurements: usize,
+    /// The `latest` tracker's fixes by their time in ticks.
+    expected: BTreeMap<u64, [f64; 3]>,
+}
+
+impl Take5 {
+    /// Reads take 5 from `shared/data` and runs the `latest` tracker over it; `None` (and says
+    /// that `test` is skipped) when `../shared/data` is absent.
+    fn load(test: &str) -> Option<Take5> {
+        let Some(data) = support::shared_data() else {
+            println!("skipping {test}: ../shared/data is absent");
+            return None;
+        };
+        let angles = data.join("take5/angles.csv");
+        let rows = lighthouse_data::read_angle_log(&angles).expect("angles.csv");
+        let poses_path = data.join("take5/lighthouses.json");
+        let named = lighthouse_data::read_poses(&poses_path).expect("lighthouses.json");
+        let poses = lighthouse_eval::to_geometry_poses(&named).expect("poses");
+        let measurements = lighthouse_eval::measurements_from_log(&rows, TICK_HZ);
+        let mut tracker =
+            tracker_by_name("latest", poses, &TrackerConfig::default()).expect("latest");
+        let expected = measurements
+            .iter()
+            .filter_map(|m| tracker.update(&m.measurement))
+            .map(|fix| ((fix.time_s * TICK_HZ).round() as u64, fix.position_m))
+            .collect();
+        Some(Take5 {
+            angles,
+            poses_path,
+            rows,
+            measurements: measurements.len(),
+            expected,
+        })
+    }
+
+    /// The tick of `pose`, the `latest` tracker's fix at that tick and its distance from the
+    /// pose; panics if the tracker gave no fix there.
+    fn compare(&self, pose: &support::Pose) -> (u64, [f64; 3], f64) {
+        let ticks = pose.json["time"]["mote_ticks"]
+            .as_u64()
+            .expect("mote_ticks");
+        let want = *self.expected.get(&ticks).unwrap_or_else(|| {
+            panic!("a pose at tick {ticks} that the latest tracker did not give")
+        });
+        (ticks, want, support::distance(pose.position_m, want))
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn take5_replayed_through_the_serial_path_matches_the_latest_tracker() {
-    let Some(data) = support::shared_data() else {
-        println!("skipping take5 replay: ../shared/data is absent");
+    let Some(take5) = Take5::load("take5 replay") else {
         return;
     };
-    let rows = lighthouse_data::read_angle_log(data.join("take5/angles.csv")).expect("angles.csv");
-    let poses_path = data.join("take5/lighthouses.json");
-    let named = lighthouse_data::read_poses(&poses_path).expect("lighthouses.json");
-    let poses = lighthouse_eval::to_geometry_poses(&named).expect("poses");
-
-    // What eval's `latest` gives: every valid row in time order through the tracker.
-    let measurements = lighthouse_eval::measurements_from_log(&rows, TICK_HZ);
-    let mut tracker = tracker_by_name("latest", poses, &TrackerConfig::default()).expect("latest");
-    let mut expected: BTreeMap<u64, [f64; 3]> = BTreeMap::new();
-    for m in &measurements {
-        if let Some(fix) = tracker.update(&m.measurement) {
-            let ticks = (fix.time_s * TICK_HZ).round() as u64;
-            expected.insert(ticks, fix.position_m);
-        }
-    }
     assert!(
-        expected.len() > 4000,
+        take5.expected.len() > 4000,
         "the latest tracker gives {} fixes",
-        expected.len()
+        take5.expected.len()
     );
 
     // The daemon: the same log as gateway bytes into a pty.
-    let (encoded, skipped) = lighthoused::encode_angle_log(&rows, TICK_HZ).expect("encode");
+    let (encoded, skipped) = lighthoused::encode_angle_log(&take5.rows, TICK_HZ).expect("encode");
     let mut pty = PtyGateway::new("take5").expect("pty");
     let port = zenoh::free_port();
     let session = zenoh::listening_session(port).await;
-    let subscriber = session
-        .declare_subscriber("lighthouse/mote/*/pose")
-        .with(::zenoh::handlers::FifoChannel::new(1 << 16))
-        .await
-        .expect("subscriber");
-    let mut setup = Setup::serial(pty.path(), &poses_path, port);
+    let subscriber = zenoh::pose_subscriber(&session).await;
+    let mut setup = Setup::serial(pty.path(), &take5.poses_path, port);
     setup.tracker = "latest".into();
     setup.max_angle_age_ms = 0.0;
     setup.tick_hz = TICK_HZ;
     setup.legacy_mote_id = "00000000000000c5".into();
-    let daemon = tokio::time::timeout(
-        Duration::from_secs(10),
-        lighthoused::Daemon::start(setup.config()),
-    )
-    .await
-    .expect("daemon start timed out")
-    .expect("daemon start");
+    let daemon = daemon::start(setup.config()).await;
 
     let schema = PoseSchema::load();
     // Self-clocked by the subscriber: after each burst of frames, wait (bounded) for the poses
@@ -78,19 +112,16 @@ async fn take5_replayed_through_the_serial_path_matches_the_latest_tracker() {
         bytes += chunk.len();
         due += group
             .iter()
-            .filter(|r| expected.contains_key(&u64::from(r.mote_ticks)))
+            .filter(|r| take5.expected.contains_key(&u64::from(r.mote_ticks)))
             .count();
-        tokio::time::timeout(Duration::from_secs(10), pty.write_all(&chunk))
-            .await
-            .expect("pty write timed out")
-            .expect("pty write");
+        pty.write_bounded(&chunk).await;
         let more = support::collect_poses(&subscriber, &schema, Duration::from_secs(2), |p| {
             got.len() + p.len() >= due
         })
         .await;
         got.extend(more);
     }
-    let want = expected.len();
+    let want = take5.expected.len();
     let rest = support::collect_poses(&subscriber, &schema, Duration::from_secs(10), |p| {
         got.len() + p.len() >= want
     })
@@ -103,9 +134,9 @@ async fn take5_replayed_through_the_serial_path_matches_the_latest_tracker() {
     println!(
         "take5: {} rows, {} frames ({skipped} rows not encodable, {bytes} bytes), {} measurements, \
          {want} latest fixes; daemon: {} poses, {stats:?}",
-        rows.len(),
+        take5.rows.len(),
         encoded.len(),
-        measurements.len(),
+        take5.measurements,
         got.len() + extra.len()
     );
     assert!(
@@ -114,8 +145,7 @@ async fn take5_replayed_through_the_serial_path_matches_the_latest_tracker() {
         extra.len()
     );
     assert_eq!(
-        stats.pipeline.measurements as usize,
-        measurements.len(),
+        stats.pipeline.measurements as usize, take5.measurements,
         "the daemon keeps exactly the valid rows"
     );
     assert_eq!(got.len(), want, "one pose per fix of the latest tracker");
@@ -127,13 +157,7 @@ async fn take5_replayed_through_the_serial_path_matches_the_latest_tracker() {
             "legacy frames map to the gateway's mote id"
         );
         assert_eq!(pose.json["tracker"], "latest");
-        let ticks = pose.json["time"]["mote_ticks"]
-            .as_u64()
-            .expect("mote_ticks");
-        let want = expected.get(&ticks).unwrap_or_else(|| {
-            panic!("a pose at tick {ticks} that the latest tracker did not give")
-        });
-        let d = support::distance(pose.position_m, *want);
+        let (ticks, want, d) = take5.compare(pose);
         worst = worst.max(d);
         assert!(
             d <= MATCH_M,
@@ -145,66 +169,25 @@ async fn take5_replayed_through_the_serial_path_matches_the_latest_tracker() {
         "take5: every pose within {:.3} mm of the latest tracker",
         worst * 1e3
     );
-    tokio::time::timeout(Duration::from_secs(10), daemon.shutdown())
-        .await
-        .expect("shutdown timed out")
-        .expect("clean shutdown");
+    daemon::shutdown(daemon).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_daemons_own_replay_source_gives_the_latest_trackers_fixes() {
-    let Some(data) = support::shared_data() else {
-        println!("skipping take5 replay source: ../shared/data is absent");
+    let Some(take5) = Take5::load("take5 replay source") else {
         return;
     };
-    let angles = data.join("take5/angles.csv");
-    let rows = lighthouse_data::read_angle_log(&angles).expect("angles.csv");
-    let poses_path = data.join("take5/lighthouses.json");
-    let named = lighthouse_data::read_poses(&poses_path).expect("lighthouses.json");
-    let poses = lighthouse_eval::to_geometry_poses(&named).expect("poses");
-    let measurements = lighthouse_eval::measurements_from_log(&rows, TICK_HZ);
-    let mut tracker = tracker_by_name("latest", poses, &TrackerConfig::default()).expect("latest");
-    let expected: BTreeMap<u64, [f64; 3]> = measurements
-        .iter()
-        .filter_map(|m| tracker.update(&m.measurement))
-        .map(|fix| ((fix.time_s * TICK_HZ).round() as u64, fix.position_m))
-        .collect();
 
     let port = zenoh::free_port();
     let session = zenoh::listening_session(port).await;
-    let subscriber = session
-        .declare_subscriber("lighthouse/mote/*/pose")
-        .with(::zenoh::handlers::FifoChannel::new(1 << 16))
-        .await
-        .expect("subscriber");
-    let q = |p: &std::path::Path| serde_json::to_string(&p.display().to_string()).expect("json");
-    let config = lighthoused::Config::from_toml_str(&format!(
-        r#"source = "replay"
-poses = {poses}
-[replay]
-angle_log = {angles}
-speed = 0.0
-legacy_mote_id = "00000000000000c5"
-tick_hz = {TICK_HZ:?}
-exit_at_end = false
-[tracking]
-tracker = "latest"
-max_angle_age_ms = 0.0
-[zenoh]
-mode = "peer"
-connect = ["tcp/127.0.0.1:{port}"]
-multicast_scouting = false
-[log]
-summary_interval_s = 0.0
-"#,
-        poses = q(&poses_path),
-        angles = q(&angles),
-    ))
-    .expect("replay config");
-    let daemon = tokio::time::timeout(Duration::from_secs(10), lighthoused::Daemon::start(config))
-        .await
-        .expect("daemon start timed out")
-        .expect("daemon start");
+    let subscriber = zenoh::pose_subscriber(&session).await;
+    let input = ReplayInput::AngleLog {
+        path: &take5.angles,
+        legacy_mote_id: "00000000000000c5",
+        tick_hz: TICK_HZ,
+    };
+    let config = daemon::replay_config(&take5.poses_path, input, "latest", port);
+    let daemon = daemon::start(config).await;
     let schema = PoseSchema::load();
     let got = support::collect_until_quiet(
         &subscriber,
@@ -216,36 +199,26 @@ summary_interval_s = 0.0
     let stats = daemon.stats();
     assert!(stats.sources_done, "the replay finished: {stats:?}");
     assert_eq!(
-        stats.pipeline.measurements as usize,
-        measurements.len(),
+        stats.pipeline.measurements as usize, take5.measurements,
         "{stats:?}"
     );
     assert_eq!(
         stats.pipeline.fixes as usize,
-        expected.len(),
+        take5.expected.len(),
         "the daemon computes one fix per fix of the latest tracker: {stats:?}"
     );
     // At max speed Zenoh may drop samples (`CongestionControl::Drop`, by design): every pose that
     // arrives must be one of the latest tracker's.
     assert!(!got.is_empty(), "no pose arrived: {stats:?}");
     for pose in &got {
-        let ticks = pose.json["time"]["mote_ticks"]
-            .as_u64()
-            .expect("mote_ticks");
-        let want = expected.get(&ticks).unwrap_or_else(|| {
-            panic!("a pose at tick {ticks} that the latest tracker did not give")
-        });
-        let d = support::distance(pose.position_m, *want);
+        let (ticks, _, d) = take5.compare(pose);
         assert!(d <= MATCH_M, "pose at tick {ticks}: {d:.6} m from latest");
     }
     println!(
         "take5 via [replay]: {} fixes (latest: {}), {} poses arrived at max speed",
         stats.pipeline.fixes,
-        expected.len(),
+        take5.expected.len(),
         got.len()
     );
-    tokio::time::timeout(Duration::from_secs(10), daemon.shutdown())
-        .await
-        .expect("shutdown timed out")
-        .expect("clean shutdown");
+    daemon::shutdown(daemon).await;
 }

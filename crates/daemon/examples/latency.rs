@@ -17,6 +17,13 @@ use lighthouse_proto::radio::{FcsMode, RadioFrame};
 use lighthouse_sim::{Scenario, Simulation};
 use tokio::io::AsyncWriteExt;
 
+// The e2e tests' daemon configuration helpers (poses file, `[zenoh]` table, TOML paths): one
+// definition for the tests and this example. It needs nothing beyond this package's
+// dependencies; the parts only the tests use are dead code here.
+#[allow(dead_code)]
+#[path = "../../../tests/e2e/support/daemon.rs"]
+mod daemon;
+
 /// Splits a gateway byte stream into whole HDLC frames (flag ... flag) and keeps the legacy
 /// ones with their sync tick.
 fn legacy_frames(bytes: &[u8]) -> Vec<(u32, Vec<u8>)> {
@@ -96,25 +103,7 @@ async fn main() -> anyhow::Result<()> {
     let dir = std::env::temp_dir().join(format!("lighthoused-latency-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let poses_path = dir.join("poses.json");
-    let lighthouses: Vec<serde_json::Value> = sim
-        .station_poses()
-        .iter()
-        .enumerate()
-        .map(|(i, p)| {
-            let r = p.rotation_world_to_lighthouse();
-            let c = p.center_world_m();
-            serde_json::json!({
-                "name": char::from(b'A' + i as u8).to_string(),
-                "rotation_world_to_lighthouse":
-                    (0..3).map(|i| [r[(i, 0)], r[(i, 1)], r[(i, 2)]]).collect::<Vec<_>>(),
-                "center_world_m": [c[0], c[1], c[2]],
-            })
-        })
-        .collect();
-    std::fs::write(
-        &poses_path,
-        serde_json::json!({ "lighthouses": lighthouses }).to_string(),
-    )?;
+    daemon::write_poses(&poses_path, sim.station_poses());
 
     // The pty (close-on-exec duplicates of both ends; the slave is held so nothing is lost
     // before the daemon opens it).
@@ -171,15 +160,12 @@ path = {gateway}
 [tracking]
 tracker = "latest"
 max_angle_age_ms = 0.0
-[zenoh]
-mode = "peer"
-connect = ["tcp/127.0.0.1:{port}"]
-multicast_scouting = false
-[log]
+{zenoh}[log]
 summary_interval_s = 0.0
 "#,
-        poses = serde_json::to_string(&poses_path.display().to_string())?,
+        poses = daemon::toml_path(&poses_path),
         gateway = serde_json::to_string(&slave_path)?,
+        zenoh = daemon::zenoh_table(port),
     ))?;
     let daemon = lighthoused::Daemon::start(config).await?;
 

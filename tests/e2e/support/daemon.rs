@@ -1,7 +1,11 @@
-//! Daemon configurations for the tests: a serial gateway on a pty, poses from a file, Zenoh in
-//! peer mode connecting only to the test's own loopback listener.
+//! Daemon configurations for the tests: a serial gateway on a pty or a `[replay]` source, poses
+//! from a file, Zenoh in peer mode connecting only to the test's own loopback listener; and
+//! starting and stopping the daemon with bounded waits.
+//!
+//! Self-contained (no `super::`): `crates/daemon/examples/latency.rs` includes it by `#[path]`.
 
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 /// What a test varies in the daemon's configuration (everything else is the default).
 #[derive(Debug, Clone)]
@@ -47,7 +51,7 @@ impl Setup {
 
     /// The configuration as TOML text.
     pub fn toml(&self) -> String {
-        let q = |p: &Path| toml_string(&p.display().to_string());
+        let q = toml_path;
         format!(
             r#"source = "serial"
 poses = {poses}
@@ -69,11 +73,7 @@ max_angle_age_ms = {age:?}
 max_motes = {max_motes}
 idle_expiry_s = 30.0
 
-[zenoh]
-mode = "peer"
-connect = ["tcp/127.0.0.1:{port}"]
-multicast_scouting = false
-
+{zenoh}
 [log]
 summary_interval_s = 0.0
 status_interval_s = 0.2
@@ -91,7 +91,7 @@ status_interval_s = 0.2
             tick_hz = self.tick_hz,
             age = self.max_angle_age_ms,
             max_motes = self.max_motes,
-            port = self.zenoh_port,
+            zenoh = zenoh_table(self.zenoh_port),
             extra = self.extra,
         )
     }
@@ -103,9 +103,94 @@ status_interval_s = 0.2
     }
 }
 
-/// A TOML basic string.
-fn toml_string(s: &str) -> String {
-    serde_json::to_string(s).expect("json string")
+/// What a `[replay]` source replays.
+#[derive(Debug, Clone, Copy)]
+pub enum ReplayInput<'a> {
+    /// `capture`: a recorded gateway byte stream.
+    Capture(&'a Path),
+    /// `angle_log`: an angle log (like `shared/data/take5/angles.csv`) as legacy frames of
+    /// `legacy_mote_id` at `tick_hz`.
+    AngleLog {
+        /// The log file.
+        path: &'a Path,
+        /// `legacy_mote_id`.
+        legacy_mote_id: &'a str,
+        /// `tick_hz`.
+        tick_hz: f64,
+    },
+}
+
+/// A `source = "replay"` configuration: `input` as fast as possible (`speed = 0.0`), the daemon
+/// staying up at the end, `tracker` without an angle age limit, publishing to the test's
+/// listener on `zenoh_port`, no summary log. Panics with the parser's message (the TOML is the
+/// test's own).
+pub fn replay_config(
+    poses: &Path,
+    input: ReplayInput<'_>,
+    tracker: &str,
+    zenoh_port: u16,
+) -> lighthoused::Config {
+    let input = match input {
+        ReplayInput::Capture(path) => format!("capture = {}\n", toml_path(path)),
+        ReplayInput::AngleLog {
+            path,
+            legacy_mote_id,
+            tick_hz,
+        } => format!(
+            "angle_log = {}\nlegacy_mote_id = \"{legacy_mote_id}\"\ntick_hz = {tick_hz:?}\n",
+            toml_path(path)
+        ),
+    };
+    let toml = format!(
+        r#"source = "replay"
+poses = {poses}
+[replay]
+{input}speed = 0.0
+exit_at_end = false
+[tracking]
+tracker = "{tracker}"
+max_angle_age_ms = 0.0
+{zenoh}[log]
+summary_interval_s = 0.0
+"#,
+        poses = toml_path(poses),
+        zenoh = zenoh_table(zenoh_port),
+    );
+    lighthoused::Config::from_toml_str(&toml)
+        .unwrap_or_else(|e| panic!("replay config does not parse: {e}\n{toml}"))
+}
+
+/// The `[zenoh]` table of every test daemon: peer mode, multicast scouting off, connecting
+/// only to `tcp/127.0.0.1:<port>` (the test's listening session).
+pub fn zenoh_table(port: u16) -> String {
+    format!(
+        r#"[zenoh]
+mode = "peer"
+connect = ["tcp/127.0.0.1:{port}"]
+multicast_scouting = false
+"#
+    )
+}
+
+/// `path` as a TOML basic string.
+pub fn toml_path(path: &Path) -> String {
+    serde_json::to_string(&path.display().to_string()).expect("json string")
+}
+
+/// Starts the daemon in this process (bounded: 10 s).
+pub async fn start(config: lighthoused::Config) -> lighthoused::Daemon {
+    tokio::time::timeout(Duration::from_secs(10), lighthoused::Daemon::start(config))
+        .await
+        .expect("daemon start timed out")
+        .expect("daemon start")
+}
+
+/// Shuts the daemon down cleanly (bounded: 10 s) and returns its final counters.
+pub async fn shutdown(daemon: lighthoused::Daemon) -> lighthoused::StatsSnapshot {
+    tokio::time::timeout(Duration::from_secs(10), daemon.shutdown())
+        .await
+        .expect("shutdown timed out")
+        .expect("clean shutdown")
 }
 
 /// Writes lighthouse poses in the format of `shared/data/take5/lighthouses.json`.

@@ -3,6 +3,7 @@
 
 pub mod daemon;
 pub mod pty;
+pub mod rig;
 pub mod schema;
 pub mod zenoh;
 

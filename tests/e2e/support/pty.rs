@@ -51,6 +51,15 @@ impl PtyGateway {
         master.flush().await
     }
 
+    /// [`PtyGateway::write_all`] bounded by 10 s; panics if the write fails or times out (the
+    /// pty is full: the daemon is not reading).
+    pub async fn write_bounded(&mut self, bytes: &[u8]) {
+        tokio::time::timeout(std::time::Duration::from_secs(10), self.write_all(bytes))
+            .await
+            .expect("pty write timed out (is the daemon reading?)")
+            .expect("pty write");
+    }
+
     /// Closes both ends: the daemon's read sees the hang-up (a USB gateway unplugged).
     pub fn close(&mut self) {
         self.master = None;

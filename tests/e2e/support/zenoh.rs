@@ -59,3 +59,13 @@ pub async fn reopen_listening_session(port: u16) -> zenoh::Session {
     }
     panic!("could not listen on port {port} again: {last_error}");
 }
+
+/// A subscriber on `lighthouse/mote/*/pose` with a deep FIFO (2^16 samples), so a burst is
+/// kept until the test reads it.
+pub async fn pose_subscriber(session: &zenoh::Session) -> super::PoseSubscriber {
+    session
+        .declare_subscriber("lighthouse/mote/*/pose")
+        .with(zenoh::handlers::FifoChannel::new(1 << 16))
+        .await
+        .expect("subscriber")
+}

@@ -39,12 +39,28 @@ fn digits(buf: &mut [u8; 40], end: usize, mut v: u64) -> usize {
     i
 }
 
+/// Number of decimal digits of `v`.
+#[inline]
+fn digit_count(v: u64) -> usize {
+    v.checked_ilog10().map_or(1, |l| l as usize + 1)
+}
+
+/// Appends the first `len` bytes of `buf`: the whole buffer is copied (a fixed-size copy,
+/// inlined, instead of a `memmove` call of a variable length) and the tail cut off.
+#[inline]
+fn push_prefix(out: &mut Vec<u8>, buf: &[u8; 40], len: usize) {
+    let n = out.len();
+    out.extend_from_slice(buf);
+    out.truncate(n + len);
+}
+
 /// Appends a u64 in decimal.
 #[inline]
 pub(crate) fn uint(out: &mut Vec<u8>, v: u64) {
     let mut buf = [0u8; 40];
-    let start = digits(&mut buf, 40, v);
-    out.extend_from_slice(&buf[start..]);
+    let len = digit_count(v);
+    digits(&mut buf, len, v);
+    push_prefix(out, &buf, len);
 }
 
 const POW10_F: [f64; 13] = [
@@ -91,28 +107,51 @@ pub(crate) fn fixed(out: &mut Vec<u8>, v: f64, decimals: usize) {
         int += 1;
     }
     let scaled = int | frac;
-    // Layout in `buf`: [sign][integer digits][.][fraction digits], built from the end.
+    // Layout in `buf` from 0: [sign][integer digits][.][fraction digits]; at most
+    // 1 + 19 + 1 + 12 bytes (`int < 9e18`).
     let mut buf = [0u8; 40];
-    let mut end = 40;
-    if frac != 0 {
-        let mut n = decimals;
-        while frac.is_multiple_of(10) {
-            frac /= 10;
-            n -= 1;
-        }
-        let start = digits(&mut buf, end, frac);
-        // Leading zeros of the fraction.
-        let first = end - n;
-        buf[first..start].fill(b'0');
-        end = first - 1;
-        buf[end] = b'.';
-    }
-    let mut start = digits(&mut buf, end, int);
+    let mut point = 0;
     if v < 0.0 && scaled != 0 {
-        start -= 1;
-        buf[start] = b'-';
+        buf[0] = b'-';
+        point = 1;
     }
-    out.extend_from_slice(&buf[start..]);
+    point += digit_count(int);
+    digits(&mut buf, point, int);
+    let mut end = point;
+    if frac != 0 {
+        buf[point] = b'.';
+        let fraction = &mut buf[point + 1..point + 1 + decimals];
+        // Fixed width, zero-padded; over six digits as two u32 halves (independent, short
+        // dependency chains) instead of one u64 chain.
+        if decimals > 6 {
+            let (high, low) = fraction.split_at_mut(decimals - 6);
+            padded(high, (frac / 1_000_000) as u32);
+            padded(low, (frac % 1_000_000) as u32);
+        } else {
+            padded(fraction, frac as u32);
+        }
+        // Trailing zeros dropped (frac != 0: a non-zero digit stops the scan).
+        end = point + 1 + decimals;
+        while buf[end - 1] == b'0' {
+            end -= 1;
+        }
+    }
+    push_prefix(out, &buf, end);
+}
+
+/// Writes `v` as exactly `dst.len()` decimal digits, zero-padded (`v < 10^len`).
+#[inline]
+fn padded(dst: &mut [u8], mut v: u32) {
+    let mut i = dst.len();
+    while i >= 2 {
+        let pair = (v % 100) as usize * 2;
+        v /= 100;
+        dst[i - 2..i].copy_from_slice(&PAIRS[pair..pair + 2]);
+        i -= 2;
+    }
+    if i == 1 {
+        dst[0] = b'0' + (v % 10) as u8;
+    }
 }
 
 /// Appends `v` as [`fixed`], or `null` for `None`.
@@ -182,5 +221,45 @@ mod tests {
         out.push(b' ');
         uint(&mut out, u64::MAX);
         assert_eq!(out, b"0 18446744073709551615");
+    }
+
+    /// The previous (single u64 chain) formatter, as the reference for [`fixed`].
+    fn reference(v: f64, decimals: usize) -> String {
+        if !v.is_finite() {
+            return "null".into();
+        }
+        let scale = POW10[decimals];
+        let a = v.abs();
+        let mut int = a as u64;
+        let mut frac = ((a - int as f64) * POW10_F[decimals] + 0.5) as u64;
+        if frac >= scale {
+            frac -= scale;
+            int += 1;
+        }
+        let sign = if v < 0.0 && (int | frac) != 0 {
+            "-"
+        } else {
+            ""
+        };
+        if frac == 0 {
+            return format!("{sign}{int}");
+        }
+        let digits = format!("{frac:0decimals$}");
+        format!("{sign}{int}.{}", digits.trim_end_matches('0'))
+    }
+
+    #[test]
+    fn fixed_matches_the_reference_on_many_values() {
+        let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+        for i in 0..20_000u32 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let mantissa = (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+            let v = mantissa * 10f64.powi((i % 17) as i32 - 10);
+            for d in [0, 3, 6, 9, 12] {
+                assert_eq!(f(v, d), reference(v, d), "{v} to {d} decimals");
+            }
+        }
     }
 }

@@ -517,7 +517,7 @@ pub struct MoteState {
 struct IdBuf([u8; 16]);
 
 impl IdBuf {
-    fn format(&mut self, id: MoteId) -> &str {
+    fn format(&mut self, id: MoteId) -> &[u8] {
         const HEX: &[u8; 16] = b"0123456789abcdef";
         let (value, digits) = match id {
             MoteId::Extended(a) => (a, 16),
@@ -526,7 +526,7 @@ impl IdBuf {
         for i in 0..digits {
             self.0[digits - 1 - i] = HEX[((value >> (4 * i)) & 0xf) as usize];
         }
-        std::str::from_utf8(&self.0[..digits]).unwrap_or("")
+        &self.0[..digits]
     }
 }
 
@@ -544,7 +544,7 @@ fn write_angles(
     let (lighthouse, axis, angle_rad, sweep_ticks) = angle;
     let mut id_buf = IdBuf::default();
     out.extend_from_slice(b"{\"mote\":\"");
-    out.extend_from_slice(id_buf.format(mote).as_bytes());
+    out.extend_from_slice(id_buf.format(mote));
     out.extend_from_slice(b"\",");
     key(out, "seq");
     uint(out, seq);
@@ -608,7 +608,7 @@ fn write_pose(
     let lighthouses = &lighthouses[..n];
     let mut id_buf = IdBuf::default();
     out.extend_from_slice(b"{\"mote\":\"");
-    out.extend_from_slice(id_buf.format(mote).as_bytes());
+    out.extend_from_slice(id_buf.format(mote));
     out.extend_from_slice(b"\",");
     key(out, "seq");
     uint(out, last.seq);
@@ -632,20 +632,54 @@ fn write_pose(
     key(out, "covariance_m2");
     match &u.covariance_m2 {
         Some(c) => {
-            // To 1e-12 m^2: a 1 um standard deviation still has six digits.
-            out.push(b'[');
-            fixed3(out, c[0], 12);
+            // To 1e-12 m^2: a 1 um standard deviation still has six digits. Symmetric: each
+            // off-diagonal entry is formatted once and its text copied to the mirror entry.
+            out.extend_from_slice(b"[[");
+            fixed(out, c[0][0], 12);
             out.push(b',');
-            fixed3(out, c[1], 12);
+            let xy = out.len();
+            fixed(out, c[0][1], 12);
+            let xy = xy..out.len();
             out.push(b',');
-            fixed3(out, c[2], 12);
-            out.push(b']');
+            let xz = out.len();
+            fixed(out, c[0][2], 12);
+            let xz = xz..out.len();
+            out.extend_from_slice(b"],[");
+            if c[1][0] == c[0][1] {
+                out.extend_from_within(xy.clone());
+            } else {
+                fixed(out, c[1][0], 12);
+            }
+            out.push(b',');
+            fixed(out, c[1][1], 12);
+            out.push(b',');
+            let yz = out.len();
+            fixed(out, c[1][2], 12);
+            let yz = yz..out.len();
+            out.extend_from_slice(b"],[");
+            if c[2][0] == c[0][2] {
+                out.extend_from_within(xz);
+            } else {
+                fixed(out, c[2][0], 12);
+            }
+            out.push(b',');
+            if c[2][1] == c[1][2] {
+                out.extend_from_within(yz);
+            } else {
+                fixed(out, c[2][1], 12);
+            }
+            out.push(b',');
+            fixed(out, c[2][2], 12);
+            out.extend_from_slice(b"]]");
         }
         None => out.extend_from_slice(b"null"),
     }
     out.extend_from_slice(b"},");
     key(out, "method");
-    let _ = serde_json::to_writer(&mut *out, &fix.method);
+    out.extend_from_slice(match fix.method {
+        lighthouse_track::Method::Dlt => b"\"dlt\"".as_slice(),
+        lighthouse_track::Method::Ekf => b"\"ekf\"".as_slice(),
+    });
     out.push(b',');
     key(out, "tracker");
     out.extend_from_slice(tracker_json);

@@ -150,14 +150,21 @@ async fn publishes_poses_answers_queries_and_declares_liveliness() {
     assert_eq!(alive.len(), 3, "{alive:?}");
     assert_eq!(alive[0], "lighthouse/mote/0000000000000011/alive");
 
-    // Status samples carry the counters.
-    let sample = tokio::time::timeout(Duration::from_secs(5), status.recv_async())
-        .await
-        .expect("a status sample")
-        .unwrap();
-    let snapshot: StatsSnapshot = serde_json::from_slice(&sample.payload().to_bytes()).unwrap();
+    // Status samples carry the counters. (The subscriber's queue may still hold one sent
+    // before the first report was decoded: take the samples in order until a later one.)
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
+    let snapshot = loop {
+        let sample = tokio::time::timeout_at(deadline, status.recv_async())
+            .await
+            .expect("a status sample with decoded reports within 5 s")
+            .unwrap();
+        let snapshot: StatsSnapshot = serde_json::from_slice(&sample.payload().to_bytes()).unwrap();
+        assert_eq!(snapshot.gateways.len(), 1);
+        if snapshot.pipeline.decoded_reports > 0 {
+            break snapshot;
+        }
+    };
     assert!(snapshot.pipeline.decoded_reports > 0);
-    assert_eq!(snapshot.gateways.len(), 1);
 
     let live = daemon.stats();
     assert_eq!(live.motes, 3);

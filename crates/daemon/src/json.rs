@@ -1,15 +1,8 @@
 //! A small JSON writer for the hot path (one pose or angle sample per report): keys are
-//! written as literals and numbers with a fixed number of decimals through integer
-//! formatting, several times faster than shortest-representation float formatting. Values too
-//! large for the fixed form, and covariances, go through serde_json.
-
-/// Appends `"key":` (the key must need no escaping: our keys are literals).
-#[inline]
-pub(crate) fn key(out: &mut Vec<u8>, key: &str) {
-    out.push(b'"');
-    out.extend_from_slice(key.as_bytes());
-    out.extend_from_slice(b"\":");
-}
+//! written as literals (by the callers, with their punctuation), numbers with a fixed number
+//! of decimals through integer formatting straight into the output, several times faster than
+//! shortest-representation float formatting. Values too large for the fixed form go through
+//! serde_json.
 
 /// Two-digit pairs "00".."99" for writing two digits per division.
 const PAIRS: &[u8; 200] = b"0001020304050607080910111213141516171819\
@@ -20,7 +13,7 @@ const PAIRS: &[u8; 200] = b"0001020304050607080910111213141516171819\
 
 /// Writes the decimal digits of `v` ending at `buf[end]` (exclusive); returns the start.
 #[inline]
-fn digits(buf: &mut [u8; 40], end: usize, mut v: u64) -> usize {
+fn digits(buf: &mut [u8], end: usize, mut v: u64) -> usize {
     let mut i = end;
     while v >= 100 {
         let pair = (v % 100) as usize * 2;
@@ -45,22 +38,27 @@ fn digit_count(v: u64) -> usize {
     v.checked_ilog10().map_or(1, |l| l as usize + 1)
 }
 
-/// Appends the first `len` bytes of `buf`: the whole buffer is copied (a fixed-size copy,
-/// inlined, instead of a `memmove` call of a variable length) and the tail cut off.
+/// Room for any number we write (sign, 20 digits, point, 12 decimals).
+const ROOM: usize = 40;
+
+/// Appends `ROOM` bytes to `out` (a fixed-size write, inlined) for digits written in place
+/// (no intermediate buffer to copy: a variable-length copy is a `memmove` call, and reading
+/// back just-written bytes stalls store forwarding); returns where they start. The caller
+/// truncates to what it wrote.
 #[inline]
-fn push_prefix(out: &mut Vec<u8>, buf: &[u8; 40], len: usize) {
+fn room(out: &mut Vec<u8>) -> usize {
     let n = out.len();
-    out.extend_from_slice(buf);
-    out.truncate(n + len);
+    out.extend_from_slice(&[0u8; ROOM]);
+    n
 }
 
 /// Appends a u64 in decimal.
 #[inline]
 pub(crate) fn uint(out: &mut Vec<u8>, v: u64) {
-    let mut buf = [0u8; 40];
+    let n = room(out);
     let len = digit_count(v);
-    digits(&mut buf, len, v);
-    push_prefix(out, &buf, len);
+    digits(&mut out[n..], len, v);
+    out.truncate(n + len);
 }
 
 const POW10_F: [f64; 13] = [
@@ -109,14 +107,15 @@ pub(crate) fn fixed(out: &mut Vec<u8>, v: f64, decimals: usize) {
     let scaled = int | frac;
     // Layout in `buf` from 0: [sign][integer digits][.][fraction digits]; at most
     // 1 + 19 + 1 + 12 bytes (`int < 9e18`).
-    let mut buf = [0u8; 40];
+    let n = room(out);
+    let buf = &mut out[n..];
     let mut point = 0;
     if v < 0.0 && scaled != 0 {
         buf[0] = b'-';
         point = 1;
     }
     point += digit_count(int);
-    digits(&mut buf, point, int);
+    digits(buf, point, int);
     let mut end = point;
     if frac != 0 {
         buf[point] = b'.';
@@ -136,7 +135,7 @@ pub(crate) fn fixed(out: &mut Vec<u8>, v: f64, decimals: usize) {
             end -= 1;
         }
     }
-    push_prefix(out, &buf, end);
+    out.truncate(n + end);
 }
 
 /// Writes `v` as exactly `dst.len()` decimal digits, zero-padded (`v < 10^len`).

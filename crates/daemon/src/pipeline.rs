@@ -540,49 +540,39 @@ fn write_angles(
     angle: (u8, Axis, f64, u32),
     gateway_json: &[u8],
 ) {
-    use crate::json::{fixed, key, uint};
+    use crate::json::{fixed, uint};
     let (lighthouse, axis, angle_rad, sweep_ticks) = angle;
     let mut id_buf = IdBuf::default();
     out.extend_from_slice(b"{\"mote\":\"");
     out.extend_from_slice(id_buf.format(mote));
-    out.extend_from_slice(b"\",");
-    key(out, "seq");
+    out.extend_from_slice(b"\",\"seq\":");
     uint(out, seq);
     out.push(b',');
     write_time(out, &time);
-    out.push(b',');
-    key(out, "lighthouse");
+    out.extend_from_slice(b",\"lighthouse\":");
     uint(out, u64::from(lighthouse));
-    out.push(b',');
-    key(out, "axis");
+    out.extend_from_slice(b",\"axis\":");
     out.extend_from_slice(match axis {
         Axis::Azimuth => b"\"azimuth\"".as_slice(),
         Axis::Elevation => b"\"elevation\"".as_slice(),
     });
-    out.push(b',');
-    key(out, "angle_rad");
+    out.extend_from_slice(b",\"angle_rad\":");
     fixed(out, angle_rad, 9);
-    out.push(b',');
-    key(out, "sweep_ticks");
+    out.extend_from_slice(b",\"sweep_ticks\":");
     uint(out, u64::from(sweep_ticks));
-    out.push(b',');
-    key(out, "gateway");
+    out.extend_from_slice(b",\"gateway\":");
     out.extend_from_slice(gateway_json);
     out.push(b'}');
 }
 
 /// `"time":{...}` of a sample: ns and ticks as integers, mote seconds to the nanosecond.
 fn write_time(out: &mut Vec<u8>, time: &SampleTime) {
-    use crate::json::{fixed, key, uint};
-    key(out, "time");
-    out.push(b'{');
-    key(out, "host_unix_ns");
+    use crate::json::{fixed, uint};
+    out.extend_from_slice(b"\"time\":{\"host_unix_ns\":");
     uint(out, time.host_unix_ns);
-    out.push(b',');
-    key(out, "mote_ticks");
+    out.extend_from_slice(b",\"mote_ticks\":");
     uint(out, time.mote_ticks);
-    out.push(b',');
-    key(out, "mote_s");
+    out.extend_from_slice(b",\"mote_s\":");
     fixed(out, time.mote_s, 9);
     out.push(b'}');
 }
@@ -597,7 +587,7 @@ fn write_pose(
     gateway_json: &[u8],
     poses: &[LighthousePose],
 ) {
-    use crate::json::{fixed, fixed3, key, opt_fixed, uint};
+    use crate::json::{fixed, fixed3, opt_fixed, uint};
     let fix: &Fix = &last.fix.fix();
     let mut lighthouses = [0u8; MAX_LIGHTHOUSES];
     let mut n = 0;
@@ -609,8 +599,7 @@ fn write_pose(
     let mut id_buf = IdBuf::default();
     out.extend_from_slice(b"{\"mote\":\"");
     out.extend_from_slice(id_buf.format(mote));
-    out.extend_from_slice(b"\",");
-    key(out, "seq");
+    out.extend_from_slice(b"\",\"seq\":");
     uint(out, last.seq);
     out.push(b',');
     let time = SampleTime {
@@ -619,17 +608,13 @@ fn write_pose(
         mote_s: fix.time_s,
     };
     write_time(out, &time);
-    out.push(b',');
-    key(out, "position_m");
+    out.extend_from_slice(b",\"position_m\":");
     fixed3(out, fix.position_m, 6);
     out.push(b',');
     let u = uncertainty(fix, lighthouses, poses);
-    key(out, "uncertainty");
-    out.push(b'{');
-    key(out, "std_m");
+    out.extend_from_slice(b"\"uncertainty\":{\"std_m\":");
     fixed3(out, u.std_m, 6);
-    out.push(b',');
-    key(out, "covariance_m2");
+    out.extend_from_slice(b",\"covariance_m2\":");
     match &u.covariance_m2 {
         Some(c) => {
             // To 1e-12 m^2: a 1 um standard deviation still has six digits. Symmetric: each
@@ -674,19 +659,14 @@ fn write_pose(
         }
         None => out.extend_from_slice(b"null"),
     }
-    out.extend_from_slice(b"},");
-    key(out, "method");
+    out.extend_from_slice(b"},\"method\":");
     out.extend_from_slice(match fix.method {
         lighthouse_track::Method::Dlt => b"\"dlt\"".as_slice(),
         lighthouse_track::Method::Ekf => b"\"ekf\"".as_slice(),
     });
-    out.push(b',');
-    key(out, "tracker");
+    out.extend_from_slice(b",\"tracker\":");
     out.extend_from_slice(tracker_json);
-    out.push(b',');
-    key(out, "quality");
-    out.push(b'{');
-    key(out, "reprojection_rms_deg");
+    out.extend_from_slice(b",\"quality\":{\"reprojection_rms_deg\":");
     opt_fixed(
         out,
         fix.reprojection_rms_deg
@@ -694,8 +674,7 @@ fn write_pose(
             .map(|v| v.max(0.0)),
         6,
     );
-    out.push(b',');
-    key(out, "ray_distance_m");
+    out.extend_from_slice(b",\"ray_distance_m\":");
     opt_fixed(
         out,
         fix.ray_distance_m
@@ -703,8 +682,7 @@ fn write_pose(
             .map(|v| v.max(0.0)),
         6,
     );
-    out.push(b',');
-    key(out, "max_angle_age_s");
+    out.extend_from_slice(b",\"max_angle_age_s\":");
     fixed(
         out,
         if fix.max_age_s.is_finite() {
@@ -714,8 +692,7 @@ fn write_pose(
         },
         6,
     );
-    out.push(b',');
-    key(out, "angle_ages_s");
+    out.extend_from_slice(b",\"angle_ages_s\":");
     out.push(b'[');
     for (i, &l) in lighthouses.iter().enumerate() {
         if i > 0 {
@@ -728,8 +705,7 @@ fn write_pose(
         opt_fixed(out, (!ages[1].is_nan()).then_some(f64::from(ages[1])), 6);
         out.push(b']');
     }
-    out.extend_from_slice(b"]},");
-    key(out, "lighthouses");
+    out.extend_from_slice(b"]},\"lighthouses\":");
     out.push(b'[');
     for (i, &l) in lighthouses.iter().enumerate() {
         if i > 0 {
@@ -737,8 +713,7 @@ fn write_pose(
         }
         uint(out, u64::from(l));
     }
-    out.extend_from_slice(b"],");
-    key(out, "gateway");
+    out.extend_from_slice(b"],\"gateway\":");
     out.extend_from_slice(gateway_json);
     out.push(b'}');
 }

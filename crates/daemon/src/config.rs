@@ -220,8 +220,9 @@ pub enum ClockMode {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrackingConfig {
-    /// Tracker per mote: `latest` (the paper's DLT on the latest angles), `fresh-dlt` (DLT only
-    /// on angles younger than `max_angle_age_ms`), `ekf`.
+    /// Tracker per mote: `ekf` (default: the most accurate, docs/accuracy.md), `fresh-dlt` (DLT
+    /// only on angles younger than `max_angle_age_ms`), `latest` (the paper's DLT on the latest
+    /// angles).
     pub tracker: String,
     /// `estimate` (default) or `fixed` (see [`ClockMode`]). An angle-log replay always decodes
     /// at the fixed `replay.tick_hz` its angles were encoded with.

@@ -45,7 +45,7 @@ struct Cli {
     /// Replay / simulator speed (1 = real time, 0 = as fast as possible).
     #[arg(long, env = "LIGHTHOUSED_SPEED")]
     speed: Option<f64>,
-    /// Tracker: latest, fresh-dlt or ekf.
+    /// Tracker: ekf (default), fresh-dlt or latest.
     #[arg(long, env = "LIGHTHOUSED_TRACKER")]
     tracker: Option<String>,
     /// Refuse fixes with an angle older than this, ms (0 = off).

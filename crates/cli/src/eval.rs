@@ -708,7 +708,7 @@ mod tests {
         a.truth_angles = None;
         a.sim = Some(scenario.clone());
         a.duration = 4.0;
-        // Mote 2 (the line): motes 0 and 1 of the demo share an address (see the report).
+        // Mote 2 (the line).
         a.mote = 2;
         let outcome = execute(&a).unwrap();
         let r = &outcome.evaluation.report;
@@ -723,9 +723,14 @@ mod tests {
         let window = r.window_s.unwrap();
         assert!(window[1] - window[0] > 3.5 && window[1] < 4.5, "{window:?}");
         assert!(outcome.note.unwrap().contains("clock estimate"));
+        // Every mote of the demo has its own address, so mote 0 is scored as well.
         a.mote = 0;
+        let first = execute(&a).unwrap().evaluation.report;
+        assert!(first.fixes > 300, "{}", first.to_table());
+        // A mote the scenario does not have is a clear error, not a panic.
+        a.mote = 99;
         let err = execute(&a).err().unwrap().to_string();
-        assert!(err.contains("share the address"), "{err}");
+        assert!(err.contains("--mote 99"), "{err}");
     }
 
     #[test]

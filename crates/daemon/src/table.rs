@@ -10,7 +10,7 @@ use crate::MoteId;
 
 /// Bytes of one tracked mote besides its tracker, clock estimator and angle slots: the table
 /// bucket (key, box pointer, the hash map's control byte) and the boxed entry. (Boxing keeps
-/// the table's empty buckets small.) The heap parts are added at run time ([`Mote::bytes`]:
+/// the table's empty buckets small.) The heap parts are added at run time (`Mote::bytes`:
 /// `size_of_val` of the boxed tracker, estimator and slots); the bench measures the whole with
 /// a counting allocator.
 pub const MOTE_BYTES_ESTIMATE: usize = std::mem::size_of::<MoteId>()

@@ -94,6 +94,63 @@ pub struct Outcome {
     pub evaluation: Evaluation,
     /// A line describing the input (simulations: decoded reports, clock estimate).
     pub note: Option<String>,
+    /// The truth sampled on a regular grid over the scored fixes' span (`None` where the source
+    /// has no truth), for the plot; empty unless `--plot` was given.
+    pub truth_track: Vec<TruthSample>,
+}
+
+/// One sample of the plot's truth grid: truth time (s), the true position (m) or `None` where
+/// the source has no truth.
+pub type TruthSample = (f64, Option<[f64; 3]>);
+
+/// Step of the plot's truth grid, seconds.
+const TRUTH_STEP_S: f64 = 1.0 / 60.0;
+/// The plot breaks a fix line where consecutive fixes are more than this apart, seconds.
+const PLOT_MAX_GAP_S: f64 = 0.25;
+
+/// `truth` sampled every `TRUTH_STEP_S` over the span of the scored fixes (clipped to the
+/// scored window), `None` where the source has no truth.
+fn sample_truth(evaluation: &Evaluation, truth: &dyn TruthSource) -> Vec<TruthSample> {
+    let (Some(first), Some(last)) = (evaluation.fixes.first(), evaluation.fixes.last()) else {
+        return Vec::new();
+    };
+    let (mut t0, mut t1) = (first.truth_time_s, last.truth_time_s);
+    if let Some([w0, w1]) = evaluation.report.window_s {
+        t0 = t0.max(w0);
+        t1 = t1.min(w1);
+    }
+    if !(t0.is_finite() && t1.is_finite() && t0 <= t1) {
+        return Vec::new();
+    }
+    let steps = ((t1 - t0) / TRUTH_STEP_S).floor() as usize;
+    (0..=steps)
+        .map(|i| {
+            let t = t0 + i as f64 * TRUTH_STEP_S;
+            (t, truth.position_at(t).map(|p| [p.x, p.y, p.z]))
+        })
+        .collect()
+}
+
+/// Splits a time-ordered series into the runs to draw as separate lines: a run ends at a point
+/// with no value (`None`) and where the next point is more than `max_gap_s` later.
+fn segments(points: &[(f64, Option<f64>)], max_gap_s: f64) -> Vec<Vec<(f64, f64)>> {
+    let mut out: Vec<Vec<(f64, f64)>> = Vec::new();
+    let mut current: Vec<(f64, f64)> = Vec::new();
+    for &(t, value) in points {
+        let gap = current
+            .last()
+            .is_some_and(|&(last, _)| t - last > max_gap_s);
+        if (value.is_none() || gap) && !current.is_empty() {
+            out.push(std::mem::take(&mut current));
+        }
+        if let Some(v) = value {
+            current.push((t, v));
+        }
+    }
+    if !current.is_empty() {
+        out.push(current);
+    }
+    out
 }
 
 fn pairs(values: &[f64], flag: &str) -> anyhow::Result<Vec<(f64, f64)>> {
@@ -166,10 +223,16 @@ pub fn execute(args: &Args) -> anyhow::Result<Outcome> {
         truth_offset_s,
         window,
     )?;
+    let truth_track = if args.plot.is_some() {
+        sample_truth(&evaluation, truth.as_ref())
+    } else {
+        Vec::new()
+    };
     Ok(Outcome {
         log: Some(log),
         evaluation,
         note: None,
+        truth_track,
     })
 }
 
@@ -248,28 +311,32 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &outcome.evaluation,
         outcome.log.as_ref(),
         args.json,
-        args.plot.as_deref(),
+        args.plot
+            .as_deref()
+            .map(|p| (p, outcome.truth_track.as_slice())),
     )
 }
 
 /// Prints an evaluation the way `lighthouse eval` does: the table, or one JSON object (with
-/// `log`, the angle log's row counts, when given); and draws the plot when asked. Any source of
+/// `log`, the angle log's row counts, when given); and draws the plot when asked (to the path,
+/// with the truth sampled as [`Outcome::truth_track`]). Any source of
 /// measurements and truth (e.g. a simulated scenario run through
 /// [`lighthouse_eval::evaluate`] with a [`lighthouse_eval::TruthFn`]) can use it.
 pub fn present(
     evaluation: &Evaluation,
     log: Option<&AngleLogSummary>,
     json: bool,
-    plot_path: Option<&Path>,
+    plot_to: Option<(&Path, &[TruthSample])>,
 ) -> anyhow::Result<()> {
-    if let Some(path) = plot_path {
-        plot(evaluation, path).with_context(|| format!("plotting {}", path.display()))?;
+    if let Some((path, truth_track)) = plot_to {
+        plot(evaluation, truth_track, path)
+            .with_context(|| format!("plotting {}", path.display()))?;
     }
     if json {
         println!("{}", serde_json::to_string(&to_json(evaluation, log)?)?);
     } else {
         print!("{}", evaluation.report.to_table());
-        if let Some(path) = plot_path {
+        if let Some((path, _)) = plot_to {
             println!("plot written to {}", path.display());
         }
     }
@@ -277,8 +344,15 @@ pub fn present(
 }
 
 /// Draws Fig. 8 (X, Y, Z of the fixes against the truth over time) and Fig. 9 (the error of
-/// each axis over time) into one SVG, four panels stacked.
-pub fn plot(evaluation: &Evaluation, path: &Path) -> anyhow::Result<()> {
+/// each axis over time) into one SVG, four panels stacked. The truth line is `truth_track`
+/// (time, position or `None` where unknown; see [`Outcome::truth_track`]), broken where the
+/// truth is missing; the error lines break where consecutive fixes are more than
+/// `PLOT_MAX_GAP_S` apart.
+pub fn plot(
+    evaluation: &Evaluation,
+    truth_track: &[TruthSample],
+    path: &Path,
+) -> anyhow::Result<()> {
     use plotters::prelude::*;
 
     let fixes = &evaluation.fixes;
@@ -302,6 +376,12 @@ pub fn plot(evaluation: &Evaluation, path: &Path) -> anyhow::Result<()> {
         // The range covers the truth and the bulk of the fixes (1st..99th percentile), so a
         // few wild stale fixes do not squash the trajectory.
         let mut values: Vec<f64> = fixes.iter().map(|f| f.truth_m[k]).collect();
+        let truth_k: Vec<(f64, Option<f64>)> = truth_track
+            .iter()
+            .filter(|(t, _)| *t >= t0 && *t <= t1)
+            .map(|(t, p)| (*t, p.map(|p| p[k])))
+            .collect();
+        values.extend(truth_k.iter().filter_map(|(_, v)| *v));
         let mut fixed: Vec<f64> = fixes.iter().map(|f| f.fix.position_m[k]).collect();
         fixed.sort_by(f64::total_cmp);
         let lo_fix = fixed[fixed.len() / 100];
@@ -339,12 +419,12 @@ pub fn plot(evaluation: &Evaluation, path: &Path) -> anyhow::Result<()> {
                     .map(|f| Circle::new((f.truth_time_s, f.fix.position_m[k]), 1, BLUE.filled())),
             )
             .map_err(|e| anyhow::anyhow!("{e}"))?;
-        chart
-            .draw_series(LineSeries::new(
-                fixes.iter().map(|f| (f.truth_time_s, f.truth_m[k])),
-                BLACK.stroke_width(1),
-            ))
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        // The grid is regular, so only missing truth breaks the line.
+        for run in segments(&truth_k, 2.0 * TRUTH_STEP_S) {
+            chart
+                .draw_series(LineSeries::new(run, BLACK.stroke_width(1)))
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+        }
     }
     // Fig. 9: the error of each axis over time, in cm, clipped at the 99.5th percentile of
     // |error| so the periods of small error stay readable.
@@ -371,14 +451,20 @@ pub fn plot(evaluation: &Evaluation, path: &Path) -> anyhow::Result<()> {
         .draw()
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     for (k, colour) in [RED, GREEN, BLUE].into_iter().enumerate() {
-        chart
-            .draw_series(LineSeries::new(
-                fixes
-                    .iter()
-                    .map(|f| (f.truth_time_s, (f.error_m[k] * 100.0).clamp(-top, top))),
-                colour.stroke_width(1),
-            ))
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let points: Vec<(f64, Option<f64>)> = fixes
+            .iter()
+            .map(|f| {
+                (
+                    f.truth_time_s,
+                    Some((f.error_m[k] * 100.0).clamp(-top, top)),
+                )
+            })
+            .collect();
+        for run in segments(&points, PLOT_MAX_GAP_S) {
+            chart
+                .draw_series(LineSeries::new(run, colour.stroke_width(1)))
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+        }
     }
     root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
@@ -603,10 +689,16 @@ mod sim_source {
             true_hz,
             (rate_hz / true_hz - 1.0) * 1e6
         );
+        let truth_track = if args.plot.is_some() {
+            sample_truth(&evaluation, &truth)
+        } else {
+            Vec::new()
+        };
         Ok(Outcome {
             log: None,
             evaluation,
             note: Some(note),
+            truth_track,
         })
     }
 }
@@ -661,12 +753,65 @@ mod tests {
         let table = outcome.evaluation.report.to_table();
         assert!(table.contains(&format!("fixes {fixes} scored")), "{table}");
         let path = std::env::temp_dir().join(format!("lh-eval-plot-{}.svg", std::process::id()));
-        plot(&outcome.evaluation, &path).unwrap();
+        let mut a = args();
+        a.plot = Some(path.clone());
+        let outcome = execute(&a).unwrap();
+        // The truth is sampled every 1/60 s over the fixes' span, and known on most of it.
+        let track = &outcome.truth_track;
+        let span = outcome.evaluation.fixes.last().unwrap().truth_time_s
+            - outcome.evaluation.fixes.first().unwrap().truth_time_s;
+        assert!(track.len() as f64 >= span * 60.0, "{} samples", track.len());
+        assert!(
+            track
+                .windows(2)
+                .all(|w| (w[1].0 - w[0].0 - TRUTH_STEP_S).abs() < 1e-9)
+        );
+        assert!(track.iter().filter(|(_, p)| p.is_some()).count() > track.len() / 2);
+        plot(&outcome.evaluation, track, &path).unwrap();
         let svg = std::fs::read_to_string(&path).unwrap();
         assert!(svg.starts_with("<svg"));
         assert!(svg.contains("Fig. 9"));
+        assert!(svg.contains("Fig. 8 (X)"));
         assert!(svg.matches("<circle").count() > 0);
+        assert!(svg.matches("<polyline").count() >= 6);
         std::fs::remove_file(&path).ok();
+    }
+
+    #[test]
+    fn segments_break_at_gaps_and_missing_values() {
+        // A gap of 0.5 s between 0.2 and 0.7 with a 0.25 s limit: two runs.
+        let points = [
+            (0.0, Some(1.0)),
+            (0.1, Some(2.0)),
+            (0.2, Some(3.0)),
+            (0.7, Some(4.0)),
+            (0.8, Some(5.0)),
+        ];
+        let runs = segments(&points, 0.25);
+        assert_eq!(
+            runs,
+            vec![
+                vec![(0.0, 1.0), (0.1, 2.0), (0.2, 3.0)],
+                vec![(0.7, 4.0), (0.8, 5.0)]
+            ]
+        );
+        // No gap over the limit: one run.
+        assert_eq!(segments(&points, 0.6).len(), 1);
+        // Missing values break the run and are dropped; leading/trailing ones leave no empty run.
+        let holes = [
+            (0.0, None),
+            (0.1, Some(1.0)),
+            (0.2, None),
+            (0.3, None),
+            (0.4, Some(2.0)),
+            (0.5, Some(3.0)),
+            (0.6, None),
+        ];
+        assert_eq!(
+            segments(&holes, 1.0),
+            vec![vec![(0.1, 1.0)], vec![(0.4, 2.0), (0.5, 3.0)]]
+        );
+        assert!(segments(&[], 1.0).is_empty());
     }
 
     #[test]

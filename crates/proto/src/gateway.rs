@@ -514,6 +514,20 @@ pub(crate) mod tests {
         }
     }
 
+    /// Decodes `stream` pushed in chunks cut at `cuts` (taken modulo the length, sorted).
+    fn decode_chunked(stream: &[u8], cuts: &[usize]) -> (Vec<Owned>, StreamDecoder) {
+        let mut cuts: Vec<usize> = cuts.iter().map(|c| c % (stream.len() + 1)).collect();
+        cuts.sort_unstable();
+        let mut d = StreamDecoder::new();
+        let mut got = Vec::new();
+        let mut last = 0;
+        for c in cuts.into_iter().chain([stream.len()]) {
+            d.push(&stream[last..c], |r| got.push(own(r)));
+            last = c;
+        }
+        (got, d)
+    }
+
     fn decode_all<const N: usize>(d: &mut StreamDecoder<N>, bytes: &[u8]) -> Vec<Owned> {
         let mut v = Vec::new();
         d.push(bytes, |r| v.push(own(r)));
@@ -733,15 +747,7 @@ pub(crate) mod tests {
             let mut whole = StreamDecoder::new();
             prop_assert_eq!(&decode_all(&mut whole, &stream), &want);
             // random chunking gives the same frames
-            let mut cuts: Vec<usize> = cuts.iter().map(|c| c % (stream.len() + 1)).collect();
-            cuts.sort_unstable();
-            let mut d = StreamDecoder::new();
-            let mut got = Vec::new();
-            let mut last = 0;
-            for c in cuts.into_iter().chain([stream.len()]) {
-                d.push(&stream[last..c], |r| got.push(own(r)));
-                last = c;
-            }
+            let (got, d) = decode_chunked(&stream, &cuts);
             prop_assert_eq!(&got, &want);
             prop_assert_eq!(d.stats(), whole.stats());
         }
@@ -779,15 +785,7 @@ pub(crate) mod tests {
             for g in &good {
                 prop_assert!(it.any(|o| o == g), "lost frame {:?}", g);
             }
-            let mut cuts: Vec<usize> = cuts.iter().map(|c| c % (stream.len() + 1)).collect();
-            cuts.sort_unstable();
-            let mut d = StreamDecoder::new();
-            let mut got = Vec::new();
-            let mut last = 0;
-            for c in cuts.into_iter().chain([stream.len()]) {
-                d.push(&stream[last..c], |r| got.push(own(r)));
-                last = c;
-            }
+            let (got, d) = decode_chunked(&stream, &cuts);
             prop_assert_eq!(&got, &all);
             prop_assert_eq!(d.stats(), whole.stats());
         }

@@ -266,6 +266,18 @@ fn splitmix(mut x: u64) -> u64 {
     x ^ (x >> 31)
 }
 
+/// A laser-width pulse at a uniformly random angle of the sweep (within `half` of boresight)
+/// that starts at `t_sync`: an outlier or a spurious reflection.
+fn random_sweep_pulse(rng: &mut SmallRng, t_sync: f64, half: f64, width_s: f64) -> Pulse {
+    let a =
+        rng.random_range(core::f64::consts::FRAC_PI_2 - half..core::f64::consts::FRAC_PI_2 + half);
+    let start = t_sync + Schedule::sweep_delay_s(a);
+    Pulse {
+        start,
+        end: start + width_s,
+    }
+}
+
 fn exp_draw(rng: &mut SmallRng, mean: f64) -> f64 {
     let u: f64 = rng.random_range(f64::MIN_POSITIVE..1.0);
     -u.ln() * mean
@@ -520,14 +532,8 @@ impl MoteRt {
             if outlier {
                 // the direct hit is lost; a pulse at a random time of the sweep takes its place
                 laser_seen = false;
-                let a = self.rng.random_range(
-                    core::f64::consts::FRAC_PI_2 - half..core::f64::consts::FRAC_PI_2 + half,
-                );
-                let start = t_sync_j + Schedule::sweep_delay_s(a);
-                pulses[count] = Pulse {
-                    start,
-                    end: start + rx.laser_width_s(d),
-                };
+                pulses[count] =
+                    random_sweep_pulse(&mut self.rng, t_sync_j, half, rx.laser_width_s(d));
                 count += 1;
                 self.stats.outliers_injected += 1;
             }
@@ -545,14 +551,8 @@ impl MoteRt {
                 }
             }
             if spurious {
-                let a = self.rng.random_range(
-                    core::f64::consts::FRAC_PI_2 - half..core::f64::consts::FRAC_PI_2 + half,
-                );
-                let start = t_sync_j + Schedule::sweep_delay_s(a);
-                pulses[count] = Pulse {
-                    start,
-                    end: start + rx.laser_width_s(d),
-                };
+                pulses[count] =
+                    random_sweep_pulse(&mut self.rng, t_sync_j, half, rx.laser_width_s(d));
                 count += 1;
                 self.stats.outliers_injected += 1;
             }

@@ -1,12 +1,14 @@
 //! Benchmarks: a two-lighthouse fix (the previous iterative path `old_*`, the closed-form
-//! `triangulate2*` and `PreparedPair`), N-lighthouse DLT, one PnP calibration. Run with
+//! `triangulate2*` and `PreparedPair`), N-lighthouse DLT, one PnP calibration, the factory
+//! calibration's `distort` and `correct`. Run with
 //! `cargo bench -p lighthouse-geometry`; divan prints the medians.
 
 use divan::black_box;
 use lighthouse_geometry::pnp::{Correspondence, PnpConfig, calibrate};
 use lighthouse_geometry::{
-    AngleObservation, Axis, LighthousePose, PreparedPair, angle_to_image, angle_to_image_fast,
-    project, triangulate, triangulate2, triangulate2_image, triangulate2_image_iterative,
+    AngleObservation, Axis, AxisCalibration, FactoryCalibration, LighthousePose, PreparedPair,
+    angle_to_image, angle_to_image_fast, project, triangulate, triangulate2, triangulate2_image,
+    triangulate2_image_iterative,
 };
 use nalgebra::{Matrix3, Point3, Vector3};
 use rand::{Rng, SeedableRng, rngs::SmallRng};
@@ -286,4 +288,57 @@ fn calibrate_one_lighthouse(bencher: divan::Bencher) {
         ..PnpConfig::default()
     };
     bencher.bench_local(|| calibrate(black_box(&corr), black_box(&config)).unwrap());
+}
+
+/// A realistic v1 station calibration (magnitudes of libsurvive's plotted OOTX values).
+fn factory_calibration() -> FactoryCalibration {
+    let axis = |phase, tilt, curve, gibphase, gibmag| AxisCalibration {
+        phase,
+        tilt,
+        curve,
+        gibphase,
+        gibmag,
+    };
+    FactoryCalibration {
+        axes: [
+            axis(0.031, 0.0101, 0.0015, 1.71, 0.0092),
+            axis(-0.027, -0.0085, 0.0012, -1.68, 0.0078),
+        ],
+    }
+}
+
+/// 1024 measured angle pairs over +-60 degrees.
+fn distorted_pairs(c: &FactoryCalibration) -> Vec<[f64; 2]> {
+    let mut rng = SmallRng::seed_from_u64(11);
+    (0..1024)
+        .map(|_| {
+            let h = std::f64::consts::FRAC_PI_2;
+            c.distort([
+                h + rng.random_range(-1.0..1.0),
+                h + rng.random_range(-1.0..1.0),
+            ])
+        })
+        .collect()
+}
+
+#[divan::bench]
+fn factory_correct(bencher: divan::Bencher) {
+    let c = factory_calibration();
+    let pairs = distorted_pairs(&c);
+    let mut i = 0;
+    bencher.bench_local(|| {
+        i = (i + 1) % pairs.len();
+        black_box(&c).correct(black_box(pairs[i]))
+    });
+}
+
+#[divan::bench]
+fn factory_distort_with_jacobian(bencher: divan::Bencher) {
+    let c = factory_calibration();
+    let pairs = distorted_pairs(&c);
+    let mut i = 0;
+    bencher.bench_local(|| {
+        i = (i + 1) % pairs.len();
+        black_box(&c).distort_with_jacobian(black_box(pairs[i]))
+    });
 }

@@ -56,6 +56,12 @@ pub enum GeometryError {
         /// Determinant of R.
         determinant: f64,
     },
+    /// Inverting a base station's factory calibration did not converge (or left (0, pi)).
+    #[error("factory calibration correction did not converge (last step {residual_rad:e} rad)")]
+    CalibrationNotConverged {
+        /// Size of the last Newton step, radians (may be non-finite).
+        residual_rad: f64,
+    },
     /// An iterative solver did not converge or found no consensus.
     #[error("solver failed: {0}")]
     SolverFailed(&'static str),

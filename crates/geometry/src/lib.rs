@@ -11,6 +11,7 @@
 pub mod camera;
 pub mod dlt;
 mod error;
+pub mod factory;
 pub mod pnp;
 
 pub use camera::{
@@ -21,6 +22,7 @@ pub use dlt::{
     triangulate2_image, triangulate2_image_iterative,
 };
 pub use error::GeometryError;
+pub use factory::{AxisCalibration, FactoryCalibration};
 pub use lighthouse_proto::Axis;
 pub use pnp::{AxisCorrection, CorrectionFit, Correspondence, PnpConfig, PnpResult, calibrate};
 

@@ -1,5 +1,6 @@
 //! `lighthouse decode`: gateway bytes (a capture file or a serial port) -> HDLC `'P'` frames ->
-//! 802.15.4 frames -> reports, one line each, then the counters of good and bad frames.
+//! 802.15.4 frames -> reports and base-station info blocks, one line each, then the counters of
+//! good and bad frames.
 
 use std::io::{Read, Write};
 use std::path::PathBuf;
@@ -8,7 +9,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use lighthouse_proto::gateway::{GatewayFrame, StreamDecoder};
 use lighthouse_proto::radio::{FcsMode, RadioFrame};
-use lighthouse_proto::report::Record;
+use lighthouse_proto::report::{Record, StationInfoRepr};
 use lighthouse_proto::{Axis, pulse};
 
 /// Arguments of `lighthouse decode`.
@@ -60,6 +61,8 @@ pub struct Counters {
     pub reports: u64,
     /// IMU records inside framed frames.
     pub imu: u64,
+    /// Base-station info records (decoded OOTX blocks) inside framed frames.
+    pub station_info: u64,
     /// Records of unknown type (skipped) or malformed records.
     pub bad_records: u64,
     /// Status, data, log and unknown gateway frames.
@@ -71,7 +74,7 @@ impl std::fmt::Display for Counters {
         write!(
             f,
             "bytes={} frames={} bad_frames={} sniffed={} bad_radio={} legacy={} legacy_imu={} \
-             framed={} reports={} imu={} bad_records={} other={}",
+             framed={} reports={} imu={} station_info={} bad_records={} other={}",
             self.bytes,
             self.frames,
             self.bad_frames,
@@ -82,6 +85,7 @@ impl std::fmt::Display for Counters {
             self.framed,
             self.reports,
             self.imu,
+            self.station_info,
             self.bad_records,
             self.other
         )
@@ -109,6 +113,34 @@ fn axis_name(axis: Axis) -> &'static str {
         Axis::Azimuth => "az",
         Axis::Elevation => "el",
     }
+}
+
+/// One base station's info block on one line: identity, then each rotor's factory calibration
+/// (radians, as OOTX sends them).
+fn station_info_line(mote: &str, seq: &str, s: &StationInfoRepr) -> String {
+    let i = &s.info;
+    let mut line = format!(
+        "station-info mote={mote} seq={seq} lh={} id={:08x} fw={} proto={} hw={} mode={} \
+         faults={} unlock={} accel={},{},{}",
+        lighthouse_name(s.lighthouse),
+        i.id,
+        i.firmware_version(),
+        i.protocol_version(),
+        i.hw_version,
+        lighthouse_name(i.mode_current),
+        i.sys_faults,
+        i.sys_unlock_count,
+        i.accel_dir[0],
+        i.accel_dir[1],
+        i.accel_dir[2],
+    );
+    for (axis, c) in i.fcal.iter().enumerate() {
+        line.push_str(&format!(
+            " fcal{axis}=phase:{},tilt:{},curve:{},gibphase:{},gibmag:{}",
+            c.phase, c.tilt, c.curve, c.gibphase, c.gibmag
+        ));
+    }
+    line
 }
 
 fn hex(bytes: &[u8]) -> String {
@@ -217,6 +249,10 @@ impl Decoder {
                                             "imu mote={mote} seq={seq} accel={:?} gyro={:?} ticks={}",
                                             imu.accel, imu.gyro, imu.ticks
                                         ));
+                                    }
+                                    Ok(Record::StationInfo(info)) => {
+                                        counters.station_info += 1;
+                                        line(station_info_line(&mote, &seq, &info));
                                     }
                                     Ok(Record::Unknown { kind }) => {
                                         counters.bad_records += 1;
@@ -369,6 +405,51 @@ mod tests {
         // Any chunking gives the same lines.
         let (c1, lines1) = decode(&bytes, 1);
         assert_eq!((c1, lines1), (c, lines));
+    }
+
+    #[test]
+    fn station_info_records_print_on_one_line() {
+        use lighthouse_proto::ootx::{BaseStationInfo, RotorCalibration};
+        use lighthouse_proto::{gateway, mac, radio::framed};
+        let mut info = BaseStationInfo {
+            fw_version: (436 << 6) | 6,
+            id: 0x51B0_0001,
+            hw_version: 9,
+            accel_dir: [0, 127, -1],
+            mode_current: 1,
+            ..BaseStationInfo::default()
+        };
+        info.fcal[0] = RotorCalibration {
+            phase: 0.0625,
+            tilt: -0.5,
+            curve: 0.25,
+            gibphase: 1.25,
+            gibmag: -0.125,
+        };
+        let record = Record::StationInfo(StationInfoRepr {
+            lighthouse: 1,
+            info,
+        });
+        let mut psdu = [0u8; 127];
+        let n = framed::emit(
+            &mac::Repr::broadcast_data(0xCAFE, 0x0123_4567_89AB_CDEF, 9),
+            &[record],
+            &mut psdu,
+        )
+        .unwrap();
+        let mut wire = [0u8; 512];
+        let m = gateway::encode_sniffer(1, &psdu[..n], 11, &mut wire).unwrap();
+        let (c, lines) = decode(&wire[..m], 5);
+        assert_eq!((c.station_info, c.bad_records, c.reports), (1, 0, 0), "{c}");
+        assert_eq!(
+            lines,
+            [
+                "station-info mote=0123456789abcdef seq=9 lh=B id=51b00001 fw=436 proto=6 hw=9 \
+                 mode=B faults=0 unlock=0 accel=0,127,-1 \
+                 fcal0=phase:0.0625,tilt:-0.5,curve:0.25,gibphase:1.25,gibmag:-0.125 \
+                 fcal1=phase:0,tilt:0,curve:0,gibphase:0,gibmag:0"
+            ]
+        );
     }
 
     #[test]

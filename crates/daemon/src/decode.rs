@@ -125,7 +125,10 @@ fn decode_psdu(
                         counters.imu_records += 1;
                         out(Decoded::Imu);
                     }
-                    Ok(Record::Unknown { .. }) => counters.unknown_records += 1,
+                    // handled by the station-info commit that follows
+                    Ok(Record::StationInfo(_)) | Ok(Record::Unknown { .. }) => {
+                        counters.unknown_records += 1
+                    }
                     Err(_) => {
                         // A truncated record ends the payload: the rest cannot be framed.
                         counters.radio_errors += 1;

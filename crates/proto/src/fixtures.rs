@@ -3,8 +3,9 @@
 use crate::gateway::{self, GatewayFrame, StreamDecoder};
 use crate::legacy::{LegacyPacket, LegacyRepr};
 use crate::mac::{self, Address};
+use crate::ootx::RotorCalibration;
 use crate::radio::{self, FcsMode, RadioFrame, framed};
-use crate::report::{Record, ReportRepr};
+use crate::report::{Record, ReportRepr, StationInfoRepr};
 use crate::{Axis, Error};
 use std::vec::Vec;
 
@@ -149,4 +150,66 @@ fn openwsn_sniffer_frame_escaped_at_both_levels() {
     )
     .unwrap();
     assert_eq!(mote[..m - 2], psdu[..psdu.len() - 2]);
+}
+
+#[test]
+fn framed_station_info() {
+    let bytes = doc_fixture("station-info");
+    assert_eq!(bytes.len(), 54);
+    let RadioFrame::Framed { mac, payload } = RadioFrame::parse(&bytes, FcsMode::Check).unwrap()
+    else {
+        panic!("not a framed frame")
+    };
+    assert_eq!(
+        mac,
+        mac::Repr::broadcast_data(0xABCD, 0x0123_4567_89AB_CDEF, 8)
+    );
+    let records: Vec<_> = payload.records().collect();
+    let [Ok(Record::StationInfo(s))] = records[..] else {
+        panic!("not one station-info record: {records:?}")
+    };
+    // the values the doc states, compared as numbers (every one is exact in float16)
+    assert_eq!(s.lighthouse, 1);
+    let info = s.info;
+    assert_eq!(
+        (info.id, info.firmware_version(), info.protocol_version()),
+        (0x51B0_0001, 436, 6)
+    );
+    assert_eq!(
+        info.fcal,
+        [
+            RotorCalibration {
+                phase: 0.0625,
+                tilt: -0.007_812_5,
+                curve: 0.001_953_125,
+                gibphase: 1.25,
+                gibmag: -0.003_906_25,
+            },
+            RotorCalibration {
+                phase: -0.031_25,
+                tilt: 0.003_906_25,
+                curve: 0.0,
+                gibphase: 2.5,
+                gibmag: 0.015_625,
+            },
+        ]
+    );
+    assert_eq!(
+        (info.sys_unlock_count, info.hw_version, info.accel_dir),
+        (3, 9, [0, 127, -1])
+    );
+    assert_eq!((info.mode_current, info.sys_faults), (1, 0));
+    assert_eq!(s, crate::report::tests::sample_station_info());
+    // and the emitter writes exactly the doc's bytes
+    let mut out = [0u8; 127];
+    let n = framed::emit(
+        &mac,
+        &[Record::StationInfo(StationInfoRepr {
+            lighthouse: 1,
+            info,
+        })],
+        &mut out,
+    )
+    .unwrap();
+    assert_eq!(out[..n], bytes[..]);
 }

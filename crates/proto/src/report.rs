@@ -7,7 +7,11 @@
 //! - Report (type 0x01, 10 bytes): `lighthouse u8`, `flags u8` (bit 0 axis, bit 1 OOTX bit
 //!   present, bit 2 OOTX bit value), `sync_ticks u32 LE`, `sweep_ticks u32 LE`.
 //! - IMU (type 0x02, 16 bytes): accel x/y/z i16 LE, gyro x/y/z i16 LE, `ticks u32 LE`.
+//! - Station info (type 0x03, 34 bytes for v6): `lighthouse u8`, then the base station's OOTX
+//!   payload exactly as it was received (the 33-byte v6 info block, [`BaseStationInfo`]). The
+//!   mote assembles the OOTX frames and sends the decoded block now and then.
 
+use crate::ootx::{BaseStationInfo, INFO_V6_LEN};
 use crate::{Axis, Error, Result};
 
 /// Version byte this crate writes and reads.
@@ -18,10 +22,14 @@ pub const RADIO_MAX_PSDU: usize = 127;
 pub const KIND_REPORT: u8 = 0x01;
 /// Record type of an IMU sample.
 pub const KIND_IMU: u8 = 0x02;
+/// Record type of a base station's info block (OOTX payload) as a mote decoded it.
+pub const KIND_STATION_INFO: u8 = 0x03;
 /// Value length of a report record.
 pub const REPORT_LEN: usize = 10;
 /// Value length of an IMU record.
 pub const IMU_LEN: usize = 16;
+/// Value length of a station-info record this crate writes (lighthouse index + the v6 block).
+pub const STATION_INFO_LEN: usize = 1 + INFO_V6_LEN;
 /// Bytes of a record header (type, len).
 pub const RECORD_HEADER_LEN: usize = 2;
 
@@ -47,6 +55,10 @@ pub mod field {
     pub const IMU_GYRO: Field = 6..12;
     /// IMU value: ticks.
     pub const IMU_TICKS: Field = 12..16;
+    /// Station-info value: lighthouse index.
+    pub const STATION_INFO_LIGHTHOUSE: usize = 0;
+    /// Station-info value: start of the OOTX payload (to the end of the value).
+    pub const STATION_INFO_PAYLOAD: usize = 1;
 }
 
 const FLAG_AXIS: u8 = 1;
@@ -79,6 +91,44 @@ pub struct ImuRepr {
     pub ticks: u32,
 }
 
+/// A base station's info block (factory calibration, id, mode...) as the mote decoded it from
+/// that station's OOTX frames.
+///
+/// Equality and hashing go by the bytes the record puts on the wire (the info's float16 fields,
+/// so a NaN equals itself and `0.0` differs from `-0.0`), which makes it `Eq` although the info
+/// holds floats.
+#[derive(Debug, Clone, Copy)]
+pub struct StationInfoRepr {
+    /// Lighthouse index (0 = A, 1 = B, ...) of the station, as the mote attributes its syncs.
+    pub lighthouse: u8,
+    /// The station's info block.
+    pub info: BaseStationInfo,
+}
+
+impl StationInfoRepr {
+    /// The info block as it goes on the wire (33 bytes, v6).
+    pub fn info_bytes(&self) -> [u8; INFO_V6_LEN] {
+        let mut b = [0u8; INFO_V6_LEN];
+        self.info.emit(&mut b);
+        b
+    }
+}
+
+impl PartialEq for StationInfoRepr {
+    fn eq(&self, other: &Self) -> bool {
+        self.lighthouse == other.lighthouse && self.info_bytes() == other.info_bytes()
+    }
+}
+
+impl Eq for StationInfoRepr {}
+
+impl core::hash::Hash for StationInfoRepr {
+    fn hash<H: core::hash::Hasher>(&self, state: &mut H) {
+        self.lighthouse.hash(state);
+        self.info_bytes().hash(state);
+    }
+}
+
 /// One record of a payload.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Record {
@@ -86,6 +136,8 @@ pub enum Record {
     Report(ReportRepr),
     /// An IMU sample.
     Imu(ImuRepr),
+    /// A base station's info block.
+    StationInfo(StationInfoRepr),
     /// A record type this reader does not know (skipped).
     Unknown {
         /// Its type byte.
@@ -103,7 +155,8 @@ fn i16x3(b: &[u8], start: usize) -> [i16; 3] {
 }
 
 impl Record {
-    /// Parse one record from its type and value.
+    /// Parse one record from its type and value. A known type with a value too short for it is
+    /// `Malformed`; a station-info block of another protocol version is `UnknownVersion`.
     pub fn parse(kind: u8, value: &[u8]) -> Result<Record> {
         match kind {
             KIND_REPORT => {
@@ -130,6 +183,14 @@ impl Record {
                     ticks: u32_at(value, field::IMU_TICKS),
                 }))
             }
+            KIND_STATION_INFO => {
+                let (&lighthouse, payload) = value.split_first().ok_or(Error::Malformed)?;
+                let info = BaseStationInfo::parse(payload).map_err(|e| match e {
+                    Error::Truncated => Error::Malformed,
+                    e => e,
+                })?;
+                Ok(Record::StationInfo(StationInfoRepr { lighthouse, info }))
+            }
             kind => Ok(Record::Unknown { kind }),
         }
     }
@@ -139,6 +200,7 @@ impl Record {
         match self {
             Record::Report(_) => KIND_REPORT,
             Record::Imu(_) => KIND_IMU,
+            Record::StationInfo(_) => KIND_STATION_INFO,
             Record::Unknown { kind } => *kind,
         }
     }
@@ -149,6 +211,7 @@ impl Record {
             + match self {
                 Record::Report(_) => REPORT_LEN,
                 Record::Imu(_) => IMU_LEN,
+                Record::StationInfo(_) => STATION_INFO_LEN,
                 Record::Unknown { .. } => 0,
             }
     }
@@ -179,8 +242,12 @@ impl Record {
                 }
                 v[field::IMU_TICKS].copy_from_slice(&imu.ticks.to_le_bytes());
             }
+            Record::StationInfo(s) => {
+                v[field::STATION_INFO_LIGHTHOUSE] = s.lighthouse;
+                v[field::STATION_INFO_PAYLOAD..].copy_from_slice(&s.info_bytes());
+            }
             Record::Unknown { kind } => {
-                if *kind == KIND_REPORT || *kind == KIND_IMU {
+                if matches!(*kind, KIND_REPORT | KIND_IMU | KIND_STATION_INFO) {
                     return Err(Error::Malformed);
                 }
             }
@@ -437,6 +504,141 @@ pub(crate) mod tests {
         );
     }
 
+    /// A station-info record value (lighthouse B, the v6 block of `ootx::tests`-like values),
+    /// every calibration value exact in float16.
+    pub(crate) fn sample_station_info() -> StationInfoRepr {
+        use crate::ootx::RotorCalibration;
+        StationInfoRepr {
+            lighthouse: 1,
+            info: BaseStationInfo {
+                fw_version: (436 << 6) | 6,
+                id: 0x51B0_0001,
+                fcal: [
+                    RotorCalibration {
+                        phase: 0.0625,
+                        tilt: -0.007_812_5,
+                        curve: 0.001_953_125,
+                        gibphase: 1.25,
+                        gibmag: -0.003_906_25,
+                    },
+                    RotorCalibration {
+                        phase: -0.031_25,
+                        tilt: 0.003_906_25,
+                        curve: 0.0,
+                        gibphase: 2.5,
+                        gibmag: 0.015_625,
+                    },
+                ],
+                sys_unlock_count: 3,
+                hw_version: 9,
+                accel_dir: [0, 127, -1],
+                mode_current: 1,
+                sys_faults: 0,
+            },
+        }
+    }
+
+    #[test]
+    fn station_info_record_bytes() {
+        let s = sample_station_info();
+        let r = Record::StationInfo(s);
+        assert_eq!(r.buffer_len(), 2 + 34);
+        let mut buf = [0u8; 40];
+        assert_eq!(r.emit(&mut buf), Ok(36));
+        assert_eq!(&buf[..3], &[KIND_STATION_INFO, 34, 1]);
+        // the info block as OOTX carries it: fw 0x6D06, id, phases 0x2C00 / 0xA800 ...
+        assert_eq!(
+            &buf[3..13],
+            &[0x06, 0x6D, 0x01, 0x00, 0xB0, 0x51, 0x00, 0x2C, 0x00, 0xA8]
+        );
+        assert_eq!(&buf[3 + 31..36], &[1, 0]);
+        assert_eq!(Record::parse(KIND_STATION_INFO, &buf[2..36]), Ok(r));
+        let back = match Record::parse(KIND_STATION_INFO, &buf[2..36]) {
+            Ok(Record::StationInfo(b)) => b,
+            other => panic!("{other:?}"),
+        };
+        // the float fields come back exactly (all representable in float16)
+        assert_eq!(back.info, s.info);
+        assert_eq!(r.emit(&mut buf[..35]), Err(Error::BufferTooSmall));
+        assert_eq!(
+            Record::Unknown {
+                kind: KIND_STATION_INFO
+            }
+            .emit(&mut buf),
+            Err(Error::Malformed)
+        );
+    }
+
+    #[test]
+    fn bad_station_info_values() {
+        let mut record = [0u8; 2 + STATION_INFO_LEN];
+        Record::StationInfo(sample_station_info())
+            .emit(&mut record)
+            .unwrap();
+        let mut value = [0u8; STATION_INFO_LEN + 3];
+        value[..STATION_INFO_LEN].copy_from_slice(&record[2..]);
+        // empty, or a block one byte short: Malformed
+        assert_eq!(Record::parse(KIND_STATION_INFO, &[]), Err(Error::Malformed));
+        assert_eq!(
+            Record::parse(KIND_STATION_INFO, &value[..STATION_INFO_LEN - 1]),
+            Err(Error::Malformed)
+        );
+        // a longer value (a newer block) is read by its v6 prefix
+        assert_eq!(
+            Record::parse(KIND_STATION_INFO, &value[..]),
+            Ok(Record::StationInfo(sample_station_info()))
+        );
+        // another protocol version: UnknownVersion
+        let mut v5 = value;
+        v5[1] = (v5[1] & !0x3f) | 5;
+        assert_eq!(
+            Record::parse(KIND_STATION_INFO, &v5[..STATION_INFO_LEN]),
+            Err(Error::UnknownVersion(5))
+        );
+        // in a payload: the bad record is an error and the next one is still read
+        let mut payload = std::vec![PAYLOAD_VERSION, KIND_STATION_INFO, 10];
+        payload.extend_from_slice(&value[..10]);
+        payload.extend_from_slice(&[0x55, 0x00]);
+        let p = Payload::new_checked(&payload[..]).unwrap();
+        let v: std::vec::Vec<_> = p.records().collect();
+        assert_eq!(
+            v,
+            [Err(Error::Malformed), Ok(Record::Unknown { kind: 0x55 })]
+        );
+    }
+
+    #[test]
+    fn station_info_equality_is_by_wire_bytes() {
+        let a = sample_station_info();
+        let mut b = a;
+        b.info.fcal[1].curve = -0.0;
+        assert_ne!(a, b);
+        let mut n1 = a;
+        n1.info.fcal[0].tilt = f32::NAN;
+        let n2 = n1;
+        assert_eq!(n1, n2);
+        let mut c = a;
+        c.lighthouse = 0;
+        assert_ne!(a, c);
+    }
+
+    #[test]
+    fn a_frame_has_room_for_station_info_and_six_reports() {
+        let report = Record::Report(ReportRepr {
+            lighthouse: 0,
+            axis: Axis::Azimuth,
+            sync_ticks: 1,
+            sweep_ticks: 2,
+            ootx_bit: Some(true),
+        });
+        // 127 - 15 (our MAC header) - 2 (FCS) = 110 bytes of payload
+        let mut buf = [0u8; 110];
+        let mut w = PayloadWriter::new(&mut buf).unwrap();
+        w.push(&Record::StationInfo(sample_station_info())).unwrap();
+        assert_eq!(w.extend(&[report; 8]), 6);
+        assert_eq!(w.remaining(), 110 - 1 - 36 - 6 * 12);
+    }
+
     pub(crate) fn record() -> impl Strategy<Value = Record> {
         prop_oneof![
             (
@@ -457,7 +659,13 @@ pub(crate) mod tests {
                 }),
             (any::<[i16; 3]>(), any::<[i16; 3]>(), any::<u32>())
                 .prop_map(|(accel, gyro, ticks)| Record::Imu(ImuRepr { accel, gyro, ticks })),
-            (3u8..).prop_map(|kind| Record::Unknown { kind }),
+            (any::<u8>(), any::<[u8; INFO_V6_LEN]>()).prop_map(|(lighthouse, mut block)| {
+                // any bytes with protocol version 6 are a valid block
+                block[0] = (block[0] & !0x3f) | 6;
+                let info = BaseStationInfo::parse(&block).unwrap();
+                Record::StationInfo(StationInfoRepr { lighthouse, info })
+            }),
+            (4u8..).prop_map(|kind| Record::Unknown { kind }),
         ]
     }
 
@@ -473,6 +681,29 @@ pub(crate) mod tests {
             prop_assert_eq!(&back[..], &records[..n]);
             if n < records.len() {
                 prop_assert!(records[n].buffer_len() > cap - len);
+            }
+        }
+
+        #[test]
+        fn random_station_info_values_never_panic(value in proptest::collection::vec(any::<u8>(), 0..48), v6: bool) {
+            let mut value = value;
+            if v6 && value.len() > 1 {
+                value[1] = (value[1] & !0x3f) | 6;
+            }
+            match Record::parse(KIND_STATION_INFO, &value) {
+                Ok(Record::StationInfo(s)) => {
+                    prop_assert!(value.len() >= STATION_INFO_LEN);
+                    prop_assert_eq!(value[1] & 0x3f, 6);
+                    prop_assert_eq!(s.lighthouse, value[0]);
+                    prop_assert_eq!(s.info.id, u32::from_le_bytes([value[3], value[4], value[5], value[6]]));
+                    // emitting and parsing again gives the same record
+                    let mut buf = [0u8; 2 + STATION_INFO_LEN];
+                    Record::StationInfo(s).emit(&mut buf).unwrap();
+                    prop_assert_eq!(Record::parse(KIND_STATION_INFO, &buf[2..]), Ok(Record::StationInfo(s)));
+                }
+                Ok(other) => prop_assert!(false, "parsed as {:?}", other),
+                Err(e) if value.len() < STATION_INFO_LEN => prop_assert_eq!(e, Error::Malformed),
+                Err(e) => prop_assert_eq!(e, Error::UnknownVersion(value[1] & 0x3f)),
             }
         }
 

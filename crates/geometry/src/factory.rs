@@ -44,8 +44,11 @@ use crate::{Axis, GeometryError, Result};
 use core::f64::consts::FRAC_PI_2;
 use lighthouse_proto::ootx::RotorCalibration;
 
-/// Largest angle step accepted as converged by [`FactoryCalibration::correct`], radians.
-pub const CORRECT_TOLERANCE_RAD: f64 = 1e-12;
+/// [`FactoryCalibration::correct`] stops after a Newton step at most this large, radians. The
+/// iteration converges quadratically (the Jacobian is within a few percent of the identity), so
+/// the error left after such a step is of the order of its square: below 1e-15 rad for
+/// realistic calibrations (the tests check the round trip to 1e-12 rad).
+pub const CORRECT_STEP_TOLERANCE_RAD: f64 = 1e-9;
 
 /// Most Newton iterations [`FactoryCalibration::correct`] takes.
 pub const CORRECT_MAX_ITERATIONS: usize = 20;
@@ -173,6 +176,38 @@ impl FactoryCalibration {
         }
     }
 
+    /// The angle the sweep of `axis` measures for the ideal angles `ideal = [az, el]`, and its
+    /// gradient `[d/d az, d/d el]` (one row of [`FactoryCalibration::distort_with_jacobian`]).
+    pub fn distort_axis_with_gradient(&self, axis: Axis, ideal: [f64; 2]) -> (f64, [f64; 2]) {
+        let image = [(ideal[0] - FRAC_PI_2).tan(), (ideal[1] - FRAC_PI_2).tan()];
+        self.distort_axis_image_with_gradient(axis, ideal, image)
+    }
+
+    /// [`FactoryCalibration::distort_axis_with_gradient`] for a caller that already has the
+    /// image coordinates `image = [tan(az - pi/2), tan(el - pi/2)]` of `ideal` (saves two `tan`;
+    /// `image` must belong to `ideal`).
+    #[inline]
+    pub fn distort_axis_image_with_gradient(
+        &self,
+        axis: Axis,
+        ideal: [f64; 2],
+        image: [f64; 2],
+    ) -> (f64, [f64; 2]) {
+        let ax = ideal[0] - FRAC_PI_2;
+        let ay = ideal[1] - FRAC_PI_2;
+        let [y, z] = image;
+        match axis {
+            Axis::Azimuth => {
+                let [d, d_ax, d_ay] = self.axes[0].model(ax, ay, y, z, 1.0 + z * z);
+                (d + FRAC_PI_2, [d_ax, d_ay])
+            }
+            Axis::Elevation => {
+                let [d, d_ay, d_ax] = self.axes[1].model(ay, ax, z, -y, -(1.0 + y * y));
+                (d + FRAC_PI_2, [d_ax, d_ay])
+            }
+        }
+    }
+
     /// [`FactoryCalibration::distort`] and its Jacobian `J[i][j] = d distorted_i / d ideal_j`
     /// (index 0 = azimuth, 1 = elevation), analytic. Where `clamp` saturates, the tilt term's
     /// derivative is taken as 0.
@@ -192,8 +227,8 @@ impl FactoryCalibration {
 
     /// The ideal angles `[az, el]` whose distortion is `measured` (the inverse of
     /// [`FactoryCalibration::distort`]), by Newton iteration from `measured` with the analytic
-    /// Jacobian (a fixed-point step where the Jacobian is singular), to
-    /// [`CORRECT_TOLERANCE_RAD`].
+    /// Jacobian (a fixed-point step where the Jacobian is singular), until a step is at most
+    /// [`CORRECT_STEP_TOLERANCE_RAD`].
     ///
     /// Errors: [`GeometryError::NonFinite`] for a non-finite angle or calibration,
     /// [`GeometryError::InvalidAngle`] for an angle outside (0, pi), and
@@ -233,7 +268,7 @@ impl FactoryCalibration {
                     residual_rad: residual,
                 });
             }
-            if residual <= CORRECT_TOLERANCE_RAD {
+            if residual <= CORRECT_STEP_TOLERANCE_RAD {
                 return Ok(x);
             }
         }
@@ -455,8 +490,8 @@ mod tests {
             let ideal = [B + ax, B + ay];
             let measured = c.distort(ideal);
             let back = c.correct(measured).unwrap();
-            prop_assert!((back[0] - ideal[0]).abs() < 1e-9, "{:?} {:?}", back, ideal);
-            prop_assert!((back[1] - ideal[1]).abs() < 1e-9, "{:?} {:?}", back, ideal);
+            prop_assert!((back[0] - ideal[0]).abs() < 1e-12, "{:?} {:?}", back, ideal);
+            prop_assert!((back[1] - ideal[1]).abs() < 1e-12, "{:?} {:?}", back, ideal);
         }
 
         #[test]
@@ -466,6 +501,11 @@ mod tests {
             let a = [B + ax, B + ay];
             let (d, j) = c.distort_with_jacobian(a);
             prop_assert_eq!(d, c.distort(a));
+            for (i, axis) in [Axis::Azimuth, Axis::Elevation].into_iter().enumerate() {
+                let (di, gi) = c.distort_axis_with_gradient(axis, a);
+                prop_assert_eq!(di, d[i]);
+                prop_assert_eq!(gi, j[i]);
+            }
             let h = 1e-6;
             for k in 0..2 {
                 let mut p = a;

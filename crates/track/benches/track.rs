@@ -1,9 +1,10 @@
 //! Benchmarks: one EKF update (single angle: predict, gate, Huber-weighted correction) and one
-//! latest-tracker update (store + two-lighthouse DLT), per call in steady state, plus one clock
-//! estimator event. Run with `cargo bench -p lighthouse-track`; divan prints the medians.
+//! latest-tracker update (store + two-lighthouse DLT), per call in steady state, each also with
+//! the stations' factory calibrations set (EKF: distorted prediction; latest: pairwise
+//! correction), plus one clock estimator event. Run with `cargo bench -p lighthouse-track`; divan prints the medians.
 
 use divan::{Bencher, black_box};
-use lighthouse_geometry::{LighthousePose, project};
+use lighthouse_geometry::{AxisCalibration, FactoryCalibration, LighthousePose, project};
 use lighthouse_track::clock::ClockEstimator;
 use lighthouse_track::{Axis, EkfTracker, LatestTracker, Measurement, Tracker, TrackerConfig};
 use nalgebra::{Matrix3, Point3, Vector3};
@@ -34,9 +35,42 @@ fn poses() -> Vec<LighthousePose> {
     ]
 }
 
+/// Realistic factory calibrations of the two stations (libsurvive's plotted OOTX magnitudes).
+fn calibrations() -> [FactoryCalibration; 2] {
+    let axis = |phase, tilt, curve, gibphase, gibmag| AxisCalibration {
+        phase,
+        tilt,
+        curve,
+        gibphase,
+        gibmag,
+    };
+    [
+        FactoryCalibration {
+            axes: [
+                axis(0.031, 0.0101, 0.0015, 1.71, 0.0092),
+                axis(-0.027, -0.0085, 0.0012, -1.68, 0.0078),
+            ],
+        },
+        FactoryCalibration {
+            axes: [
+                axis(-0.024, 0.0093, -0.0017, -1.62, 0.0104),
+                axis(0.029, 0.0112, 0.0019, 1.75, 0.0071),
+            ],
+        },
+    ]
+}
+
 /// 4096 slots of measurements (A az, A el, B az, B el, ...) of a mote circling slowly, with
 /// 0.1 deg noise; the stream repeats with time shifted by its length.
 fn stream(poses: &[LighthousePose]) -> Vec<Measurement> {
+    stream_from(poses, None)
+}
+
+/// [`stream`], measured by stations with the factory calibrations `calibrations`.
+fn stream_from(
+    poses: &[LighthousePose],
+    calibrations: Option<&[FactoryCalibration; 2]>,
+) -> Vec<Measurement> {
     let mut rng = SmallRng::seed_from_u64(7);
     let noise = Normal::new(0.0, 0.1f64.to_radians()).unwrap();
     (0..4096)
@@ -51,7 +85,11 @@ fn stream(poses: &[LighthousePose]) -> Vec<Measurement> {
                 Axis::Elevation
             };
             let (az, el) = project(&poses[lighthouse], &p).unwrap();
-            let angle = if axis == Axis::Azimuth { az } else { el };
+            let angle = match calibrations {
+                Some(c) => c[lighthouse].distort_axis(axis, [az, el]),
+                None if axis == Axis::Azimuth => az,
+                None => el,
+            };
             Measurement {
                 lighthouse,
                 axis,
@@ -103,6 +141,30 @@ fn latest_update(bencher: Bencher) {
     let poses = poses();
     let measurements = stream(&poses);
     let tracker = LatestTracker::new(poses, &config()).unwrap();
+    bench_tracker(bencher, tracker, &measurements);
+}
+
+#[divan::bench]
+fn ekf_update_calibrated(bencher: Bencher) {
+    let poses = poses();
+    let cals = calibrations();
+    let measurements = stream_from(&poses, Some(&cals));
+    let mut tracker = EkfTracker::new(poses, &config()).unwrap();
+    for (i, c) in cals.iter().enumerate() {
+        tracker.set_factory_calibration(i, Some(*c));
+    }
+    bench_tracker(bencher, tracker, &measurements);
+}
+
+#[divan::bench]
+fn latest_update_calibrated(bencher: Bencher) {
+    let poses = poses();
+    let cals = calibrations();
+    let measurements = stream_from(&poses, Some(&cals));
+    let mut tracker = LatestTracker::new(poses, &config()).unwrap();
+    for (i, c) in cals.iter().enumerate() {
+        tracker.set_factory_calibration(i, Some(*c));
+    }
     bench_tracker(bencher, tracker, &measurements);
 }
 

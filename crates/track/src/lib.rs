@@ -9,9 +9,13 @@
 //!   Cramer-Rao bound of a set of angles.
 //! - [`clock`]: the crystal-free mote's tick rate from the lighthouse cadence.
 //! - [`angles`]: the latest angle of each stream and the fresh-angle selection.
+//! - Base-station factory calibration: [`Tracker::set_factory_calibration`] (and
+//!   [`TrackerFactory::set_factory_calibration`]) with `lighthouse_geometry`'s
+//!   [`FactoryCalibration`].
 #![deny(missing_docs)]
 
 pub mod angles;
+mod calibration;
 pub mod clock;
 mod config;
 mod error;
@@ -20,6 +24,7 @@ pub mod trackers;
 
 pub use config::{DEFAULT_ANGLE_STD_DEG, DEFAULT_MAX_AGE_S, EkfConfig, TrackerConfig};
 pub use error::TrackError;
+pub use lighthouse_geometry::FactoryCalibration;
 pub use lighthouse_proto::Axis;
 pub use trackers::{
     EkfTracker, FreshDltTracker, LatestTracker, Poses, SmoothedEkfTracker, TRACKER_NAMES,
@@ -114,4 +119,17 @@ pub trait Tracker: Send {
     fn update(&mut self, measurement: &Measurement) -> Option<Fix>;
     /// Forgets all state (the mote was lost or re-acquired).
     fn reset(&mut self);
+    /// Sets (or, with `None`, clears) the factory calibration of lighthouse `lighthouse` (the
+    /// OOTX phase/tilt/curve/gibbous values of its base station), so the tracker corrects that
+    /// lighthouse's angles for it: the DLT trackers correct the measured angles pairwise
+    /// (`FactoryCalibration::correct`), the EKF predicts the distorted angle
+    /// (`FactoryCalibration::distort` of the ideal one) in its measurement model. An
+    /// out-of-range index is ignored; a zero calibration is the same as `None`. The angles
+    /// already stored are raw, so they are corrected from the next fix on; a filter restarts
+    /// from its next fresh fix when the calibration changes.
+    fn set_factory_calibration(
+        &mut self,
+        lighthouse: usize,
+        calibration: Option<FactoryCalibration>,
+    );
 }

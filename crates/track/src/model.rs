@@ -3,7 +3,7 @@
 
 use crate::Axis;
 use core::f64::consts::FRAC_PI_2;
-use lighthouse_geometry::LighthousePose;
+use lighthouse_geometry::{FactoryCalibration, LighthousePose};
 use nalgebra::{Matrix3, Point3, Vector3};
 
 /// The angle a lighthouse would measure for a world point, with its gradient.
@@ -40,6 +40,36 @@ pub fn predict_angle(
     gradient_lighthouse[2] = -numerator / denominator;
     Some(AnglePrediction {
         angle_rad: (numerator / q.z).atan() + FRAC_PI_2,
+        gradient: pose.rotation_world_to_lighthouse().transpose() * gradient_lighthouse,
+    })
+}
+
+/// The angle the sweep of `axis` measures for the world point `world` when the lighthouse has
+/// the factory calibration `calibration`: `calibration.distort_axis(axis, [az, el])` of the
+/// ideal angles, with the gradient chained through the distortion,
+/// `d angle / d X = R^T (J_az d az / d q + J_el d el / d q)` with `[J_az, J_el]` the
+/// distortion's row for `axis` (analytic). `None` as [`predict_angle`].
+#[inline]
+pub fn predict_distorted_angle(
+    pose: &LighthousePose,
+    world: &Point3<f64>,
+    axis: Axis,
+    calibration: &FactoryCalibration,
+) -> Option<AnglePrediction> {
+    let q = pose.to_lighthouse(world).0;
+    if q.z.is_nan() || q.z <= 0.0 || !q.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let image = [q.x / q.z, q.y / q.z];
+    let ideal = [image[0].atan() + FRAC_PI_2, image[1].atan() + FRAC_PI_2];
+    let (angle_rad, [j_az, j_el]) =
+        calibration.distort_axis_image_with_gradient(axis, ideal, image);
+    // d az / d q = (q.z, 0, -q.x) / (q.x^2 + q.z^2), d el / d q = (0, q.z, -q.y) / (q.y^2 + q.z^2).
+    let w_az = j_az / (q.x * q.x + q.z * q.z);
+    let w_el = j_el / (q.y * q.y + q.z * q.z);
+    let gradient_lighthouse = Vector3::new(q.z * w_az, q.z * w_el, -q.x * w_az - q.y * w_el);
+    Some(AnglePrediction {
+        angle_rad,
         gradient: pose.rotation_world_to_lighthouse().transpose() * gradient_lighthouse,
     })
 }
@@ -123,6 +153,56 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn distorted_prediction_is_the_distortion_of_the_ideal_with_a_chained_jacobian() {
+        let pose = pose();
+        let w = front_point(&pose);
+        let axis_cal =
+            |phase, tilt, curve, gibphase, gibmag| lighthouse_geometry::AxisCalibration {
+                phase,
+                tilt,
+                curve,
+                gibphase,
+                gibmag,
+            };
+        let cal = FactoryCalibration {
+            axes: [
+                axis_cal(0.031, 0.0101, 0.0015, 1.71, 0.0092),
+                axis_cal(-0.027, -0.0085, 0.0012, -1.68, 0.0078),
+            ],
+        };
+        let measured = |p: &Point3<f64>, axis: Axis| {
+            let (az, el) = project(&pose, p).unwrap();
+            cal.distort_axis(axis, [az, el])
+        };
+        for axis in [Axis::Azimuth, Axis::Elevation] {
+            let p = predict_distorted_angle(&pose, &w, axis, &cal).unwrap();
+            assert!((p.angle_rad - measured(&w, axis)).abs() < 1e-12);
+            let ideal = predict_angle(&pose, &w, axis).unwrap();
+            assert!((p.angle_rad - ideal.angle_rad).abs() > 0.01);
+            for k in 0..3 {
+                let h = 1e-6;
+                let mut plus = w;
+                plus[k] += h;
+                let mut minus = w;
+                minus[k] -= h;
+                let numeric = (measured(&plus, axis) - measured(&minus, axis)) / (2.0 * h);
+                assert!(
+                    (numeric - p.gradient[k]).abs() < 1e-7,
+                    "axis {axis:?} k {k}: {numeric} vs {}",
+                    p.gradient[k]
+                );
+            }
+            // The zero calibration gives the ideal model back.
+            let zero =
+                predict_distorted_angle(&pose, &w, axis, &FactoryCalibration::default()).unwrap();
+            assert!((zero.angle_rad - ideal.angle_rad).abs() < 1e-15);
+            assert!((zero.gradient - ideal.gradient).norm() < 1e-12);
+        }
+        let behind = pose.center_world_m() - (w - pose.center_world_m());
+        assert!(predict_distorted_angle(&pose, &behind, Axis::Azimuth, &cal).is_none());
     }
 
     #[test]

@@ -3,18 +3,22 @@
 
 use super::{Poses, check};
 use crate::angles::{LatestAngles, Selection, is_usable};
+use crate::calibration::{self, Calibrations, NO_CALIBRATIONS};
 use crate::model::position_crb;
 use crate::{Fix, MAX_LIGHTHOUSES, Measurement, Method, Tracker, TrackerConfig};
-use lighthouse_geometry::{LighthousePose, triangulate, triangulate2};
+use lighthouse_geometry::{FactoryCalibration, LighthousePose, triangulate, triangulate2};
 use std::sync::Arc;
 
 /// What a DLT tracker needs besides its angles, built once and shared by the trackers of many
-/// motes (an `Arc`: a tracker holds 8 bytes of it, not a copy of the config).
-#[derive(Debug)]
+/// motes (an `Arc`: a tracker holds 8 bytes of it, not a copy of the config). The factory
+/// calibrations live here too: setting one copies the parameters once (copy on write), and
+/// the trackers a calibrated `TrackerFactory` builds share them.
+#[derive(Debug, Clone)]
 pub(crate) struct DltParams {
     poses: Poses,
     max_age_s: f64,
     noise_rad: [[f64; 2]; MAX_LIGHTHOUSES],
+    calibration: Calibrations,
 }
 
 impl DltParams {
@@ -28,7 +32,24 @@ impl DltParams {
             poses,
             max_age_s: config.max_age_s,
             noise_rad: noise_rad(config),
+            calibration: NO_CALIBRATIONS,
         }))
+    }
+}
+
+/// Sets one lighthouse's factory calibration in shared parameters, copying them only when the
+/// value changes (so setting the same calibration on many trackers keeps them shared).
+pub(crate) fn set_params_calibration(
+    params: &mut Arc<DltParams>,
+    lighthouse: usize,
+    calibration: Option<FactoryCalibration>,
+) {
+    if calibration::changes(&params.calibration, lighthouse, calibration) {
+        calibration::set(
+            &mut Arc::make_mut(params).calibration,
+            lighthouse,
+            calibration,
+        );
     }
 }
 
@@ -39,13 +60,27 @@ pub(crate) fn noise_rad(config: &TrackerConfig) -> [[f64; 2]; MAX_LIGHTHOUSES] {
 
 /// A DLT fix (geometry's `triangulate`, one row per angle) from a selection of angles at time
 /// `now_s`, with the position covariance of the chosen angles' noise (their Cramer-Rao bound,
-/// which the DLT reaches to first order). `None` when the geometry is degenerate.
+/// which the DLT reaches to first order). The angles of lighthouses with a factory calibration
+/// are corrected first (pairwise; a missing partner is the latest angle in `latest`). `None`
+/// when the geometry is degenerate or a correction fails.
 pub(crate) fn dlt_fix(
     poses: &[LighthousePose],
     selection: &Selection,
     now_s: f64,
     noise_rad: &[[f64; 2]; MAX_LIGHTHOUSES],
+    calibrations: &Calibrations,
+    latest: &LatestAngles,
 ) -> Option<Fix> {
+    let mut corrected;
+    let selection = if calibrations.iter().any(Option::is_some) {
+        corrected = *selection;
+        if !calibration::correct_selection(&mut corrected, latest, calibrations) {
+            return None;
+        }
+        &corrected
+    } else {
+        selection
+    };
     let observations = selection.observations();
     // The common case (two lighthouses, four angles) takes geometry's allocation-free path.
     let triangulation = if selection.rows == 4 && selection.complete.len() == 2 {
@@ -131,11 +166,21 @@ impl Tracker for LatestTracker {
             &selection,
             measurement.time_s,
             &self.params.noise_rad,
+            &self.params.calibration,
+            &self.angles,
         )
     }
 
     fn reset(&mut self) {
         self.angles.clear();
+    }
+
+    fn set_factory_calibration(
+        &mut self,
+        lighthouse: usize,
+        calibration: Option<FactoryCalibration>,
+    ) {
+        set_params_calibration(&mut self.params, lighthouse, calibration);
     }
 }
 
@@ -193,11 +238,21 @@ impl Tracker for FreshDltTracker {
             &selection,
             measurement.time_s,
             &self.params.noise_rad,
+            &self.params.calibration,
+            &self.angles,
         )
     }
 
     fn reset(&mut self) {
         self.angles.clear();
+    }
+
+    fn set_factory_calibration(
+        &mut self,
+        lighthouse: usize,
+        calibration: Option<FactoryCalibration>,
+    ) {
+        set_params_calibration(&mut self.params, lighthouse, calibration);
     }
 }
 

@@ -24,11 +24,13 @@
 use super::dlt::{dlt_fix, noise_rad};
 use super::{Poses, check};
 use crate::angles::{LatestAngles, is_usable};
-use crate::model::predict_angle;
+use crate::calibration::{self, Calibrations, NO_CALIBRATIONS};
+use crate::model::{predict_angle, predict_distorted_angle};
 use crate::{
     EkfConfig, Fix, LighthouseSet, MAX_LIGHTHOUSES, Measurement, Method, TrackError, Tracker,
     TrackerConfig,
 };
+use lighthouse_geometry::FactoryCalibration;
 use nalgebra::{Matrix3, Matrix6, Point3, Vector3, Vector6};
 use std::sync::Arc;
 
@@ -210,8 +212,9 @@ pub struct EkfStats {
 }
 
 /// The EKF's configuration in the form the update uses, built once and shared by the trackers
-/// of many motes (an `Arc`: a tracker holds 8 bytes of it, not a copy of the config).
-#[derive(Debug)]
+/// of many motes (an `Arc`: a tracker holds 8 bytes of it, not a copy of the config). The
+/// factory calibrations live here too (copied on write when one is set).
+#[derive(Debug, Clone)]
 pub(crate) struct EkfParams {
     poses: Poses,
     max_age_s: f64,
@@ -225,6 +228,7 @@ pub(crate) struct EkfParams {
     max_coast_s: f64,
     initial_velocity_std: f64,
     init_max_reprojection_deg: f64,
+    calibration: Calibrations,
 }
 
 impl EkfParams {
@@ -260,6 +264,7 @@ impl EkfParams {
             max_coast_s,
             initial_velocity_std: initial_velocity_std_m_s,
             init_max_reprojection_deg,
+            calibration: NO_CALIBRATIONS,
         }))
     }
 }
@@ -394,6 +399,8 @@ impl EkfTracker {
             &selection,
             now_s,
             &self.params.noise_rad,
+            &self.params.calibration,
+            &self.angles,
         )?;
         if fix
             .reprojection_rms_deg
@@ -496,18 +503,23 @@ impl Tracker for EkfTracker {
         state.predict(now, &self.params.process, None);
         let lighthouse = measurement.lighthouse;
         let axis = measurement.axis;
-        let accepted = predict_angle(&self.params.poses[lighthouse], &state.position(), axis).map(
-            |prediction| {
-                let variance = self.params.variance_rad2[lighthouse][axis.index()];
-                let (nu, s, pht) = state.innovation(
-                    measurement.angle_rad,
-                    prediction.angle_rad,
-                    &prediction.gradient,
-                    variance,
-                );
-                (nu, s, pht, nu * nu <= self.params.gate_chi2 * s)
-            },
-        );
+        // h(x): the ideal angle, distorted by the lighthouse's factory calibration if it has one
+        // (the Jacobian chained through the distortion's).
+        let pose = &self.params.poses[lighthouse];
+        let prediction = match &self.params.calibration[lighthouse] {
+            None => predict_angle(pose, &state.position(), axis),
+            Some(c) => predict_distorted_angle(pose, &state.position(), axis, c),
+        };
+        let accepted = prediction.map(|prediction| {
+            let variance = self.params.variance_rad2[lighthouse][axis.index()];
+            let (nu, s, pht) = state.innovation(
+                measurement.angle_rad,
+                prediction.angle_rad,
+                &prediction.gradient,
+                variance,
+            );
+            (nu, s, pht, nu * nu <= self.params.gate_chi2 * s)
+        });
         match accepted {
             Some((nu, s, pht, true)) => {
                 // Huber weighting: beyond `huber_sigma` the innovation's influence stays that of
@@ -564,6 +576,24 @@ impl Tracker for EkfTracker {
         self.stream_rejections = [[0; 2]; MAX_LIGHTHOUSES];
         self.last_accepted_s = f64::NEG_INFINITY;
         self.last_accepted_by_lighthouse = [f64::NEG_INFINITY; MAX_LIGHTHOUSES];
+    }
+
+    fn set_factory_calibration(
+        &mut self,
+        lighthouse: usize,
+        calibration: Option<FactoryCalibration>,
+    ) {
+        if calibration::changes(&self.params.calibration, lighthouse, calibration) {
+            calibration::set(
+                &mut Arc::make_mut(&mut self.params).calibration,
+                lighthouse,
+                calibration,
+            );
+            // The state was estimated under the old measurement model (a change moves the
+            // predicted angles by up to a few degrees): restart from the next fresh DLT fix,
+            // which uses the new calibration. The stored angles are raw, so they stay valid.
+            self.state = PackedState::NONE;
+        }
     }
 }
 

@@ -98,6 +98,22 @@ impl TrackerFactory {
         }
     }
 
+    /// Sets (`None`: clears) the factory calibration of lighthouse `lighthouse` for every
+    /// tracker built from now on ([`Tracker::set_factory_calibration`]; they share it). Trackers
+    /// already built are not changed.
+    pub fn set_factory_calibration(
+        &mut self,
+        lighthouse: usize,
+        calibration: Option<lighthouse_geometry::FactoryCalibration>,
+    ) {
+        match &mut self.template {
+            Template::Latest(t) => t.set_factory_calibration(lighthouse, calibration),
+            Template::FreshDlt(t) => t.set_factory_calibration(lighthouse, calibration),
+            Template::Ekf(t) => t.set_factory_calibration(lighthouse, calibration),
+            Template::EkfSmooth(t) => t.set_factory_calibration(lighthouse, calibration),
+        }
+    }
+
     /// A new tracker (no state yet) sharing the factory's parameters.
     pub fn build(&self) -> Box<dyn Tracker> {
         match &self.template {

@@ -2,7 +2,7 @@
 //! measurement stream the lighthouses would produce (seeded noise, outliers, dropouts).
 
 use crate::{Axis, Measurement};
-use lighthouse_geometry::{LighthousePose, project};
+use lighthouse_geometry::{FactoryCalibration, LighthousePose, project};
 use nalgebra::{Matrix3, Point3};
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
@@ -83,6 +83,21 @@ pub fn stream(
     noise: Noise,
     seed: u64,
 ) -> Vec<Sample> {
+    stream_calibrated(poses, &[], trajectory, t0_s, slots, noise, seed)
+}
+
+/// [`stream`] from base stations with factory calibrations: lighthouse `i` measures
+/// `calibrations[i].distort_axis(..)` of the ideal angles (missing entries: ideal). The same
+/// seed draws the same noise as [`stream`].
+pub fn stream_calibrated(
+    poses: &[LighthousePose],
+    calibrations: &[Option<FactoryCalibration>],
+    trajectory: impl Fn(f64) -> Point3<f64>,
+    t0_s: f64,
+    slots: usize,
+    noise: Noise,
+    seed: u64,
+) -> Vec<Sample> {
     let mut rng = SmallRng::seed_from_u64(seed);
     let gauss = Normal::new(0.0, noise.sigma_rad.max(1e-300)).unwrap();
     let streams = 2 * poses.len();
@@ -98,7 +113,11 @@ pub fn stream(
         let time_s = t0_s + slot as f64 * SLOT_S;
         let truth = trajectory(time_s);
         let (az, el) = project(&poses[lighthouse], &truth).unwrap();
-        let exact = if axis == Axis::Azimuth { az } else { el };
+        let exact = match calibrations.get(lighthouse).copied().flatten() {
+            Some(c) => c.distort_axis(axis, [az, el]),
+            None if axis == Axis::Azimuth => az,
+            None => el,
+        };
         if rng.random::<f64>() < noise.drop_fraction {
             continue;
         }

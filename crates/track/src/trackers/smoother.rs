@@ -10,6 +10,7 @@
 use super::Poses;
 use super::ekf::{EkfState, EkfTracker};
 use crate::{Fix, Measurement, Method, TrackError, Tracker, TrackerConfig};
+use lighthouse_geometry::FactoryCalibration;
 use nalgebra::Matrix6;
 use std::collections::VecDeque;
 
@@ -123,6 +124,18 @@ impl Tracker for SmoothedEkfTracker {
     fn reset(&mut self) {
         self.ekf.reset();
         self.window.clear();
+    }
+
+    fn set_factory_calibration(
+        &mut self,
+        lighthouse: usize,
+        calibration: Option<FactoryCalibration>,
+    ) {
+        self.ekf.set_factory_calibration(lighthouse, calibration);
+        if self.ekf.state().is_none() {
+            // The filter restarts under the new model: a new smoothing window too.
+            self.window.clear();
+        }
     }
 }
 

@@ -2,15 +2,17 @@
 //! base-station info block (FACTS.md §2), framed by `lighthouse-proto`'s encoder, repeated
 //! back to back (one bit per slot, 120 bit/s, one frame every ~3.1 s).
 //!
-//! The simulated stations are ideal pinholes, so their factory calibration (phase, tilt, curve,
-//! gibbous phase and magnitude) is all zero; the accelerometer direction is the world's up
-//! expressed in the station frame (what a resting accelerometer reads), scaled to i8.
+//! The factory calibration (phase, tilt, curve, gibbous phase and magnitude per rotor) is the
+//! station's `factory_calibration` (zero for an ideal pinhole), rounded to float16 as the block
+//! carries it: [`transmitted_calibration`] is what a receiver decodes, and what the simulator
+//! distorts the sweeps with. The accelerometer direction is the world's up expressed in the
+//! station frame (what a resting accelerometer reads), scaled to i8.
 
 use crate::error::Result;
 use crate::station::StationConfig;
-use lighthouse_geometry::LighthousePose;
+use lighthouse_geometry::{AxisCalibration, FactoryCalibration, LighthousePose};
 use lighthouse_proto::ootx::{
-    BaseStationInfo, INFO_PROTOCOL_VERSION, OotxEncoder, RotorCalibration,
+    BaseStationInfo, INFO_PROTOCOL_VERSION, OotxEncoder, RotorCalibration, f16_to_f32, f32_to_f16,
 };
 use nalgebra::Vector3;
 
@@ -29,13 +31,39 @@ pub fn station_info(
     BaseStationInfo {
         fw_version: (SIM_FIRMWARE_VERSION << 6) | INFO_PROTOCOL_VERSION,
         id: cfg.id.unwrap_or(0x51B0_0000 | index as u32),
-        fcal: [RotorCalibration::default(); 2],
+        fcal: cfg
+            .factory_calibration
+            .map_or([RotorCalibration::default(); 2], |c| {
+                c.axes.map(|a| rotor(&a))
+            }),
         sys_unlock_count: 0,
         hw_version: 0,
         accel_dir: [to_i8(up.x), to_i8(up.y), to_i8(up.z)],
         mode_current: index.min(2) as u8,
         sys_faults: 0,
     }
+}
+
+/// A value as the info block carries it (float16, read back as f32).
+fn f16_rounded(v: f64) -> f32 {
+    f16_to_f32(f32_to_f16(v as f32))
+}
+
+/// One rotor's calibration rounded to the block's float16.
+fn rotor(a: &AxisCalibration) -> RotorCalibration {
+    RotorCalibration {
+        phase: f16_rounded(a.phase),
+        tilt: f16_rounded(a.tilt),
+        curve: f16_rounded(a.curve),
+        gibphase: f16_rounded(a.gibphase),
+        gibmag: f16_rounded(a.gibmag),
+    }
+}
+
+/// The calibration a receiver decodes from the info block `info` (float16 values), the one the
+/// simulated sweeps are distorted with.
+pub fn transmitted_calibration(info: &BaseStationInfo) -> FactoryCalibration {
+    FactoryCalibration::from_rotors(&info.fcal)
 }
 
 /// The repeating OOTX bit sequence of station `index` (one bit per slot).

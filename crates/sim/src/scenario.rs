@@ -378,6 +378,7 @@ impl Scenario {
         }
         for (i, st) in self.stations.iter().enumerate() {
             st.pose(i, self.world_up)?;
+            st.validate_factory_calibration(i)?;
         }
         crate::station::Schedule::new(self.stations.len(), self.timing.sync_spacing_us * 1e-6)?;
         if !(self.duration_s.is_finite() && self.duration_s >= 0.0) {
@@ -487,6 +488,35 @@ mod tests {
             }
         }
         assert!(seen >= 1, "no config/scenario-*.toml found");
+    }
+
+    #[test]
+    fn the_factory_calibration_scenario_of_docs_parses() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../docs/accuracy/sim_factory_cal.toml"
+        );
+        let with = Scenario::load(path).unwrap();
+        let without = Scenario::load(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../docs/accuracy/sim_scenario.toml"
+        ))
+        .unwrap();
+        // The same scenario, plus a calibration on both stations.
+        let mut stripped = with.clone();
+        for st in &mut stripped.stations {
+            let c = st.factory_calibration.take().unwrap();
+            assert!(!c.is_zero());
+            assert!((0.02..0.04).contains(&c.axes[0].phase.abs()));
+        }
+        assert_eq!(stripped, without);
+        // The demo stays an ideal pair of stations.
+        assert!(
+            Scenario::default_demo()
+                .stations
+                .iter()
+                .all(|s| s.factory_calibration.is_none())
+        );
     }
 
     #[test]

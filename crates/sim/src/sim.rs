@@ -15,7 +15,7 @@ use crate::station::{Schedule, SlotPlan};
 use crate::trajectory::Trajectory;
 use crate::truth::TruthSample;
 use lighthouse_firmware::{Mote, MoteConfig, MoteStats, Radio, RadioError};
-use lighthouse_geometry::{LighthousePose, image_to_angle};
+use lighthouse_geometry::{FactoryCalibration, LighthousePose, image_to_angle};
 use lighthouse_proto::Axis;
 use lighthouse_proto::pulse::SLOT_S;
 use nalgebra::{Point3, Vector3};
@@ -199,6 +199,8 @@ struct StationRt {
     pose: LighthousePose,
     center: Vector3<f64>,
     ootx_bits: Vec<bool>,
+    /// The factory calibration the station transmits (float16-rounded), `None` when zero.
+    calibration: Option<FactoryCalibration>,
 }
 
 struct MoteRt {
@@ -491,6 +493,7 @@ impl MoteRt {
         let axis_i = plan.axis.index();
         let mut hit = None;
         let mut p = p0;
+        let mut image = [0.0; 2];
         for iteration in 0..2 {
             let lp = st.pose.to_lighthouse(&Point3::from(p)).0;
             if lp.z <= 0.0 {
@@ -502,6 +505,7 @@ impl MoteRt {
                 hit = None;
                 break;
             }
+            image = [x, y];
             let u = if plan.axis == Axis::Azimuth { x } else { y };
             // the first pass only finds when the rotor gets there (to ~10 us: the mote moves
             // micrometres); the second, exact one at that time gives the angle
@@ -515,6 +519,16 @@ impl MoteRt {
             p = self.trajectory.position(t_hit).coords;
         }
         if let Some((angle, t_hit)) = hit {
+            // The station's factory calibration: its laser plane reaches the mote when the rotor
+            // is at the distorted angle, so the pulse comes (distorted - ideal) / omega later
+            // (~0.1 ms; the mote moves micrometres meanwhile). Truth keeps the ideal geometry.
+            let t_laser = match &st.calibration {
+                Some(c) => {
+                    let ideal = [image_to_angle(image[0]), image_to_angle(image[1])];
+                    t_hit + Schedule::sweep_delay_s(c.distort_axis(plan.axis, ideal) - angle)
+                }
+                None => t_hit,
+            };
             self.stats.sweeps_in_view[j][axis_i] += 1;
             let d_vec = st.center - p;
             let d = d_vec.norm();
@@ -528,7 +542,7 @@ impl MoteRt {
             let half = ctx.tan_fov.atan();
             let outlier = rx.outlier_prob > 0.0 && self.rng.random::<f64>() < rx.outlier_prob;
             let spurious = rx.spurious_prob > 0.0 && self.rng.random::<f64>() < rx.spurious_prob;
-            let mut laser_start = t_hit;
+            let mut laser_start = t_laser;
             if outlier {
                 // the direct hit is lost; a pulse at a random time of the sweep takes its place
                 laser_seen = false;
@@ -538,7 +552,7 @@ impl MoteRt {
                 self.stats.outliers_injected += 1;
             }
             if laser_seen {
-                laser_start = t_hit + rx.draw_jitter_s(&mut self.rng);
+                laser_start = t_laser + rx.draw_jitter_s(&mut self.rng);
                 let end = laser_start + rx.laser_width_s(d) + rx.draw_width_jitter_s(&mut self.rng);
                 pulses[count] = Pulse {
                     start: laser_start,
@@ -626,10 +640,14 @@ impl Simulation {
         for (i, cfg) in scenario.stations.iter().enumerate() {
             let pose = cfg.pose(i, scenario.world_up)?;
             let ootx_bits = crate::ootx::station_ootx_bits(cfg, i, &pose, scenario.world_up)?;
+            let info = crate::ootx::station_info(cfg, i, &pose, scenario.world_up);
+            let calibration =
+                Some(crate::ootx::transmitted_calibration(&info)).filter(|c| !c.is_zero());
             stations.push(StationRt {
                 pose,
                 center: pose.center_world_m().coords,
                 ootx_bits,
+                calibration,
             });
             poses.push(pose);
         }
@@ -768,6 +786,13 @@ impl Simulation {
     /// The scenario being run.
     pub fn scenario(&self) -> &Scenario {
         &self.scenario
+    }
+
+    /// The factory calibration station `station` transmits in its OOTX info block (the
+    /// scenario's, rounded to float16) and distorts its sweeps with; `None` for an ideal
+    /// station (zero calibration) or an unknown index.
+    pub fn station_calibration(&self, station: usize) -> Option<FactoryCalibration> {
+        self.stations.get(station).and_then(|s| s.calibration)
     }
 
     /// The stations' poses, A first.

@@ -16,7 +16,7 @@
 //! the sweeping station's own sync rising edge.
 
 use crate::error::{Result, SimError, invalid};
-use lighthouse_geometry::LighthousePose;
+use lighthouse_geometry::{FactoryCalibration, LighthousePose};
 use lighthouse_proto::Axis;
 use lighthouse_proto::pulse::{SLOT_S, SWEEP_HZ, SyncBits};
 use nalgebra::{Matrix3, Point3, Vector3};
@@ -57,6 +57,13 @@ pub struct StationConfig {
     /// The station's OOTX id (serial number); defaults to a value derived from the index.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub id: Option<u32>,
+    /// The station's factory calibration (per rotor: phase, tilt, curve, gibphase, gibmag,
+    /// radians, as in the OOTX info block; `lighthouse_geometry::factory`); none = an ideal
+    /// pinhole. TOML: `factory_calibration = { axes = [{ phase = .., tilt = .., curve = ..,
+    /// gibphase = .., gibmag = .. }, { .. }] }`. The info block carries the values as float16,
+    /// and the simulated sweeps are distorted by exactly the transmitted (rounded) values.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub factory_calibration: Option<FactoryCalibration>,
 }
 
 impl StationConfig {
@@ -68,7 +75,32 @@ impl StationConfig {
             rotation_world_to_lighthouse: None,
             look_at_m: Some(look_at_m),
             id: None,
+            factory_calibration: None,
         }
+    }
+
+    /// Checks the factory calibration: finite, and each value within +-10 (radians; real
+    /// stations report a few hundredths, the gibbous phase up to about pi).
+    pub fn validate_factory_calibration(&self, index: usize) -> Result<()> {
+        let Some(c) = &self.factory_calibration else {
+            return Ok(());
+        };
+        for (rotor, a) in c.axes.iter().enumerate() {
+            for (name, v) in [
+                ("phase", a.phase),
+                ("tilt", a.tilt),
+                ("curve", a.curve),
+                ("gibphase", a.gibphase),
+                ("gibmag", a.gibmag),
+            ] {
+                if !(v.is_finite() && v.abs() <= 10.0) {
+                    return Err(invalid(format!(
+                        "station {index}: factory_calibration rotor {rotor} {name} = {v} is not finite or beyond +-10"
+                    )));
+                }
+            }
+        }
+        Ok(())
     }
 
     /// The station's pose (`world_up` orients a `look_at_m` station).

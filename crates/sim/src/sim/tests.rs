@@ -34,6 +34,8 @@ fn decode(bytes: &[u8]) -> Vec<Decoded> {
                 for record in payload.records() {
                     match record {
                         Ok(Record::Report(report)) => out.push(Decoded { address, report }),
+                        // the mote's decoded OOTX info blocks (checked by their own test)
+                        Ok(Record::StationInfo(_)) => {}
                         other => errors.push(format!("record {other:?}")),
                     }
                 }
@@ -662,4 +664,144 @@ fn random_transmit_delay_cuts_collisions_of_motes_on_the_same_optical_events() {
     let (before, _) = loss(10, 20.0, Some(0));
     let (after, _) = loss(10, 20.0, None);
     assert!(after < before, "10 motes: {before} -> {after}");
+}
+
+/// Realistic factory calibrations (magnitudes of one real v1 station's OOTX values, as plotted
+/// by libsurvive), different for the two stations.
+fn realistic_calibrations() -> [FactoryCalibration; 2] {
+    let axis = |phase, tilt, curve, gibphase, gibmag| lighthouse_geometry::AxisCalibration {
+        phase,
+        tilt,
+        curve,
+        gibphase,
+        gibmag,
+    };
+    [
+        FactoryCalibration {
+            axes: [
+                axis(0.031, 0.0101, 0.0015, 1.71, 0.0092),
+                axis(-0.027, -0.0085, 0.0012, -1.68, 0.0078),
+            ],
+        },
+        FactoryCalibration {
+            axes: [
+                axis(-0.024, 0.0093, -0.0017, -1.62, 0.0104),
+                axis(0.029, 0.0112, 0.0019, 1.75, 0.0071),
+            ],
+        },
+    ]
+}
+
+#[test]
+fn factory_calibration_distorts_the_sweeps_and_correct_undoes_it() {
+    let mut s = quiet(Scenario::default_demo());
+    let position = [0.08, 0.62, 0.84];
+    s.motes = vec![MoteGroup::single(TrajectoryConfig::Static {
+        position_m: position,
+    })];
+    let cals = realistic_calibrations();
+    for (st, c) in s.stations.iter_mut().zip(cals) {
+        st.factory_calibration = Some(c);
+    }
+    let (sim, out) = run(s.clone(), 21, 5.0);
+    let mote = sim.motes().next().unwrap();
+    let bound = jitter_bound_rad(s.receiver.jitter_max_us, mote.clock.base_hz());
+    // The stations use (and send) the float16-rounded values: close to the configured ones,
+    // not equal, and equal to what the OOTX stream decodes to.
+    for (k, c) in cals.iter().enumerate() {
+        let sent = sim.station_calibration(k).unwrap();
+        assert_ne!(sent, *c);
+        assert!((sent.axes[0].phase - c.axes[0].phase).abs() < 1e-4);
+        let mut decoder = lighthouse_proto::ootx::OotxDecoder::new();
+        let info = sim
+            .station_ootx_bits(k)
+            .iter()
+            .cycle()
+            .take(2 * sim.station_ootx_bits(k).len())
+            .find_map(|&bit| decoder.push_bit(bit))
+            .unwrap()
+            .unwrap()
+            .info()
+            .unwrap();
+        assert_eq!(FactoryCalibration::from_rotors(&info.fcal), sent);
+    }
+    let p = nalgebra::Point3::from(position);
+    let ideal: Vec<[f64; 2]> = sim
+        .station_poses()
+        .iter()
+        .map(|pose| {
+            let (az, el) = lighthouse_geometry::project(pose, &p).unwrap();
+            [az, el]
+        })
+        .collect();
+    let decoded = decode(&out.gateway_bytes);
+    let mut truth = TruthIndex::new();
+    truth.extend(out.truth.iter().copied());
+    // The latest decoded [az, el] per station, corrected as a pair.
+    let mut latest = [[f64::NAN; 2]; 2];
+    let (mut worst_raw, mut worst_model, mut worst_corrected) = (0.0f64, 0.0f64, 0.0f64);
+    let mut corrected_pairs = 0;
+    for d in &decoded {
+        let r = d.report;
+        let k = r.lighthouse as usize;
+        let t = truth
+            .find_report(d.address, r.lighthouse, r.axis, r.sync_ticks, 0)
+            .unwrap_or_else(|| panic!("no truth for {r:?}"));
+        // truth stays the ideal geometry
+        assert!((t.angle_rad - ideal[k][r.axis.index()]).abs() < 1e-12);
+        let angle = sweep_ticks_to_angle_rad(r.sweep_ticks, t.clock_hz);
+        let sent = sim.station_calibration(k).unwrap();
+        let expected = sent.distort_axis(r.axis, ideal[k]);
+        worst_raw = worst_raw.max((angle - t.angle_rad).abs());
+        worst_model = worst_model.max((angle - expected).abs());
+        assert!(
+            (angle - expected).abs() <= bound,
+            "{r:?}: {angle} vs distorted {expected} (bound {bound})"
+        );
+        latest[k][r.axis.index()] = angle;
+        if latest[k].iter().all(|a| a.is_finite()) {
+            let back = sent.correct(latest[k]).unwrap();
+            for i in 0..2 {
+                // Each measured angle is within the bound; the inverse's Jacobian is the
+                // identity to ~2 % (tilt/curve cross terms, gibbous slope), hence the 5 %.
+                let e = (back[i] - ideal[k][i]).abs();
+                worst_corrected = worst_corrected.max(e);
+                assert!(
+                    e <= 1.05 * bound,
+                    "{r:?}: corrected {back:?} vs {:?}",
+                    ideal[k]
+                );
+            }
+            corrected_pairs += 1;
+        }
+    }
+    eprintln!(
+        "factory calibration: worst |decoded - ideal| {:.3} deg, |decoded - distorted| {:.4} deg, \
+         |corrected - ideal| {:.4} deg (jitter bound {:.4} deg), {} pairs",
+        worst_raw.to_degrees(),
+        worst_model.to_degrees(),
+        worst_corrected.to_degrees(),
+        bound.to_degrees(),
+        corrected_pairs
+    );
+    assert!(corrected_pairs > 200, "{corrected_pairs}");
+    // The distortion is far beyond the jitter: without the correction the angles are wrong.
+    assert!(worst_raw > 5.0 * bound, "{worst_raw} vs {bound}");
+}
+
+#[test]
+fn factory_calibration_round_trips_through_toml_and_is_validated() {
+    let mut s = Scenario::default_demo();
+    s.stations[1].factory_calibration = Some(realistic_calibrations()[1]);
+    let text = s.to_toml_string().unwrap();
+    assert!(text.contains("gibphase"), "{text}");
+    assert_eq!(Scenario::from_toml_str(&text).unwrap(), s);
+    let sim = Simulation::new(s.clone(), 1).unwrap();
+    assert!(sim.station_calibration(0).is_none());
+    assert!(sim.station_calibration(1).is_some());
+    let mut bad = s.clone();
+    bad.stations[1].factory_calibration.as_mut().unwrap().axes[0].tilt = f64::NAN;
+    assert!(bad.validate().is_err());
+    bad.stations[1].factory_calibration.as_mut().unwrap().axes[0].tilt = 20.0;
+    assert!(bad.validate().is_err());
 }

@@ -72,6 +72,21 @@ pub struct Args {
     /// Tick rate of the mote's timer, Hz.
     #[arg(long, default_value_t = SEED_TICK_HZ)]
     pub tick_hz: f64,
+    /// Re-time the truth to a mote clock of this many Hz (truth time = mote_ticks / HZ -
+    /// offset) instead of --tick-hz, the recording's convention. Take 5's mote runs at
+    /// ~10.8254 MHz by the lighthouse cadence (lighthouse-track's clock estimate). The offset
+    /// then starts at the value that keeps truth time unchanged mid-log (see --fit-offset).
+    #[arg(long, value_name = "HZ", conflicts_with = "sim")]
+    pub truth_tick_hz: Option<f64>,
+    /// Fit the truth offset (within +-0.25 s of the starting one) to the measured angles: the
+    /// offset minimising the mean over streams of the median absolute angle error. A time
+    /// synchronisation of the ruler, printed with the result.
+    #[arg(long, conflicts_with = "sim")]
+    pub fit_offset: bool,
+    /// Print how far the measured angles lag the truth, per 10 s of truth time (a truth time
+    /// base at the wrong clock rate shows as a lag that drifts linearly).
+    #[arg(long, conflicts_with = "sim")]
+    pub lag_profile: bool,
     /// Longest OptiTrack gap to interpolate the truth across, seconds.
     #[arg(long, default_value_t = MotiveTruth::DEFAULT_MAX_GAP_S)]
     pub max_gap: f64,
@@ -215,12 +230,20 @@ pub fn execute(args: &Args) -> anyhow::Result<Outcome> {
         (None, None) => bail!("--optitrack needs --offset SECONDS"),
     };
 
-    let evaluation = run_tracker(
+    let (time_base, note) = truth_time_base(
         args,
         &measurements,
         truth.as_ref(),
         &poses,
         truth_offset_s,
+        window,
+    )?;
+    let evaluation = run_tracker(
+        args,
+        &measurements,
+        truth.as_ref(),
+        &poses,
+        &time_base,
         window,
     )?;
     let truth_track = if args.plot.is_some() {
@@ -231,9 +254,77 @@ pub fn execute(args: &Args) -> anyhow::Result<Outcome> {
     Ok(Outcome {
         log: Some(log),
         evaluation,
-        note: None,
+        note,
         truth_track,
     })
+}
+
+/// The truth time base of `--truth-tick-hz` / `--fit-offset` (an [`EvalConfig`] holding only
+/// the offset and scale), and the lines describing it (offset fit, lag profile) if any.
+fn truth_time_base(
+    args: &Args,
+    measurements: &[lighthouse_eval::EvalMeasurement],
+    truth: &dyn TruthSource,
+    poses: &[lighthouse_geometry::LighthousePose],
+    truth_offset_s: f64,
+    window: Option<(f64, f64)>,
+) -> anyhow::Result<(EvalConfig, Option<String>)> {
+    use lighthouse_eval::timing;
+    use std::fmt::Write as _;
+
+    let mut base = EvalConfig {
+        truth_offset_s,
+        ..EvalConfig::default()
+    };
+    let mut lines = String::new();
+    if let Some(hz) = args.truth_tick_hz {
+        if !(hz.is_finite() && hz > 0.0) {
+            bail!("--truth-tick-hz must be positive, got {hz}");
+        }
+        let scale = args.tick_hz / hz;
+        let mid = measurements[measurements.len() / 2].measurement.time_s;
+        base.truth_offset_s = timing::offset_for_scale(&base, scale, mid);
+        base.truth_time_scale = scale;
+        writeln!(
+            lines,
+            "truth re-timed to a {hz:.1} Hz mote clock: scale {scale:.8}, offset {:.4} s",
+            base.truth_offset_s
+        )?;
+    }
+    let window = window.unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
+    if args.fit_offset {
+        let fit = timing::fit_truth_offset(measurements, truth, poses, &base, window, 0.25)?;
+        writeln!(
+            lines,
+            "truth offset fitted: {:.5} s (was {:.5} s), mean median |angle error| {:.4} deg \
+             (was {:.4}), {} measurements",
+            fit.offset_s,
+            base.truth_offset_s,
+            fit.objective_deg,
+            fit.start_objective_deg,
+            fit.measurements
+        )?;
+        base.truth_offset_s = fit.offset_s;
+    }
+    if args.lag_profile {
+        let profile = timing::lag_profile(measurements, truth, poses, &base, window, 10.0);
+        writeln!(
+            lines,
+            "lag of the measured angles behind the truth, per 10 s:"
+        )?;
+        for (t, lag, n) in &profile {
+            writeln!(
+                lines,
+                "  t {t:6.1} s: {:+6.1} ms ({n} measurements)",
+                lag * 1e3
+            )?;
+        }
+        if let Some((slope, _)) = timing::lag_trend(&profile) {
+            writeln!(lines, "  trend: {:+.2} ms per 10 s", slope * 1e4)?;
+        }
+    }
+    let note = (!lines.is_empty()).then(|| lines.trim_end().to_string());
+    Ok((base, note))
 }
 
 /// Builds the tracker of `--tracker` (with `--tracker-config`) and evaluates it.
@@ -242,7 +333,7 @@ fn run_tracker(
     measurements: &[lighthouse_eval::EvalMeasurement],
     truth: &dyn TruthSource,
     poses: &[lighthouse_geometry::LighthousePose],
-    truth_offset_s: f64,
+    time_base: &EvalConfig,
     window: Option<(f64, f64)>,
 ) -> anyhow::Result<Evaluation> {
     let tracker_config = match &args.tracker_config {
@@ -257,7 +348,8 @@ fn run_tracker(
     let mut tracker =
         lighthouse_track::tracker_by_name(&args.tracker, poses.to_vec(), &tracker_config)?;
     let config = EvalConfig {
-        truth_offset_s,
+        truth_offset_s: time_base.truth_offset_s,
+        truth_time_scale: time_base.truth_time_scale,
         window_s: window,
         exclude_s: pairs(&args.exclude, "--exclude")?,
         outlier_deg: args.outlier_deg,
@@ -674,7 +766,11 @@ mod sim_source {
             angle_by_row,
         };
         let window = pairs(&args.window, "--window")?.first().copied();
-        let evaluation = run_tracker(args, &measurements, &truth, &poses, truth.offset_s, window)?;
+        let time_base = EvalConfig {
+            truth_offset_s: truth.offset_s,
+            ..EvalConfig::default()
+        };
+        let evaluation = run_tracker(args, &measurements, &truth, &poses, &time_base, window)?;
         let note = format!(
             "simulated {} s of {} (seed {}), mote {} ({:016x}): {} reports decoded, {} bad frames; \
              clock estimate {:.1} Hz vs true {:.1} Hz ({:+.1} ppm)",
@@ -729,10 +825,43 @@ mod tests {
             tracker: "latest".into(),
             tracker_config: None,
             tick_hz: SEED_TICK_HZ,
+            truth_tick_hz: None,
+            fit_offset: false,
+            lag_profile: false,
             max_gap: 0.1,
             outlier_deg: 10.0,
             json: true,
             plot: None,
+        }
+    }
+
+    #[test]
+    fn the_truth_can_be_re_timed_and_its_offset_fitted() {
+        let plain = execute(&args()).unwrap();
+        assert_eq!(plain.evaluation.report.truth_time_scale, 1.0);
+        assert!(plain.note.is_none());
+        let retimed = execute(&Args {
+            truth_tick_hz: Some(10.8254e6),
+            fit_offset: true,
+            lag_profile: true,
+            ..args()
+        })
+        .unwrap();
+        let report = &retimed.evaluation.report;
+        assert!((report.truth_time_scale - SEED_TICK_HZ / 10.8254e6).abs() < 1e-12);
+        // The offset moved with the scale (mid-log truth time kept) and then by the fit.
+        assert!((report.truth_offset_s - TAKE5_TIME_OFFSET_S).abs() > 1e-3);
+        let note = retimed.note.unwrap();
+        for part in ["re-timed", "offset fitted", "lag of the measured angles"] {
+            assert!(note.contains(part), "{note}");
+        }
+        assert!(report.fixes > 0);
+        for bad in [0.0, -1.0, f64::NAN] {
+            let err = execute(&Args {
+                truth_tick_hz: Some(bad),
+                ..args()
+            });
+            assert!(err.is_err(), "{bad}");
         }
     }
 

@@ -15,9 +15,13 @@ use crate::truth::TruthSource;
 /// How to evaluate.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EvalConfig {
-    /// `truth_time_s = measurement time_s - truth_offset_s` (take 5's truth angles: 32.0492;
-    /// take 3's OptiTrack: 52.409).
+    /// `truth_time_s = measurement time_s * truth_time_scale - truth_offset_s` (take 5's truth
+    /// angles: 32.0492; take 3's OptiTrack: 52.409).
     pub truth_offset_s: f64,
+    /// Seconds of truth time per second of mote time: 1 for the recordings' own convention
+    /// (`mote_ticks / 10.82e6`); `10.82e6 / f` re-times the truth to a mote clock of `f` Hz
+    /// (see [`crate::timing`]).
+    pub truth_time_scale: f64,
     /// Only fixes and measurements with truth time in this interval are scored (it is further
     /// narrowed to the truth source's [`TruthSource::valid_window`]). `None`: all of them.
     pub window_s: Option<(f64, f64)>,
@@ -30,10 +34,18 @@ pub struct EvalConfig {
     pub fix_hold_s: f64,
 }
 
+impl EvalConfig {
+    /// The truth time of mote time `time_s`.
+    pub fn to_truth_time(&self, time_s: f64) -> f64 {
+        time_s * self.truth_time_scale - self.truth_offset_s
+    }
+}
+
 impl Default for EvalConfig {
     fn default() -> Self {
         EvalConfig {
             truth_offset_s: 0.0,
+            truth_time_scale: 1.0,
             window_s: None,
             exclude_s: Vec::new(),
             outlier_deg: 10.0,
@@ -136,6 +148,10 @@ pub struct EvalReport {
     pub fix_hold_s: f64,
     /// The [`EvalConfig::outlier_deg`] used, degrees.
     pub outlier_deg: f64,
+    /// The [`EvalConfig::truth_offset_s`] used, seconds.
+    pub truth_offset_s: f64,
+    /// The [`EvalConfig::truth_time_scale`] used.
+    pub truth_time_scale: f64,
 }
 
 /// A whole evaluation: the table and the per-fix and per-measurement records (for plots).
@@ -165,19 +181,22 @@ pub fn evaluate(
     config: &EvalConfig,
 ) -> Result<Evaluation> {
     let valid = config.truth_offset_s.is_finite()
+        && config.truth_time_scale.is_finite()
+        && config.truth_time_scale > 0.0
         && config.outlier_deg.is_finite()
         && config.outlier_deg > 0.0
         && config.fix_hold_s.is_finite()
         && config.fix_hold_s >= 0.0;
     if !valid {
         return Err(EvalError::Config(format!(
-            "truth_offset_s {} must be finite, outlier_deg {} and fix_hold_s {} positive",
-            config.truth_offset_s, config.outlier_deg, config.fix_hold_s
+            "truth_offset_s {} must be finite, truth_time_scale {}, outlier_deg {} and fix_hold_s {} \
+             positive",
+            config.truth_offset_s, config.truth_time_scale, config.outlier_deg, config.fix_hold_s
         )));
     }
     let mut ordered = measurements.to_vec();
     ordered.sort_by(|a, b| a.measurement.time_s.total_cmp(&b.measurement.time_s));
-    let to_truth = |t: f64| t - config.truth_offset_s;
+    let to_truth = |t: f64| config.to_truth_time(t);
 
     // The scored window: config ∩ truth validity ∩ the data's time span.
     let mut window = config
@@ -349,6 +368,8 @@ fn summarise(
         scored_time_s,
         fraction_time_with_fix: (scored_time_s > 0.0).then(|| covered / scored_time_s),
         fix_hold_s: config.fix_hold_s,
+        truth_offset_s: config.truth_offset_s,
+        truth_time_scale: config.truth_time_scale,
         outlier_deg: config.outlier_deg,
     }
 }

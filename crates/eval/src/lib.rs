@@ -6,6 +6,7 @@
 //!   triangulated), an OptiTrack take ([`MotiveTruth`]), or any closure ([`TruthFn`], for the
 //!   simulator).
 //! - [`engine`]: [`evaluate`] and the paper's table ([`EvalReport`]).
+//! - [`timing`]: the truth's time base (offset fit for a mote clock rate, lag over the take).
 //!
 //! Time: the tracker sees the mote clock (`mote_ticks / 10.82e6` for the seed logs). Truth
 //! sources answer in truth time `= mote time - EvalConfig::truth_offset_s` (take 5's truth
@@ -16,6 +17,7 @@ pub mod engine;
 mod error;
 pub mod input;
 pub mod stats;
+pub mod timing;
 pub mod truth;
 
 pub use engine::{

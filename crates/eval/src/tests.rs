@@ -53,13 +53,6 @@ impl Tracker for TestLatest {
     fn reset(&mut self) {
         self.latest = [None; 4];
     }
-    // Test double of the engine tests: no factory calibration (their inputs have none).
-    fn set_factory_calibration(
-        &mut self,
-        _lighthouse: usize,
-        _calibration: Option<lighthouse_geometry::FactoryCalibration>,
-    ) {
-    }
 }
 
 fn tracker() -> TestLatest {
@@ -399,13 +392,6 @@ impl Tracker for NumpyLatest {
     fn reset(&mut self) {
         self.latest = [None; 4];
     }
-    // Test double of the engine tests: no factory calibration (their inputs have none).
-    fn set_factory_calibration(
-        &mut self,
-        _lighthouse: usize,
-        _calibration: Option<lighthouse_geometry::FactoryCalibration>,
-    ) {
-    }
 }
 
 /// numpy's figures for the paper's method on take 5 (FACTS.md section 5): MAE X/Y/Z, m.
@@ -525,4 +511,76 @@ fn take5_latest_on_valid_rows_beats_the_numpy_reference() {
     assert!(r.fraction_measurements_with_fix.unwrap() > 0.99);
     // Staleness still dominates: the 99th percentile is tens of centimetres (FACTS.md section 5).
     assert!(r.p99_3d_m.unwrap() > 0.2);
+}
+
+/// The truth's time base (docs/accuracy.md, "The truth's clock"): take 5's truth assumes a
+/// 10.82 MHz mote clock; lighthouse-track's clock estimate puts the mote at ~10.8254 MHz from
+/// the lighthouse cadence alone (`clock::take5::take5_rate`). On the file's time base the
+/// measured angles lag the truth by an amount that drifts by ~-4.6 ms per 10 s (-460 ppm);
+/// re-timed to the estimated rate (offset re-fitted) the drift vanishes and the angle errors
+/// shrink.
+#[test]
+fn take5_truth_time_base_drifts_at_the_clock_error() {
+    use crate::timing::{fit_truth_offset, lag_profile, lag_trend, offset_for_scale};
+    let Some(d) = take5() else { return };
+    let m = measurements_from_log(&d.rows, lighthouse_data::angles::SEED_TICK_HZ);
+    let window = lighthouse_data::truth::TAKE5_TRUTH_WINDOW_S;
+    let file = EvalConfig {
+        truth_offset_s: lighthouse_data::truth::TAKE5_TIME_OFFSET_S,
+        ..Default::default()
+    };
+    let file_fit = fit_truth_offset(&m, &d.truth, &d.poses, &file, window, 0.25).unwrap();
+    // The recording's hand-tuned offset is (nearly) the best one for its own clock rate.
+    assert!(
+        (file_fit.offset_s - file.truth_offset_s).abs() < 0.01,
+        "{file_fit:?}"
+    );
+    let file_fitted = EvalConfig {
+        truth_offset_s: file_fit.offset_s,
+        ..file.clone()
+    };
+    let (file_slope, _) = lag_trend(&lag_profile(
+        &m,
+        &d.truth,
+        &d.poses,
+        &file_fitted,
+        window,
+        10.0,
+    ))
+    .unwrap();
+
+    let scale = lighthouse_data::angles::SEED_TICK_HZ / 10.8254e6;
+    let mid = m[m.len() / 2].measurement.time_s;
+    let retimed = EvalConfig {
+        truth_offset_s: offset_for_scale(&file, scale, mid),
+        truth_time_scale: scale,
+        ..file.clone()
+    };
+    let fit = fit_truth_offset(&m, &d.truth, &d.poses, &retimed, window, 0.25).unwrap();
+    let retimed = EvalConfig {
+        truth_offset_s: fit.offset_s,
+        ..retimed
+    };
+    let (slope, _) =
+        lag_trend(&lag_profile(&m, &d.truth, &d.poses, &retimed, window, 10.0)).unwrap();
+    eprintln!(
+        "file time base: offset {:.5} s, objective {:.4} deg, lag trend {:+.2} ms/10 s; \
+         re-timed to 10.8254 MHz: offset {:.5} s, objective {:.4} deg, lag trend {:+.2} ms/10 s",
+        file_fit.offset_s,
+        file_fit.objective_deg,
+        file_slope * 1e4,
+        fit.offset_s,
+        fit.objective_deg,
+        slope * 1e4
+    );
+    // -460 ppm measured; the clock estimate's +499 ppm predicts -499.
+    assert!(
+        (-6e-4..-3e-4).contains(&file_slope),
+        "file lag trend {file_slope}"
+    );
+    assert!(slope.abs() < 1e-4, "re-timed lag trend {slope}");
+    assert!(
+        fit.objective_deg < 0.95 * file_fit.objective_deg,
+        "{fit:?} vs {file_fit:?}"
+    );
 }

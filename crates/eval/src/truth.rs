@@ -92,12 +92,15 @@ fn interp(series: &[(f64, f64)], t: f64) -> Option<f64> {
 
 /// Truth from a truth-angles file (take 5): each angle stream's truth is interpolated at the
 /// wanted time and the angles are triangulated through the poses (the method of
-/// `shared/data/README.md`). A measurement's own truth angle is the file's value for its row.
+/// `shared/data/README.md`). A measurement's own truth angle is the file's value for its row
+/// when it is asked at the row's own time (the file's time base), otherwise the stream
+/// interpolated at the asked time (a re-timed truth, [`crate::EvalConfig::truth_time_scale`]).
 pub struct TruthAngleSource {
     poses: Vec<LighthousePose>,
     /// Per stream index (`lighthouse * 2 + axis`), (time_s, truth angle rad) sorted by time.
     streams: Vec<Vec<(f64, f64)>>,
-    by_row: HashMap<usize, f64>,
+    /// Per row: (stream index, the file's time_s, truth angle rad).
+    by_row: HashMap<usize, (usize, f64, f64)>,
     window: Option<(f64, f64)>,
 }
 
@@ -121,7 +124,10 @@ impl TruthAngleSource {
                 ))
             })?;
             series.push((t.time_s, t.truth_deg.to_radians()));
-            by_row.insert(t.row, t.truth_deg.to_radians());
+            by_row.insert(
+                t.row,
+                (t.stream.index(), t.time_s, t.truth_deg.to_radians()),
+            );
         }
         for (i, s) in streams.iter_mut().enumerate() {
             if s.is_empty() {
@@ -177,8 +183,14 @@ impl TruthSource for TruthAngleSource {
         triangulation.ok().map(|t| t.position)
     }
 
-    fn angle_of(&self, m: &EvalMeasurement, _truth_time_s: f64) -> Option<f64> {
-        m.row.and_then(|r| self.by_row.get(&r).copied())
+    fn angle_of(&self, m: &EvalMeasurement, truth_time_s: f64) -> Option<f64> {
+        let &(stream, time_s, angle) = self.by_row.get(&m.row?)?;
+        // The file's truth time is printed to 1e-8 s; a re-timed truth asks at other times.
+        if (truth_time_s - time_s).abs() <= 1e-6 {
+            Some(angle)
+        } else {
+            interp(self.streams.get(stream)?, truth_time_s)
+        }
     }
 
     fn valid_window(&self) -> Option<(f64, f64)> {

@@ -53,6 +53,13 @@ impl Tracker for TestLatest {
     fn reset(&mut self) {
         self.latest = [None; 4];
     }
+    // Test double of the engine tests: no factory calibration (their inputs have none).
+    fn set_factory_calibration(
+        &mut self,
+        _lighthouse: usize,
+        _calibration: Option<lighthouse_geometry::FactoryCalibration>,
+    ) {
+    }
 }
 
 fn tracker() -> TestLatest {
@@ -391,6 +398,13 @@ impl Tracker for NumpyLatest {
     }
     fn reset(&mut self) {
         self.latest = [None; 4];
+    }
+    // Test double of the engine tests: no factory calibration (their inputs have none).
+    fn set_factory_calibration(
+        &mut self,
+        _lighthouse: usize,
+        _calibration: Option<lighthouse_geometry::FactoryCalibration>,
+    ) {
     }
 }
 

@@ -276,7 +276,15 @@ fn truth_angles_source_triangulates_interpolated_truth() {
         },
         row: Some(4),
     };
-    assert!((src.angle_of(&m, 0.0).unwrap() - rows[4].truth_deg.to_radians()).abs() < 1e-15);
+    // Asked at its row's own time: the file's value for the row.
+    let own = src.angle_of(&m, rows[4].time_s).unwrap();
+    assert!((own - rows[4].truth_deg.to_radians()).abs() < 1e-15);
+    // Asked at another time (a re-timed truth): the stream interpolated there, here between
+    // rows 4 and 8 (the next sample of the same stream).
+    let t = rows[4].time_s + 0.25 * (rows[8].time_s - rows[4].time_s);
+    let expected = 0.75 * rows[4].truth_deg.to_radians() + 0.25 * rows[8].truth_deg.to_radians();
+    assert!((src.angle_of(&m, t).unwrap() - expected).abs() < 1e-12);
+    assert!((src.angle_of(&m, t).unwrap() - own).abs() > 1e-6);
 }
 
 #[test]

@@ -143,6 +143,92 @@ pub mod framed {
         Ok(n)
     }
 
+    /// Builds one framed PSDU record by record, so a caller never needs an array of
+    /// [`Record`]s (the mote builds its frames with it): [`FrameWriter::new`] writes the MAC
+    /// header and the payload version, [`FrameWriter::push`] appends a record if it fits,
+    /// [`FrameWriter::finish`] appends the FCS.
+    #[derive(Debug)]
+    pub struct FrameWriter<'a> {
+        buf: &'a mut [u8],
+        len: usize,
+        payload_end: usize,
+        records: usize,
+    }
+
+    impl<'a> FrameWriter<'a> {
+        /// Start a PSDU in `buf` (at most [`RADIO_MAX_PSDU`] bytes of it are used).
+        pub fn new(mac_repr: &mac::Repr, buf: &'a mut [u8]) -> Result<Self> {
+            let cap = buf.len().min(RADIO_MAX_PSDU);
+            let buf = &mut buf[..cap];
+            let h = mac_repr.emit(buf)?;
+            let payload_end = cap
+                .checked_sub(fcs::LEN)
+                .filter(|&e| e > h)
+                .ok_or(Error::BufferTooSmall)?;
+            let len = h + PayloadWriter::new(&mut buf[h..payload_end])?.finish();
+            Ok(FrameWriter {
+                buf,
+                len,
+                payload_end,
+                records: 0,
+            })
+        }
+
+        /// Append one record; `Err(BufferTooSmall)` (nothing written) if it does not fit.
+        pub fn push(&mut self, record: &Record) -> Result<()> {
+            let n = record.emit(&mut self.buf[self.len..self.payload_end])?;
+            self.len += n;
+            self.records += 1;
+            Ok(())
+        }
+
+        /// Append one report record (as [`Self::push`] would; this path links only the report
+        /// encoder, which keeps a mote's binary small).
+        pub fn push_report(&mut self, report: &report::ReportRepr) -> Result<()> {
+            self.push_raw(report::KIND_REPORT, &[&report.value()])
+        }
+
+        /// Append one record given as its type and value (the concatenation of `value_parts`),
+        /// e.g. a station-info record from the OOTX bytes as received, without parsing them:
+        /// `Err(Malformed)` if the value is longer than 255 bytes, `Err(BufferTooSmall)` if it
+        /// does not fit (nothing written either way). The caller vouches that the value is one
+        /// of its type.
+        pub fn push_raw(&mut self, kind: u8, value_parts: &[&[u8]]) -> Result<()> {
+            let len: usize = value_parts.iter().map(|p| p.len()).sum();
+            let len_byte = u8::try_from(len).map_err(|_| Error::Malformed)?;
+            let out = self
+                .buf
+                .get_mut(self.len..self.payload_end)
+                .and_then(|b| b.get_mut(..report::RECORD_HEADER_LEN + len))
+                .ok_or(Error::BufferTooSmall)?;
+            out[0] = kind;
+            out[1] = len_byte;
+            let mut at = report::RECORD_HEADER_LEN;
+            for part in value_parts {
+                out[at..at + part.len()].copy_from_slice(part);
+                at += part.len();
+            }
+            self.len += at;
+            self.records += 1;
+            Ok(())
+        }
+
+        /// Bytes left for records.
+        pub fn remaining(&self) -> usize {
+            self.payload_end - self.len
+        }
+
+        /// Records written so far.
+        pub fn records(&self) -> usize {
+            self.records
+        }
+
+        /// Append the FCS; returns the PSDU length.
+        pub fn finish(self) -> Result<usize> {
+            append_fcs(self.buf, self.len)
+        }
+    }
+
     /// How many reports fit in one frame with this MAC header.
     pub const fn reports_per_frame(mac_repr: &mac::Repr) -> usize {
         (RADIO_MAX_PSDU - overhead(mac_repr)) / (report::RECORD_HEADER_LEN + report::REPORT_LEN)
@@ -331,6 +417,58 @@ mod tests {
             prop_assert_eq!(m, mac);
             let back: std::vec::Vec<Record> = payload.records().map(|r| r.unwrap()).collect();
             prop_assert_eq!(&back[..], &records[..k]);
+        }
+
+        #[test]
+        fn frame_writer_matches_emit_batch(
+            pan: u16, src: u64, seq: u8, cap in 17usize..140,
+            records in proptest::collection::vec(crate::report::tests::record(), 0..12),
+        ) {
+            let mac = mac::Repr::broadcast_data(pan, src, seq);
+            let mut a = std::vec![0u8; cap];
+            let mut b = std::vec![0u8; cap];
+            let batch = framed::emit_batch(&mac, &records, &mut a);
+            match framed::FrameWriter::new(&mac, &mut b) {
+                Ok(mut w) => {
+                    for r in &records {
+                        let room = w.remaining();
+                        if w.push(r).is_err() {
+                            prop_assert!(r.buffer_len() > room);
+                            break;
+                        }
+                    }
+                    let k = w.records();
+                    let n = w.finish().unwrap();
+                    prop_assert_eq!(batch, Ok((n, k)));
+                    prop_assert_eq!(&a[..n], &b[..n]);
+                }
+                Err(e) => prop_assert_eq!(batch, Err(e)),
+            }
+        }
+
+        #[test]
+        fn push_raw_writes_what_push_writes(
+            records in proptest::collection::vec(crate::report::tests::record(), 0..12),
+        ) {
+            let mac = mac::Repr::broadcast_data(1, 2, 3);
+            let (mut a, mut b) = ([0u8; 127], [0u8; 127]);
+            let (mut wa, mut wb) = (
+                framed::FrameWriter::new(&mac, &mut a).unwrap(),
+                framed::FrameWriter::new(&mac, &mut b).unwrap(),
+            );
+            for r in &records {
+                let mut rec = [0u8; 64];
+                let n = r.emit(&mut rec).unwrap();
+                let (value, tail) = rec[2..n].split_at((n - 2) / 2);
+                let raw = match r {
+                    Record::Report(rep) => wb.push_report(rep),
+                    _ => wb.push_raw(rec[0], &[value, tail]),
+                };
+                prop_assert_eq!(wa.push(r), raw);
+            }
+            prop_assert_eq!(wa.records(), wb.records());
+            let (na, nb) = (wa.finish().unwrap(), wb.finish().unwrap());
+            prop_assert_eq!(&a[..na], &b[..nb]);
         }
 
         #[test]

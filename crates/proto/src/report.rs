@@ -80,6 +80,22 @@ pub struct ReportRepr {
     pub ootx_bit: Option<bool>,
 }
 
+impl ReportRepr {
+    /// The record value (without the type and length bytes).
+    pub fn value(&self) -> [u8; REPORT_LEN] {
+        let mut v = [0u8; REPORT_LEN];
+        let mut flags = self.axis as u8;
+        if let Some(bit) = self.ootx_bit {
+            flags |= FLAG_OOTX_PRESENT | if bit { FLAG_OOTX_BIT } else { 0 };
+        }
+        v[field::REPORT_LIGHTHOUSE] = self.lighthouse;
+        v[field::REPORT_FLAGS] = flags;
+        v[field::REPORT_SYNC].copy_from_slice(&self.sync_ticks.to_le_bytes());
+        v[field::REPORT_SWEEP].copy_from_slice(&self.sweep_ticks.to_le_bytes());
+        v
+    }
+}
+
 /// One IMU sample.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct ImuRepr {
@@ -227,14 +243,7 @@ impl Record {
         let v = &mut out[RECORD_HEADER_LEN..];
         match self {
             Record::Report(r) => {
-                let mut flags = r.axis as u8;
-                if let Some(bit) = r.ootx_bit {
-                    flags |= FLAG_OOTX_PRESENT | if bit { FLAG_OOTX_BIT } else { 0 };
-                }
-                v[field::REPORT_LIGHTHOUSE] = r.lighthouse;
-                v[field::REPORT_FLAGS] = flags;
-                v[field::REPORT_SYNC].copy_from_slice(&r.sync_ticks.to_le_bytes());
-                v[field::REPORT_SWEEP].copy_from_slice(&r.sweep_ticks.to_le_bytes());
+                v.copy_from_slice(&r.value());
             }
             Record::Imu(imu) => {
                 for (i, x) in imu.accel.iter().chain(imu.gyro.iter()).enumerate() {

@@ -49,12 +49,19 @@ pub struct MoteConfig {
     /// A report therefore leaves the mote at most `max_report_age_us + tx_delay_max_us` (plus
     /// the time to the next edge or poll) after it was made.
     pub tx_delay_max_us: u32,
+    /// How often the mote sends a base station's info block (factory calibration, id, mode;
+    /// decoded from the station's OOTX frames, about one every 3 s) while it does not change:
+    /// a block is sent when first decoded, when it changes, and again after this many further
+    /// frames with the same block (default 4, about every 12 s, so a host that starts late
+    /// learns it within seconds). 0: only when first decoded or changed. Framed frames only
+    /// (the legacy form has no room for it).
+    pub station_info_repeat: u8,
 }
 
 impl MoteConfig {
     /// A configuration with the defaults: PAN 0xCAFE (as scum-test-code's `radio.c`
     /// `DEFAULT_PANID`), 4 reports per frame, framed frames, one slot of batching, no delta filter,
-    /// a random transmit delay of up to 2 ms.
+    /// a random transmit delay of up to 2 ms, station info resent every 4th OOTX frame.
     pub const fn new(address: u64, nominal_tick_hz: u32) -> MoteConfig {
         MoteConfig {
             address,
@@ -66,6 +73,7 @@ impl MoteConfig {
             max_report_age_us: 8_333,
             delta_filter_us: None,
             tx_delay_max_us: 2_000,
+            station_info_repeat: 4,
         }
     }
 }

@@ -1,27 +1,30 @@
 //! Reports to radio PSDUs with `lighthouse_proto`: our framed 802.15.4-2015 data frames (mote
-//! EUI-64 as source, broadcast destination, sequence number, versioned TLV payload, FCS) and
-//! the paper's 9-byte legacy packets (plus FCS).
+//! EUI-64 as source, broadcast destination, sequence number, versioned TLV payload with reports
+//! and due station-info blocks, FCS) and the paper's 9-byte legacy packets (plus FCS).
 
-use crate::config::{MAX_REPORTS_PER_FRAME, MoteConfig};
+use crate::config::MoteConfig;
+use crate::ootx::StationOotx;
 use crate::station::Report;
 use lighthouse_proto::legacy::LegacyRepr;
 use lighthouse_proto::mac;
 use lighthouse_proto::radio::{self, framed};
-use lighthouse_proto::report::{Record, ReportRepr};
+use lighthouse_proto::report::{KIND_STATION_INFO, ReportRepr};
+#[cfg(test)]
+use lighthouse_proto::report::{Record, StationInfoRepr};
 
 /// How many reports fit in one framed PSDU with this mote's MAC header.
 pub fn framed_capacity(config: &MoteConfig) -> usize {
     framed::reports_per_frame(&mac::Repr::broadcast_data(config.pan_id, config.address, 0))
 }
 
-fn record(report: &Report) -> Record {
-    Record::Report(ReportRepr {
+fn record(report: &Report) -> ReportRepr {
+    ReportRepr {
         lighthouse: report.lighthouse,
         axis: report.axis,
         sync_ticks: report.sync_ticks,
         sweep_ticks: report.sweep_ticks,
         ootx_bit: Some(report.ootx_bit),
-    })
+    }
 }
 
 /// The paper's packet: sync and laser times (laser = sync + sweep, wrapping), no OOTX bit.
@@ -35,47 +38,93 @@ pub(crate) fn emit_legacy(report: &Report, buf: &mut [u8]) -> lighthouse_proto::
     radio::emit_legacy(&repr, buf)
 }
 
-/// One framed PSDU carrying all `reports` (at most [`MAX_REPORTS_PER_FRAME`]).
+/// A built frame: its length and how many station-info records it carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Built {
+    pub len: usize,
+    pub infos: usize,
+}
+
+/// One framed PSDU carrying all `reports`, then as many due station-info blocks of `stations`
+/// as fit (each is marked sent). `TooLong` if the reports do not all fit.
 pub(crate) fn emit_framed(
     config: &MoteConfig,
     sequence_number: u8,
     reports: &[Option<Report>],
+    stations: &mut [StationOotx],
     buf: &mut [u8],
-) -> lighthouse_proto::Result<usize> {
-    let placeholder = Record::Unknown { kind: 0 };
-    let mut records = [placeholder; MAX_REPORTS_PER_FRAME];
-    let mut n = 0;
-    for (slot, report) in records.iter_mut().zip(reports.iter().flatten()) {
-        *slot = record(report);
-        n += 1;
-    }
+) -> lighthouse_proto::Result<Built> {
     let header = mac::Repr::broadcast_data(config.pan_id, config.address, sequence_number);
-    framed::emit(&header, &records[..n], buf)
+    let mut w = framed::FrameWriter::new(&header, buf)?;
+    for report in reports.iter().flatten() {
+        w.push_report(&record(report))
+            .map_err(|_| lighthouse_proto::Error::TooLong)?;
+    }
+    let mut infos = 0;
+    for (lighthouse, station) in stations.iter_mut().enumerate() {
+        let Some(bytes) = station.info_bytes().filter(|_| station.is_due()) else {
+            continue;
+        };
+        // the payload as received (the host parses it): lighthouse index, then the block
+        if w.push_raw(KIND_STATION_INFO, &[&[lighthouse as u8], bytes])
+            .is_ok()
+        {
+            station.mark_sent();
+            infos += 1;
+        }
+    }
+    Ok(Built {
+        len: w.finish()?,
+        infos,
+    })
 }
 
-/// Test decoding, as the host does: `RadioFrame::parse` with the FCS checked.
+/// Whether some station's info block waits to be sent.
+pub(crate) fn any_due(stations: &[StationOotx]) -> bool {
+    stations.iter().any(StationOotx::is_due)
+}
+
+/// Test decoding, as the host does: `RadioFrame::parse` with the FCS checked. Returns the
+/// reports and the sequence numbers.
 #[cfg(test)]
 pub(crate) fn decode_for_tests(
     frames: &[std::vec::Vec<u8>],
     address: u64,
 ) -> (std::vec::Vec<Report>, std::vec::Vec<u8>) {
+    let d = decode_all_for_tests(frames, address);
+    (d.reports, d.seqs)
+}
+
+/// Everything the mote's framed frames carried.
+#[cfg(test)]
+#[derive(Debug, Default)]
+pub(crate) struct DecodedFrames {
+    pub reports: std::vec::Vec<Report>,
+    pub seqs: std::vec::Vec<u8>,
+    /// Station-info records with the index of the frame that carried them.
+    pub infos: std::vec::Vec<(usize, StationInfoRepr)>,
+}
+
+/// [`decode_for_tests`] keeping the station-info records too.
+#[cfg(test)]
+pub(crate) fn decode_all_for_tests(frames: &[std::vec::Vec<u8>], address: u64) -> DecodedFrames {
+    use crate::config::MAX_REPORTS_PER_FRAME;
     use lighthouse_proto::radio::{FcsMode, RadioFrame};
-    let mut reports = std::vec::Vec::new();
-    let mut seqs = std::vec::Vec::new();
-    for psdu in frames {
+    let mut out = DecodedFrames::default();
+    for (index, psdu) in frames.iter().enumerate() {
         assert!(psdu.len() <= lighthouse_proto::report::RADIO_MAX_PSDU);
         match RadioFrame::parse(psdu, FcsMode::Check).expect("mote frames parse") {
             RadioFrame::Framed { mac, payload } => {
                 assert_eq!(mac.src_addr, mac::Address::Extended(address));
                 assert_eq!(mac.dst_addr, mac::Address::BROADCAST);
                 assert_eq!(mac.frame_version, mac::FrameVersion::Ieee2015);
-                seqs.push(mac.sequence_number.expect("sequence number"));
-                let mut in_frame = 0;
+                out.seqs.push(mac.sequence_number.expect("sequence number"));
+                let (mut in_frame, mut infos) = (0, 0);
                 for rec in payload.records() {
                     match rec.expect("record parses") {
                         Record::Report(r) => {
                             in_frame += 1;
-                            reports.push(Report {
+                            out.reports.push(Report {
                                 lighthouse: r.lighthouse,
                                 axis: r.axis,
                                 sync_ticks: r.sync_ticks,
@@ -83,15 +132,20 @@ pub(crate) fn decode_for_tests(
                                 ootx_bit: r.ootx_bit.expect("mote always sends the OOTX bit"),
                             });
                         }
+                        Record::StationInfo(s) => {
+                            infos += 1;
+                            out.infos.push((index, s));
+                        }
                         other => panic!("unexpected record {other:?}"),
                     }
                 }
-                assert!((1..=MAX_REPORTS_PER_FRAME).contains(&in_frame));
+                assert!(in_frame <= MAX_REPORTS_PER_FRAME);
+                assert!(in_frame + infos > 0, "an empty frame");
             }
             other => panic!("expected a framed frame, got {other:?}"),
         }
     }
-    (reports, seqs)
+    out
 }
 
 /// Test decoding of legacy PSDUs (the OOTX bit is not on air: reported as `false`).
@@ -119,6 +173,7 @@ pub(crate) fn decode_legacy_for_tests(frames: &[std::vec::Vec<u8>]) -> std::vec:
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::MAX_REPORTS_PER_FRAME;
     use lighthouse_proto::Axis;
 
     #[test]
@@ -136,8 +191,15 @@ mod tests {
         };
         let mut buf = [0u8; 127];
         let reports = [Some(report); MAX_REPORTS_PER_FRAME];
-        let n = emit_framed(&config, 200, &reports, &mut buf).expect("8 reports fit");
-        assert_eq!(n, 18 + 12 * MAX_REPORTS_PER_FRAME);
+        let built = emit_framed(&config, 200, &reports, &mut [], &mut buf).expect("8 reports fit");
+        let n = built.len;
+        assert_eq!(
+            built,
+            Built {
+                len: 18 + 12 * MAX_REPORTS_PER_FRAME,
+                infos: 0
+            }
+        );
         let (decoded, seqs) = decode_for_tests(&[buf[..n].to_vec()], config.address);
         assert_eq!(seqs, [200]);
         assert_eq!(decoded, [report; MAX_REPORTS_PER_FRAME]);

@@ -17,6 +17,10 @@
 //!    full or its oldest report is one slot old, or sent one by one as the paper's 9-byte legacy
 //!    frames; each frame waits a random 0..2 ms ([`MoteConfig::tx_delay_max_us`]) before it goes
 //!    to the radio, so motes that saw the same sync do not all transmit at once.
+//! 5. [`ootx`]: the data bit of every sync attributed to a station feeds that station's OOTX
+//!    decoder; a decoded base-station info block (factory calibration, id, mode) rides in the
+//!    next framed frame as a station-info record (alone if no report is waiting), when first
+//!    decoded, when it changes and every [`MoteConfig::station_info_repeat`]th OOTX frame.
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![deny(unsafe_code)]
 #![deny(missing_docs)]
@@ -25,6 +29,7 @@ pub mod config;
 pub mod edges;
 mod frames;
 mod mote;
+pub mod ootx;
 pub mod station;
 
 #[cfg(test)]

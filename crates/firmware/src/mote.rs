@@ -3,7 +3,8 @@
 use crate::config::{MAX_REPORTS_PER_FRAME, MoteConfig, Timing};
 use crate::edges::EdgeDecoder;
 use crate::frames;
-use crate::station::{Report, SweepTracker};
+use crate::ootx::{OotxStats, StationOotx};
+use crate::station::{MAX_STATIONS, Report, SweepTracker};
 use lighthouse_proto::pulse::{self, PulseClass};
 
 /// Largest PSDU the 802.15.4 PHY carries (FACTS.md §4).
@@ -76,6 +77,21 @@ pub struct MoteStats {
     /// Frames handed to the radio before their random delay was over, because a newer frame
     /// needed the buffer (only with a delay longer than the time between frames).
     pub early_frames: u32,
+    /// OOTX frames with a good CRC-32 (all stations).
+    pub ootx_frames: u32,
+    /// OOTX frames lost to a bad CRC-32, a zero stuffing bit or an impossible length (a sync
+    /// lost or misread in the frame; nothing is decoded from them).
+    pub ootx_bad_frames: u32,
+    /// Good OOTX frames that are no v6 info block (not sent).
+    pub ootx_unparsed: u32,
+    /// OOTX bits of lost syncs filled in from the station's previous frame (the CRC checks them).
+    pub ootx_filled_bits: u32,
+    /// OOTX frames in progress abandoned because a lost sync's bit could not be filled in.
+    pub ootx_abandoned: u32,
+    /// Station-info records put in frames.
+    pub station_infos: u32,
+    /// Station-info records lost because their frame could not be sent.
+    pub dropped_station_infos: u32,
 }
 
 /// The SCuM lighthouse mote program (pure logic; see the crate docs).
@@ -95,6 +111,11 @@ pub struct Mote {
     /// The frame in `psdu` waiting for its random transmit delay.
     pending: Option<PendingFrame>,
     rng: XorShift,
+    /// Each station's OOTX stream and last decoded info block.
+    ootx: [StationOotx; MAX_STATIONS],
+    ootx_stats: OotxStats,
+    /// Tick since which a station-info block has been due (none due: `None`).
+    info_due_since: Option<u32>,
     stats: MoteStats,
 }
 
@@ -104,6 +125,7 @@ struct PendingFrame {
     due: u32,
     len: usize,
     reports: usize,
+    infos: usize,
 }
 
 impl Mote {
@@ -125,6 +147,9 @@ impl Mote {
             psdu: [0; PSDU_MAX],
             pending: None,
             rng: XorShift::from_address(config.address),
+            ootx: [const { StationOotx::new() }; MAX_STATIONS],
+            ootx_stats: OotxStats::default(),
+            info_due_since: None,
             stats: MoteStats::default(),
         }
     }
@@ -153,6 +178,14 @@ impl Mote {
     /// The slot length the mote has measured, in its own ticks (nominal until measured).
     pub fn measured_slot_ticks(&self) -> u32 {
         self.tracker.slot_ticks()
+    }
+
+    /// The last base-station info block decoded from station `lighthouse`'s OOTX frames: the
+    /// frame's payload as received (v6: 33 bytes, `lighthouse_proto::ootx::BaseStationInfo`).
+    pub fn station_info_bytes(&self, lighthouse: u8) -> Option<&[u8]> {
+        self.ootx
+            .get(lighthouse as usize)
+            .and_then(StationOotx::info_bytes)
     }
 
     /// One edge of the photodiode receiver output (active high: `rising` = light on), timestamped
@@ -191,11 +224,12 @@ impl Mote {
         self.emit_all(out, now, radio);
     }
 
-    /// Send the batched reports now, even if the frame is not full (and a frame waiting for its
-    /// transmit delay before them).
+    /// Send the batched reports (and due station-info blocks) now, even if the frame is not
+    /// full (and a frame waiting for its transmit delay before them).
     pub fn flush(&mut self, radio: &mut impl Radio) {
         self.release_pending(radio);
         self.send_batch(None, radio);
+        self.send_infos(None, radio);
     }
 
     /// Close the sweep in progress (reporting it if it had a hit) and send everything.
@@ -219,11 +253,32 @@ impl Mote {
             empty_sweeps: t.empty_sweeps,
             filtered_reports: t.filtered_reports,
             reports: t.reports,
+            ootx_frames: self.ootx_stats.frames,
+            ootx_bad_frames: self.ootx_stats.bad_frames,
+            ootx_unparsed: self.ootx_stats.unparsed,
+            ootx_filled_bits: self.ootx_stats.filled_bits,
+            ootx_abandoned: self.ootx_stats.abandoned,
             ..self.stats
         }
     }
 
+    /// Feeds the syncs of the slots the state machine finished to their stations' decoders.
+    fn feed_ootx(&mut self) {
+        let slot_ticks = self.tracker.slot_ticks();
+        let repeat = self.config.station_info_repeat;
+        let (ootx, stats) = (&mut self.ootx, &mut self.ootx_stats);
+        self.tracker.take_syncs(|s| {
+            if let Some(station) = ootx.get_mut(s.lighthouse as usize) {
+                station.on_sync(s.slot_start, s.data, slot_ticks, repeat, stats);
+            }
+        });
+    }
+
     fn emit_all(&mut self, out: Reports, now: u32, radio: &mut impl Radio) {
+        self.feed_ootx();
+        if self.info_due_since.is_none() && frames::any_due(&self.ootx) {
+            self.info_due_since = Some(now);
+        }
         if let Some(p) = self.pending {
             // due once `now` has reached `due` (a difference past 2^31 is a tick before it)
             if now.wrapping_sub(p.due) < 1 << 31 {
@@ -240,6 +295,36 @@ impl Mote {
                 self.send_batch(Some(now), radio);
             }
         }
+        // a due info block rides with the next batch, waiting at most as long as a report may:
+        // then the open batch goes now (with it, if it fits), and whatever still does not fit
+        // (no report to ride with, or a batch too full for it) goes alone
+        if let Some(since) = self.info_due_since {
+            let age = now.wrapping_sub(since);
+            if age < 1 << 31 && age >= self.timing.max_report_age {
+                self.send_batch(Some(now), radio);
+                if self.info_due_since.is_some() {
+                    self.send_infos(Some(now), radio);
+                }
+            }
+        }
+    }
+
+    /// A frame of the due station-info blocks only (none in legacy mode), like a batch.
+    fn send_infos(&mut self, now: Option<u32>, radio: &mut impl Radio) {
+        if self.config.legacy_frames || !frames::any_due(&self.ootx) {
+            self.info_due_since = None;
+            return;
+        }
+        self.release_early(radio);
+        let seq = self.sequence;
+        self.sequence = self.sequence.wrapping_add(1);
+        if let Ok(built) =
+            frames::emit_framed(&self.config, seq, &[], &mut self.ootx, &mut self.psdu)
+        {
+            self.stats.station_infos = self.stats.station_infos.wrapping_add(built.infos as u32);
+            self.schedule(built.len, 0, built.infos, now, radio);
+        }
+        self.info_due_since = None;
     }
 
     fn queue(&mut self, report: Report, now: u32, radio: &mut impl Radio) {
@@ -251,7 +336,7 @@ impl Mote {
             }
             self.release_early(radio);
             match frames::emit_legacy(&report, &mut self.psdu) {
-                Ok(len) => self.schedule(len, 1, Some(now), radio),
+                Ok(len) => self.schedule(len, 1, 0, Some(now), radio),
                 Err(_) => self.stats.dropped_reports = self.stats.dropped_reports.wrapping_add(1),
             }
             return;
@@ -282,17 +367,37 @@ impl Mote {
         reports[..n].copy_from_slice(&self.batch[..n]);
         let seq = self.sequence;
         self.sequence = self.sequence.wrapping_add(1);
-        match frames::emit_framed(&self.config, seq, &reports[..n], &mut self.psdu) {
-            Ok(len) => self.schedule(len, n, now, radio),
+        match frames::emit_framed(
+            &self.config,
+            seq,
+            &reports[..n],
+            &mut self.ootx,
+            &mut self.psdu,
+        ) {
+            Ok(built) => {
+                self.stats.station_infos =
+                    self.stats.station_infos.wrapping_add(built.infos as u32);
+                if !frames::any_due(&self.ootx) {
+                    self.info_due_since = None;
+                }
+                self.schedule(built.len, n, built.infos, now, radio)
+            }
             Err(_) => {
                 self.stats.dropped_reports = self.stats.dropped_reports.wrapping_add(n as u32)
             }
         }
     }
 
-    /// The frame just built in `psdu` (`len` bytes, `reports` reports): due `now` plus a random
-    /// delay, or sent at once (no `now`, or a zero delay).
-    fn schedule(&mut self, len: usize, reports: usize, now: Option<u32>, radio: &mut impl Radio) {
+    /// The frame just built in `psdu` (`len` bytes, `reports` reports, `infos` station-info
+    /// records): due `now` plus a random delay, or sent at once (no `now`, or a zero delay).
+    fn schedule(
+        &mut self,
+        len: usize,
+        reports: usize,
+        infos: usize,
+        now: Option<u32>,
+        radio: &mut impl Radio,
+    ) {
         let delay = self.rng.below_or_eq(self.timing.tx_delay_max);
         match now {
             Some(now) if delay > 0 => {
@@ -300,9 +405,10 @@ impl Mote {
                     due: now.wrapping_add(delay),
                     len,
                     reports,
+                    infos,
                 })
             }
-            _ => self.transmit(len, reports, radio),
+            _ => self.transmit(len, reports, infos, radio),
         }
     }
 
@@ -317,11 +423,11 @@ impl Mote {
     /// Sends the waiting frame now, whether or not its delay is over.
     fn release_pending(&mut self, radio: &mut impl Radio) {
         if let Some(p) = self.pending.take() {
-            self.transmit(p.len, p.reports, radio);
+            self.transmit(p.len, p.reports, p.infos, radio);
         }
     }
 
-    fn transmit(&mut self, len: usize, reports: usize, radio: &mut impl Radio) {
+    fn transmit(&mut self, len: usize, reports: usize, infos: usize, radio: &mut impl Radio) {
         let psdu = self.psdu.get(..len).unwrap_or(&[]);
         match radio.transmit(psdu) {
             Ok(()) => self.stats.frames_sent = self.stats.frames_sent.wrapping_add(1),
@@ -329,6 +435,8 @@ impl Mote {
                 self.stats.radio_errors = self.stats.radio_errors.wrapping_add(1);
                 self.stats.dropped_reports =
                     self.stats.dropped_reports.wrapping_add(reports as u32);
+                self.stats.dropped_station_infos =
+                    self.stats.dropped_station_infos.wrapping_add(infos as u32);
             }
         }
     }

@@ -63,6 +63,22 @@ pub struct Report {
     pub ootx_bit: bool,
 }
 
+/// A sync the state machine attributed to a station, once its slot is over and was consistent
+/// (a slot that contradicted itself gives none): what the mote's OOTX decoders are fed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct AttributedSync {
+    /// The station (0 = A, 1 = B, ...).
+    pub lighthouse: u8,
+    /// Tick the slot started (position 0; inferred from a later position and the spacing if
+    /// station A's sync was not seen).
+    pub slot_start: u32,
+    /// The sync's OOTX data bit.
+    pub data: bool,
+}
+
+/// Attributed syncs held until the mote takes them (two slots' worth).
+const ATTRIBUTED_CAP: usize = 2 * MAX_STATIONS;
+
 /// Counters of the state machine (folded into [`crate::MoteStats`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct TrackerStats {
@@ -164,6 +180,9 @@ pub struct SweepTracker {
     unexpected_in_row: u8,
     /// Last sweep per lighthouse and axis (disambiguation and the delta filter).
     last_sweep: [[Option<u32>; 2]; MAX_STATIONS],
+    /// Syncs of finished consistent slots, oldest first, until [`Self::take_syncs`].
+    attributed: [Option<AttributedSync>; ATTRIBUTED_CAP],
+    attributed_len: usize,
     stats: TrackerStats,
 }
 
@@ -184,6 +203,8 @@ impl SweepTracker {
             lone_candidate: None,
             unexpected_in_row: 0,
             last_sweep: [[None; 2]; MAX_STATIONS],
+            attributed: [None; ATTRIBUTED_CAP],
+            attributed_len: 0,
             stats: TrackerStats::default(),
         }
     }
@@ -203,6 +224,41 @@ impl SweepTracker {
         self.spacing
     }
 
+    /// Hands over the syncs of the slots finished since the last call, oldest first (at most two
+    /// slots' worth are held: call it after every pulse or poll).
+    pub fn take_syncs(&mut self, mut f: impl FnMut(AttributedSync)) {
+        for s in self.attributed[..self.attributed_len].iter_mut() {
+            if let Some(s) = s.take() {
+                f(s);
+            }
+        }
+        self.attributed_len = 0;
+    }
+
+    /// Replaces the current slot, attributing the syncs of the old one if it was locked and
+    /// consistent.
+    fn replace_slot(&mut self, next: Option<Slot>) {
+        let Some(old) = core::mem::replace(&mut self.slot, next) else {
+            return;
+        };
+        if !old.locked || old.poisoned {
+            return;
+        }
+        for (position, sync) in old.syncs[..self.stations].iter().enumerate() {
+            let (Some((_, bits)), Some(slot)) =
+                (sync, self.attributed.get_mut(self.attributed_len))
+            else {
+                continue;
+            };
+            *slot = Some(AttributedSync {
+                lighthouse: position as u8,
+                slot_start: old.start,
+                data: bits.data,
+            });
+            self.attributed_len += 1;
+        }
+    }
+
     /// Let time pass up to `now`: close a sweep whose window is over, forget stale references.
     pub fn advance(&mut self, now: u32, out: &mut impl FnMut(Report)) {
         if let Some(sweep) = self.sweep
@@ -214,7 +270,7 @@ impl SweepTracker {
         if let Some(slot) = self.slot
             && now.wrapping_sub(slot.start) > self.slot_window()
         {
-            self.slot = None;
+            self.replace_slot(None);
         }
         if let Some(reference) = self.reference {
             let age = now.wrapping_sub(reference) as u64;
@@ -418,7 +474,7 @@ impl SweepTracker {
         if let Some(s) = slot.syncs.get_mut(position) {
             *s = Some((tick, bits));
         }
-        self.slot = Some(slot);
+        self.replace_slot(Some(slot));
         if position == 0 {
             self.set_reference(tick);
         }
@@ -434,7 +490,7 @@ impl SweepTracker {
         self.unexpected_in_row = 0;
         let mut slot = Slot::new(tick, false);
         slot.syncs[0] = Some((tick, bits));
-        self.slot = Some(slot);
+        self.replace_slot(Some(slot));
         if self.stations == 1 {
             // configured for one station: every sync is A's
             self.lock_slot();

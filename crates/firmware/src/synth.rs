@@ -71,6 +71,22 @@ pub struct Scene {
     /// Expected spurious pulses per slot (random time and width 0..150 us).
     pub spurious_per_slot: f64,
     pub seed: u64,
+    /// Per station, a bit stream its syncs' data bits cycle through (a real OOTX stream, e.g.
+    /// `OotxEncoder::for_info(..)` repeated), starting `.1` bits in at slot 0; a station without
+    /// one sends [`ootx_bit`]'s pattern.
+    pub ootx_streams: Vec<(Vec<bool>, usize)>,
+}
+
+impl Scene {
+    /// The data bit station `lighthouse` sends in slot `n`.
+    pub fn data_bit(&self, lighthouse: u8, n: u64) -> bool {
+        match self.ootx_streams.get(lighthouse as usize) {
+            Some((bits, start)) if !bits.is_empty() => {
+                bits[((*start as u64 + n) % bits.len() as u64) as usize]
+            }
+            _ => ootx_bit(lighthouse, n),
+        }
+    }
 }
 
 impl Scene {
@@ -93,6 +109,7 @@ impl Scene {
             miss_laser: 0.0,
             spurious_per_slot: 0.0,
             seed: 1,
+            ootx_streams: Vec::new(),
         }
     }
 }
@@ -163,7 +180,7 @@ pub fn synthesise(scene: &Scene, slots: u64) -> (Vec<Edge>, Vec<SlotTruth>) {
             let t = t0 + station as f64 * PAIR_OFFSET_S;
             let bits = SyncBits {
                 axis,
-                data: ootx_bit(station, n),
+                data: scene.data_bit(station, n),
                 skip: station != sweeper,
             };
             let seen = !rng.chance(scene.miss_sync);
@@ -200,7 +217,7 @@ pub fn synthesise(scene: &Scene, slots: u64) -> (Vec<Edge>, Vec<SlotTruth>) {
             axis,
             sync_tick: tick_of(sweeper_sync_s),
             angle_rad: angle,
-            ootx_bit: ootx_bit(sweeper, n),
+            ootx_bit: scene.data_bit(sweeper, n),
             measurable: sweeper_sync_seen && laser_seen,
             partner_missed,
             spurious_laser: false,

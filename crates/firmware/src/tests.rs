@@ -973,3 +973,300 @@ proptest::proptest! {
         }
     }
 }
+
+// ---- base-station info (OOTX) end to end ----
+
+mod station_info {
+    use super::*;
+    use crate::frames::decode_all_for_tests;
+    use lighthouse_proto::ootx::{BaseStationInfo, OotxEncoder, RotorCalibration};
+    use lighthouse_proto::report::StationInfoRepr;
+
+    /// Bits of one v6 OOTX frame.
+    const FRAME: u64 = 358;
+
+    /// Distinct info blocks for A and B, every calibration value exact in float16 (so the block
+    /// the host gets equals this one field by field).
+    pub(super) fn blocks() -> [BaseStationInfo; 2] {
+        let rotor = |k: f32| RotorCalibration {
+            phase: 0.0625 * k,
+            tilt: -0.007_812_5 * k,
+            curve: 0.001_953_125 * k,
+            gibphase: 1.25 * k,
+            gibmag: -0.003_906_25 * k,
+        };
+        [
+            BaseStationInfo {
+                fw_version: (436 << 6) | 6,
+                id: 0x1234_5678,
+                fcal: [rotor(1.0), rotor(-2.0)],
+                sys_unlock_count: 2,
+                hw_version: 9,
+                accel_dir: [0, 127, -1],
+                mode_current: 0,
+                sys_faults: 0,
+            },
+            BaseStationInfo {
+                fw_version: (436 << 6) | 6,
+                id: 0x9ABC_DEF0,
+                fcal: [rotor(0.5), rotor(4.0)],
+                sys_unlock_count: 0,
+                hw_version: 9,
+                accel_dir: [-5, 120, 30],
+                mode_current: 1,
+                sys_faults: 0,
+            },
+        ]
+    }
+
+    /// Both stations send their block back to back (A from bit 100 of its frame at slot 0, B
+    /// from bit 250), as the mote was switched on in the middle of both frames.
+    pub(super) fn scene(true_hz: f64) -> Scene {
+        let mut scene = Scene::two_stations(true_hz);
+        scene.ootx_streams = blocks()
+            .iter()
+            .zip([100, 250])
+            .map(|(info, start)| (OotxEncoder::for_info(info).collect(), start))
+            .collect();
+        scene
+    }
+
+    /// Slot of the last data bit of station `lh`'s `k`-th whole frame (from 0; the mote starts
+    /// inside a frame, so the first whole one starts with the next preamble). The frame's last
+    /// bit is a stuffing bit, one slot later.
+    fn frame_end_slot(scene: &Scene, lh: usize, k: u64) -> u64 {
+        let start = scene.ootx_streams[lh].1 as u64;
+        (FRAME - start) + (k + 1) * FRAME - 2
+    }
+
+    /// Station-info records with the slot their frame went out in, the reports, the truth and
+    /// the mote's counters.
+    pub(super) type Run = (
+        Vec<(u64, StationInfoRepr)>,
+        Vec<Report>,
+        Vec<SlotTruth>,
+        crate::MoteStats,
+    );
+
+    /// Runs the mote with the chip's timer behaviour; the slots are of the scene's true clock.
+    pub(super) fn run(scene: &Scene, slots: u64, config: MoteConfig) -> Run {
+        let (edges, truth) = synthesise(scene, slots);
+        let (sent, stats) = drive_with_timer(config, &edges);
+        let frames: Vec<Vec<u8>> = sent.iter().map(|(_, f)| f.clone()).collect();
+        let decoded = decode_all_for_tests(&frames, config.address);
+        let slot_ticks = scene.true_tick_hz / 120.0;
+        let infos = decoded
+            .infos
+            .iter()
+            .map(|&(i, s)| {
+                let ticks = sent[i].0.wrapping_sub(scene.start_tick);
+                ((ticks as f64 / slot_ticks) as u64, s)
+            })
+            .collect();
+        (infos, decoded.reports, truth, stats)
+    }
+
+    fn of(infos: &[(u64, StationInfoRepr)], lh: u8) -> Vec<(u64, StationInfoRepr)> {
+        infos
+            .iter()
+            .copied()
+            .filter(|(_, s)| s.lighthouse == lh)
+            .collect()
+    }
+
+    #[test]
+    fn each_station_s_info_arrives_right_after_its_first_whole_frame_and_every_4th_frame() {
+        let scene = scene(10.82e6);
+        let slots = 7 * FRAME;
+        let config = MoteConfig::new(0x0012_4b00_0000_0001, 10_820_000);
+        let (infos, reports, truth, stats) = run(&scene, slots, config);
+        for lh in [LIGHTHOUSE_A, LIGHTHOUSE_B] {
+            let got = of(&infos, lh);
+            let frames: Vec<u64> = (0..6)
+                .map(|k| frame_end_slot(&scene, lh as usize, k))
+                .filter(|&s| s < slots)
+                .collect();
+            assert_eq!(frames.len(), 6);
+            // sent when first decoded, then after 4 more frames with the same block
+            assert_eq!(got.len(), 2, "lighthouse {lh}: {got:?}");
+            for ((slot, s), k) in got.iter().zip([0, 4]) {
+                assert_eq!(
+                    *s,
+                    StationInfoRepr {
+                        lighthouse: lh,
+                        info: blocks()[lh as usize]
+                    }
+                );
+                assert_eq!(s.info, blocks()[lh as usize]);
+                // the frame's last bit, the slot that closes it, at most one slot of batching
+                // and the random transmit delay: within 3 slots of the frame's end
+                let end = frames[k];
+                assert!(
+                    (end..=end + 3).contains(slot),
+                    "lighthouse {lh} frame {k} ends in slot {end}, info sent in slot {slot}"
+                );
+            }
+            // the first one well within two frames' time of the mote starting
+            assert!(got[0].0 < 2 * FRAME);
+        }
+        // the reports are untouched: every sweep, each with its own sync's OOTX bit
+        assert_eq!(reports.len() as u64, slots, "{stats:?}");
+        check_reports(&reports, &truth, &scene, 0.05);
+        assert_eq!(stats.ootx_frames, 12);
+        assert_eq!((stats.ootx_bad_frames, stats.ootx_abandoned), (0, 0));
+        assert_eq!((stats.station_infos, stats.dropped_station_infos), (4, 0));
+    }
+
+    #[test]
+    fn repeat_zero_sends_only_the_first_and_changed_blocks() {
+        let mut scene = scene(10.0e6);
+        // A changes its block after three frames (e.g. a new mode)
+        let mut changed = blocks()[0];
+        changed.mode_current = 2;
+        changed.id = 0x1234_0000;
+        let mut bits: Vec<bool> = (0..3)
+            .flat_map(|_| OotxEncoder::for_info(&blocks()[0]))
+            .collect();
+        bits.extend((0..3).flat_map(|_| OotxEncoder::for_info(&changed)));
+        scene.ootx_streams[0] = (bits, 0);
+        let mut config = MoteConfig::new(3, 10_000_000);
+        config.station_info_repeat = 0;
+        let (infos_a, _, _, stats) = run(&scene, 6 * FRAME, config);
+        let a: Vec<BaseStationInfo> = of(&infos_a, 0).iter().map(|(_, s)| s.info).collect();
+        assert_eq!(a, [blocks()[0], changed]);
+        assert_eq!(of(&infos_a, 1).len(), 1);
+        assert!(stats.ootx_frames >= 11, "{stats:?}");
+    }
+
+    #[test]
+    fn with_no_laser_hits_the_info_goes_alone() {
+        let mut scene = scene(10.0e6);
+        scene.miss_laser = 1.0;
+        let config = MoteConfig::new(4, 10_000_000);
+        let (infos, reports, _, stats) = run(&scene, 2 * FRAME, config);
+        assert!(reports.is_empty());
+        for lh in [0, 1] {
+            let got = of(&infos, lh);
+            assert_eq!(got.len(), 1, "{stats:?}");
+            assert_eq!(got[0].1.info, blocks()[lh as usize]);
+            let end = frame_end_slot(&scene, lh as usize, 0);
+            assert!((end..=end + 3).contains(&got[0].0), "{got:?}");
+        }
+        assert_eq!(stats.frames_sent, 2);
+    }
+
+    #[test]
+    fn a_full_batch_without_room_still_lets_the_info_through() {
+        // 8 reports (114 bytes) leave no room for a 36-byte info record: it goes alone
+        let scene = scene(10.0e6);
+        let mut config = MoteConfig::new(5, 10_000_000);
+        config.reports_per_frame = 8;
+        config.max_report_age_us = 200_000;
+        let (infos, reports, truth, stats) = run(&scene, 2 * FRAME, config);
+        for lh in [0, 1] {
+            let got = of(&infos, lh);
+            assert_eq!(got.len(), 1, "{stats:?}");
+            assert_eq!(got[0].1.info, blocks()[lh as usize]);
+            let end = frame_end_slot(&scene, lh as usize, 0);
+            // waits at most one report age (24 slots) for a batch with room
+            assert!((end..=end + 26).contains(&got[0].0), "{got:?}");
+        }
+        assert_eq!(reports.len() as u64, 2 * FRAME);
+        check_reports(&reports, &truth, &scene, 0.05);
+        assert_eq!(stats.dropped_reports, 0);
+    }
+
+    #[test]
+    fn legacy_frames_carry_no_info() {
+        let scene = scene(10.0e6);
+        let mut config = MoteConfig::new(6, 10_000_000);
+        config.legacy_frames = true;
+        let (edges, _) = synthesise(&scene, 2 * FRAME);
+        let mut mote = Mote::new(config);
+        let mut radio = FakeRadio::default();
+        for e in &edges {
+            mote.on_edge(e.tick, e.rising, &mut radio);
+        }
+        mote.finish(edges.last().map_or(0, |e| e.tick), &mut radio);
+        assert!(radio.frames.iter().all(|f| f.len() == 11));
+        let stats = mote.stats();
+        assert_eq!((stats.ootx_frames, stats.station_infos), (2, 0));
+        // the mote still knows the blocks
+        for lh in [0, 1] {
+            let bytes = mote.station_info_bytes(lh).expect("decoded");
+            assert_eq!(BaseStationInfo::parse(bytes), Ok(blocks()[lh as usize]));
+        }
+        assert_eq!(mote.station_info_bytes(2), None);
+    }
+
+    #[test]
+    fn one_percent_missed_syncs_delay_the_info_but_never_corrupt_it() {
+        let mut scene = scene(10.82e6);
+        scene.miss_sync = 0.01;
+        scene.seed = 11;
+        let slots = 12 * FRAME;
+        let config = MoteConfig::new(0x0012_4b00_0000_0002, 10_820_000);
+        let (infos, _, _, stats) = run(&scene, slots, config);
+        eprintln!("1% missed syncs, {} slots: {stats:?}", slots);
+        for lh in [LIGHTHOUSE_A, LIGHTHOUSE_B] {
+            let got = of(&infos, lh);
+            assert!(
+                !got.is_empty(),
+                "lighthouse {lh} never got through: {stats:?}"
+            );
+            // every block the host gets is exactly the one the station sent
+            for (_, s) in &got {
+                assert_eq!(s.info, blocks()[lh as usize]);
+            }
+            eprintln!(
+                "lighthouse {lh}: first info in slot {} ({:.1} s), {} sent",
+                got[0].0,
+                got[0].0 as f64 / 120.0,
+                got.len()
+            );
+            // a lost bit of the first whole frame has no copy yet; from the second on it is
+            // filled in, so the block gets through within the first three whole frames
+            let third = frame_end_slot(&scene, lh as usize, 2);
+            assert!(got[0].0 <= third + 3, "lighthouse {lh}: {got:?}");
+        }
+        // syncs were lost inside frames, their bits filled in from the previous frame, and most
+        // frames still decode (0.99^358 = 3% would without the fill)
+        assert!(stats.ootx_filled_bits > 0, "{stats:?}");
+        let whole: u64 = (0..2)
+            .map(|lh| {
+                (0..12)
+                    .filter(|&k| frame_end_slot(&scene, lh, k) < slots)
+                    .count() as u64
+            })
+            .sum();
+        assert!(
+            stats.ootx_frames as u64 * 2 >= whole,
+            "{} of {whole}: {stats:?}",
+            stats.ootx_frames
+        );
+    }
+
+    #[test]
+    fn missed_and_spurious_pulses_never_give_a_wrong_info() {
+        for seed in 1..=4 {
+            let mut scene = scene(10.82e6);
+            scene.miss_sync = 0.05;
+            scene.miss_laser = 0.05;
+            scene.spurious_per_slot = 0.5;
+            scene.seed = seed;
+            let config = MoteConfig::new(0x0012_4b00_0000_0003, 10_820_000);
+            let (infos, _, _, stats) = run(&scene, 10 * FRAME, config);
+            for (_, s) in &infos {
+                assert!(s.lighthouse <= 1, "{s:?}");
+                assert_eq!(s.info, blocks()[s.lighthouse as usize], "seed {seed}");
+            }
+            for lh in [0, 1] {
+                assert!(
+                    !of(&infos, lh).is_empty(),
+                    "seed {seed} lighthouse {lh}: {stats:?}"
+                );
+            }
+            eprintln!("seed {seed}: {} infos, {stats:?}", infos.len());
+        }
+    }
+}

@@ -45,10 +45,12 @@ use core::f64::consts::FRAC_PI_2;
 use lighthouse_proto::ootx::RotorCalibration;
 
 /// [`FactoryCalibration::correct`] stops after a Newton step at most this large, radians. The
-/// iteration converges quadratically (the Jacobian is within a few percent of the identity), so
-/// the error left after such a step is of the order of its square: below 1e-15 rad for
-/// realistic calibrations (the tests check the round trip to 1e-12 rad).
-pub const CORRECT_STEP_TOLERANCE_RAD: f64 = 1e-9;
+/// iteration converges quadratically: the error left after a step `s` is about `K s^2` with
+/// `K = |f''| / (2 |f'|)`, a few 1e-3 for realistic calibrations (gibbous magnitude, curve and
+/// tilt terms of ~0.01 against a Jacobian within a few percent of the identity), so below
+/// 1e-16 rad here (the tests check the round trip to 1e-12 rad over +-60 degrees). Typically
+/// three steps (~0.03 rad, ~1e-5 rad, then below this bound).
+pub const CORRECT_STEP_TOLERANCE_RAD: f64 = 1e-7;
 
 /// Most Newton iterations [`FactoryCalibration::correct`] takes.
 pub const CORRECT_MAX_ITERATIONS: usize = 20;
@@ -96,18 +98,53 @@ impl AxisCalibration {
             && self.gibmag.is_finite()
     }
 
+    /// The values in the form the model evaluates (the tilt's tangent and the gibbous phase's
+    /// sine and cosine computed once).
+    #[inline]
+    fn prepared(&self) -> Rotor {
+        let (sin_gibphase, cos_gibphase) = self.gibphase.sin_cos();
+        Rotor {
+            phase: self.phase,
+            curve: self.curve,
+            gibmag: self.gibmag,
+            tan_tilt: self.tilt.tan(),
+            sin_gibphase,
+            cos_gibphase,
+        }
+    }
+}
+
+/// One rotor's calibration prepared for evaluation ([`AxisCalibration::prepared`]).
+#[derive(Debug, Clone, Copy)]
+struct Rotor {
+    phase: f64,
+    curve: f64,
+    gibmag: f64,
+    tan_tilt: f64,
+    sin_gibphase: f64,
+    cos_gibphase: f64,
+}
+
+impl Rotor {
     /// The distorted boresight angle of this rotor and its derivatives.
     ///
-    /// `own` is this rotor's ideal boresight angle, `other` the other rotor's, `t_own` is
-    /// `tan(own)`, `u_other` the tilt coupling's image coordinate (`z` for rotor 0, `-y` for
-    /// rotor 1) and `du_other` its derivative by `other`. Returns the distorted angle and its
-    /// derivatives by `own` and by `other`.
+    /// `own` is this rotor's ideal boresight angle with its sine and cosine, `other` the other
+    /// rotor's, `u_other` the tilt coupling's image coordinate (`z = tan(ay)` for rotor 0,
+    /// `-y = -tan(ax)` for rotor 1) and `du_other` its derivative by `other`. Returns the
+    /// distorted angle and its derivatives by `own` and by `other`.
     #[inline]
-    fn model(&self, own: f64, other: f64, t_own: f64, u_other: f64, du_other: f64) -> [f64; 3] {
-        let r2_own = 1.0 + t_own * t_own;
-        let inv_r = 1.0 / r2_own.sqrt();
-        let tan_tilt = self.tilt.tan();
-        let s = u_other * tan_tilt * inv_r;
+    fn eval(
+        &self,
+        own: f64,
+        [sin_own, cos_own]: [f64; 2],
+        other: f64,
+        u_other: f64,
+        du_other: f64,
+    ) -> [f64; 3] {
+        // y = tan(own), 1 / sqrt(1 + y^2) = |cos(own)|.
+        let t_own = sin_own / cos_own;
+        let inv_r = cos_own.abs();
+        let s = u_other * self.tan_tilt * inv_r;
         let (comp_tilt, dasin) = if s >= 1.0 {
             (FRAC_PI_2, 0.0)
         } else if s <= -1.0 {
@@ -117,14 +154,48 @@ impl AxisCalibration {
         };
         // d(1/r)/d own = -t / r^3 * (1 + t^2) = -t / r, so d s / d own = -s t.
         let ds_own = -s * t_own;
-        let ds_other = tan_tilt * inv_r * du_other;
-        let (sin_g, cos_g) = (own + self.gibphase).sin_cos();
+        let ds_other = self.tan_tilt * inv_r * du_other;
+        // sin and cos of own + gibphase.
+        let sin_g = sin_own * self.cos_gibphase + cos_own * self.sin_gibphase;
+        let cos_g = cos_own * self.cos_gibphase - sin_own * self.sin_gibphase;
         let distorted =
             own - (comp_tilt + self.phase - self.gibmag * sin_g + self.curve * other * other);
         let d_own = 1.0 - (dasin * ds_own - self.gibmag * cos_g);
         let d_other = -(dasin * ds_other + 2.0 * self.curve * other);
         [distorted, d_own, d_other]
     }
+}
+
+/// Both rotors' distortion and Jacobian at boresight angles `ax`, `ay` with their sines and
+/// cosines: `([d_az, d_el], J)` in boresight angles.
+#[inline]
+fn evaluate(
+    rotors: &[Rotor; 2],
+    ax: f64,
+    ay: f64,
+    sc_x: [f64; 2],
+    sc_y: [f64; 2],
+) -> ([f64; 2], [[f64; 2]; 2]) {
+    let (y, z) = (sc_x[0] / sc_x[1], sc_y[0] / sc_y[1]);
+    // Rotor 0: own = ax, other = ay, coupling coordinate z = tan(ay), dz/day = 1 + z^2.
+    let [d0, d0_ax, d0_ay] = rotors[0].eval(ax, sc_x, ay, z, 1.0 + z * z);
+    // Rotor 1: own = ay, other = ax, coupling coordinate -y = -tan(ax), d(-y)/dax = -(1 + y^2).
+    let [d1, d1_ay, d1_ax] = rotors[1].eval(ay, sc_y, ax, -y, -(1.0 + y * y));
+    ([d0, d1], [[d0_ax, d0_ay], [d1_ax, d1_ay]])
+}
+
+/// Sine and cosine of an angle as an array.
+#[inline]
+fn sin_cos(a: f64) -> [f64; 2] {
+    let (s, c) = a.sin_cos();
+    [s, c]
+}
+
+/// Sine and cosine of `atan(t)` (in (-pi/2, pi/2)) from `t`: one square root.
+#[inline]
+fn sin_cos_of_atan(t: f64) -> [f64; 2] {
+    let c = 1.0 / (1.0 + t * t).sqrt();
+    [t * c, c]
 }
 
 /// The factory calibration of one base station: rotor 0 (azimuth sweep) and rotor 1
@@ -165,27 +236,28 @@ impl FactoryCalibration {
         d
     }
 
+    /// Both rotors prepared for evaluation.
+    #[inline]
+    fn rotors(&self) -> [Rotor; 2] {
+        [self.axes[0].prepared(), self.axes[1].prepared()]
+    }
+
     /// The angle the sweep of `axis` measures for the ideal angles `ideal = [az, el]`.
     pub fn distort_axis(&self, axis: Axis, ideal: [f64; 2]) -> f64 {
-        let ax = ideal[0] - FRAC_PI_2;
-        let ay = ideal[1] - FRAC_PI_2;
-        let (y, z) = (ax.tan(), ay.tan());
-        match axis {
-            Axis::Azimuth => self.axes[0].model(ax, ay, y, z, 1.0 + z * z)[0] + FRAC_PI_2,
-            Axis::Elevation => self.axes[1].model(ay, ax, z, -y, -(1.0 + y * y))[0] + FRAC_PI_2,
-        }
+        self.distort_axis_with_gradient(axis, ideal).0
     }
 
     /// The angle the sweep of `axis` measures for the ideal angles `ideal = [az, el]`, and its
     /// gradient `[d/d az, d/d el]` (one row of [`FactoryCalibration::distort_with_jacobian`]).
     pub fn distort_axis_with_gradient(&self, axis: Axis, ideal: [f64; 2]) -> (f64, [f64; 2]) {
-        let image = [(ideal[0] - FRAC_PI_2).tan(), (ideal[1] - FRAC_PI_2).tan()];
-        self.distort_axis_image_with_gradient(axis, ideal, image)
+        let ax = ideal[0] - FRAC_PI_2;
+        let ay = ideal[1] - FRAC_PI_2;
+        self.axis_model(axis, ax, ay, sin_cos(ax), sin_cos(ay))
     }
 
     /// [`FactoryCalibration::distort_axis_with_gradient`] for a caller that already has the
-    /// image coordinates `image = [tan(az - pi/2), tan(el - pi/2)]` of `ideal` (saves two `tan`;
-    /// `image` must belong to `ideal`).
+    /// image coordinates `image = [tan(az - pi/2), tan(el - pi/2)]` of `ideal` (saves the
+    /// trigonometry of the angles; `image` must belong to `ideal`, both inside (0, pi)).
     #[inline]
     pub fn distort_axis_image_with_gradient(
         &self,
@@ -195,14 +267,37 @@ impl FactoryCalibration {
     ) -> (f64, [f64; 2]) {
         let ax = ideal[0] - FRAC_PI_2;
         let ay = ideal[1] - FRAC_PI_2;
-        let [y, z] = image;
+        self.axis_model(
+            axis,
+            ax,
+            ay,
+            sin_cos_of_atan(image[0]),
+            sin_cos_of_atan(image[1]),
+        )
+    }
+
+    /// One rotor's distorted angle (our convention) and gradient in boresight angles.
+    #[inline]
+    fn axis_model(
+        &self,
+        axis: Axis,
+        ax: f64,
+        ay: f64,
+        sc_x: [f64; 2],
+        sc_y: [f64; 2],
+    ) -> (f64, [f64; 2]) {
         match axis {
             Axis::Azimuth => {
-                let [d, d_ax, d_ay] = self.axes[0].model(ax, ay, y, z, 1.0 + z * z);
+                let z = sc_y[0] / sc_y[1];
+                let [d, d_ax, d_ay] = self.axes[0].prepared().eval(ax, sc_x, ay, z, 1.0 + z * z);
                 (d + FRAC_PI_2, [d_ax, d_ay])
             }
             Axis::Elevation => {
-                let [d, d_ay, d_ax] = self.axes[1].model(ay, ax, z, -y, -(1.0 + y * y));
+                let y = sc_x[0] / sc_x[1];
+                let [d, d_ay, d_ax] =
+                    self.axes[1]
+                        .prepared()
+                        .eval(ay, sc_y, ax, -y, -(1.0 + y * y));
                 (d + FRAC_PI_2, [d_ax, d_ay])
             }
         }
@@ -214,15 +309,8 @@ impl FactoryCalibration {
     pub fn distort_with_jacobian(&self, ideal: [f64; 2]) -> ([f64; 2], [[f64; 2]; 2]) {
         let ax = ideal[0] - FRAC_PI_2;
         let ay = ideal[1] - FRAC_PI_2;
-        let (y, z) = (ax.tan(), ay.tan());
-        // Rotor 0: own = ax, other = ay, coupling coordinate z = tan(ay), dz/day = 1 + z^2.
-        let [d0, d0_ax, d0_ay] = self.axes[0].model(ax, ay, y, z, 1.0 + z * z);
-        // Rotor 1: own = ay, other = ax, coupling coordinate -y = -tan(ax), d(-y)/dax = -(1 + y^2).
-        let [d1, d1_ay, d1_ax] = self.axes[1].model(ay, ax, z, -y, -(1.0 + y * y));
-        (
-            [d0 + FRAC_PI_2, d1 + FRAC_PI_2],
-            [[d0_ax, d0_ay], [d1_ax, d1_ay]],
-        )
+        let (d, j) = evaluate(&self.rotors(), ax, ay, sin_cos(ax), sin_cos(ay));
+        ([d[0] + FRAC_PI_2, d[1] + FRAC_PI_2], j)
     }
 
     /// The ideal angles `[az, el]` whose distortion is `measured` (the inverse of
@@ -246,11 +334,14 @@ impl FactoryCalibration {
         if self.is_zero() {
             return Ok(measured);
         }
-        let mut x = measured;
+        let rotors = self.rotors();
+        // Iterate in boresight angles.
+        let target = [measured[0] - FRAC_PI_2, measured[1] - FRAC_PI_2];
+        let mut x = target;
         let mut residual = f64::INFINITY;
         for _ in 0..CORRECT_MAX_ITERATIONS {
-            let (d, j) = self.distort_with_jacobian(x);
-            let r = [measured[0] - d[0], measured[1] - d[1]];
+            let (d, j) = evaluate(&rotors, x[0], x[1], sin_cos(x[0]), sin_cos(x[1]));
+            let r = [target[0] - d[0], target[1] - d[1]];
             let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
             let step = if det.is_finite() && det.abs() > 1e-6 {
                 [
@@ -262,14 +353,14 @@ impl FactoryCalibration {
             };
             x = [x[0] + step[0], x[1] + step[1]];
             residual = step[0].abs().max(step[1].abs());
-            let valid = x.iter().all(|a| *a > 0.0 && *a < core::f64::consts::PI);
+            let valid = x.iter().all(|a| a.abs() < FRAC_PI_2);
             if !residual.is_finite() || !valid {
                 return Err(GeometryError::CalibrationNotConverged {
                     residual_rad: residual,
                 });
             }
             if residual <= CORRECT_STEP_TOLERANCE_RAD {
-                return Ok(x);
+                return Ok([x[0] + FRAC_PI_2, x[1] + FRAC_PI_2]);
             }
         }
         Err(GeometryError::CalibrationNotConverged {
@@ -505,6 +596,10 @@ mod tests {
                 let (di, gi) = c.distort_axis_with_gradient(axis, a);
                 prop_assert_eq!(di, d[i]);
                 prop_assert_eq!(gi, j[i]);
+                let image = [ax.tan(), ay.tan()];
+                let (dm, gm) = c.distort_axis_image_with_gradient(axis, a, image);
+                prop_assert!((dm - di).abs() < 1e-14 && (gm[0] - gi[0]).abs() < 1e-12);
+                prop_assert!((gm[1] - gi[1]).abs() < 1e-12);
             }
             let h = 1e-6;
             for k in 0..2 {

@@ -212,6 +212,40 @@ mod tests {
     }
 
     #[test]
+    fn setting_the_calibration_mid_stream_restarts_the_filter_onto_the_corrected_track() {
+        let poses = scene::take5_poses();
+        let cals = realistic();
+        let noise = Noise {
+            sigma_rad: 0.1f64.to_radians(),
+            outlier_fraction: 0.0,
+            drop_fraction: 0.0,
+        };
+        let samples = scene::stream_calibrated(&poses, &cals, circle, 0.0, 1200, noise, 8);
+        for name in ["ekf", "ekf-smooth"] {
+            let mut tracker = tracker_by_name(name, poses.clone(), &config()).unwrap();
+            let (mut before, mut after) = (Vec::new(), Vec::new());
+            for (i, s) in samples.iter().enumerate() {
+                if i == 600 {
+                    // The station info arrives (the daemon's OOTX hookup) while tracking.
+                    tracker.set_factory_calibration(0, cals[0]);
+                    tracker.set_factory_calibration(1, cals[1]);
+                }
+                if let Some(fix) = tracker.update(&s.measurement) {
+                    let e = scene::error_m(fix.position_m, &s.truth);
+                    match i {
+                        300..600 => before.push(e),
+                        700.. => after.push(e),
+                        _ => {}
+                    }
+                }
+            }
+            let (b, a) = (scene::rmse(&before), scene::rmse(&after));
+            assert!(b > 0.05 && a < 0.01, "{name}: before {b} m, after {a} m");
+            assert!(after.len() > 450, "{name}: {} fixes after", after.len());
+        }
+    }
+
+    #[test]
     fn noise_free_dlt_with_calibration_is_exact() {
         let poses = scene::take5_poses();
         let cals = realistic();

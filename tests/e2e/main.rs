@@ -13,8 +13,11 @@
 //! - `faults`: garbage and bit flips, bad reports, a closed and reopened pty, the mote cap,
 //!   the Zenoh peer going away and back, the late joiner's query and liveliness, a recorded
 //!   capture replayed;
-//! - `binary`: the real `lighthoused` binary under SIGTERM and with bad configurations.
+//! - `binary`: the real `lighthoused` binary under SIGTERM and with bad configurations;
+//! - `base_info`: the simulated stations' OOTX info blocks, decoded by the motes' firmware,
+//!   published on `lighthouse/base/<index>/info` and answered to a late joiner's query.
 
+mod base_info;
 mod binary;
 mod faults;
 mod sim_serial;

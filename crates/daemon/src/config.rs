@@ -233,6 +233,11 @@ pub struct TrackingConfig {
     /// 0 disables the check. Default 100 ms: each angle is measured every 33 ms, so this
     /// tolerates two missed reports (FACTS.md section 5: stale angles are most of the paper's error).
     pub max_angle_age_ms: f64,
+    /// Apply each base station's factory calibration (phase, tilt, curve, gibbous phase and
+    /// magnitude per rotor, from the OOTX info block the motes decode and radio) to every
+    /// mote's tracker for that lighthouse, as soon as it is first received or changes.
+    /// Default true. The info is published on `lighthouse/base/<index>/info` either way.
+    pub factory_calibration: bool,
 }
 
 impl Default for TrackingConfig {
@@ -242,6 +247,7 @@ impl Default for TrackingConfig {
             clock: ClockMode::Estimate,
             tick_hz: SEED_TICK_HZ,
             max_angle_age_ms: 100.0,
+            factory_calibration: true,
         }
     }
 }

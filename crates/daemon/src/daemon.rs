@@ -411,6 +411,7 @@ struct Collected {
 enum Item {
     Pose(std::ops::Range<usize>),
     Angles(std::ops::Range<usize>),
+    StationInfo(u8, std::ops::Range<usize>),
     Added,
     Removed(Removal),
 }
@@ -429,6 +430,12 @@ impl Sink for Collected {
     }
     fn mote_added(&mut self, mote: MoteId) {
         self.items.push((mote, Item::Added));
+    }
+    fn station_info(&mut self, mote: MoteId, lighthouse: u8, json: &[u8]) {
+        let start = self.arena.len();
+        self.arena.extend_from_slice(json);
+        self.items
+            .push((mote, Item::StationInfo(lighthouse, start..self.arena.len())));
     }
     fn mote_removed(&mut self, mote: MoteId, why: Removal) {
         self.items.push((mote, Item::Removed(why)));
@@ -449,6 +456,13 @@ impl Collected {
                 }
                 Item::Angles(r) => {
                     if outlets.angles(mote, &self.arena[r]) {
+                        ok += 1
+                    } else {
+                        failed += 1
+                    }
+                }
+                Item::StationInfo(lighthouse, r) => {
+                    if outlets.station_info(lighthouse, &self.arena[r]) {
                         ok += 1
                     } else {
                         failed += 1

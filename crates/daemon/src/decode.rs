@@ -1,11 +1,12 @@
 //! Gateway bytes -> sweep reports: the proto crate's HDLC stream decoder, then the 802.15.4
 //! frame (framed form with the mote's address, or the paper's legacy 9-byte form mapped to the
-//! gateway's configured mote id), then the reports inside. Every bad piece is counted.
+//! gateway's configured mote id), then the reports and base-station info blocks inside. Every
+//! bad piece is counted.
 use lighthouse_proto::Axis;
 use lighthouse_proto::gateway::{GatewayFrame, StreamDecoder};
 use lighthouse_proto::mac::Address;
 use lighthouse_proto::radio::{FcsMode, RadioFrame};
-use lighthouse_proto::report::Record;
+use lighthouse_proto::report::{Record, StationInfoRepr};
 
 use crate::MoteId;
 use crate::stats::PipelineCounters;
@@ -28,6 +29,13 @@ pub(crate) enum Decoded {
     },
     /// An IMU record (counted, not tracked yet).
     Imu,
+    /// A base station's info block as a mote decoded it from the station's OOTX frames.
+    StationInfo {
+        /// The mote that sent it.
+        mote: MoteId,
+        /// The block, with the lighthouse index the mote gave it.
+        info: StationInfoRepr,
+    },
 }
 
 /// The decoder of one gateway's byte stream.
@@ -125,15 +133,19 @@ fn decode_psdu(
                         counters.imu_records += 1;
                         out(Decoded::Imu);
                     }
-                    // handled by the station-info commit that follows
-                    Ok(Record::StationInfo(_)) | Ok(Record::Unknown { .. }) => {
-                        counters.unknown_records += 1
+                    Ok(Record::StationInfo(info)) => {
+                        counters.station_info_received += 1;
+                        out(Decoded::StationInfo { mote, info });
                     }
-                    Err(_) => {
+                    Ok(Record::Unknown { .. }) => counters.unknown_records += 1,
+                    Err(lighthouse_proto::Error::Truncated) => {
                         // A truncated record ends the payload: the rest cannot be framed.
                         counters.radio_errors += 1;
                         break;
                     }
+                    // A record too short for its type, or an info block of another version: the
+                    // records after it are still framed.
+                    Err(_) => counters.radio_errors += 1,
                 }
             }
         }

@@ -23,6 +23,17 @@ pub fn all_poses(prefix: &str) -> String {
     format!("{prefix}/mote/*/pose")
 }
 
+/// `<prefix>/base/<index>/info`: a [`crate::sample::StationInfoSample`] when a base station's
+/// info block is first received or changes.
+pub fn base_info(prefix: &str, lighthouse: u8) -> String {
+    format!("{prefix}/base/{lighthouse}/info")
+}
+
+/// `<prefix>/base/*/info`: what the latest-info queryable is declared on.
+pub fn all_base_infos(prefix: &str) -> String {
+    format!("{prefix}/base/*/info")
+}
+
 /// `<prefix>/gateway/<name>/status`: a [`crate::GatewayStats`] per status period.
 pub fn gateway_status(prefix: &str, gateway: &str) -> String {
     format!("{prefix}/gateway/{gateway}/status")
@@ -53,5 +64,7 @@ mod tests {
             "lighthouse/gateway/gw0/status"
         );
         assert_eq!(all_poses("x"), "x/mote/*/pose");
+        assert_eq!(base_info("lighthouse", 1), "lighthouse/base/1/info");
+        assert_eq!(all_base_infos("lighthouse"), "lighthouse/base/*/info");
     }
 }

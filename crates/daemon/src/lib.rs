@@ -26,6 +26,9 @@
 //! - `<prefix>/mote/<mote-id>/angles`: an [`AnglesSample`] per decoded measurement;
 //! - liveliness token `<prefix>/mote/<mote-id>/alive` while the mote is in the table;
 //! - a queryable on `<prefix>/mote/*/pose` answering every matching mote's latest pose;
+//! - `<prefix>/base/<index>/info`: a [`sample::StationInfoSample`] when a base station's OOTX
+//!   info block (decoded by the motes) is first received or changes, and a queryable on
+//!   `<prefix>/base/*/info` answering the latest blocks;
 //! - `<prefix>/gateway/<name>/status` ([`GatewayStats`]) and `<prefix>/daemon/<id>/status`
 //!   ([`StatsSnapshot`]) every `log.status_interval_s`.
 #![deny(missing_docs)]
@@ -49,7 +52,7 @@ pub use daemon::{Daemon, run};
 pub use mote_id::MoteId;
 pub use pace::{TickPacer, pace_by_ticks};
 pub use pipeline::{Pipeline, PipelineError, Sink};
-pub use sample::{AnglesSample, PoseSample};
+pub use sample::{AnglesSample, PoseSample, StationInfoSample};
 pub use sources::{EncodedRow, encode_angle_log};
 pub use stats::{GatewayStats, PipelineCounters, StatsSnapshot};
 pub use table::{MOTE_BYTES_ESTIMATE, Removal};

@@ -1,17 +1,21 @@
 //! The synchronous host pipeline, without I/O: gateway bytes -> reports -> validated
-//! measurements -> mote table -> per-mote tracker -> pose and angle JSON handed to a [`Sink`].
+//! measurements -> mote table -> per-mote tracker -> pose and angle JSON handed to a [`Sink`];
+//! and the base stations' info blocks (OOTX, decoded by the motes) -> the daemon-wide station
+//! table -> info JSON and the trackers' factory calibration.
 //! The daemon's engine task and the `pipeline` bench drive the same code.
+use std::collections::BTreeMap;
 use std::f64::consts::PI;
 use std::sync::Arc;
 
-use lighthouse_geometry::LighthousePose;
+use lighthouse_geometry::{FactoryCalibration, LighthousePose};
 use lighthouse_proto::Axis;
+use lighthouse_proto::report::StationInfoRepr;
 use lighthouse_track::{Fix, MAX_LIGHTHOUSES, Measurement, TrackerConfig, trackers::Poses};
 
 use crate::MoteId;
 use crate::config::{ClockMode, Config};
 use crate::decode::{Decoded, GatewayDecoder};
-use crate::sample::{SampleTime, Uncertainty};
+use crate::sample::{SampleTime, StationInfoSample, Uncertainty};
 use crate::stats::PipelineCounters;
 use crate::table::{AngleSlot, LastPose, Mote, MoteTable, Removal, StoredFix, TickStep};
 
@@ -47,6 +51,25 @@ pub trait Sink {
     fn mote_added(&mut self, _mote: MoteId) {}
     /// `mote` left the table (evicted at the cap or expired).
     fn mote_removed(&mut self, _mote: MoteId, _why: crate::table::Removal) {}
+    /// The info block of base station `lighthouse` was first received or changed (reported by
+    /// `mote`), serialised as a [`StationInfoSample`].
+    fn station_info(&mut self, _mote: MoteId, _lighthouse: u8, _json: &[u8]) {}
+}
+
+/// Two motes reporting different base-station ids for one lighthouse index less than this many
+/// seconds apart count as a conflict (`station_info_conflicts`).
+pub const STATION_INFO_CONFLICT_WINDOW_S: f64 = 30.0;
+
+/// What the daemon knows about one base station (by lighthouse index).
+#[derive(Debug, Clone, Copy)]
+struct Station {
+    info: StationInfoRepr,
+    /// The mote that last reported it, through which gateway, when.
+    mote: MoteId,
+    gateway: u16,
+    host_ns: u64,
+    /// The calibration given to the trackers for this index (factory calibration on).
+    applied: Option<FactoryCalibration>,
 }
 
 /// A mote's tick rate: the pipeline's fixed rate, or (mode `estimate`) estimated from the
@@ -119,6 +142,9 @@ pub struct Pipeline {
     max_angle_rad: f64,
     restart_backstep_s: f64,
     publish_angles: bool,
+    factory_calibration: bool,
+    /// The latest info block per lighthouse index, whichever mote sent it.
+    stations: BTreeMap<u8, Station>,
     decoded: Vec<Decoded>,
     json: Vec<u8>,
 }
@@ -166,6 +192,8 @@ impl Pipeline {
             max_angle_rad: config.validation.max_angle_deg.to_radians(),
             restart_backstep_s: config.validation.restart_backstep_ms / 1000.0,
             publish_angles: config.zenoh.publish_angles,
+            factory_calibration: tracking.factory_calibration,
+            stations: BTreeMap::new(),
             decoded: Vec::with_capacity(64),
             json: Vec::with_capacity(1024),
         })
@@ -199,15 +227,14 @@ impl Pipeline {
         gw.decoder
             .push(bytes, &mut self.counters, |d| decoded.push(d));
         for item in decoded.drain(..) {
-            if let Decoded::Report {
-                mote,
-                lighthouse,
-                axis,
-                sync_ticks,
-                sweep_ticks,
-            } = item
-            {
-                self.on_report(
+            match item {
+                Decoded::Report {
+                    mote,
+                    lighthouse,
+                    axis,
+                    sync_ticks,
+                    sweep_ticks,
+                } => self.on_report(
                     gateway as u16,
                     host_unix_ns,
                     mote,
@@ -216,7 +243,11 @@ impl Pipeline {
                     sync_ticks,
                     sweep_ticks,
                     sink,
-                );
+                ),
+                Decoded::StationInfo { mote, info } => {
+                    self.on_station_info(gateway as u16, host_unix_ns, mote, info, sink)
+                }
+                Decoded::Imu => {}
             }
         }
         self.decoded = decoded;
@@ -312,12 +343,121 @@ impl Pipeline {
         })
     }
 
+    /// The lighthouse indices whose base-station info block is known, ascending.
+    pub fn station_lighthouses(&self) -> impl Iterator<Item = u8> + '_ {
+        self.stations.keys().copied()
+    }
+
+    /// The latest info block of base station `lighthouse` (whichever mote reported it last).
+    pub fn station_info(&self, lighthouse: u8) -> Option<StationInfoSample> {
+        let s = self.stations.get(&lighthouse)?;
+        let gateway = self
+            .gateways
+            .get(usize::from(s.gateway))
+            .map_or("", |g| &g.name);
+        Some(StationInfoSample::new(&s.info, s.mote, gateway, s.host_ns))
+    }
+
+    /// [`Self::station_info`] serialised (the payload of `lighthouse/base/<index>/info`).
+    pub fn station_info_json(&self, lighthouse: u8) -> Option<Vec<u8>> {
+        self.station_info(lighthouse)
+            .and_then(|s| serde_json::to_vec(&s).ok())
+    }
+
+    /// The factory calibration given to the trackers for `lighthouse` (none: no info block yet,
+    /// `tracking.factory_calibration` off, or a block with non-finite values).
+    pub fn applied_calibration(&self, lighthouse: u8) -> Option<FactoryCalibration> {
+        self.stations.get(&lighthouse).and_then(|s| s.applied)
+    }
+
     /// The latest position of some mote with a pose (for the summary line).
     pub fn sample_position(&self) -> Option<(MoteId, [f64; 3])> {
         self.table
             .iter()
             .filter_map(|(id, m)| m.last_pose.map(|p| (*id, p.fix.position_m())))
             .min_by_key(|(id, _)| *id)
+    }
+
+    /// A base station's info block from `mote`: stored per lighthouse index; when new or
+    /// changed, logged, published and (factory calibration on) given to every tracker.
+    fn on_station_info(
+        &mut self,
+        gateway: u16,
+        host_ns: u64,
+        mote: MoteId,
+        info: StationInfoRepr,
+        sink: &mut impl Sink,
+    ) {
+        let lighthouse = info.lighthouse;
+        let id = info.info.id;
+        let window_ns = (STATION_INFO_CONFLICT_WINDOW_S * 1e9) as u64;
+        let mut applied = None;
+        if let Some(known) = self.stations.get_mut(&lighthouse) {
+            if known.info.info.id != id
+                && known.mote != mote
+                && host_ns.saturating_sub(known.host_ns) < window_ns
+            {
+                self.counters.station_info_conflicts += 1;
+                tracing::warn!(
+                    lighthouse,
+                    id = %format_args!("{id:08x}"),
+                    mote = %mote,
+                    other_id = %format_args!("{:08x}", known.info.info.id),
+                    other_mote = %known.mote,
+                    "two motes report different base stations for one lighthouse index"
+                );
+            }
+            let unchanged = known.info == info;
+            known.mote = mote;
+            known.gateway = gateway;
+            known.host_ns = host_ns;
+            if unchanged {
+                return;
+            }
+            applied = known.applied;
+        }
+        self.counters.station_info_changed += 1;
+        let i = &info.info;
+        tracing::info!(
+            lighthouse,
+            id = %format_args!("{id:08x}"),
+            mode = i.mode_current,
+            fw = i.firmware_version(),
+            protocol = i.protocol_version(),
+            mote = %mote,
+            "base station info"
+        );
+        let calibration = FactoryCalibration::from_rotors(&i.fcal);
+        let finite = calibration.is_finite();
+        if self.factory_calibration && !finite {
+            tracing::warn!(
+                lighthouse,
+                "base station calibration has non-finite values: not applied"
+            );
+        }
+        let target = (self.factory_calibration && finite).then_some(calibration);
+        if target != applied {
+            let index = usize::from(lighthouse);
+            // motes seen from now on get it from the factory, the tracked ones directly
+            self.trackers.set_factory_calibration(index, target);
+            for (_, m) in self.table.iter_mut() {
+                m.tracker.set_factory_calibration(index, target);
+            }
+            applied = target;
+        }
+        self.stations.insert(
+            lighthouse,
+            Station {
+                info,
+                mote,
+                gateway,
+                host_ns,
+                applied,
+            },
+        );
+        if let Some(json) = self.station_info_json(lighthouse) {
+            sink.station_info(mote, lighthouse, &json);
+        }
     }
 
     #[allow(clippy::too_many_arguments)]

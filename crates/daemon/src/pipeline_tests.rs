@@ -101,6 +101,7 @@ struct Collect {
     angles: Vec<(MoteId, Vec<u8>)>,
     added: Vec<MoteId>,
     removed: Vec<(MoteId, Removal)>,
+    station_infos: Vec<(MoteId, u8, Vec<u8>)>,
 }
 
 impl Sink for Collect {
@@ -115,6 +116,9 @@ impl Sink for Collect {
     }
     fn mote_removed(&mut self, mote: MoteId, why: Removal) {
         self.removed.push((mote, why));
+    }
+    fn station_info(&mut self, mote: MoteId, lighthouse: u8, json: &[u8]) {
+        self.station_infos.push((mote, lighthouse, json.to_vec()));
     }
 }
 
@@ -535,4 +539,275 @@ fn the_default_is_the_ekf_with_the_clock_estimate_and_a_mote_takes_at_most_1_kib
     // (the bench measures the same with a counting allocator).
     assert!(state.bytes <= 1024, "{} B per mote", state.bytes);
     assert_eq!(p.table_bytes(), state.bytes);
+}
+
+// ---- base-station info blocks ----
+
+mod station_info {
+    use super::*;
+    use crate::sample::{STATION_INFO_SCHEMA, StationInfoSample};
+    use lighthouse_geometry::FactoryCalibration;
+    use lighthouse_proto::ootx::{BaseStationInfo, INFO_V6_LEN, RotorCalibration};
+    use lighthouse_proto::report::StationInfoRepr;
+
+    /// A v6 block with `id` and a realistic calibration (libsurvive magnitudes), rounded to
+    /// float16 as it comes off the air.
+    pub(crate) fn block(id: u32, scale: f32) -> BaseStationInfo {
+        let rotor = |s: f32| RotorCalibration {
+            phase: 0.03 * s,
+            tilt: 0.01 * s,
+            curve: 0.0015 * s,
+            gibphase: 1.7 * s,
+            gibmag: 0.009 * s,
+        };
+        let info = BaseStationInfo {
+            fw_version: (436 << 6) | 6,
+            id,
+            fcal: [rotor(scale), rotor(-0.8 * scale)],
+            sys_unlock_count: 0,
+            hw_version: 9,
+            accel_dir: [0, 127, -1],
+            mode_current: 0,
+            sys_faults: 0,
+        };
+        let mut bytes = [0u8; INFO_V6_LEN];
+        info.emit(&mut bytes);
+        BaseStationInfo::parse(&bytes).unwrap()
+    }
+
+    fn info_frame(src: u64, seq: u8, lighthouse: u8, info: BaseStationInfo) -> Vec<u8> {
+        framed_frame(
+            src,
+            seq,
+            &[Record::StationInfo(StationInfoRepr { lighthouse, info })],
+        )
+    }
+
+    const S: u64 = 1_000_000_000;
+
+    #[test]
+    fn kept_per_index_published_when_new_or_changed_and_conflicts_counted() {
+        let c = config("latest");
+        let mut p = pipeline(&c);
+        let mut sink = Collect::default();
+        let schema: serde_json::Value = serde_json::from_str(STATION_INFO_SCHEMA).unwrap();
+        let validator = jsonschema::validator_for(&schema).unwrap();
+        let a = block(0x51B0_0000, 1.0);
+        let b = block(0x51B0_0001, 0.5);
+        // first A from mote 1: published
+        p.push(0, &info_frame(1, 0, 0, a), 10 * S, &mut sink);
+        // the same block from mote 2: counted, not published again
+        p.push(0, &info_frame(2, 0, 0, a), 11 * S, &mut sink);
+        // B from mote 1
+        p.push(0, &info_frame(1, 1, 1, b), 12 * S, &mut sink);
+        // A changes (its unlock counter moved): published again, no conflict (same id)
+        let mut a2 = a;
+        a2.sys_unlock_count = 1;
+        p.push(0, &info_frame(1, 2, 0, a2), 13 * S, &mut sink);
+        let counters = p.counters();
+        assert_eq!(
+            (
+                counters.station_info_received,
+                counters.station_info_changed,
+                counters.station_info_conflicts
+            ),
+            (4, 3, 0)
+        );
+        // no mote entered the table for an info block alone
+        assert!(sink.added.is_empty());
+        let published: Vec<(MoteId, u8)> = sink
+            .station_infos
+            .iter()
+            .map(|(m, l, _)| (*m, *l))
+            .collect();
+        assert_eq!(
+            published,
+            [
+                (MoteId::Extended(1), 0),
+                (MoteId::Extended(1), 1),
+                (MoteId::Extended(1), 0)
+            ]
+        );
+        for (_, _, json) in &sink.station_infos {
+            let value: serde_json::Value = serde_json::from_slice(json).unwrap();
+            let errors: Vec<String> = validator
+                .iter_errors(&value)
+                .map(|e| e.to_string())
+                .collect();
+            assert!(errors.is_empty(), "{errors:?} in {value}");
+        }
+        let first: StationInfoSample = serde_json::from_slice(&sink.station_infos[0].2).unwrap();
+        assert_eq!(first.lighthouse, 0);
+        assert_eq!(first.id, "51b00000");
+        assert_eq!((first.fw_version, first.protocol_version), (436, 6));
+        assert_eq!((first.mode, first.hw_version, first.sys_faults), (0, 9, 0));
+        assert_eq!(first.accel_dir, [0, 127, -1]);
+        assert_eq!(first.mote, "0000000000000001");
+        assert_eq!(first.gateway, "gw0");
+        assert_eq!(first.host_unix_ns, 10 * S);
+        // the calibration values exactly as sent (float16 -> f32 -> f64, no rounding on the way)
+        assert_eq!(first.fcal[0].phase, Some(f64::from(a.fcal[0].phase)));
+        assert_eq!(first.fcal[1].gibmag, Some(f64::from(a.fcal[1].gibmag)));
+        assert_eq!(first.fcal[0].gibphase, Some(f64::from(a.fcal[0].gibphase)));
+        // the latest per index
+        let latest_a = p.station_info(0).unwrap();
+        assert_eq!(
+            (latest_a.sys_unlock_count, latest_a.host_unix_ns),
+            (1, 13 * S)
+        );
+        assert_eq!(p.station_info(1).unwrap().id, "51b00001");
+        assert_eq!(p.station_lighthouses().collect::<Vec<_>>(), [0, 1]);
+        assert!(p.station_info(2).is_none());
+
+        // mote 2 says index 0 is another station, 5 s after mote 1's block: a conflict (and the
+        // latest block wins)
+        let other = block(0x0BAD_0000, 0.2);
+        p.push(0, &info_frame(2, 1, 0, other), 18 * S, &mut sink);
+        assert_eq!(p.counters().station_info_conflicts, 1);
+        assert_eq!(p.station_info(0).unwrap().id, "0bad0000");
+        // mote 1 insists on its own, right after: another conflict
+        p.push(0, &info_frame(1, 3, 0, a2), 19 * S, &mut sink);
+        assert_eq!(p.counters().station_info_conflicts, 2);
+        // a station replaced long after the last report of the old one is no conflict
+        let new = block(0x0000_0042, 1.0);
+        p.push(0, &info_frame(2, 2, 0, new), 19 * S + 31 * S, &mut sink);
+        let counters = p.counters();
+        assert_eq!(counters.station_info_conflicts, 2);
+        assert_eq!(
+            (
+                counters.station_info_received,
+                counters.station_info_changed
+            ),
+            (7, 6)
+        );
+        assert_eq!(sink.station_infos.len(), 6);
+        assert_eq!(counters.radio_errors + counters.unknown_records, 0);
+    }
+
+    /// Reports of `point` as a mote would send them from stations whose rotors distort their
+    /// sweeps by `calibration` (per lighthouse).
+    fn distorted_round(
+        src: u64,
+        seq: u8,
+        sync0: u32,
+        point: [f64; 3],
+        calibration: [FactoryCalibration; 2],
+    ) -> Vec<u8> {
+        let poses = poses();
+        let p = Point3::from(point);
+        let mut records = Vec::new();
+        for (l, pose) in poses.iter().enumerate() {
+            let (az, el) = project(pose, &p).unwrap();
+            let measured = calibration[l].distort([az, el]);
+            for (a, axis) in [Axis::Azimuth, Axis::Elevation].into_iter().enumerate() {
+                records.push(Record::Report(ReportRepr {
+                    lighthouse: l as u8,
+                    axis,
+                    sync_ticks: sync0.wrapping_add((2 * l + a) as u32 * SLOT_TICKS),
+                    sweep_ticks: angle_rad_to_sweep_ticks(measured[a], TICK_HZ),
+                    ootx_bit: None,
+                }));
+            }
+        }
+        framed_frame(src, seq, &records)
+    }
+
+    /// Last fix of `mote` after five rounds of `point` seen through distorting stations.
+    fn last_position(
+        p: &mut Pipeline,
+        mote: u64,
+        round0: u32,
+        cal: [FactoryCalibration; 2],
+    ) -> [f64; 3] {
+        let mut sink = Collect::default();
+        for r in round0..round0 + 5 {
+            let sync0 = 1_000_000 + r * 4 * SLOT_TICKS;
+            p.push(
+                0,
+                &distorted_round(mote, r as u8, sync0, POINT_1, cal),
+                u64::from(r) * 40_000_000,
+                &mut sink,
+            );
+        }
+        let (_, json) = sink.poses.last().expect("fixes");
+        serde_json::from_slice::<PoseSample>(json)
+            .unwrap()
+            .position_m
+    }
+
+    #[test]
+    fn factory_calibration_corrects_tracked_and_new_motes() {
+        let (a, b) = (block(0x51B0_0000, 1.0), block(0x51B0_0001, -0.7));
+        let cal = [
+            FactoryCalibration::from_rotors(&a.fcal),
+            FactoryCalibration::from_rotors(&b.fcal),
+        ];
+        for on in [true, false] {
+            let mut c = config("latest");
+            c.tracking.factory_calibration = on;
+            let mut p = pipeline(&c);
+            // mote 1 is tracked before the stations' blocks arrive: its angles are distorted
+            let before = last_position(&mut p, 1, 0, cal);
+            let off = dist(before, POINT_1);
+            assert!(off > 0.01, "the calibration moves the fix by {off} m");
+            eprintln!("factory calibration {on}: uncalibrated fix {off:.4} m off");
+            let mut sink = Collect::default();
+            p.push(0, &info_frame(9, 0, 0, a), 0, &mut sink);
+            p.push(0, &info_frame(9, 1, 1, b), 0, &mut sink);
+            assert_eq!(sink.station_infos.len(), 2, "published either way");
+            // mote 1 (tracked) and mote 2 (new) after the blocks
+            let tracked = last_position(&mut p, 1, 5, cal);
+            let new = last_position(&mut p, 2, 10, cal);
+            if on {
+                assert_eq!(p.applied_calibration(0), Some(cal[0]));
+                assert_eq!(p.applied_calibration(1), Some(cal[1]));
+                assert!(
+                    dist(tracked, POINT_1) < POSITION_TOL_M,
+                    "{tracked:?} ({off} m before)"
+                );
+                assert!(dist(new, POINT_1) < POSITION_TOL_M, "{new:?}");
+            } else {
+                assert_eq!(p.applied_calibration(0), None);
+                assert!((dist(tracked, POINT_1) - off).abs() < POSITION_TOL_M);
+                assert!((dist(new, POINT_1) - off).abs() < POSITION_TOL_M);
+            }
+        }
+    }
+
+    #[test]
+    fn a_bad_info_record_is_counted_and_the_frame_s_other_records_still_read() {
+        let c = config("latest");
+        let mut p = pipeline(&c);
+        let mut sink = Collect::default();
+        // a frame: an info block of protocol version 5, then a report
+        let mut block5 = [0u8; INFO_V6_LEN];
+        block(1, 1.0).emit(&mut block5);
+        block5[0] = (block5[0] & !0x3f) | 5;
+        let mac = mac::Repr::broadcast_data(0xCAFE, 7, 0);
+        let mut psdu = [0u8; 127];
+        let mut w = framed::FrameWriter::new(&mac, &mut psdu).unwrap();
+        w.push_raw(
+            lighthouse_proto::report::KIND_STATION_INFO,
+            &[&[0], &block5],
+        )
+        .unwrap();
+        let (_, axis, sweep) = sweeps(POINT_1)[0];
+        w.push_report(&ReportRepr {
+            lighthouse: 0,
+            axis,
+            sync_ticks: 5,
+            sweep_ticks: sweep,
+            ootx_bit: None,
+        })
+        .unwrap();
+        let n = w.finish().unwrap();
+        let mut out = [0u8; 400];
+        let m = encode_sniffer(1, &psdu[..n], 11, &mut out).unwrap();
+        p.push(0, &out[..m], 0, &mut sink);
+        let counters = p.counters();
+        assert_eq!(counters.radio_errors, 1);
+        assert_eq!(counters.station_info_received, 0);
+        assert_eq!(counters.decoded_reports, 1);
+        assert!(sink.station_infos.is_empty());
+    }
 }

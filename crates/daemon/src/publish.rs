@@ -1,7 +1,7 @@
 //! Zenoh side of the daemon: the session (peer with scouting by default, or a json5 file,
 //! listen/connect endpoints), per-mote publishers with `CongestionControl::Drop` (a slow
-//! subscriber never stalls the reader), liveliness tokens, the latest-pose queryable and the
-//! status publishers.
+//! subscriber never stalls the reader), liveliness tokens, the latest-pose queryable, the
+//! base-station info publishers and their latest-info queryable, and the status publishers.
 use std::collections::HashMap;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -79,7 +79,10 @@ pub(crate) struct Outlets {
     motes: HashMap<MoteId, MoteOutlets>,
     daemon_status: Publisher<'static>,
     gateway_status: Vec<Publisher<'static>>,
+    /// `<prefix>/base/<index>/info`, declared when the first block of that index comes.
+    base_info: HashMap<u8, Publisher<'static>>,
     queryable: Option<Queryable<()>>,
+    base_queryable: Option<Queryable<()>>,
 }
 
 impl Outlets {
@@ -110,11 +113,18 @@ impl Outlets {
             );
         }
         let query_prefix = prefix.clone();
+        let pose_shared = shared.clone();
         let queryable = session
             .declare_queryable(keys::all_poses(&prefix))
-            .callback(move |query| answer_query(&shared, &query_prefix, &query))
+            .callback(move |query| answer_query(&pose_shared, &query_prefix, &query))
             .await
             .map_err(|e| anyhow!("declaring the pose queryable: {e}"))?;
+        let query_prefix = prefix.clone();
+        let base_queryable = session
+            .declare_queryable(keys::all_base_infos(&prefix))
+            .callback(move |query| answer_base_query(&shared, &query_prefix, &query))
+            .await
+            .map_err(|e| anyhow!("declaring the base-station info queryable: {e}"))?;
         Ok(Outlets {
             session,
             prefix,
@@ -123,7 +133,9 @@ impl Outlets {
             motes: HashMap::new(),
             daemon_status,
             gateway_status,
+            base_info: HashMap::new(),
             queryable: Some(queryable),
+            base_queryable: Some(base_queryable),
         })
     }
 
@@ -188,6 +200,32 @@ impl Outlets {
         }
     }
 
+    /// Puts a base station's info sample (declaring its publisher the first time); false when
+    /// the put failed.
+    pub(crate) fn station_info(&mut self, lighthouse: u8, json: &[u8]) -> bool {
+        if !self.base_info.contains_key(&lighthouse) {
+            match self
+                .session
+                .declare_publisher(keys::base_info(&self.prefix, lighthouse))
+                .encoding(Encoding::APPLICATION_JSON)
+                .congestion_control(CongestionControl::Drop)
+                .wait()
+            {
+                Ok(p) => {
+                    self.base_info.insert(lighthouse, p);
+                }
+                Err(e) => {
+                    tracing::warn!(lighthouse, cause = %e, "cannot declare the base info publisher");
+                    return false;
+                }
+            }
+        }
+        match self.base_info.get(&lighthouse) {
+            Some(p) => p.put(json.to_vec()).wait().is_ok(),
+            None => false,
+        }
+    }
+
     /// Puts the status samples.
     pub(crate) fn status(&self, daemon: &[u8], gateways: &[Vec<u8>]) -> (u64, u64) {
         let (mut ok, mut failed) = (0, 0);
@@ -206,6 +244,12 @@ impl Outlets {
         }
         if let Some(q) = self.queryable.take() {
             let _ = q.undeclare().await;
+        }
+        if let Some(q) = self.base_queryable.take() {
+            let _ = q.undeclare().await;
+        }
+        for (_, p) in self.base_info.drain() {
+            let _ = p.undeclare().await;
         }
         let _ = self.daemon_status.undeclare().await;
         for p in self.gateway_status.drain(..) {
@@ -247,6 +291,35 @@ fn answer_query(shared: &Shared, prefix: &str, query: &zenoh::query::Query) {
                     return None;
                 }
                 Some((key, pipeline.latest_pose_json(mote)?))
+            })
+            .collect()
+    };
+    for (key, json) in replies {
+        let _ = query
+            .reply(key, json)
+            .encoding(Encoding::APPLICATION_JSON)
+            .wait();
+    }
+}
+
+/// Answers a query with the latest info block of every base station whose info key it
+/// matches.
+fn answer_base_query(shared: &Shared, prefix: &str, query: &zenoh::query::Query) {
+    shared.queries.fetch_add(1, Ordering::Relaxed);
+    let wanted = query.key_expr().clone();
+    let replies: Vec<(String, Vec<u8>)> = {
+        let Ok(pipeline) = shared.pipeline.lock() else {
+            return;
+        };
+        pipeline
+            .station_lighthouses()
+            .filter_map(|lighthouse| {
+                let key = keys::base_info(prefix, lighthouse);
+                let ke = KeyExpr::try_from(key.as_str()).ok()?;
+                if !wanted.intersects(&ke) {
+                    return None;
+                }
+                Some((key, pipeline.station_info_json(lighthouse)?))
             })
             .collect()
     };

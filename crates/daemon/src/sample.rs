@@ -1,6 +1,7 @@
 //! The JSON samples the daemon publishes: a pose per fix (`lighthouse/mote/<id>/pose`, schema
-//! in `crates/daemon/schema/pose.schema.json`) and a decoded measurement
-//! (`lighthouse/mote/<id>/angles`). Subscribers can deserialize them with these types.
+//! in `crates/daemon/schema/pose.schema.json`), a decoded measurement
+//! (`lighthouse/mote/<id>/angles`) and a base station's info block
+//! (`lighthouse/base/<index>/info`). Subscribers can deserialize them with these types.
 use serde::{Deserialize, Serialize};
 
 /// The JSON Schema of [`PoseSample`] (draft 2020-12), as shipped in the repository.
@@ -8,6 +9,9 @@ pub const POSE_SCHEMA: &str = include_str!("../schema/pose.schema.json");
 
 /// The JSON Schema of [`AnglesSample`] (draft 2020-12), as shipped in the repository.
 pub const ANGLES_SCHEMA: &str = include_str!("../schema/angles.schema.json");
+
+/// The JSON Schema of [`StationInfoSample`] (draft 2020-12), as shipped in the repository.
+pub const STATION_INFO_SCHEMA: &str = include_str!("../schema/station-info.schema.json");
 
 /// When a sample was taken, on both clocks.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -105,6 +109,94 @@ impl From<lighthouse_proto::Axis> for AxisName {
         match axis {
             lighthouse_proto::Axis::Azimuth => AxisName::Azimuth,
             lighthouse_proto::Axis::Elevation => AxisName::Elevation,
+        }
+    }
+}
+
+/// The factory calibration of one rotor as the base station sends it (radians and normalised
+/// units, float16 on air, exact here); `null` for a value that is NaN or infinite.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RotorCalibrationSample {
+    /// Phase offset.
+    pub phase: Option<f64>,
+    /// Tilt.
+    pub tilt: Option<f64>,
+    /// Curve.
+    pub curve: Option<f64>,
+    /// Gibbous phase.
+    pub gibphase: Option<f64>,
+    /// Gibbous magnitude.
+    pub gibmag: Option<f64>,
+}
+
+impl From<&lighthouse_proto::ootx::RotorCalibration> for RotorCalibrationSample {
+    fn from(c: &lighthouse_proto::ootx::RotorCalibration) -> Self {
+        let v = |x: f32| x.is_finite().then_some(f64::from(x));
+        RotorCalibrationSample {
+            phase: v(c.phase),
+            tilt: v(c.tilt),
+            curve: v(c.curve),
+            gibphase: v(c.gibphase),
+            gibmag: v(c.gibmag),
+        }
+    }
+}
+
+/// A base station's OOTX info block as a mote decoded it: the payload of
+/// `lighthouse/base/<index>/info` (published when first received or changed).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StationInfoSample {
+    /// Lighthouse index (0 = A), as the reporting mote attributes the station's syncs.
+    pub lighthouse: u8,
+    /// The base station's unique id, 8 lower-case hex digits.
+    pub id: String,
+    /// Firmware version (bits 15..6 of the block's `fw_version`).
+    pub fw_version: u16,
+    /// OOTX protocol version (bits 5..0; 6).
+    pub protocol_version: u16,
+    /// Selected mode: 0 = A, 1 = B, 2 = C.
+    pub mode: u8,
+    /// Hardware version.
+    pub hw_version: u8,
+    /// Gravity direction seen by the station's accelerometer (i8 per axis, station frame).
+    pub accel_dir: [i8; 3],
+    /// Fault flags (0 = none).
+    pub sys_faults: u8,
+    /// Lowest 8 bits of the rotor desynchronisation counter.
+    pub sys_unlock_count: u8,
+    /// Factory calibration of rotor 0 (azimuth sweep) and rotor 1 (elevation sweep).
+    pub fcal: [RotorCalibrationSample; 2],
+    /// The mote whose record this is (16 or 4 lower-case hex digits).
+    pub mote: String,
+    /// The gateway (or source) the record came through.
+    pub gateway: String,
+    /// Host time the record was read, UNIX nanoseconds.
+    pub host_unix_ns: u64,
+}
+
+impl StationInfoSample {
+    /// The sample of `info` received from `mote` through `gateway` at `host_unix_ns`.
+    pub fn new(
+        info: &lighthouse_proto::report::StationInfoRepr,
+        mote: crate::MoteId,
+        gateway: &str,
+        host_unix_ns: u64,
+    ) -> StationInfoSample {
+        let i = &info.info;
+        StationInfoSample {
+            lighthouse: info.lighthouse,
+            id: format!("{:08x}", i.id),
+            fw_version: i.firmware_version(),
+            protocol_version: i.protocol_version(),
+            mode: i.mode_current,
+            hw_version: i.hw_version,
+            accel_dir: i.accel_dir,
+            sys_faults: i.sys_faults,
+            sys_unlock_count: i.sys_unlock_count,
+            fcal: [(&i.fcal[0]).into(), (&i.fcal[1]).into()],
+            mote: mote.to_string(),
+            gateway: gateway.to_string(),
+            host_unix_ns,
         }
     }
 }

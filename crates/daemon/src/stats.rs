@@ -47,6 +47,15 @@ pub struct PipelineCounters {
     pub evictions: u64,
     /// Motes expired after `motes.idle_expiry_s` of silence.
     pub expired: u64,
+    /// Base-station info records (OOTX blocks decoded by the motes) received.
+    pub station_info_received: u64,
+    /// Of those, the ones that were new for their lighthouse index or differed from the block
+    /// stored for it (each one is logged and published on `lighthouse/base/<index>/info`).
+    pub station_info_changed: u64,
+    /// Station-info records whose base-station id differs from the one another mote reported
+    /// for the same lighthouse index less than `STATION_INFO_CONFLICT_WINDOW_S` before (two
+    /// motes disagree on which station is A and which B, or two stations share a mode).
+    pub station_info_conflicts: u64,
 }
 
 /// One gateway's link counters, shared between its reader task and the status publisher.

@@ -280,6 +280,10 @@ impl MoteTable {
         self.motes.iter().map(|(id, m)| (id, &**m))
     }
 
+    pub(crate) fn iter_mut(&mut self) -> impl Iterator<Item = (&MoteId, &mut Mote)> {
+        self.motes.iter_mut().map(|(id, m)| (id, &mut **m))
+    }
+
     /// Makes room for one more mote: when at the cap, evicts the longest-idle sixteenth of the
     /// table (at least one) in one pass, so a flood costs O(1) amortised per new mote.
     pub(crate) fn make_room(&mut self, mut removed: impl FnMut(MoteId, Removal)) {

@@ -1,7 +1,9 @@
-//! Base-station info end to end: the simulated stations send their OOTX info blocks through the
-//! sync pulses' data bits, the simulated motes' firmware decodes them and radios station-info
-//! records, the daemon (reading the pty) publishes each station's block on
-//! `lighthouse/base/<index>/info` and answers the latest-info query.
+//! Base-station info end to end: the simulated stations (with realistic factory calibrations
+//! that distort their sweeps) send their OOTX info blocks through the sync pulses' data bits,
+//! the simulated motes' firmware decodes them and radios station-info records, the daemon
+//! (reading the pty) publishes each station's block on `lighthouse/base/<index>/info`, answers
+//! the latest-info query, and corrects the trackers with the calibration: the poses after it
+//! are as near the truth as with ideal stations.
 
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -10,13 +12,41 @@ use lighthouse_proto::ootx::{BaseStationInfo, INFO_V6_LEN};
 use lighthouse_sim::Simulation;
 use lighthoused::sample::{STATION_INFO_SCHEMA, StationInfoSample};
 
-use crate::sim_serial::scenario;
-use crate::support::{daemon, rig::Rig};
+use lighthouse_geometry::{AxisCalibration, FactoryCalibration};
+
+use crate::sim_serial::{MAX_ERROR_M, MEDIAN_ERROR_M, TruthTrack, scenario, truth_at};
+use crate::support::{self, daemon, rig::Rig};
 
 /// Simulated seconds within which both stations' blocks must arrive: a v6 OOTX frame takes
 /// 358 slots (3.0 s); a mote that starts inside a frame needs the next whole one, so two frames
 /// (6 s) plus the mote's lock-on; 15 s is generous.
 const SIM_LIMIT_S: f64 = 15.0;
+
+/// Realistic calibrations (one real v1 station's magnitudes, as docs/accuracy/sim_factory_cal.toml):
+/// distortions of up to ~2.5 degrees.
+fn calibrations() -> [FactoryCalibration; 2] {
+    let axis = |phase, tilt, curve, gibphase, gibmag| AxisCalibration {
+        phase,
+        tilt,
+        curve,
+        gibphase,
+        gibmag,
+    };
+    [
+        FactoryCalibration {
+            axes: [
+                axis(0.031, 0.0101, 0.0015, 1.71, 0.0092),
+                axis(-0.027, -0.0085, 0.0012, -1.68, 0.0078),
+            ],
+        },
+        FactoryCalibration {
+            axes: [
+                axis(-0.024, 0.0093, -0.0017, -1.62, 0.0104),
+                axis(0.029, 0.0112, 0.0019, 1.75, 0.0071),
+            ],
+        },
+    ]
+}
 
 /// What the simulator's station `index` sends, as it is on air (float16).
 fn expected(sim: &Simulation, index: usize) -> BaseStationInfo {
@@ -50,8 +80,13 @@ fn check(sample: &StationInfoSample, want: &BaseStationInfo) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn base_info_of_both_stations_reaches_a_subscriber_and_the_query() {
-    let mut sim = Simulation::new(scenario(2), 11).expect("scenario");
+    let mut scenario = scenario(2);
+    for (station, cal) in scenario.stations.iter_mut().zip(calibrations()) {
+        station.factory_calibration = Some(cal);
+    }
+    let mut sim = Simulation::new(scenario, 11).expect("scenario");
     let want = [expected(&sim, 0), expected(&sim, 1)];
+    assert!(want.iter().all(|w| w.fcal[0].phase != 0.0));
     // the ids the simulator's stations send (id = cfg.id or 0x51B0_0000 | index)
     for (i, w) in want.iter().enumerate() {
         let id = sim.scenario().stations[i]
@@ -74,6 +109,11 @@ async fn base_info_of_both_stations_reaches_a_subscriber_and_the_query() {
     let mut got: BTreeMap<u8, StationInfoSample> = BTreeMap::new();
     while got.len() < 2 && sim.sim_time_s() < SIM_LIMIT_S {
         rig.feed(&mut sim, 0.1, |_| {}).await;
+        // the poses of the distorted angles before the calibration came: not checked
+        while tokio::time::timeout(Duration::from_millis(1), rig.subscriber.recv_async())
+            .await
+            .is_ok()
+        {}
         while let Ok(Ok(sample)) =
             tokio::time::timeout(Duration::from_millis(5), infos.recv_async()).await
         {
@@ -136,6 +176,63 @@ async fn base_info_of_both_stations_reaches_a_subscriber_and_the_query() {
     }
     let ids: BTreeMap<u8, String> = got.iter().map(|(i, s)| (*i, s.id.clone())).collect();
     assert_eq!(answered, ids);
+
+    // from now on the trackers correct the stations' distortion: one more second of poses,
+    // compared with the truth as for ideal stations (crate::sim_serial's bounds)
+    let tick_hz = rig.setup.tick_hz;
+    let mut truth: BTreeMap<String, TruthTrack> = BTreeMap::new();
+    let mut poses = Vec::new();
+    let end = sim.sim_time_s() + 1.0;
+    while sim.sim_time_s() < end {
+        let chunk = sim.next_chunk(0.05);
+        for t in &chunk.truth {
+            truth
+                .entry(format!("{:016x}", t.address))
+                .or_default()
+                .push((t.sync_tick, t.position_m));
+        }
+        rig.pty.write_bounded(&chunk.gateway_bytes).await;
+        poses.extend(
+            support::collect_poses(
+                &rig.subscriber,
+                &rig.schema,
+                Duration::from_millis(5),
+                |_| false,
+            )
+            .await,
+        );
+    }
+    poses.extend(
+        support::collect_until_quiet(
+            &rig.subscriber,
+            &rig.schema,
+            Duration::from_millis(300),
+            Duration::from_secs(10),
+        )
+        .await,
+    );
+    for track in truth.values_mut() {
+        track.sort_by_key(|(t, _)| *t);
+    }
+    let mut errors: Vec<f64> = poses
+        .iter()
+        .filter_map(|pose| {
+            let tick = pose.json["time"]["mote_ticks"].as_u64()? as u32;
+            let truth_pos = truth_at(truth.get(&pose.mote)?, tick, tick_hz)?;
+            Some(support::distance(pose.position_m, truth_pos))
+        })
+        .collect();
+    assert!(errors.len() >= 30, "{} poses with a truth", errors.len());
+    errors.sort_by(f64::total_cmp);
+    let (median, max) = (errors[errors.len() / 2], errors[errors.len() - 1]);
+    println!(
+        "calibrated stations, {} poses after the info: error median {:.1} mm, max {:.1} mm",
+        errors.len(),
+        median * 1e3,
+        max * 1e3
+    );
+    assert!(median <= MEDIAN_ERROR_M, "median error {median:.4} m");
+    assert!(max <= MAX_ERROR_M, "max error {max:.4} m");
     daemon::shutdown(daemon).await;
     drop(rig);
 }

@@ -21,5 +21,6 @@ mod base_info;
 mod binary;
 mod faults;
 mod sim_serial;
+mod status;
 mod support;
 mod take5;

@@ -1,4 +1,4 @@
-//! `lighthouse`: the operator's tools (calibrate, eval, sim, replay, sub, decode).
+//! `lighthouse`: the operator's tools (calibrate, eval, sim, replay, sub, status, decode).
 use clap::{Parser, Subcommand};
 
 mod calibrate;
@@ -6,6 +6,7 @@ mod decode;
 mod eval;
 mod replay;
 mod sim;
+mod status;
 mod sub;
 
 /// Operator tools for the lighthouse tracking system.
@@ -28,6 +29,8 @@ enum Command {
     Replay(replay::Args),
     /// Subscribe to a Zenoh key expression and print the samples.
     Sub(sub::Args),
+    /// Show running lighthoused daemons at a glance: status, gateways, motes, base stations.
+    Status(status::Args),
     /// Decode gateway bytes (a capture file or a serial port) and print the frames.
     Decode(decode::Args),
 }
@@ -40,6 +43,7 @@ fn main() -> std::process::ExitCode {
         Command::Sim(args) => sim::run(args),
         Command::Replay(args) => replay::run(args),
         Command::Sub(args) => sub::run(args),
+        Command::Status(args) => status::run(args),
         Command::Decode(args) => decode::run(args),
     };
     match result {

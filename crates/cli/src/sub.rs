@@ -38,35 +38,15 @@ pub struct Args {
     pub timeout: Option<f64>,
 }
 
-/// Builds the Zenoh configuration of `lighthouse sub` from its arguments.
+/// Builds the Zenoh configuration of `lighthouse sub` from its arguments (the connection
+/// flags it shares with `lighthouse status`).
 fn zenoh_config(args: &Args) -> anyhow::Result<zenoh::Config> {
-    let mut config = match &args.config {
-        Some(path) => zenoh::Config::from_file(path)
-            .map_err(|e| anyhow::anyhow!("zenoh config {}: {e}", path.display()))?,
-        None => zenoh::Config::default(),
-    };
-    let set = |config: &mut zenoh::Config, key: &str, value: String| {
-        config
-            .insert_json5(key, &value)
-            .map_err(|e| anyhow::anyhow!("zenoh config key {key} = {value}: {e}"))
-    };
-    set(&mut config, "mode", serde_json::to_string(&args.mode)?)?;
-    if !args.connect.is_empty() {
-        set(
-            &mut config,
-            "connect/endpoints",
-            serde_json::to_string(&args.connect)?,
-        )?;
-        set(&mut config, "scouting/multicast/enabled", "false".into())?;
-    }
-    if !args.listen.is_empty() {
-        set(
-            &mut config,
-            "listen/endpoints",
-            serde_json::to_string(&args.listen)?,
-        )?;
-    }
-    Ok(config)
+    crate::status::zenoh_config(
+        &args.connect,
+        &args.listen,
+        args.config.as_deref(),
+        &args.mode,
+    )
 }
 
 /// One sample as printed: the key, the kind (`put`/`delete`), the encoding, the timestamp and

@@ -34,15 +34,25 @@ pub(crate) struct Shared {
 
 impl Shared {
     fn snapshot(&self) -> StatsSnapshot {
-        let (pipeline, motes, mote_table_bytes) = {
+        let (pipeline, motes, mote_table_bytes, tracker, decoded) = {
             let p = match self.pipeline.lock() {
                 Ok(p) => p,
                 Err(poisoned) => poisoned.into_inner(),
             };
-            (p.counters(), p.mote_count(), p.table_bytes())
+            let decoded: Vec<_> = (0..self.links.len())
+                .map(|i| p.gateway_counters(i).unwrap_or_default())
+                .collect();
+            (
+                p.counters(),
+                p.mote_count(),
+                p.table_bytes(),
+                p.tracker_name().to_string(),
+                decoded,
+            )
         };
         StatsSnapshot {
             uptime_s: self.started.elapsed().as_secs_f64(),
+            tracker,
             motes,
             mote_table_bytes,
             pipeline,
@@ -52,7 +62,8 @@ impl Shared {
             gateways: self
                 .links
                 .iter()
-                .map(|(n, p, l)| l.snapshot(n, p))
+                .zip(decoded)
+                .map(|((n, p, l), d)| l.snapshot(n, p, d))
                 .collect(),
             sources_done: self.sources_done.load(Ordering::Relaxed),
         }
@@ -412,6 +423,7 @@ enum Item {
     Pose(std::ops::Range<usize>),
     Angles(std::ops::Range<usize>),
     StationInfo(u8, std::ops::Range<usize>),
+    Status(std::ops::Range<usize>),
     Added,
     Removed(Removal),
 }
@@ -440,6 +452,12 @@ impl Sink for Collected {
     fn mote_removed(&mut self, mote: MoteId, why: Removal) {
         self.items.push((mote, Item::Removed(why)));
     }
+    fn mote_status(&mut self, mote: MoteId, json: &[u8]) {
+        let start = self.arena.len();
+        self.arena.extend_from_slice(json);
+        self.items
+            .push((mote, Item::Status(start..self.arena.len())));
+    }
 }
 
 impl Collected {
@@ -456,6 +474,13 @@ impl Collected {
                 }
                 Item::Angles(r) => {
                     if outlets.angles(mote, &self.arena[r]) {
+                        ok += 1
+                    } else {
+                        failed += 1
+                    }
+                }
+                Item::Status(r) => {
+                    if outlets.mote_status(mote, &self.arena[r]) {
                         ok += 1
                     } else {
                         failed += 1
@@ -543,7 +568,13 @@ async fn engine(
                 }
                 collected.publish(&mut outlets, &shared);
             }
-            _ = status.tick() => publish_status(&shared, &outlets),
+            _ = status.tick() => {
+                if let Ok(mut p) = shared.pipeline.lock() {
+                    p.mote_statuses(sources::unix_ns(), &mut collected);
+                }
+                collected.publish(&mut outlets, &shared);
+                publish_status(&shared, &outlets);
+            }
             _ = summary.tick(), if times.summary.is_some() => {
                 last_fixes = log_summary(&shared, last_fixes);
             }
@@ -560,6 +591,10 @@ async fn engine(
     }
     shared.sources_done.store(true, Ordering::Relaxed);
     let _ = done.send(true);
+    if let Ok(mut p) = shared.pipeline.lock() {
+        p.mote_statuses(sources::unix_ns(), &mut collected);
+    }
+    collected.publish(&mut outlets, &shared);
     publish_status(&shared, &outlets);
     outlets.close().await
 }

@@ -12,6 +12,17 @@ pub fn angles(prefix: &str, mote: MoteId) -> String {
     format!("{prefix}/mote/{mote}/angles")
 }
 
+/// `<prefix>/mote/<mote-id>/status`: a [`crate::sample::MoteStatusSample`] per status period
+/// (and a last one when the mote leaves the table).
+pub fn mote_status(prefix: &str, mote: MoteId) -> String {
+    format!("{prefix}/mote/{mote}/status")
+}
+
+/// `<prefix>/mote/*/status`: what a subscriber of every mote's status uses.
+pub fn all_mote_statuses(prefix: &str) -> String {
+    format!("{prefix}/mote/*/status")
+}
+
 /// `<prefix>/mote/<mote-id>/alive`: the liveliness token of an active mote.
 pub fn alive(prefix: &str, mote: MoteId) -> String {
     format!("{prefix}/mote/{mote}/alive")
@@ -64,6 +75,11 @@ mod tests {
             "lighthouse/gateway/gw0/status"
         );
         assert_eq!(all_poses("x"), "x/mote/*/pose");
+        assert_eq!(
+            mote_status("lighthouse", MoteId::Short(0x1a)),
+            "lighthouse/mote/001a/status"
+        );
+        assert_eq!(all_mote_statuses("lh"), "lh/mote/*/status");
         assert_eq!(base_info("lighthouse", 1), "lighthouse/base/1/info");
         assert_eq!(all_base_infos("lighthouse"), "lighthouse/base/*/info");
     }

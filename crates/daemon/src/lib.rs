@@ -24,6 +24,10 @@
 //! Zenoh keys (`<prefix>` = `zenoh.key_prefix`, default `lighthouse`; see [`keys`]):
 //! - `<prefix>/mote/<mote-id>/pose`: a [`PoseSample`] per fix (schema [`sample::POSE_SCHEMA`]);
 //! - `<prefix>/mote/<mote-id>/angles`: an [`AnglesSample`] per decoded measurement;
+//! - `<prefix>/mote/<mote-id>/status`: a [`MoteStatusSample`] (state, counters, the tick-rate
+//!   estimate and its uncertainty; schema [`sample::MOTE_STATUS_SCHEMA`]) for every mote in the
+//!   table every `log.status_interval_s`, and a last one (state `expired` / `evicted`) when it
+//!   leaves the table;
 //! - liveliness token `<prefix>/mote/<mote-id>/alive` while the mote is in the table;
 //! - a queryable on `<prefix>/mote/*/pose` answering every matching mote's latest pose;
 //! - `<prefix>/base/<index>/info`: a [`sample::StationInfoSample`] when a base station's OOTX
@@ -52,7 +56,7 @@ pub use daemon::{Daemon, run};
 pub use mote_id::MoteId;
 pub use pace::{TickPacer, pace_by_ticks};
 pub use pipeline::{Pipeline, PipelineError, Sink};
-pub use sample::{AnglesSample, PoseSample, StationInfoSample};
+pub use sample::{AnglesSample, MoteStatusSample, PoseSample, StationInfoSample};
 pub use sources::{EncodedRow, encode_angle_log};
-pub use stats::{GatewayStats, PipelineCounters, StatsSnapshot};
+pub use stats::{GatewayCounters, GatewayStats, PipelineCounters, StatsSnapshot};
 pub use table::{MOTE_BYTES_ESTIMATE, Removal};

@@ -1,5 +1,6 @@
 //! The synchronous host pipeline, without I/O: gateway bytes -> reports -> validated
-//! measurements -> mote table -> per-mote tracker -> pose and angle JSON handed to a [`Sink`];
+//! measurements -> mote table -> per-mote tracker -> pose and angle JSON handed to a [`Sink`]
+//! (and, on request, every mote's status with its clock estimate);
 //! and the base stations' info blocks (OOTX, decoded by the motes) -> the daemon-wide station
 //! table -> info JSON and the trackers' factory calibration.
 //! The daemon's engine task and the `pipeline` bench drive the same code.
@@ -15,8 +16,11 @@ use lighthouse_track::{Fix, MAX_LIGHTHOUSES, Measurement, TrackerConfig, tracker
 use crate::MoteId;
 use crate::config::{ClockMode, Config};
 use crate::decode::{Decoded, GatewayDecoder};
-use crate::sample::{SampleTime, StationInfoSample, Uncertainty};
-use crate::stats::PipelineCounters;
+use crate::sample::{
+    ClockEventsSample, ClockModeName, MoteClockSample, MoteCountersSample, MoteStateName,
+    MoteStatusSample, SampleTime, StationInfoSample, Uncertainty,
+};
+use crate::stats::{GatewayCounters, PipelineCounters};
 use crate::table::{AngleSlot, LastPose, Mote, MoteTable, Removal, StoredFix, TickStep};
 
 /// Errors of building a pipeline.
@@ -54,7 +58,20 @@ pub trait Sink {
     /// The info block of base station `lighthouse` was first received or changed (reported by
     /// `mote`), serialised as a [`StationInfoSample`].
     fn station_info(&mut self, _mote: MoteId, _lighthouse: u8, _json: &[u8]) {}
+    /// A status of `mote`, serialised as a [`MoteStatusSample`]: from
+    /// [`Pipeline::mote_statuses`], and a last one (state `expired` / `evicted`) just before
+    /// [`Sink::mote_removed`].
+    fn mote_status(&mut self, _mote: MoteId, _json: &[u8]) {}
 }
+
+/// A mote's clock estimate is `locked` once its standard deviation is at most this, ppm.
+/// (The estimator reaches a few ppm within seconds of two lighthouses' syncs; 20 ppm is 20 um
+/// of sweep angle at 1 m, well below the angle noise.)
+pub const CLOCK_LOCK_STD_PPM: f64 = 20.0;
+
+/// A mote's state is `tracking` when its last fix is at most this old (host time), `coasting`
+/// when only its last report is, and `lost` otherwise, seconds.
+pub const MOTE_RECENT_S: f64 = 1.0;
 
 /// Two motes reporting different base-station ids for one lighthouse index less than this many
 /// seconds apart count as a conflict (`station_info_conflicts`).
@@ -92,6 +109,38 @@ impl MoteClock {
     fn rate_hz(&self, fixed_hz: f64) -> f64 {
         self.0.as_ref().map_or(fixed_hz, |e| e.rate_hz())
     }
+    /// The 1-sigma uncertainty of the rate, ppm (`None` in the fixed mode).
+    fn std_ppm(&self) -> Option<f64> {
+        self.0.as_ref().map(|e| e.std_ppm())
+    }
+    /// What a status says about the clock; `nominal_hz` is `tracking.tick_hz`.
+    fn sample(&self, nominal_hz: f64) -> MoteClockSample {
+        let rate_hz = self.rate_hz(nominal_hz);
+        let finite = |v: f64| v.is_finite().then_some(v);
+        MoteClockSample {
+            mode: match self.0 {
+                Some(_) => ClockModeName::Estimate,
+                None => ClockModeName::Fixed,
+            },
+            nominal_hz,
+            rate_hz,
+            std_ppm: self.std_ppm().and_then(finite),
+            ppm_from_nominal: (rate_hz / nominal_hz - 1.0) * 1e6,
+            locked: self
+                .0
+                .as_ref()
+                .is_some_and(|e| e.is_locked(CLOCK_LOCK_STD_PPM)),
+            lock_std_ppm: CLOCK_LOCK_STD_PPM,
+            events: self.0.as_ref().map(|e| {
+                let s = e.stats();
+                ClockEventsSample {
+                    accepted: s.accepted,
+                    anchored: s.anchored,
+                    rejected: s.rejected,
+                }
+            }),
+        }
+    }
     /// Takes a sync time; returns the measurement's mote time in seconds.
     fn observe_sync(
         &mut self,
@@ -125,6 +174,8 @@ struct Gateway {
     /// The name as a JSON string literal.
     name_json: Box<[u8]>,
     decoder: GatewayDecoder,
+    /// The decode counters of this gateway's bytes.
+    counters: GatewayCounters,
 }
 
 /// The whole host pipeline for one daemon (any number of gateways, one mote table).
@@ -135,6 +186,7 @@ pub struct Pipeline {
     poses: Poses,
     trackers: lighthouse_track::TrackerFactory,
     tracker_json: Box<[u8]>,
+    tracker_name: Box<str>,
     tick_hz: f64,
     clock_mode: ClockMode,
     max_age_s: Option<f64>,
@@ -185,6 +237,7 @@ impl Pipeline {
             poses,
             trackers,
             tracker_json: crate::json::string_literal(&tracking.tracker),
+            tracker_name: tracking.tracker.as_str().into(),
             tick_hz: tracking.tick_hz,
             clock_mode: tracking.clock,
             max_age_s,
@@ -207,6 +260,7 @@ impl Pipeline {
             name: name.into(),
             name_json: crate::json::string_literal(name),
             decoder: GatewayDecoder::new(legacy_mote, check_fcs),
+            counters: GatewayCounters::default(),
         });
         self.gateways.len() - 1
     }
@@ -224,8 +278,17 @@ impl Pipeline {
         };
         let mut decoded = std::mem::take(&mut self.decoded);
         decoded.clear();
+        let before = self.counters;
         gw.decoder
             .push(bytes, &mut self.counters, |d| decoded.push(d));
+        // This gateway's share of the decode counters (the decoder counts into the totals).
+        let after = &self.counters;
+        let g = &mut gw.counters;
+        g.frames += after.frames - before.frames;
+        g.crc_errors += after.crc_errors - before.crc_errors;
+        g.framing_errors += after.framing_errors - before.framing_errors;
+        g.radio_errors += after.radio_errors - before.radio_errors;
+        g.reports += after.decoded_reports - before.decoded_reports;
         for item in decoded.drain(..) {
             match item {
                 Decoded::Report {
@@ -253,14 +316,67 @@ impl Pipeline {
         self.decoded = decoded;
     }
 
-    /// Expires motes silent for longer than the idle expiry (call periodically).
+    /// Expires motes silent for longer than the idle expiry (call periodically); each gets a
+    /// last status (state `expired`) before [`Sink::mote_removed`].
     pub fn expire(&mut self, now_unix_ns: u64, sink: &mut impl Sink) {
         let counters = &mut self.counters;
-        self.table.expire(now_unix_ns, |id, why| {
+        let ctx = StatusContext {
+            gateways: &self.gateways,
+            tracker: &self.tracker_name,
+            nominal_hz: self.tick_hz,
+        };
+        let mut json = std::mem::take(&mut self.json);
+        self.table.expire(now_unix_ns, |id, mote, why| {
             counters.expired += 1;
             tracing::info!(mote = %id, "mote expired");
+            json.clear();
+            if serde_json::to_writer(&mut json, &ctx.status(id, mote, now_unix_ns, Some(why)))
+                .is_ok()
+            {
+                sink.mote_status(id, &json);
+            }
             sink.mote_removed(id, why);
         });
+        self.json = json;
+    }
+
+    /// Hands the status of every mote in the table at host time `now_unix_ns` to
+    /// `sink.mote_status` (the daemon calls it every `log.status_interval_s`).
+    pub fn mote_statuses(&mut self, now_unix_ns: u64, sink: &mut impl Sink) {
+        let mut json = std::mem::take(&mut self.json);
+        let ctx = self.status_context();
+        for (id, mote) in self.table.iter() {
+            json.clear();
+            if serde_json::to_writer(&mut json, &ctx.status(*id, mote, now_unix_ns, None)).is_ok() {
+                sink.mote_status(*id, &json);
+            }
+        }
+        self.json = json;
+    }
+
+    /// The status of `mote` at host time `now_unix_ns`, if it is in the table.
+    pub fn mote_status(&self, mote: MoteId, now_unix_ns: u64) -> Option<MoteStatusSample> {
+        let m = self.table.get(&mote)?;
+        Some(self.status_context().status(mote, m, now_unix_ns, None))
+    }
+
+    /// What a mote status needs besides the mote (borrowed from the pipeline).
+    fn status_context(&self) -> StatusContext<'_> {
+        StatusContext {
+            gateways: &self.gateways,
+            tracker: &self.tracker_name,
+            nominal_hz: self.tick_hz,
+        }
+    }
+
+    /// The configured tracker's name (`tracking.tracker`).
+    pub fn tracker_name(&self) -> &str {
+        &self.tracker_name
+    }
+
+    /// The decode counters of gateway `gateway`'s bytes (`None`: no such gateway).
+    pub fn gateway_counters(&self, gateway: usize) -> Option<GatewayCounters> {
+        self.gateways.get(gateway).map(|g| g.counters)
     }
 
     /// The counters since start.
@@ -479,9 +595,21 @@ impl Pipeline {
         }
         if self.table.get(&mote_id).is_none() {
             let counters = &mut self.counters;
-            self.table.make_room(|id, why| {
+            let ctx = StatusContext {
+                gateways: &self.gateways,
+                tracker: &self.tracker_name,
+                nominal_hz: self.tick_hz,
+            };
+            let json = &mut self.json;
+            self.table.make_room(|id, mote, why| {
                 counters.evictions += 1;
                 tracing::debug!(mote = %id, "mote evicted: table full");
+                json.clear();
+                if serde_json::to_writer(&mut *json, &ctx.status(id, mote, host_ns, Some(why)))
+                    .is_ok()
+                {
+                    sink.mote_status(id, json);
+                }
                 sink.mote_removed(id, why);
             });
             let tracker = self.trackers.build();
@@ -501,6 +629,7 @@ impl Pipeline {
         mote.counters.reports = mote.counters.reports.wrapping_add(1);
 
         let rate = mote.clock.rate_hz(self.tick_hz);
+        let rate_std_ppm = mote.clock.std_ppm();
         let angle_rad = lighthouse_proto::pulse::sweep_ticks_to_angle_rad(sweep_ticks, rate);
         if !(angle_rad > self.min_angle_rad && angle_rad < self.max_angle_rad) {
             self.counters.invalid_angles += 1;
@@ -517,6 +646,7 @@ impl Pipeline {
             }
             TickStep::Restart => {
                 self.counters.clock_resets += 1;
+                mote.counters.restarts = mote.counters.restarts.wrapping_add(1);
                 tracing::info!(mote = %mote_id, "mote clock went back: restart, state reset");
                 mote.reset();
                 match mote.ticks.step(sync_ticks, backstep_ticks) {
@@ -595,6 +725,8 @@ impl Pipeline {
             host_ns,
             gateway,
             ages_s,
+            clock_rate_hz: rate,
+            clock_std_ppm: rate_std_ppm.map_or(f32::NAN, |s| s as f32),
         };
         mote.last_pose = Some(last);
         mote.counters.fixes = mote.counters.fixes.wrapping_add(1);
@@ -855,7 +987,72 @@ fn write_pose(
     }
     out.extend_from_slice(b"],\"gateway\":");
     out.extend_from_slice(gateway_json);
-    out.push(b'}');
+    // The rate to the mHz (1e-10 relative), its std to 1e-4 ppm.
+    out.extend_from_slice(b",\"clock\":{\"rate_hz\":");
+    fixed(out, last.clock_rate_hz, 3);
+    out.extend_from_slice(b",\"std_ppm\":");
+    opt_fixed(
+        out,
+        (last.clock_std_ppm.is_finite()).then_some(f64::from(last.clock_std_ppm).max(0.0)),
+        4,
+    );
+    out.extend_from_slice(b"}}");
+}
+
+/// What a mote status needs from the pipeline besides the mote.
+struct StatusContext<'a> {
+    gateways: &'a [Gateway],
+    tracker: &'a str,
+    nominal_hz: f64,
+}
+
+impl StatusContext<'_> {
+    /// The status of `mote` at host time `now_ns`; `removed` gives the final state.
+    fn status(
+        &self,
+        id: MoteId,
+        mote: &Mote,
+        now_ns: u64,
+        removed: Option<Removal>,
+    ) -> MoteStatusSample {
+        let age = |ns: u64| now_ns.saturating_sub(ns) as f64 / 1e9;
+        let heard_age = age(mote.last_host_ns);
+        let fix_age = mote.last_pose.map(|p| age(p.host_ns));
+        let state = match removed {
+            Some(Removal::Expired) => MoteStateName::Expired,
+            Some(Removal::Evicted) => MoteStateName::Evicted,
+            None if fix_age.is_some_and(|a| a <= MOTE_RECENT_S) => MoteStateName::Tracking,
+            None if heard_age <= MOTE_RECENT_S => MoteStateName::Coasting,
+            None => MoteStateName::Lost,
+        };
+        let c = &mote.counters;
+        MoteStatusSample {
+            mote: id.to_string(),
+            gateway: self
+                .gateways
+                .get(usize::from(mote.gateway))
+                .map_or("", |g| &g.name)
+                .to_string(),
+            state,
+            recent_s: MOTE_RECENT_S,
+            host_unix_ns: now_ns,
+            last_heard_age_s: heard_age,
+            last_fix_age_s: fix_age,
+            last_fix_seq: mote.last_pose.map(|p| p.seq),
+            last_position_m: mote.last_pose.map(|p| p.fix.position_m()),
+            mote_s: mote.last_mote_s.is_finite().then_some(mote.last_mote_s),
+            tracker: self.tracker.to_string(),
+            counters: MoteCountersSample {
+                reports: u64::from(c.reports),
+                rejected: u64::from(c.rejected),
+                refused_stale: u64::from(c.refused_stale),
+                restarts: u64::from(c.restarts),
+                fixes: u64::from(c.fixes),
+                measurements: mote.measurement_seq,
+            },
+            clock: mote.clock.sample(self.nominal_hz),
+        }
+    }
 }
 
 /// Per-axis std of a fix: from the covariance, else (DLT) the reprojection RMS in radians

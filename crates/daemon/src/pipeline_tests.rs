@@ -102,6 +102,9 @@ struct Collect {
     added: Vec<MoteId>,
     removed: Vec<(MoteId, Removal)>,
     station_infos: Vec<(MoteId, u8, Vec<u8>)>,
+    statuses: Vec<(MoteId, Vec<u8>)>,
+    /// Status and removal events in the order they came.
+    order: Vec<(MoteId, &'static str)>,
 }
 
 impl Sink for Collect {
@@ -116,6 +119,11 @@ impl Sink for Collect {
     }
     fn mote_removed(&mut self, mote: MoteId, why: Removal) {
         self.removed.push((mote, why));
+        self.order.push((mote, "removed"));
+    }
+    fn mote_status(&mut self, mote: MoteId, json: &[u8]) {
+        self.statuses.push((mote, json.to_vec()));
+        self.order.push((mote, "status"));
     }
     fn station_info(&mut self, mote: MoteId, lighthouse: u8, json: &[u8]) {
         self.station_infos.push((mote, lighthouse, json.to_vec()));
@@ -809,5 +817,305 @@ mod station_info {
         assert_eq!(counters.station_info_received, 0);
         assert_eq!(counters.decoded_reports, 1);
         assert!(sink.station_infos.is_empty());
+    }
+}
+
+// ---- mote status and the clock in poses ----
+
+mod mote_status {
+    use super::*;
+    use crate::sample::{ClockModeName, MOTE_STATUS_SCHEMA, MoteStateName, MoteStatusSample};
+    use lighthouse_track::clock::ClockEstimator;
+
+    fn validator() -> jsonschema::Validator {
+        let schema: serde_json::Value = serde_json::from_str(MOTE_STATUS_SCHEMA).unwrap();
+        jsonschema::validator_for(&schema).unwrap()
+    }
+
+    /// Parses a status and checks it against the schema.
+    fn checked(validator: &jsonschema::Validator, json: &[u8]) -> MoteStatusSample {
+        let value: serde_json::Value = serde_json::from_slice(json).unwrap();
+        let errors: Vec<String> = validator
+            .iter_errors(&value)
+            .map(|e| format!("{e} at {}", e.instance_path))
+            .collect();
+        assert!(errors.is_empty(), "{errors:?} in {value}");
+        serde_json::from_slice(json).unwrap()
+    }
+
+    /// The four angles of POINT_1 at `rate_hz`, one report per slot, lighthouse B's syncs
+    /// 417 us after A's: report `k` as (lighthouse, sync ticks, frame).
+    fn report(k: u64, rate_hz: f64, only_a: bool) -> (usize, u32, Vec<u8>) {
+        let poses = poses();
+        let p3 = Point3::from(POINT_1);
+        let (az_a, el_a) = project(&poses[0], &p3).unwrap();
+        let (az_b, el_b) = project(&poses[1], &p3).unwrap();
+        let angles = [
+            (0u8, Axis::Azimuth, az_a),
+            (0, Axis::Elevation, el_a),
+            (1, Axis::Azimuth, az_b),
+            (1, Axis::Elevation, el_b),
+        ];
+        let i = if only_a {
+            (k % 2) as usize
+        } else {
+            (k % 4) as usize
+        };
+        let (lighthouse, axis, angle) = angles[i];
+        let offset = if lighthouse == 1 {
+            417e-6 * rate_hz
+        } else {
+            0.0
+        };
+        let sync = (1_000_000.0 + k as f64 * rate_hz / 120.0 + offset) as u32;
+        let record = Record::Report(ReportRepr {
+            lighthouse,
+            axis,
+            sync_ticks: sync,
+            sweep_ticks: angle_rad_to_sweep_ticks(angle, rate_hz),
+            ootx_bit: None,
+        });
+        (
+            usize::from(lighthouse),
+            sync,
+            framed_frame(1, k as u8, &[record]),
+        )
+    }
+
+    const SLOT_NS: u64 = 1_000_000_000 / 120;
+    const T0_NS: u64 = 1_000_000_000;
+
+    #[test]
+    fn the_status_clock_is_the_estimators_and_the_pose_carries_the_rate_it_used() {
+        // The mote runs 0.5 % fast of the configured 10.82 MHz, for 10 s.
+        let true_hz = TICK_HZ * 1.005;
+        let mut c = config("latest");
+        c.tracking.clock = ClockMode::Estimate;
+        let mut p = pipeline(&c);
+        let mut sink = Collect::default();
+        // The same syncs through an estimator of our own.
+        let mut reference = ClockEstimator::new(TICK_HZ);
+        let mut rate_before_last = (0.0, 0.0);
+        let n = 1200u64;
+        for k in 0..n {
+            let (lighthouse, sync, frame) = report(k, true_hz, false);
+            rate_before_last = (reference.rate_hz(), reference.std_ppm());
+            reference.observe_sync(lighthouse, sync);
+            p.push(0, &frame, T0_NS + k * SLOT_NS, &mut sink);
+        }
+        let last_ns = T0_NS + (n - 1) * SLOT_NS;
+        let validator = validator();
+        let now = last_ns + 100_000_000;
+        p.mote_statuses(now, &mut sink);
+        assert_eq!(sink.statuses.len(), 1);
+        let (id, json) = &sink.statuses[0];
+        assert_eq!(*id, MoteId::Extended(1));
+        let status = checked(&validator, json);
+        assert_eq!(
+            Some(&status),
+            p.mote_status(MoteId::Extended(1), now).as_ref()
+        );
+        assert_eq!(status.mote, "0000000000000001");
+        assert_eq!(status.gateway, "gw0");
+        assert_eq!(status.tracker, "latest");
+        assert_eq!(status.state, MoteStateName::Tracking);
+        assert_eq!(status.host_unix_ns, now);
+        assert!((status.last_heard_age_s - 0.1).abs() < 1e-9);
+        assert!((status.last_fix_age_s.unwrap() - 0.1).abs() < 1e-9);
+        assert_eq!(status.counters.reports, n);
+        assert_eq!(status.counters.measurements, n);
+        assert_eq!(status.counters.fixes, sink.poses.len() as u64);
+        assert_eq!(status.counters.rejected + status.counters.restarts, 0);
+        assert_eq!(status.last_fix_seq, Some(sink.poses.len() as u64 - 1));
+        assert!(dist(status.last_position_m.unwrap(), POINT_1) < 2e-3);
+        assert!(status.mote_s.unwrap() > 9.9 && status.mote_s.unwrap() < 10.1);
+        // The clock fields are the estimator's, exactly.
+        let clock = status.clock;
+        assert_eq!(clock.mode, ClockModeName::Estimate);
+        assert_eq!(clock.nominal_hz, TICK_HZ);
+        assert_eq!(clock.rate_hz, reference.rate_hz());
+        assert_eq!(clock.std_ppm, Some(reference.std_ppm()));
+        assert_eq!(clock.locked, reference.is_locked(CLOCK_LOCK_STD_PPM));
+        assert_eq!(clock.lock_std_ppm, CLOCK_LOCK_STD_PPM);
+        let events = clock.events.unwrap();
+        let stats = reference.stats();
+        assert_eq!(
+            (events.accepted, events.anchored, events.rejected),
+            (stats.accepted, stats.anchored, stats.rejected)
+        );
+        assert!(events.accepted > n * 9 / 10, "{events:?}");
+        // ... and right: within 50 ppm of the true rate, converged, 5000 ppm from nominal.
+        let error_ppm = (clock.rate_hz / true_hz - 1.0) * 1e6;
+        assert!(error_ppm.abs() < 50.0, "{error_ppm} ppm");
+        assert!(clock.locked, "{clock:?}");
+        assert!(clock.std_ppm.unwrap() < CLOCK_LOCK_STD_PPM);
+        assert!((clock.ppm_from_nominal - 5000.0).abs() < 50.0, "{clock:?}");
+        // The last pose says the rate that converted its angle: the estimate before its report.
+        let last: PoseSample = serde_json::from_slice(&sink.poses.last().unwrap().1).unwrap();
+        let pose_clock = last.clock.expect("a pose clock");
+        assert!((pose_clock.rate_hz - rate_before_last.0).abs() < 1e-3);
+        assert!((pose_clock.std_ppm.unwrap() - rate_before_last.1).abs() < 1e-3);
+        let schema: serde_json::Value = serde_json::from_str(POSE_SCHEMA).unwrap();
+        let pose_validator = jsonschema::validator_for(&schema).unwrap();
+        let value: serde_json::Value = serde_json::from_slice(&sink.poses[0].1).unwrap();
+        assert!(pose_validator.is_valid(&value), "{value}");
+        // The pose clock is required by the schema: a pose without it is invalid.
+        let mut stripped = value.clone();
+        stripped.as_object_mut().unwrap().remove("clock");
+        assert!(!pose_validator.is_valid(&stripped));
+
+        // Later: only lighthouse A for 1.5 s, so every fix is refused as stale: coasting.
+        for k in n..n + 180 {
+            let (_, _, frame) = report(k, true_hz, true);
+            p.push(0, &frame, T0_NS + k * SLOT_NS, &mut sink);
+        }
+        let last_ns = T0_NS + (n + 179) * SLOT_NS;
+        let status = p.mote_status(MoteId::Extended(1), last_ns).unwrap();
+        assert_eq!(status.state, MoteStateName::Coasting, "{status:?}");
+        assert!(status.counters.refused_stale > 0, "{status:?}");
+        // Silent for 2 s: lost (still in the table).
+        let status = p
+            .mote_status(MoteId::Extended(1), last_ns + 2_000_000_000)
+            .unwrap();
+        assert_eq!(status.state, MoteStateName::Lost);
+        assert!((status.last_heard_age_s - 2.0).abs() < 1e-9);
+
+        // A restart (ticks jump far back): counted, the estimate starts over.
+        let restart = framed_frame(
+            1,
+            0,
+            &[Record::Report(ReportRepr {
+                lighthouse: 0,
+                axis: Axis::Azimuth,
+                sync_ticks: 10,
+                // About boresight (pi/2 is rate / 240 ticks).
+                sweep_ticks: 45_000,
+                ootx_bit: None,
+            })],
+        );
+        p.push(0, &restart, last_ns + 3_000_000_000, &mut sink);
+        let status = p
+            .mote_status(MoteId::Extended(1), last_ns + 3_000_000_000)
+            .unwrap();
+        assert_eq!(status.counters.restarts, 1);
+        assert_eq!(p.counters().clock_resets, 1);
+        assert!(!status.clock.locked);
+        assert!(status.clock.events.unwrap().accepted < 2);
+    }
+
+    #[test]
+    fn a_fixed_rate_has_no_std_no_lock_and_no_events() {
+        let c = config("latest");
+        let mut p = pipeline(&c);
+        let mut sink = Collect::default();
+        for r in 0..5u32 {
+            p.push(
+                0,
+                &round(1, r as u8, 1_000_000 + r * 4 * SLOT_TICKS, POINT_1),
+                T0_NS,
+                &mut sink,
+            );
+        }
+        p.mote_statuses(T0_NS, &mut sink);
+        let status = checked(&validator(), &sink.statuses[0].1);
+        assert_eq!(status.clock.mode, ClockModeName::Fixed);
+        assert_eq!(status.clock.rate_hz, TICK_HZ);
+        assert_eq!(status.clock.std_ppm, None);
+        assert_eq!(status.clock.ppm_from_nominal, 0.0);
+        assert!(!status.clock.locked);
+        assert_eq!(status.clock.events, None);
+        let text = String::from_utf8(sink.statuses[0].1.clone()).unwrap();
+        assert!(text.contains("\"std_ppm\":null"), "{text}");
+        for (_, json) in &sink.poses {
+            let pose: PoseSample = serde_json::from_slice(json).unwrap();
+            let clock = pose.clock.unwrap();
+            assert_eq!(clock.rate_hz, TICK_HZ);
+            assert_eq!(clock.std_ppm, None);
+        }
+    }
+
+    #[test]
+    fn a_mote_leaving_the_table_sends_a_last_status_first() {
+        let mut c = config("fresh-dlt");
+        c.motes.max_motes = 3;
+        c.motes.idle_expiry_s = 5.0;
+        let mut p = pipeline(&c);
+        let mut sink = Collect::default();
+        for id in 1..=4u64 {
+            p.push(0, &round(id, 0, 0, POINT_1), id * 1_000_000_000, &mut sink);
+        }
+        // Mote 1 was evicted for mote 4: its last status came just before its removal.
+        let validator = validator();
+        assert_eq!(
+            sink.order,
+            vec![
+                (MoteId::Extended(1), "status"),
+                (MoteId::Extended(1), "removed")
+            ]
+        );
+        let evicted = checked(&validator, &sink.statuses[0].1);
+        assert_eq!(evicted.state, MoteStateName::Evicted);
+        assert_eq!(evicted.mote, "0000000000000001");
+        assert_eq!(evicted.counters.reports, 4);
+        assert!((evicted.last_heard_age_s - 3.0).abs() < 1e-9);
+        // At 8.5 s motes 2 and 3 have been silent > 5 s.
+        sink.order.clear();
+        sink.statuses.clear();
+        p.expire(8_500_000_000, &mut sink);
+        let mut expired: Vec<(MoteId, MoteStateName)> = sink
+            .statuses
+            .iter()
+            .map(|(id, json)| (*id, checked(&validator, json).state))
+            .collect();
+        expired.sort_by_key(|(id, _)| *id);
+        assert_eq!(
+            expired,
+            vec![
+                (MoteId::Extended(2), MoteStateName::Expired),
+                (MoteId::Extended(3), MoteStateName::Expired)
+            ]
+        );
+        for pair in sink.order.chunks(2) {
+            assert_eq!(pair[0].1, "status");
+            assert_eq!(pair[1], (pair[0].0, "removed"));
+        }
+        // The periodic statuses cover exactly the motes still in the table.
+        sink.statuses.clear();
+        p.mote_statuses(8_500_000_000, &mut sink);
+        let ids: Vec<MoteId> = sink.statuses.iter().map(|(id, _)| *id).collect();
+        assert_eq!(ids, vec![MoteId::Extended(4)]);
+    }
+
+    #[test]
+    fn each_gateway_counts_its_own_frames_and_errors() {
+        let c = config("latest");
+        let mut p = pipeline(&c);
+        p.add_gateway("gw1", MoteId::Extended(0xdef), false);
+        let mut sink = Collect::default();
+        for r in 0..5u32 {
+            p.push(
+                0,
+                &round(1, r as u8, r * 4 * SLOT_TICKS, POINT_1),
+                1,
+                &mut sink,
+            );
+        }
+        let mut bad = round(2, 0, 0, POINT_2);
+        let i = bad.len() / 2;
+        bad[i] ^= 0x10;
+        p.push(1, &bad, 1, &mut sink);
+        p.push(1, &round(2, 1, 4 * SLOT_TICKS, POINT_2), 1, &mut sink);
+        let g0 = p.gateway_counters(0).unwrap();
+        let g1 = p.gateway_counters(1).unwrap();
+        assert_eq!((g0.frames, g0.reports), (5, 20));
+        assert_eq!(g0.crc_errors + g0.framing_errors + g0.radio_errors, 0);
+        assert_eq!((g1.frames, g1.reports), (1, 4));
+        assert_eq!(g1.crc_errors + g1.framing_errors, 1, "{g1:?}");
+        let total = p.counters();
+        assert_eq!(g0.frames + g1.frames, total.frames);
+        assert_eq!(g0.crc_errors + g1.crc_errors, total.crc_errors);
+        assert_eq!(g0.reports + g1.reports, total.decoded_reports);
+        assert_eq!(p.gateway_counters(2), None);
+        assert_eq!(p.tracker_name(), "latest");
     }
 }

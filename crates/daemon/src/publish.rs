@@ -1,6 +1,6 @@
 //! Zenoh side of the daemon: the session (peer with scouting by default, or a json5 file,
 //! listen/connect endpoints), per-mote publishers with `CongestionControl::Drop` (a slow
-//! subscriber never stalls the reader), liveliness tokens, the latest-pose queryable, the
+//! subscriber never stalls the reader) of poses, angles and mote status, liveliness tokens, the latest-pose queryable, the
 //! base-station info publishers and their latest-info queryable, and the status publishers.
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -66,6 +66,7 @@ pub(crate) async fn open(config: &ZenohConfig) -> anyhow::Result<zenoh::Session>
 /// A mote's declared publishers and token.
 struct MoteOutlets {
     pose: Publisher<'static>,
+    status: Publisher<'static>,
     angles: Option<Publisher<'static>>,
     token: Option<LivelinessToken>,
 }
@@ -150,6 +151,7 @@ impl Outlets {
                 .map_err(|e| anyhow!("declaring a publisher for mote {mote}: {e}"))
         };
         let pose = declare(keys::pose(&self.prefix, mote))?;
+        let status = declare(keys::mote_status(&self.prefix, mote))?;
         let angles = if self.publish_angles {
             Some(declare(keys::angles(&self.prefix, mote))?)
         } else {
@@ -170,6 +172,7 @@ impl Outlets {
             mote,
             MoteOutlets {
                 pose,
+                status,
                 angles,
                 token,
             },
@@ -188,6 +191,14 @@ impl Outlets {
     pub(crate) fn pose(&self, mote: MoteId, json: &[u8]) -> bool {
         match self.motes.get(&mote) {
             Some(o) => o.pose.put(json.to_vec()).wait().is_ok(),
+            None => false,
+        }
+    }
+
+    /// Puts a mote status sample; false when the put failed.
+    pub(crate) fn mote_status(&self, mote: MoteId, json: &[u8]) -> bool {
+        match self.motes.get(&mote) {
+            Some(o) => o.status.put(json.to_vec()).wait().is_ok(),
             None => false,
         }
     }
@@ -268,6 +279,7 @@ fn undeclare_mote(outlets: MoteOutlets) {
         let _ = token.undeclare().wait();
     }
     let _ = outlets.pose.undeclare().wait();
+    let _ = outlets.status.undeclare().wait();
     if let Some(a) = outlets.angles {
         let _ = a.undeclare().wait();
     }

@@ -1,7 +1,8 @@
 //! The JSON samples the daemon publishes: a pose per fix (`lighthouse/mote/<id>/pose`, schema
 //! in `crates/daemon/schema/pose.schema.json`), a decoded measurement
-//! (`lighthouse/mote/<id>/angles`) and a base station's info block
-//! (`lighthouse/base/<index>/info`). Subscribers can deserialize them with these types.
+//! (`lighthouse/mote/<id>/angles`), a mote's status with its clock estimate
+//! (`lighthouse/mote/<id>/status`, schema `mote-status.schema.json`) and a base station's info
+//! block (`lighthouse/base/<index>/info`). Subscribers can deserialize them with these types.
 use serde::{Deserialize, Serialize};
 
 /// The JSON Schema of [`PoseSample`] (draft 2020-12), as shipped in the repository.
@@ -12,6 +13,9 @@ pub const ANGLES_SCHEMA: &str = include_str!("../schema/angles.schema.json");
 
 /// The JSON Schema of [`StationInfoSample`] (draft 2020-12), as shipped in the repository.
 pub const STATION_INFO_SCHEMA: &str = include_str!("../schema/station-info.schema.json");
+
+/// The JSON Schema of [`MoteStatusSample`] (draft 2020-12), as shipped in the repository.
+pub const MOTE_STATUS_SCHEMA: &str = include_str!("../schema/mote-status.schema.json");
 
 /// When a sample was taken, on both clocks.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -71,6 +75,131 @@ pub struct PoseSample {
     pub lighthouses: Vec<u8>,
     /// The gateway (or source) the measurement came through.
     pub gateway: String,
+    /// The tick rate that converted the fix's latest angle (and its time), with its
+    /// uncertainty. Always written by this daemon; optional for older publishers.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clock: Option<PoseClock>,
+}
+
+/// The mote clock of a pose: the rate its latest angle was converted with.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PoseClock {
+    /// Tick rate, Hz (the estimate at that report, or the fixed `tracking.tick_hz`).
+    pub rate_hz: f64,
+    /// 1-sigma uncertainty of the estimate, ppm; null for a fixed rate (`tracking.clock =
+    /// "fixed"`).
+    pub std_ppm: Option<f64>,
+}
+
+/// What a mote is doing, as its status says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MoteStateName {
+    /// A fix was published within [`MoteStatusSample::recent_s`].
+    Tracking,
+    /// Reports arrive (within `recent_s`) but no fix came within `recent_s` (too few
+    /// lighthouses seen, stale or rejected angles, the tracker still starting).
+    Coasting,
+    /// Nothing heard within `recent_s` (the mote stays in the table until the idle expiry).
+    Lost,
+    /// The last status of a mote removed after `motes.idle_expiry_s` of silence.
+    Expired,
+    /// The last status of a mote evicted because the table was full (`motes.max_motes`).
+    Evicted,
+}
+
+/// Per-mote counters since the mote entered the table (each wraps at 2^32).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MoteCountersSample {
+    /// Sweep reports received.
+    pub reports: u64,
+    /// Reports refused by validation (angle out of range, impossible ticks).
+    pub rejected: u64,
+    /// Fixes refused because an angle was older than `tracking.max_angle_age_ms`.
+    pub refused_stale: u64,
+    /// Restarts of the mote detected (its clock went back): clock estimate and tracker reset.
+    pub restarts: u64,
+    /// Fixes published.
+    pub fixes: u64,
+    /// Measurements given to the tracker.
+    pub measurements: u64,
+}
+
+/// The clock estimator's event counts.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ClockEventsSample {
+    /// Sync times that updated the estimate.
+    pub accepted: u64,
+    /// Sync times that (re-)anchored the grid phase (first events, new lighthouses, gaps).
+    pub anchored: u64,
+    /// Sync times rejected as off the 120 Hz grid.
+    pub rejected: u64,
+}
+
+/// `estimate` or `fixed` (`tracking.clock`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ClockModeName {
+    /// Estimated per mote from the lighthouse cadence.
+    Estimate,
+    /// The fixed `tracking.tick_hz`.
+    Fixed,
+}
+
+/// A mote's tick rate as the daemon knows it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MoteClockSample {
+    /// How the rate is known.
+    pub mode: ClockModeName,
+    /// The nominal rate the estimate starts from (`tracking.tick_hz`), Hz.
+    pub nominal_hz: f64,
+    /// The rate in use now, Hz (the estimate, or the fixed rate).
+    pub rate_hz: f64,
+    /// 1-sigma uncertainty of the estimate, ppm; null for a fixed rate.
+    pub std_ppm: Option<f64>,
+    /// `(rate_hz / nominal_hz - 1) x 1e6`.
+    pub ppm_from_nominal: f64,
+    /// The estimate has converged: its grid is running and `std_ppm <= lock_std_ppm`. Always
+    /// false for a fixed rate (nothing is estimated).
+    pub locked: bool,
+    /// The `std_ppm` threshold of `locked`.
+    pub lock_std_ppm: f64,
+    /// The estimator's event counts; null for a fixed rate.
+    pub events: Option<ClockEventsSample>,
+}
+
+/// A mote's status: the payload of `lighthouse/mote/<mote-id>/status`, published for every
+/// mote in the table every `log.status_interval_s`, and once more with state `expired` or
+/// `evicted` when it leaves the table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MoteStatusSample {
+    /// The mote id (`<mote-id>` of the key).
+    pub mote: String,
+    /// The gateway (or source) it was last heard through.
+    pub gateway: String,
+    /// What it is doing.
+    pub state: MoteStateName,
+    /// The "recent" of the state, seconds.
+    pub recent_s: f64,
+    /// Host time of this status, UNIX nanoseconds.
+    pub host_unix_ns: u64,
+    /// Seconds since it was last heard (host time).
+    pub last_heard_age_s: f64,
+    /// Seconds since its last published fix was measured (host time); null: no fix yet.
+    pub last_fix_age_s: Option<f64>,
+    /// `seq` of its last published fix; null: none.
+    pub last_fix_seq: Option<u64>,
+    /// Position of its last published fix, metres; null: none.
+    pub last_position_m: Option<[f64; 3]>,
+    /// Mote time of its latest measurement, seconds on the clock in use (null: none since the
+    /// last restart).
+    pub mote_s: Option<f64>,
+    /// The tracker (`tracking.tracker`).
+    pub tracker: String,
+    /// Counters since it entered the table.
+    pub counters: MoteCountersSample,
+    /// Its tick rate.
+    pub clock: MoteClockSample,
 }
 
 /// One decoded sweep measurement: the payload of `lighthouse/mote/<mote-id>/angles`.

@@ -72,8 +72,9 @@ pub struct GatewayLink {
 }
 
 impl GatewayLink {
-    /// A snapshot for the status sample.
-    pub fn snapshot(&self, name: &str, path: &str) -> GatewayStats {
+    /// A snapshot for the status sample, with the pipeline's decode counters of this
+    /// gateway's bytes.
+    pub fn snapshot(&self, name: &str, path: &str, decoded: GatewayCounters) -> GatewayStats {
         GatewayStats {
             name: name.to_string(),
             path: path.to_string(),
@@ -81,8 +82,28 @@ impl GatewayLink {
             bytes_read: self.bytes_read.load(Ordering::Relaxed),
             opens: self.opens.load(Ordering::Relaxed),
             failures: self.failures.load(Ordering::Relaxed),
+            frames: decoded.frames,
+            crc_errors: decoded.crc_errors,
+            framing_errors: decoded.framing_errors,
+            radio_errors: decoded.radio_errors,
+            reports: decoded.reports,
         }
     }
+}
+
+/// The decode counters of one gateway's bytes (its share of [`PipelineCounters`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct GatewayCounters {
+    /// Gateway (HDLC) frames with a good CRC.
+    pub frames: u64,
+    /// Gateway frames with a bad CRC-16/X-25.
+    pub crc_errors: u64,
+    /// Other gateway framing errors (too long, truncated, bad escape).
+    pub framing_errors: u64,
+    /// Sniffed 802.15.4 frames that did not parse.
+    pub radio_errors: u64,
+    /// Sweep reports decoded.
+    pub reports: u64,
 }
 
 /// Status of one gateway (the `lighthouse/gateway/<id>/status` sample).
@@ -100,6 +121,21 @@ pub struct GatewayStats {
     pub opens: u64,
     /// Failed opens and lost connections.
     pub failures: u64,
+    /// Gateway (HDLC) frames with a good CRC decoded from its bytes.
+    #[serde(default)]
+    pub frames: u64,
+    /// Its gateway frames with a bad CRC-16/X-25.
+    #[serde(default)]
+    pub crc_errors: u64,
+    /// Its other gateway framing errors (too long, truncated, bad escape).
+    #[serde(default)]
+    pub framing_errors: u64,
+    /// Its sniffed 802.15.4 frames that did not parse.
+    #[serde(default)]
+    pub radio_errors: u64,
+    /// Sweep reports decoded from its bytes.
+    #[serde(default)]
+    pub reports: u64,
 }
 
 /// A snapshot of all counters (the `lighthouse/daemon/<id>/status` sample and
@@ -108,6 +144,9 @@ pub struct GatewayStats {
 pub struct StatsSnapshot {
     /// Seconds since the daemon started.
     pub uptime_s: f64,
+    /// The configured tracker (`tracking.tracker`).
+    #[serde(default)]
+    pub tracker: String,
     /// Motes in the table now.
     pub motes: usize,
     /// Bytes the mote table's entries, trackers and clock estimators take (inline sizes).

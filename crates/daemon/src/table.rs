@@ -107,6 +107,10 @@ pub(crate) struct LastPose {
     pub gateway: u16,
     /// Ages [az, el] of the latest angles of each lighthouse at the fix (NaN = never measured).
     pub ages_s: [[f32; 2]; MAX_LIGHTHOUSES],
+    /// The tick rate that converted the fix's latest angle, Hz.
+    pub clock_rate_hz: f64,
+    /// Its 1-sigma uncertainty, ppm; NaN = a fixed rate (nothing estimated).
+    pub clock_std_ppm: f32,
 }
 
 /// Result of unwrapping one u32 tick value.
@@ -166,6 +170,8 @@ pub(crate) struct MoteCounters {
     pub fixes: u32,
     pub refused_stale: u32,
     pub rejected: u32,
+    /// Restarts detected (time running backwards a lot).
+    pub restarts: u32,
 }
 
 /// One tracked mote.
@@ -286,7 +292,8 @@ impl MoteTable {
 
     /// Makes room for one more mote: when at the cap, evicts the longest-idle sixteenth of the
     /// table (at least one) in one pass, so a flood costs O(1) amortised per new mote.
-    pub(crate) fn make_room(&mut self, mut removed: impl FnMut(MoteId, Removal)) {
+    /// `removed` sees each evicted mote's entry before it is dropped.
+    pub(crate) fn make_room(&mut self, mut removed: impl FnMut(MoteId, &Mote, Removal)) {
         if self.motes.len() < self.max_motes {
             return;
         }
@@ -301,8 +308,9 @@ impl MoteTable {
             idle.select_nth_unstable(batch - 1);
         }
         for (_, id) in idle.into_iter().take(batch) {
-            self.motes.remove(&id);
-            removed(id, Removal::Evicted);
+            if let Some(mote) = self.motes.remove(&id) {
+                removed(id, &mote, Removal::Evicted);
+            }
         }
     }
 
@@ -310,13 +318,14 @@ impl MoteTable {
         self.motes.entry(id).insert_entry(Box::new(mote)).into_mut()
     }
 
-    /// Removes motes silent since before `now_ns - idle expiry`.
-    pub(crate) fn expire(&mut self, now_ns: u64, mut removed: impl FnMut(MoteId, Removal)) {
+    /// Removes motes silent since before `now_ns - idle expiry`; `removed` sees each entry
+    /// before it is dropped.
+    pub(crate) fn expire(&mut self, now_ns: u64, mut removed: impl FnMut(MoteId, &Mote, Removal)) {
         let cutoff = now_ns.saturating_sub(self.idle_ns);
         self.motes.retain(|id, m| {
             let keep = m.last_host_ns >= cutoff;
             if !keep {
-                removed(*id, Removal::Expired);
+                removed(*id, m, Removal::Expired);
             }
             keep
         });

@@ -15,11 +15,17 @@
 //!   capture replayed;
 //! - `binary`: the real `lighthoused` binary under SIGTERM and with bad configurations;
 //! - `base_info`: the simulated stations' OOTX info blocks, decoded by the motes' firmware,
-//!   published on `lighthouse/base/<index>/info` and answered to a late joiner's query.
+//!   published on `lighthouse/base/<index>/info` and answered to a late joiner's query;
+//! - `mote_status`: the daemon's simulator (8x real time) publishes every mote's status; each
+//!   mote's clock estimate converges on its true simulated rate (within 50 ppm, locked, std
+//!   under 50 ppm by 15 s of mote time); the daemon status names its tracker, the gateway
+//!   status counts its frames;
+//! - `status`: `lighthouse status` (the CLI's aggregation) against the daemon's simulator.
 
 mod base_info;
 mod binary;
 mod faults;
+mod mote_status;
 mod sim_serial;
 mod status;
 mod support;

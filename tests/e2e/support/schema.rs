@@ -46,3 +46,50 @@ impl PoseSchema {
         }
     }
 }
+
+/// A compiled JSON Schema of the daemon's `schema/` directory (any sample kind).
+pub struct Schema {
+    name: String,
+    validator: jsonschema::Validator,
+}
+
+impl Schema {
+    /// Loads and compiles `crates/daemon/schema/<file>`; panics with the reason if it is
+    /// missing or not a schema.
+    pub fn load(file: &str) -> Self {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("schema")
+            .join(file);
+        let text = std::fs::read_to_string(&path)
+            .unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+        let schema: Value = serde_json::from_str(&text)
+            .unwrap_or_else(|e| panic!("{} is not JSON: {e}", path.display()));
+        let validator = jsonschema::validator_for(&schema)
+            .unwrap_or_else(|e| panic!("{} is not a valid JSON Schema: {e}", path.display()));
+        Schema {
+            name: file.to_owned(),
+            validator,
+        }
+    }
+
+    /// Parses `payload` as JSON and validates it; the error names the schema and lists every
+    /// violation.
+    pub fn check(&self, payload: &[u8]) -> Result<Value, String> {
+        let value: Value = serde_json::from_slice(payload).map_err(|e| {
+            format!(
+                "not JSON ({e}): {}",
+                String::from_utf8_lossy(&payload[..payload.len().min(200)])
+            )
+        })?;
+        let errors: Vec<String> = self
+            .validator
+            .iter_errors(&value)
+            .map(|e| format!("{} at {}", e, e.instance_path))
+            .collect();
+        if errors.is_empty() {
+            Ok(value)
+        } else {
+            Err(format!("{}: {}: {}", self.name, errors.join("; "), value))
+        }
+    }
+}

@@ -1,7 +1,8 @@
 //! `lighthouse status` against a real daemon: lighthoused on its built-in simulator publishes to
 //! this test's Zenoh session, and the CLI's status aggregation (its source file, included by
 //! path: the CLI is a binary crate) lists the simulator's motes as alive with recent poses and
-//! sane positions, the daemon's status and its simulator gateway.
+//! sane positions, each with its state and clock estimate (rate, ppm, std) from its mote status
+//! sample, the daemon's status with its tracker, and its simulator gateway with frame counts.
 
 use std::collections::BTreeSet;
 use std::time::Duration;
@@ -45,7 +46,9 @@ async fn status_lists_the_simulated_motes_alive_with_recent_poses() {
         let ready: BTreeSet<String> = r
             .motes
             .iter()
-            .filter(|m| m.alive && m.position_m.is_some() && m.fixes_in_window > 0)
+            .filter(|m| {
+                m.alive && m.position_m.is_some() && m.fixes_in_window > 0 && m.state.is_some()
+            })
             .map(|m| m.id.clone())
             .collect();
         ready == expected && !r.daemons.is_empty()
@@ -93,10 +96,22 @@ async fn status_lists_the_simulated_motes_alive_with_recent_poses() {
         assert_eq!(m.tracker.as_deref(), Some("ekf"), "{table}");
         let clock = m.clock.as_ref().expect("a clock over the window");
         assert!(clock.ppm.abs() < 5_000.0, "clock {clock:?}\n{table}");
+        // From the mote's status sample: the estimate with its uncertainty.
+        assert_eq!(clock.source, "mote status", "{table}");
+        assert_eq!(clock.mode.as_deref(), Some("estimate"), "{table}");
+        let std = clock.std_ppm.expect("an estimate has a std");
+        assert!(std.is_finite() && std >= 0.0, "{table}");
+        assert!(clock.locked.is_some(), "{table}");
+        assert!(
+            matches!(m.state.as_deref(), Some("tracking" | "coasting")),
+            "{table}"
+        );
+        assert_eq!(m.restarts, Some(0), "{table}");
     }
     assert_eq!(report.daemons.len(), 1, "{table}");
     let d = &report.daemons[0];
     assert_eq!(d.id, "status-e2e");
+    assert_eq!(d.tracker.as_deref(), Some("ekf"), "{table}");
     assert_eq!(d.motes, Some(expected.len() as u64), "{table}");
     assert!(
         d.uptime_s > 0.0 && d.fixes.is_some_and(|f| f > 0),
@@ -113,5 +128,6 @@ async fn status_lists_the_simulated_motes_alive_with_recent_poses() {
         .unwrap_or_else(|| panic!("the simulator's gateway is listed\n{table}"));
     assert_eq!(gw.path.as_deref(), Some("simulator"), "{table}");
     assert_eq!(gw.state, "open", "{table}");
+    assert!(gw.link.frames.is_some_and(|f| f > 0), "{table}");
     assert!(table.contains("daemon status-e2e: up "), "{table}");
 }

@@ -1,6 +1,6 @@
 //! `lighthouse status`: the operator's one-look view of running `lighthoused` daemons over
-//! Zenoh (daemon and gateway status, every mote's liveliness, latest pose, fix rate and clock,
-//! base stations), as a table or one JSON object.
+//! Zenoh (daemon and gateway status, every mote's liveliness, state, latest pose, fix rate and
+//! clock estimate from its status sample, base stations), as a table or one JSON object.
 //!
 //! The parsing and aggregation are pure ([`Aggregator::ingest`], [`Aggregator::report`],
 //! [`render_table`]); [`Listeners`] feeds them from a real session. The file is
@@ -162,6 +162,8 @@ pub enum Topic {
     Pose(String),
     /// `<prefix>/mote/<id>/alive`.
     Alive(String),
+    /// `<prefix>/mote/<id>/status`.
+    MoteStatus(String),
     /// `<prefix>/base/<index>/info`.
     Base(String),
 }
@@ -180,6 +182,7 @@ pub fn classify(prefix: &str, key: &str) -> Option<Topic> {
         ("gateway", "status") => Some(Topic::Gateway(id)),
         ("mote", "pose") => Some(Topic::Pose(id)),
         ("mote", "alive") => Some(Topic::Alive(id)),
+        ("mote", "status") => Some(Topic::MoteStatus(id)),
         ("base", "info") => Some(Topic::Base(id)),
         _ => None,
     }
@@ -233,13 +236,77 @@ fn vec3(v: Option<&Value>) -> Option<[f64; 3]> {
     Some(out)
 }
 
-/// A clock estimate as published (if a pose carries a `clock` object).
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// A clock as published: a pose's `clock` (`rate_hz`, `std_ppm`), or a mote status's
+/// `clock` (also `mode`, `locked`, `lock_std_ppm`).
+#[derive(Debug, Clone, PartialEq)]
 pub struct PublishedClock {
-    /// Estimated tick rate, Hz.
+    /// Tick rate, Hz.
     pub rate_hz: f64,
-    /// Its standard deviation, Hz, if given.
-    pub std_hz: Option<f64>,
+    /// Its standard deviation, ppm (null / absent: a fixed rate, or not published).
+    pub std_ppm: Option<f64>,
+    /// `estimate` or `fixed` (mote status only).
+    pub mode: Option<String>,
+    /// Whether the estimate has converged (mote status only).
+    pub locked: Option<bool>,
+    /// The std threshold of `locked`, ppm (mote status only).
+    pub lock_std_ppm: Option<f64>,
+}
+
+impl PublishedClock {
+    /// The `clock` object of `v`, if it has a finite positive `rate_hz`.
+    fn of(v: &Value) -> Option<PublishedClock> {
+        let rate_hz = f64_at(v, &["clock", "rate_hz"]).filter(|r| *r > 0.0)?;
+        Some(PublishedClock {
+            rate_hz,
+            std_ppm: f64_at(v, &["clock", "std_ppm"]),
+            mode: str_at(v, &["clock", "mode"]).map(str::to_owned),
+            locked: v
+                .get("clock")
+                .and_then(|c| c.get("locked"))
+                .and_then(Value::as_bool),
+            lock_std_ppm: f64_at(v, &["clock", "lock_std_ppm"]),
+        })
+    }
+}
+
+/// The fields of one mote status sample (`<prefix>/mote/<id>/status`) the status uses.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MoteStatusObs {
+    /// `state`: tracking, coasting, lost, expired, evicted.
+    pub state: String,
+    /// `host_unix_ns` of the status.
+    pub host_unix_ns: u64,
+    /// `tracker`.
+    pub tracker: Option<String>,
+    /// `counters.restarts`.
+    pub restarts: Option<u64>,
+    /// `counters.rejected`.
+    pub rejected: Option<u64>,
+    /// The clock (`clock.rate_hz` required).
+    pub clock: PublishedClock,
+}
+
+/// Parses a mote status of mote `mote` (the key's id). Required: a JSON object with a string
+/// `state`, `host_unix_ns` and a positive `clock.rate_hz`; a `mote` field must equal the key's
+/// id.
+pub fn parse_mote_status(mote: &str, payload: &[u8]) -> Result<MoteStatusObs, String> {
+    let v = Value::Object(parse_object(payload)?);
+    if let Some(m) = v.get("mote")
+        && m.as_str() != Some(mote)
+    {
+        return Err(format!("`mote` {m} differs from the key's {mote}"));
+    }
+    let state = str_at(&v, &["state"]).ok_or("no string `state`")?;
+    let host_unix_ns = u64_at(&v, &["host_unix_ns"]).ok_or("no integer `host_unix_ns`")?;
+    let clock = PublishedClock::of(&v).ok_or("no positive `clock.rate_hz`")?;
+    Ok(MoteStatusObs {
+        state: state.to_owned(),
+        host_unix_ns,
+        tracker: str_at(&v, &["tracker"]).map(str::to_owned),
+        restarts: u64_at(&v, &["counters", "restarts"]),
+        rejected: u64_at(&v, &["counters", "rejected"]),
+        clock,
+    })
 }
 
 /// The fields of one pose sample the status uses.
@@ -267,7 +334,7 @@ pub struct PoseObs {
     pub max_angle_age_s: Option<f64>,
     /// `gateway`.
     pub gateway: Option<String>,
-    /// A published clock estimate (`clock.rate_hz`, `clock.std_hz`), if any.
+    /// The clock that converted the pose (`clock.rate_hz`, `clock.std_ppm`), if published.
     pub clock: Option<PublishedClock>,
 }
 
@@ -293,10 +360,7 @@ pub fn parse_pose(mote: &str, payload: &[u8]) -> Result<PoseObs, String> {
     } else {
         None
     };
-    let clock = f64_at(&v, &["clock", "rate_hz"]).map(|rate_hz| PublishedClock {
-        rate_hz,
-        std_hz: f64_at(&v, &["clock", "std_hz"]),
-    });
+    let clock = PublishedClock::of(&v);
     Ok(PoseObs {
         seq,
         host_unix_ns,
@@ -471,6 +535,8 @@ struct WindowPose {
 struct MoteAcc {
     alive: bool,
     latest: Option<PoseObs>,
+    /// The newest status sample (any window).
+    status: Option<MoteStatusObs>,
     window: Vec<WindowPose>,
 }
 
@@ -583,6 +649,19 @@ impl Aggregator {
                         .is_none_or(|l| pose.host_unix_ns >= l.host_unix_ns);
                     if newer {
                         acc.latest = Some(pose);
+                    }
+                }
+                Err(why) => self.malformed(&event.key, why),
+            },
+            Topic::MoteStatus(id) => match parse_mote_status(&id, &event.payload) {
+                Ok(status) => {
+                    let acc = self.motes.entry(id).or_default();
+                    if acc
+                        .status
+                        .as_ref()
+                        .is_none_or(|s| status.host_unix_ns >= s.host_unix_ns)
+                    {
+                        acc.status = Some(status);
                     }
                 }
                 Err(why) => self.malformed(&event.key, why),
@@ -739,17 +818,34 @@ fn mote_row(
     let latest = acc.latest.as_ref();
     let pose_age_s = latest.map(|p| now_ns.saturating_sub(p.host_unix_ns) as f64 / 1e9);
     let fixes = acc.window.len() as u64;
-    let clock = latest
-        .and_then(|p| p.clock)
-        .map(|c| ClockRow::new(c.rate_hz, c.std_hz, options.nominal_hz, "published"))
+    // The mote status's estimate, else the latest pose's clock, else ticks per mote second.
+    let status = acc.status.as_ref();
+    let clock = status
+        .map(|s| ClockRow::new(&s.clock, options.nominal_hz, "mote status"))
         .or_else(|| {
-            rate_in_use(&acc.window)
-                .map(|r| ClockRow::new(r, None, options.nominal_hz, "pose ticks per mote second"))
+            latest
+                .and_then(|p| p.clock.as_ref())
+                .map(|c| ClockRow::new(c, options.nominal_hz, "pose"))
+        })
+        .or_else(|| {
+            rate_in_use(&acc.window).map(|r| {
+                let c = PublishedClock {
+                    rate_hz: r,
+                    std_ppm: None,
+                    mode: None,
+                    locked: None,
+                    lock_std_ppm: None,
+                };
+                ClockRow::new(&c, options.nominal_hz, "pose ticks per mote second")
+            })
         });
     MoteRow {
         id: id.to_owned(),
         alive: acc.alive,
         stale: pose_age_s.is_none_or(|a| a > options.stale_after_s),
+        state: status.map(|s| s.state.clone()),
+        status_age_s: status.map(|s| now_ns.saturating_sub(s.host_unix_ns) as f64 / 1e9),
+        restarts: status.and_then(|s| s.restarts),
         pose_age_s,
         position_m: latest.map(|p| p.position_m),
         std_m: latest.and_then(|p| p.std_m),
@@ -757,7 +853,9 @@ fn mote_row(
         fix_rate_hz: fixes as f64 / window_s,
         lost_in_window: lost_in_sequence(acc.window.iter().map(|w| w.seq)),
         seq: latest.map(|p| p.seq),
-        tracker: latest.and_then(|p| p.tracker.clone()),
+        tracker: latest
+            .and_then(|p| p.tracker.clone())
+            .or_else(|| status.and_then(|s| s.tracker.clone())),
         method: latest.and_then(|p| p.method.clone()),
         lighthouses: latest.map(|p| p.lighthouses.clone()).unwrap_or_default(),
         max_angle_age_s: latest.and_then(|p| p.max_angle_age_s),
@@ -848,22 +946,43 @@ pub struct GatewayRow {
 pub struct ClockRow {
     /// Tick rate, Hz.
     pub rate_hz: f64,
-    /// Deviation from the nominal rate, parts per million.
+    /// Deviation from the nominal rate (`--nominal-hz`), parts per million.
     pub ppm: f64,
-    /// Standard deviation of the rate, Hz, if published.
-    pub std_hz: Option<f64>,
-    /// Where it comes from.
+    /// Standard deviation of the rate, ppm, if published (none for a fixed rate).
+    pub std_ppm: Option<f64>,
+    /// `estimate` or `fixed`, if published (mote status).
+    pub mode: Option<String>,
+    /// Whether the estimate has converged, if published (mote status).
+    pub locked: Option<bool>,
+    /// Where it comes from (`mote status`, `pose`, `pose ticks per mote second`).
     pub source: String,
 }
 
 impl ClockRow {
-    fn new(rate_hz: f64, std_hz: Option<f64>, nominal_hz: f64, source: &str) -> Self {
+    fn new(clock: &PublishedClock, nominal_hz: f64, source: &str) -> Self {
         ClockRow {
-            rate_hz,
-            ppm: (rate_hz / nominal_hz - 1.0) * 1e6,
-            std_hz,
+            rate_hz: clock.rate_hz,
+            ppm: (clock.rate_hz / nominal_hz - 1.0) * 1e6,
+            std_ppm: clock.std_ppm,
+            mode: clock.mode.clone(),
+            locked: clock.locked,
             source: source.to_owned(),
         }
+    }
+
+    /// `10.8131 MHz -640 ppm +-1.7 ppm locked` (as much as is known).
+    fn text(&self) -> String {
+        let mut t = format!("{:.4} MHz {:+.0} ppm", self.rate_hz / 1e6, self.ppm);
+        if let Some(s) = self.std_ppm {
+            let _ = write!(t, " +-{s:.1}");
+        }
+        match (self.mode.as_deref(), self.locked) {
+            (Some("fixed"), _) => t.push_str(" fixed"),
+            (_, Some(true)) => t.push_str(" locked"),
+            (_, Some(false)) => t.push_str(" unlocked"),
+            _ => {}
+        }
+        t
     }
 }
 
@@ -876,6 +995,12 @@ pub struct MoteRow {
     pub alive: bool,
     /// No pose, or the latest is older than the stale limit.
     pub stale: bool,
+    /// `state` of its latest status sample (tracking, coasting, lost, expired, evicted).
+    pub state: Option<String>,
+    /// Age of that status (its `host_unix_ns`), seconds.
+    pub status_age_s: Option<f64>,
+    /// Restarts of the mote its status counts.
+    pub restarts: Option<u64>,
     /// Age of the latest pose (host time of its measurement), seconds.
     pub pose_age_s: Option<f64>,
     /// Latest position, metres.
@@ -1093,8 +1218,17 @@ pub fn render_table(report: &Report) -> String {
     } else {
         let _ = writeln!(
             out,
-            "{:<16}  {:<5}  {:>8}  {:<24}  {:<17}  {:>6}  {:>4}  {:>8}  {:<24}  TRACKER",
-            "MOTE", "ALIVE", "POSE AGE", "POSITION m", "STD mm", "FIX/s", "LOST", "SEQ", "CLOCK",
+            "{:<16}  {:<5}  {:<8}  {:>8}  {:<24}  {:<17}  {:>6}  {:>4}  {:>8}  {:<40}  TRACKER",
+            "MOTE",
+            "ALIVE",
+            "STATE",
+            "POSE AGE",
+            "POSITION m",
+            "STD mm",
+            "FIX/s",
+            "LOST",
+            "SEQ",
+            "CLOCK (rate, ppm from nominal, std ppm)",
         );
     }
     for m in &report.motes {
@@ -1114,16 +1248,7 @@ pub fn render_table(report: &Report) -> String {
             || "-".into(),
             |s| format!("{:.1} {:.1} {:.1}", s[0] * 1e3, s[1] * 1e3, s[2] * 1e3),
         );
-        let clock = m.clock.as_ref().map_or_else(
-            || "-".into(),
-            |c| {
-                let mut t = format!("{:.4} MHz {:+.0} ppm", c.rate_hz / 1e6, c.ppm);
-                if let Some(s) = c.std_hz {
-                    let _ = write!(t, " +-{s:.0} Hz");
-                }
-                t
-            },
-        );
+        let clock = m.clock.as_ref().map_or_else(|| "-".into(), ClockRow::text);
         let tracker = match (&m.tracker, &m.method) {
             (Some(t), Some(me)) if t != me => format!("{t}/{me}"),
             (Some(t), _) => t.clone(),
@@ -1132,9 +1257,10 @@ pub fn render_table(report: &Report) -> String {
         };
         let _ = writeln!(
             out,
-            "{:<16}  {:<5}  {:>8}  {:<24}  {:<17}  {:>6.1}  {:>4}  {:>8}  {:<24}  {}",
+            "{:<16}  {:<5}  {:<8}  {:>8}  {:<24}  {:<17}  {:>6.1}  {:>4}  {:>8}  {:<40}  {}",
             m.id,
             alive,
+            m.state.as_deref().unwrap_or("-"),
             age,
             pos,
             std,
@@ -1202,8 +1328,8 @@ enum Incoming {
     ErrorReply(String),
 }
 
-/// The subscribers of `lighthouse status` (daemon and gateway status, poses, base info, the
-/// motes' liveliness tokens with their history), kept across windows.
+/// The subscribers of `lighthouse status` (daemon and gateway status, poses, mote status, base
+/// info, the motes' liveliness tokens with their history), kept across windows.
 pub struct Listeners {
     prefix: String,
     tx: tokio::sync::mpsc::UnboundedSender<Incoming>,
@@ -1220,6 +1346,7 @@ impl Listeners {
             "daemon/*/status",
             "gateway/*/status",
             "mote/*/pose",
+            "mote/*/status",
             "base/*/info",
         ] {
             let key = format!("{prefix}/{leaf}");
@@ -1456,6 +1583,7 @@ mod tests {
     fn daemon_status(uptime_s: f64, fixes: u64, refused_stale: u64) -> Value {
         json!({
             "uptime_s": uptime_s,
+            "tracker": "ekf",
             "motes": 1,
             "mote_table_bytes": 988,
             "pipeline": { "bytes": 1000, "frames": 10, "crc_errors": 0, "fixes": fixes,
@@ -1464,7 +1592,9 @@ mod tests {
             "publish_errors": 0,
             "queries": 1,
             "gateways": [{ "name": "gw0", "path": "/dev/ttyUSB0", "connected": true,
-                           "bytes_read": 1000, "opens": 1, "failures": 0 }],
+                           "bytes_read": 1000, "opens": 1, "failures": 0, "frames": 10,
+                           "crc_errors": 0, "framing_errors": 0, "radio_errors": 0,
+                           "reports": 40 }],
             "sources_done": false,
         })
     }
@@ -1548,16 +1678,18 @@ mod tests {
         assert_eq!(m.std_m, Some([0.001, 0.002, 0.003]));
         let clock = m.clock.as_ref().expect("a clock from the ticks");
         assert!((clock.ppm - 250.0).abs() < 1.0, "{clock:?}");
-        assert!(clock.std_hz.is_none());
+        assert_eq!(clock.source, "pose ticks per mote second");
+        assert!(clock.std_ppm.is_none());
         // Fresh enough at 0.9 s.
         let r = agg.report(T0 + S * 14 / 10, &options());
         assert!(!r.motes[0].stale);
     }
 
     #[test]
-    fn a_pose_without_covariance_has_no_std_and_a_published_clock_wins() {
+    fn a_pose_without_covariance_has_no_std_and_its_published_clock_wins() {
         let mut v = pose(0, T0, 100, 10.82e6, false);
-        v["clock"] = json!({ "rate_hz": 10.83e6, "std_hz": 40.0 });
+        // The daemon's pose clock: the rate that converted the angles, its std in ppm.
+        v["clock"] = json!({ "rate_hz": 10.83e6, "std_ppm": 3.5 });
         let mut agg = Aggregator::new("lighthouse", T0);
         agg.ingest(put(&key(&format!("mote/{MOTE}/pose")), &v, T0));
         let r = agg.report(T0 + S / 10, &options());
@@ -1565,9 +1697,107 @@ mod tests {
         assert_eq!(m.std_m, None);
         assert!(!m.alive, "no liveliness token seen");
         let c = m.clock.as_ref().unwrap();
-        assert_eq!(c.source, "published");
-        assert_eq!(c.std_hz, Some(40.0));
+        assert_eq!(c.source, "pose");
+        assert_eq!(c.std_ppm, Some(3.5));
+        assert_eq!(c.locked, None);
         assert!((c.ppm - (10.83 / 10.82 - 1.0) * 1e6).abs() < 1e-6);
+        assert!(render_table(&r).contains("10.8300 MHz +924 ppm +-3.5  "));
+    }
+
+    /// A mote status as the daemon publishes it (schema mote-status.schema.json).
+    fn mote_status(state: &str, host_ns: u64, rate_hz: f64, std_ppm: Option<f64>) -> Value {
+        let fixed = std_ppm.is_none();
+        json!({
+            "mote": MOTE, "gateway": "gw0", "state": state, "recent_s": 1.0,
+            "host_unix_ns": host_ns, "last_heard_age_s": 0.01, "last_fix_age_s": 0.02,
+            "last_fix_seq": 41, "last_position_m": [0.1, 0.6, 0.9], "mote_s": 12.5,
+            "tracker": "ekf",
+            "counters": { "reports": 5000, "rejected": 3, "refused_stale": 1, "restarts": 2,
+                          "fixes": 42, "measurements": 4997 },
+            "clock": {
+                "mode": if fixed { "fixed" } else { "estimate" }, "nominal_hz": 10.82e6,
+                "rate_hz": rate_hz, "std_ppm": std_ppm,
+                "ppm_from_nominal": (rate_hz / 10.82e6 - 1.0) * 1e6,
+                "locked": std_ppm.is_some_and(|s| s <= 20.0), "lock_std_ppm": 20.0,
+                "events": if fixed { Value::Null }
+                          else { json!({ "accepted": 4000, "anchored": 3, "rejected": 7 }) },
+            },
+        })
+    }
+
+    #[test]
+    fn the_mote_status_gives_state_rate_ppm_and_std_over_the_pose_clock() {
+        let mut agg = Aggregator::new("lighthouse", T0);
+        let mut p = pose(3, T0, 100, 10.82e6, true);
+        p["clock"] = json!({ "rate_hz": 10.80e6, "std_ppm": 9.0 });
+        agg.ingest(put(&key(&format!("mote/{MOTE}/pose")), &p, T0));
+        let k = key(&format!("mote/{MOTE}/status"));
+        let rate = 10.82e6 * (1.0 - 640e-6);
+        agg.ingest(put(&k, &mote_status("coasting", T0, rate, Some(25.0)), T0));
+        agg.ingest(put(
+            &k,
+            &mote_status("tracking", T0 + S / 5, rate, Some(1.7)),
+            T0 + S / 5,
+        ));
+        // An older status arriving late does not replace the newer one.
+        agg.ingest(put(
+            &k,
+            &mote_status("lost", T0 + S / 10, 1e7, None),
+            T0 + S / 4,
+        ));
+        let r = agg.report(T0 + S / 2, &options());
+        let m = &r.motes[0];
+        assert_eq!(m.state.as_deref(), Some("tracking"));
+        assert!((m.status_age_s.unwrap() - 0.3).abs() < 1e-9);
+        assert_eq!(m.restarts, Some(2));
+        let c = m.clock.as_ref().unwrap();
+        assert_eq!(c.source, "mote status");
+        assert_eq!(c.rate_hz, rate);
+        assert!((c.ppm + 640.0).abs() < 1e-6, "{c:?}");
+        assert_eq!(c.std_ppm, Some(1.7));
+        assert_eq!(c.mode.as_deref(), Some("estimate"));
+        assert_eq!(c.locked, Some(true));
+        let table = render_table(&r);
+        assert!(table.contains("tracking"), "{table}");
+        assert!(
+            table.contains("10.8131 MHz -640 ppm +-1.7 locked"),
+            "{table}"
+        );
+        // The JSON report carries the same.
+        let v: Value = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
+        assert_eq!(v["motes"][0]["clock"]["std_ppm"], 1.7);
+        assert_eq!(v["motes"][0]["state"], "tracking");
+        // A fixed rate: no std, shown as fixed; a status alone lists the mote (no pose yet).
+        let mut agg = Aggregator::new("lighthouse", T0);
+        agg.ingest(put(&k, &mote_status("coasting", T0, 10.82e6, None), T0));
+        let r = agg.report(T0, &options());
+        let m = &r.motes[0];
+        assert_eq!(m.id, MOTE);
+        assert_eq!(m.position_m, None);
+        assert_eq!(m.tracker.as_deref(), Some("ekf"));
+        let c = m.clock.as_ref().unwrap();
+        assert_eq!((c.std_ppm, c.locked), (None, Some(false)));
+        let table = render_table(&r);
+        assert!(table.contains("10.8200 MHz +0 ppm fixed"), "{table}");
+        assert!(table.contains("coasting"), "{table}");
+    }
+
+    #[test]
+    fn a_malformed_mote_status_is_counted() {
+        let mut agg = Aggregator::new("lighthouse", T0);
+        let k = key(&format!("mote/{MOTE}/status"));
+        let mut no_rate = mote_status("tracking", T0, 10.82e6, Some(1.0));
+        no_rate["clock"]["rate_hz"] = Value::Null;
+        let mut other_mote = mote_status("tracking", T0, 10.82e6, Some(1.0));
+        other_mote["mote"] = json!("0002");
+        let mut no_state = mote_status("tracking", T0, 10.82e6, Some(1.0));
+        no_state.as_object_mut().unwrap().remove("state");
+        for v in [no_rate, other_mote, no_state] {
+            agg.ingest(put(&k, &v, T0));
+        }
+        let r = agg.report(T0, &options());
+        assert_eq!(r.malformed.count, 3, "{:?}", r.malformed);
+        assert!(r.motes.is_empty());
     }
 
     #[test]
@@ -1616,7 +1846,8 @@ mod tests {
         let g = key("gateway/gw0/status");
         let gw = |bytes: u64, connected: bool| {
             json!({ "name": "gw0", "path": "/dev/ttyUSB0", "connected": connected,
-                    "bytes_read": bytes, "opens": 1, "failures": 1 })
+                    "bytes_read": bytes, "opens": 1, "failures": 1, "frames": bytes / 100,
+                    "crc_errors": 2, "framing_errors": 1, "radio_errors": 4, "reports": 7 })
         };
         agg.ingest(put(&g, &gw(1000, true), T0));
         agg.ingest(put(&g, &gw(12_520, false), T0 + S / 2));
@@ -1638,12 +1869,16 @@ mod tests {
         assert!((gw.bytes_per_s.unwrap() - 23_040.0).abs() < 1e-6);
         let table = render_table(&r);
         assert!(table.contains("daemon lab1: up 11.0s"), "{table}");
+        assert_eq!(d.tracker.as_deref(), Some("ekf"));
+        assert!(table.contains(", tracker ekf,"), "{table}");
         assert!(table.contains("350.0 fixes/s"), "{table}");
         assert!(table.contains("trouble: refused_stale 4"), "{table}");
         assert!(
             table.contains("gateway gw0 (/dev/ttyUSB0): reconnecting"),
             "{table}"
         );
+        // The daemon's per-gateway decode counters: frames, and every `*error*` summed.
+        assert!(table.contains(", 125 frames, 7 errors,"), "{table}");
         // A new window forgets the first samples: no rate from one sample.
         agg.begin_window(T0 + S);
         agg.ingest(put(&k, &daemon_status(12.0, 1700, 4), T0 + 2 * S));

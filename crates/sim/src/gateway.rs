@@ -8,13 +8,16 @@
 //!   assess within the same 192 us both send, and collide);
 //! - with `collisions`, a frame that starts while the gateway is still receiving another is lost
 //!   (the CC2538 stays locked on the first preamble);
-//! - any frame is lost with probability `loss_prob` (fading, interference).
+//! - any frame is lost with probability `loss_prob` (fading, interference);
+//! - a mote's radio sends one frame at a time: a frame handed over while the previous one is
+//!   still in backoff or on the air waits behind it (its own backoff starts when the previous
+//!   one is done), so a mote's frames arrive in the order it sent them.
 
 use crate::scenario::{FcsSlots, GatewayConfig, RadioConfig};
 use rand::Rng;
 use rand::rngs::SmallRng;
 use std::cmp::Ordering;
-use std::collections::BinaryHeap;
+use std::collections::{BinaryHeap, VecDeque};
 
 /// Seconds per byte on an 802.15.4 2.4 GHz PHY (250 kbit/s).
 pub const BYTE_AIR_S: f64 = 32e-6;
@@ -59,6 +62,23 @@ struct Pending {
     distance_m: f32,
     /// Index into the PSDU slab.
     slab: u32,
+    /// The sending mote's radio (index into `VirtualOpenMote::radios`).
+    radio: u32,
+}
+
+/// A frame a mote handed to its radio while the radio was still busy with an earlier one.
+#[derive(Debug, Clone, Copy)]
+struct Queued {
+    time_s: f64,
+    distance_m: f32,
+    slab: u32,
+}
+
+/// One mote's radio: whether a frame of it is in backoff or on the air, and the frames behind it.
+#[derive(Debug, Clone, Default)]
+struct MoteRadio {
+    busy: bool,
+    queue: VecDeque<Queued>,
 }
 
 impl PartialEq for Pending {
@@ -106,6 +126,10 @@ pub struct VirtualOpenMote {
     rng: SmallRng,
     stats: GatewayStats,
     pending: BinaryHeap<Pending>,
+    /// Per mote (the `mote` of [`VirtualOpenMote::submit`]): its radio's queue.
+    radios: Vec<MoteRadio>,
+    /// Frames waiting in the radios' queues.
+    queued: usize,
     /// PSDUs of the pending frames: byte 0 is the length, then the bytes.
     slab: Vec<[u8; 128]>,
     free: Vec<u32>,
@@ -139,6 +163,8 @@ impl VirtualOpenMote {
             rng,
             stats: GatewayStats::default(),
             pending: BinaryHeap::new(),
+            radios: Vec::new(),
+            queued: 0,
             slab: Vec::new(),
             free: Vec::new(),
             submitted: 0,
@@ -152,14 +178,16 @@ impl VirtualOpenMote {
         self.stats
     }
 
-    /// Frames still waiting for the channel.
+    /// Frames still waiting for the channel (in backoff, or queued behind their mote's previous
+    /// frame).
     pub fn pending(&self) -> usize {
-        self.pending.len()
+        self.pending.len() + self.queued
     }
 
-    /// A mote hands `psdu` (the on-air PSDU including its 2 FCS bytes) to its radio at `time_s`,
-    /// `distance_m` from the gateway. Submit in time order.
-    pub fn submit(&mut self, time_s: f64, psdu: &[u8], distance_m: f32) {
+    /// Mote `mote` (any index, one radio per index) hands `psdu` (the on-air PSDU including its
+    /// 2 FCS bytes) to its radio at `time_s`, `distance_m` from the gateway. Submit in time
+    /// order.
+    pub fn submit(&mut self, mote: usize, time_s: f64, psdu: &[u8], distance_m: f32) {
         self.stats.frames_transmitted += 1;
         let Ok(len) = u8::try_from(psdu.len()) else {
             self.stats.encode_errors += 1;
@@ -184,6 +212,30 @@ impl VirtualOpenMote {
         } else {
             0.0
         };
+        let Ok(radio) = u32::try_from(mote) else {
+            self.stats.encode_errors += 1;
+            self.free.push(slab);
+            return;
+        };
+        if self.radios.len() <= mote {
+            self.radios.resize_with(mote + 1, MoteRadio::default);
+        }
+        let r = &mut self.radios[mote];
+        if r.busy {
+            r.queue.push_back(Queued {
+                time_s,
+                distance_m,
+                slab,
+            });
+            self.queued += 1;
+        } else {
+            r.busy = true;
+            self.start(radio, time_s, distance_m, slab);
+        }
+    }
+
+    /// The radio `radio` starts on a frame at `time_s`: its first backoff (CSMA) or the send.
+    fn start(&mut self, radio: u32, time_s: f64, distance_m: f32, slab: u32) {
         let attempt_s = if self.csma {
             time_s + self.backoff_s(MIN_BE)
         } else {
@@ -196,8 +248,25 @@ impl VirtualOpenMote {
             be: MIN_BE,
             distance_m,
             slab,
+            radio,
         });
         self.submitted += 1;
+    }
+
+    /// The radio `radio` is done with its frame at `done_s` (sent, lost or given up): it frees
+    /// the frame's slab and starts on the next frame in its queue, if any.
+    fn done(&mut self, radio: u32, slab: u32, done_s: f64) {
+        self.free.push(slab);
+        let Some(r) = self.radios.get_mut(radio as usize) else {
+            return;
+        };
+        match r.queue.pop_front() {
+            Some(next) => {
+                self.queued -= 1;
+                self.start(radio, next.time_s.max(done_s), next.distance_m, next.slab);
+            }
+            None => r.busy = false,
+        }
     }
 
     fn backoff_s(&mut self, be: u8) -> f64 {
@@ -230,7 +299,7 @@ impl VirtualOpenMote {
                     }
                     if gave_up {
                         self.stats.channel_access_failures += 1;
-                        self.free.push(p.slab);
+                        self.done(p.radio, p.slab, p.attempt_s);
                     } else {
                         self.pending.push(p);
                     }
@@ -254,7 +323,7 @@ impl VirtualOpenMote {
                     self.deliver(p, start_s + air_s, serial);
                 }
             }
-            self.free.push(p.slab);
+            self.done(p.radio, p.slab, start_s + air_s);
         }
     }
 
@@ -337,8 +406,8 @@ mod tests {
         let mut csma = gateway(true, true);
         let mut serial = Vec::new();
         for g in [&mut blind, &mut csma] {
-            for _ in 0..20 {
-                g.submit(1.0, &psdu, 1.0);
+            for mote in 0..20 {
+                g.submit(mote, 1.0, &psdu, 1.0);
             }
             g.advance(2.0, &mut serial);
             assert_eq!(g.pending(), 0);
@@ -387,7 +456,7 @@ mod tests {
         let mut serial = Vec::new();
         // 2,000 frames of ~40 serial bytes in 1 s: 80 kB/s offered, 11.5 kB/s carried
         for i in 0..2000 {
-            g.submit(i as f64 * 0.0005, &[0x41; 34], 1.0);
+            g.submit(i, i as f64 * 0.0005, &[0x41; 34], 1.0);
         }
         g.advance(2.0, &mut serial);
         let s = g.stats();
@@ -405,9 +474,52 @@ mod tests {
         let mut g = gateway(true, true);
         let mut serial = Vec::new();
         for i in 0..100 {
-            g.submit(i as f64 * 0.01, &[1, 2, 3, 4, 5], 1.0);
+            g.submit(0, i as f64 * 0.01, &[1, 2, 3, 4, 5], 1.0);
         }
         g.advance(10.0, &mut serial);
         assert_eq!(g.stats().frames_delivered, 100);
+    }
+
+    #[test]
+    fn a_motes_frames_arrive_in_the_order_it_sent_them() {
+        // Two motes each hand 200 frames to their radios 0.5 ms apart (faster than a 1.1 ms
+        // frame plus backoff): the radio queues them, so each mote's frames come out in order
+        // (byte 1 = mote, byte 2 = its sequence number) and none is dropped for being behind.
+        let mut g = gateway(true, false);
+        let mut serial = Vec::new();
+        for i in 0..200u8 {
+            for mote in 0..2u8 {
+                let t = f64::from(i) * 0.0005 + f64::from(mote) * 0.0001;
+                g.submit(
+                    usize::from(mote),
+                    t,
+                    &[0x41, mote, i, 0, 0, 0, 0, 0, 0, 0, 0, 0],
+                    1.0,
+                );
+            }
+        }
+        assert!(
+            g.pending() > 100,
+            "frames wait behind their mote's earlier ones"
+        );
+        g.advance(10.0, &mut serial);
+        assert_eq!(g.pending(), 0);
+        let mut decoder = lighthouse_proto::gateway::StreamDecoder::new();
+        let mut last = [None::<u8>; 2];
+        let mut n = 0;
+        decoder.push(&serial, |f| {
+            if let Ok(lighthouse_proto::gateway::GatewayFrame::Sniffer(s)) = f {
+                let (mote, seq) = (usize::from(s.psdu[1]), s.psdu[2]);
+                if let Some(prev) = last[mote] {
+                    assert!(seq > prev, "mote {mote}: {seq} after {prev}");
+                }
+                last[mote] = Some(seq);
+                n += 1;
+            }
+        });
+        let s = g.stats();
+        assert_eq!(n as u64, s.frames_delivered);
+        assert_eq!(s.frames_delivered + s.channel_access_failures, 400);
+        assert!(s.frames_delivered > 300, "{s:?}");
     }
 }

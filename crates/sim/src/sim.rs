@@ -978,7 +978,7 @@ impl Simulation {
             let m = &self.motes[mi as usize];
             let f = m.outbox.frames[fi as usize];
             let psdu = &m.outbox.bytes[f.start as usize..f.start as usize + f.len as usize];
-            self.gateways[m.info.gateway].submit(t, psdu, f.distance_m);
+            self.gateways[m.info.gateway].submit(mi as usize, t, psdu, f.distance_m);
         }
         for m in &mut self.motes {
             m.outbox.clear();

@@ -207,9 +207,13 @@ async fn the_daemons_own_replay_source_gives_the_latest_trackers_fixes() {
         take5.expected.len(),
         "the daemon computes one fix per fix of the latest tracker: {stats:?}"
     );
-    // At max speed Zenoh may drop samples (`CongestionControl::Drop`, by design): every pose that
-    // arrives must be one of the latest tracker's.
-    assert!(!got.is_empty(), "no pose arrived: {stats:?}");
+    // A replay publishes with `CongestionControl::Block` (`zenoh.congestion = "auto"`): even at
+    // max speed every fix reaches the subscriber, and each is one of the latest tracker's.
+    assert_eq!(
+        got.len(),
+        take5.expected.len(),
+        "every fix of a replay arrives: {stats:?}"
+    );
     for pose in &got {
         let (ticks, _, d) = take5.compare(pose);
         assert!(d <= MATCH_M, "pose at tick {ticks}: {d:.6} m from latest");

@@ -305,6 +305,31 @@ pub enum ZenohMode {
     Client,
 }
 
+/// What the daemon's publishers do when Zenoh cannot send a sample yet (a slow subscriber or
+/// link fills the transmission queue).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Congestion {
+    /// `block` when the source is a replay (offline: every pose should arrive), else `drop`.
+    #[default]
+    Auto,
+    /// Drop the sample: a slow subscriber never stalls the serial reader (live sources).
+    Drop,
+    /// Wait until it can be sent: nothing is lost, and a slow subscriber slows the daemon down.
+    Block,
+}
+
+impl Congestion {
+    /// Whether publishers block, for the daemon's (effective) `source`.
+    pub fn blocks(self, source: SourceKind) -> bool {
+        match self {
+            Congestion::Auto => source == SourceKind::Replay,
+            Congestion::Drop => false,
+            Congestion::Block => true,
+        }
+    }
+}
+
 /// Zenoh session and keys.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -328,6 +353,9 @@ pub struct ZenohConfig {
     pub liveliness: bool,
     /// Daemon id in `lighthouse/daemon/<id>/status` (default: the host name).
     pub daemon_id: Option<String>,
+    /// Publishers' congestion control: `auto` (block for a replay, drop otherwise), `drop`,
+    /// `block`.
+    pub congestion: Congestion,
 }
 
 impl Default for ZenohConfig {
@@ -342,6 +370,7 @@ impl Default for ZenohConfig {
             publish_angles: true,
             liveliness: true,
             daemon_id: None,
+            congestion: Congestion::Auto,
         }
     }
 }
@@ -601,6 +630,22 @@ mod tests {
         let config = Config::from_toml_str("").unwrap();
         assert_eq!(config.effective_source(), SourceKind::Simulator);
         assert_eq!(config, Config::default());
+    }
+
+    #[test]
+    fn congestion_blocks_for_replays_by_default_and_as_configured() {
+        let auto = Config::from_toml_str("").unwrap().zenoh.congestion;
+        assert_eq!(auto, Congestion::Auto);
+        assert!(auto.blocks(SourceKind::Replay));
+        for live in [SourceKind::Serial, SourceKind::Simulator] {
+            assert!(!auto.blocks(live));
+        }
+        let block = Config::from_toml_str("[zenoh]\ncongestion = \"block\"\n").unwrap();
+        assert!(block.zenoh.congestion.blocks(SourceKind::Serial));
+        let drop = Config::from_toml_str("[zenoh]\ncongestion = \"drop\"\n").unwrap();
+        assert!(!drop.zenoh.congestion.blocks(SourceKind::Replay));
+        let err = Config::from_toml_str("[zenoh]\ncongestion = \"wait\"\n").unwrap_err();
+        assert!(err.to_string().contains("wait"), "{err}");
     }
 
     #[test]

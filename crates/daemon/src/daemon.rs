@@ -212,6 +212,7 @@ impl Daemon {
             &daemon_id,
             &gateway_names,
             shared.clone(),
+            config.zenoh.congestion.blocks(source),
         )
         .await?;
 

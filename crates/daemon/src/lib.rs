@@ -19,7 +19,7 @@
 //! chunks over a bounded channel to one engine task, which runs the synchronous [`Pipeline`]
 //! (gateway decoder -> 802.15.4 frames -> reports -> mote table -> tracker -> JSON) and puts
 //! the samples on Zenoh with `CongestionControl::Drop`, so a slow subscriber never stalls the
-//! serial reader.
+//! serial reader (`Block` for a replay, where every pose should arrive: `[zenoh] congestion`).
 //!
 //! Zenoh keys (`<prefix>` = `zenoh.key_prefix`, default `lighthouse`; see [`keys`]):
 //! - `<prefix>/mote/<mote-id>/pose`: a [`PoseSample`] per fix (schema [`sample::POSE_SCHEMA`]);

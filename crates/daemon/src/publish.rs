@@ -1,7 +1,9 @@
 //! Zenoh side of the daemon: the session (peer with scouting by default, or a json5 file,
-//! listen/connect endpoints), per-mote publishers with `CongestionControl::Drop` (a slow
-//! subscriber never stalls the reader) of poses, angles and mote status, liveliness tokens, the latest-pose queryable, the
-//! base-station info publishers and their latest-info queryable, and the status publishers.
+//! listen/connect endpoints), per-mote publishers of poses, angles and mote status
+//! (`CongestionControl::Drop` for live sources, so a slow subscriber never stalls the reader;
+//! `Block` for replays, so none is lost: `[zenoh] congestion`), liveliness tokens, the
+//! latest-pose queryable, the base-station info publishers and their latest-info queryable,
+//! and the status publishers.
 use std::collections::HashMap;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -84,6 +86,8 @@ pub(crate) struct Outlets {
     base_info: HashMap<u8, Publisher<'static>>,
     queryable: Option<Queryable<()>>,
     base_queryable: Option<Queryable<()>>,
+    /// Congestion control of every publisher ([`crate::config::Congestion`]).
+    congestion: CongestionControl,
 }
 
 impl Outlets {
@@ -94,13 +98,19 @@ impl Outlets {
         daemon_id: &str,
         gateway_names: &[String],
         shared: Arc<Shared>,
+        block: bool,
     ) -> anyhow::Result<Outlets> {
         let prefix = config.key_prefix.clone();
+        let congestion = if block {
+            CongestionControl::Block
+        } else {
+            CongestionControl::Drop
+        };
         let status = |key: String| {
             session
                 .declare_publisher(key)
                 .encoding(Encoding::APPLICATION_JSON)
-                .congestion_control(CongestionControl::Drop)
+                .congestion_control(congestion)
         };
         let daemon_status = status(keys::daemon_status(&prefix, daemon_id))
             .await
@@ -137,6 +147,7 @@ impl Outlets {
             base_info: HashMap::new(),
             queryable: Some(queryable),
             base_queryable: Some(base_queryable),
+            congestion,
         })
     }
 
@@ -146,7 +157,7 @@ impl Outlets {
             self.session
                 .declare_publisher(key)
                 .encoding(Encoding::APPLICATION_JSON)
-                .congestion_control(CongestionControl::Drop)
+                .congestion_control(self.congestion)
                 .wait()
                 .map_err(|e| anyhow!("declaring a publisher for mote {mote}: {e}"))
         };
@@ -219,7 +230,7 @@ impl Outlets {
                 .session
                 .declare_publisher(keys::base_info(&self.prefix, lighthouse))
                 .encoding(Encoding::APPLICATION_JSON)
-                .congestion_control(CongestionControl::Drop)
+                .congestion_control(self.congestion)
                 .wait()
             {
                 Ok(p) => {

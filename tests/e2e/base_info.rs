@@ -189,7 +189,7 @@ async fn base_info_of_both_stations_reaches_a_subscriber_and_the_query() {
             truth
                 .entry(format!("{:016x}", t.address))
                 .or_default()
-                .push((t.sync_tick, t.position_m));
+                .push((t.laser_tick, t.position_m));
         }
         rig.pty.write_bounded(&chunk.gateway_bytes).await;
         poses.extend(

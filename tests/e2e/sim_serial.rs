@@ -18,18 +18,20 @@ pub const MAX_ERROR_M: f64 = 0.03;
 /// ... and the median error is within this.
 pub const MEDIAN_ERROR_M: f64 = 0.01;
 
-/// Truth of one mote: (sync tick, position) of every simulated sweep, sorted by tick.
+/// Truth of one mote: (laser tick, position at the laser hit) of every simulated sweep, sorted
+/// by tick.
 pub type TruthTrack = Vec<(u32, [f64; 3])>;
 
-/// The truth position of the sweep nearest to `sync_tick` (within one 1/120 s slot).
-pub fn truth_at(track: &TruthTrack, sync_tick: u32, tick_hz: f64) -> Option<[f64; 3]> {
+/// The truth position of the sweep nearest to `tick` (a pose's measurement tick, the laser
+/// hit; within one 1/120 s slot).
+pub fn truth_at(track: &TruthTrack, tick: u32, tick_hz: f64) -> Option<[f64; 3]> {
     let slot_ticks = (tick_hz / 120.0) as u32;
-    let i = track.partition_point(|(t, _)| *t < sync_tick);
+    let i = track.partition_point(|(t, _)| *t < tick);
     [i.checked_sub(1), Some(i)]
         .into_iter()
         .flatten()
         .filter_map(|j| track.get(j))
-        .map(|(t, p)| (t.abs_diff(sync_tick), *p))
+        .map(|(t, p)| (t.abs_diff(tick), *p))
         .filter(|(d, _)| *d <= slot_ticks)
         .min_by_key(|(d, _)| *d)
         .map(|(_, p)| p)
@@ -75,7 +77,7 @@ async fn simulated_motes_through_a_pty_arrive_as_valid_poses_near_the_truth() {
             truth
                 .entry(format!("{:016x}", t.address))
                 .or_default()
-                .push((t.sync_tick, t.position_m));
+                .push((t.laser_tick, t.position_m));
         }
         written += chunk.gateway_bytes.len();
         rig.pty.write_bounded(&chunk.gateway_bytes).await;
@@ -107,9 +109,9 @@ async fn simulated_motes_through_a_pty_arrive_as_valid_poses_near_the_truth() {
             serde_json::from_value(pose.json.clone()).expect("schema-valid pose deserializes");
         assert_eq!(sample.mote, pose.mote, "the payload names the key's mote");
         let track = &truth[&pose.mote];
-        let sync = sample.time.mote_ticks as u32;
-        let truth_pos = truth_at(track, sync, tick_hz)
-            .unwrap_or_else(|| panic!("no simulated sweep near tick {sync} for {}", pose.mote));
+        let tick = sample.time.mote_ticks as u32;
+        let truth_pos = truth_at(track, tick, tick_hz)
+            .unwrap_or_else(|| panic!("no simulated sweep near tick {tick} for {}", pose.mote));
         let error = support::distance(pose.position_m, truth_pos);
         assert!(
             error <= MAX_ERROR_M,

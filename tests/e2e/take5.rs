@@ -29,8 +29,11 @@ struct Take5 {
     rows: Vec<lighthouse_data::AngleRow>,
     /// How many measurements the valid rows give.
     measurements: usize,
-    /// The `latest` tracker's fixes by their time in ticks.
+    /// The `latest` tracker's fixes by the tick of the measurement that gave them as the daemon
+    /// publishes it: the laser hit, the row's ticks (the legacy frame's sync) plus the sweep.
     expected: BTreeMap<u64, [f64; 3]>,
+    /// The rows' ticks (legacy sync ticks) of those measurements.
+    expected_rows: std::collections::BTreeSet<u64>,
 }
 
 impl Take5 {
@@ -49,17 +52,25 @@ impl Take5 {
         let measurements = lighthouse_eval::measurements_from_log(&rows, TICK_HZ);
         let mut tracker =
             tracker_by_name("latest", poses, &TrackerConfig::default()).expect("latest");
-        let expected = measurements
-            .iter()
-            .filter_map(|m| tracker.update(&m.measurement))
-            .map(|fix| ((fix.time_s * TICK_HZ).round() as u64, fix.position_m))
-            .collect();
+        let mut expected = BTreeMap::new();
+        let mut expected_rows = std::collections::BTreeSet::new();
+        for m in &measurements {
+            let Some(fix) = tracker.update(&m.measurement) else {
+                continue;
+            };
+            let row_ticks = (m.measurement.time_s * TICK_HZ).round() as u64;
+            let sweep =
+                lighthouse_proto::pulse::angle_rad_to_sweep_ticks(m.measurement.angle_rad, TICK_HZ);
+            expected.insert(row_ticks + u64::from(sweep), fix.position_m);
+            expected_rows.insert(row_ticks);
+        }
         Some(Take5 {
             angles,
             poses_path,
             rows,
             measurements: measurements.len(),
             expected,
+            expected_rows,
         })
     }
 
@@ -112,7 +123,7 @@ async fn take5_replayed_through_the_serial_path_matches_the_latest_tracker() {
         bytes += chunk.len();
         due += group
             .iter()
-            .filter(|r| take5.expected.contains_key(&u64::from(r.mote_ticks)))
+            .filter(|r| take5.expected_rows.contains(&u64::from(r.mote_ticks)))
             .count();
         pty.write_bounded(&chunk).await;
         let more = support::collect_poses(&subscriber, &schema, Duration::from_secs(2), |p| {

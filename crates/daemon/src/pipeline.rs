@@ -655,11 +655,13 @@ impl Pipeline {
                 }
             }
         };
-        // Keep the mote's time non-decreasing even if the rate estimate moves.
-        let mote_s = mote
+        // The angle is measured when the laser crosses the mote, `sweep_ticks` after the sync
+        // (2.8-5.6 ms at +-30 deg, up to 8.3 ms): that is the measurement's time for the
+        // tracker. Keep the mote's time non-decreasing even if the rate estimate moves.
+        let sync_s = mote
             .clock
-            .observe_sync(lighthouse, sync_ticks, ticks, self.tick_hz)
-            .max(mote.last_mote_s);
+            .observe_sync(lighthouse, sync_ticks, ticks, self.tick_hz);
+        let mote_s = (sync_s + f64::from(sweep_ticks) / rate).max(mote.last_mote_s);
         mote.last_mote_s = mote_s;
         mote.angles[lighthouse][axis.index()] = AngleSlot {
             angle_rad: angle_rad as f32,
@@ -672,11 +674,13 @@ impl Pipeline {
             .gateways
             .get(usize::from(gateway))
             .map_or(b"\"\"", |g| &g.name_json);
+        // The measurement's tick: the laser hit (the unwrapped sync plus the sweep).
+        let hit_ticks = ticks + u64::from(sweep_ticks);
         if self.publish_angles {
             self.json.clear();
             let time = SampleTime {
                 host_unix_ns: host_ns,
-                mote_ticks: ticks,
+                mote_ticks: hit_ticks,
                 mote_s,
             };
             let angle = (lighthouse as u8, axis, angle_rad, sweep_ticks);
@@ -721,7 +725,7 @@ impl Pipeline {
         let last = LastPose {
             fix: StoredFix::new(&fix),
             seq: mote.next_fix_seq(),
-            mote_ticks: ticks,
+            mote_ticks: hit_ticks,
             host_ns,
             gateway,
             ages_s,

@@ -211,7 +211,10 @@ fn two_motes_get_their_own_fixes_and_every_sample_matches_the_schema() {
         assert_eq!(sample.gateway, "gw0");
         assert_eq!(sample.tracker, "latest");
         assert_eq!(sample.quality.angle_ages_s.len(), 2);
-        assert!(sample.quality.max_angle_age_s <= 3.0 / 120.0 + 1e-6);
+        // Three slots between the syncs of the oldest and newest angle, plus the difference of
+        // their sweeps (each angle's time is its laser hit), which is under one slot.
+        assert!(sample.quality.max_angle_age_s <= 4.0 / 120.0 + 1e-6);
+        assert!(sample.quality.max_angle_age_s > 2.0 / 120.0);
     }
     for (_, json) in &sink.angles {
         let a: AnglesSample = serde_json::from_slice(json).unwrap();

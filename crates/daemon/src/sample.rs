@@ -22,9 +22,10 @@ pub const MOTE_STATUS_SCHEMA: &str = include_str!("../schema/mote-status.schema.
 pub struct SampleTime {
     /// Host time the bytes carrying the measurement were read, UNIX nanoseconds.
     pub host_unix_ns: u64,
-    /// The mote's RF-timer ticks of the measurement's sync pulse, unwrapped (u32 wraps counted).
+    /// The mote's RF-timer ticks of the measurement: when the laser crossed the mote (its sync
+    /// pulse's ticks plus the sweep), unwrapped (u32 wraps counted).
     pub mote_ticks: u64,
-    /// The same time in seconds on the mote's clock (ticks / tick rate in use).
+    /// The same time in seconds on the mote's clock, at the tick rate in use.
     pub mote_s: f64,
 }
 

@@ -49,7 +49,8 @@ impl Rig {
     }
 
     /// Writes `seconds` of simulation into the pty, `mutate` may alter each chunk's bytes.
-    /// Returns the largest sync tick of the truth per mote (the stream's position).
+    /// Returns the largest laser tick of the truth per mote (the stream's position, on the
+    /// scale of the poses' `mote_ticks`).
     pub async fn feed(
         &mut self,
         sim: &mut Simulation,
@@ -61,7 +62,7 @@ impl Rig {
         while sim.sim_time_s() < end - 1e-9 {
             let mut chunk = sim.next_chunk(0.05);
             for t in &chunk.truth {
-                last.insert(format!("{:016x}", t.address), t.sync_tick);
+                last.insert(format!("{:016x}", t.address), t.laser_tick);
             }
             mutate(&mut chunk.gateway_bytes);
             self.pty.write_bounded(&chunk.gateway_bytes).await;

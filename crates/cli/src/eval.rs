@@ -124,7 +124,8 @@ const TRUTH_STEP_S: f64 = 1.0 / 60.0;
 const PLOT_MAX_GAP_S: f64 = 0.25;
 
 /// `truth` sampled every `TRUTH_STEP_S` over the span of the scored fixes (clipped to the
-/// scored window), `None` where the source has no truth.
+/// scored window), `None` where the source has no truth or interpolates it over more than
+/// `PLOT_MAX_GAP_S`.
 fn sample_truth(evaluation: &Evaluation, truth: &dyn TruthSource) -> Vec<TruthSample> {
     let (Some(first), Some(last)) = (evaluation.fixes.first(), evaluation.fixes.last()) else {
         return Vec::new();
@@ -141,7 +142,16 @@ fn sample_truth(evaluation: &Evaluation, truth: &dyn TruthSource) -> Vec<TruthSa
     (0..=steps)
         .map(|i| {
             let t = t0 + i as f64 * TRUTH_STEP_S;
-            (t, truth.position_at(t).map(|p| [p.x, p.y, p.z]))
+            // Truth interpolated over a long gap (take 5's truth angles exist only where the
+            // mote measured) is a straight line, not a trajectory: leave it out of the plot.
+            let stretched = truth
+                .interpolation_span_s(t)
+                .is_some_and(|span| span > PLOT_MAX_GAP_S);
+            let position = (!stretched)
+                .then(|| truth.position_at(t))
+                .flatten()
+                .map(|p| [p.x, p.y, p.z]);
+            (t, position)
         })
         .collect()
 }

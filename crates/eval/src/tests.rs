@@ -262,6 +262,23 @@ fn truth_angles_source_triangulates_interpolated_truth() {
         });
     }
     let src = TruthAngleSource::new(&rows, &poses, Some((0.0, 3.0))).unwrap();
+    // Each stream is sampled every 4 x 8.3 ms: that is the span the truth is interpolated over.
+    let span = src.interpolation_span_s(1.0).unwrap();
+    assert!((span - 4.0 * 0.0083).abs() < 1e-9, "{span}");
+    assert_eq!(
+        src.interpolation_span_s(-1.0),
+        None,
+        "before the first sample"
+    );
+    // A stream that misses 1.0..2.0 s stretches the span there, and only there.
+    let gappy: Vec<_> = rows
+        .iter()
+        .filter(|r| !(r.stream.index() == 1 && r.time_s > 1.0 && r.time_s < 2.0))
+        .cloned()
+        .collect();
+    let gappy = TruthAngleSource::new(&gappy, &poses, None).unwrap();
+    assert!(gappy.interpolation_span_s(1.5).unwrap() > 0.99);
+    assert!(gappy.interpolation_span_s(2.5).unwrap() < 0.034);
     for t in [0.5, 1.0, 2.2] {
         let p = src.position_at(t).unwrap();
         assert!((p - path(t).unwrap()).norm() < 1e-3, "{t}: {p}");

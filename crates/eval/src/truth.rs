@@ -33,6 +33,14 @@ pub trait TruthSource {
     fn valid_window(&self) -> Option<(f64, f64)> {
         None
     }
+
+    /// How far apart (seconds) the samples are that the truth at `truth_time_s` is
+    /// interpolated between, for sources that interpolate across gaps; `None` when unknown or
+    /// not interpolated. Plots use it to leave out truth that is a straight line over a gap.
+    fn interpolation_span_s(&self, truth_time_s: f64) -> Option<f64> {
+        let _ = truth_time_s;
+        None
+    }
 }
 
 /// A closure `Fn(truth_time_s) -> Option<Point3>` as a truth source (for the simulator).
@@ -152,6 +160,13 @@ impl TruthAngleSource {
     }
 }
 
+/// The time between the two samples of `series` (sorted) that bracket `t`; `None` outside it.
+fn bracket_span(series: &[(f64, f64)], t: f64) -> Option<f64> {
+    let i = series.partition_point(|(ts, _)| *ts <= t);
+    let (before, after) = (series.get(i.checked_sub(1)?)?, series.get(i)?);
+    Some(after.0 - before.0)
+}
+
 impl TruthSource for TruthAngleSource {
     fn name(&self) -> &str {
         "truth-angles"
@@ -195,6 +210,15 @@ impl TruthSource for TruthAngleSource {
 
     fn valid_window(&self) -> Option<(f64, f64)> {
         self.window
+    }
+
+    /// The longest span over the streams: the truth position at `t` is as good as its most
+    /// stretched stream (take 5's truth angles exist only where the mote measured).
+    fn interpolation_span_s(&self, truth_time_s: f64) -> Option<f64> {
+        self.streams
+            .iter()
+            .map(|s| bracket_span(s, truth_time_s))
+            .try_fold(0.0f64, |acc, span| span.map(|s| acc.max(s)))
     }
 }
 

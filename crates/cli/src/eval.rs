@@ -99,6 +99,19 @@ pub struct Args {
     /// Draw Fig. 8 (trajectory against truth per axis) and Fig. 9 (error over time) as SVG.
     #[arg(long, value_name = "OUT.svg")]
     pub plot: Option<PathBuf>,
+    /// With --sim: apply the base stations' factory calibrations (decoded from the motes'
+    /// station-info records, else the scenario's) in the tracker, or ignore them.
+    #[arg(long, value_enum, default_value_t = FactoryCalibrationMode::Apply)]
+    pub factory_calibration: FactoryCalibrationMode,
+}
+
+/// `--factory-calibration`: whether the tracker corrects for the stations' factory calibration.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FactoryCalibrationMode {
+    /// Correct every lighthouse whose calibration is known (`Tracker::set_factory_calibration`).
+    Apply,
+    /// Track on the raw angles.
+    Ignore,
 }
 
 /// What one evaluation produced.
@@ -248,6 +261,7 @@ pub fn execute(args: &Args) -> anyhow::Result<Outcome> {
         truth_offset_s,
         window,
     )?;
+    // Recordings carry no station info: the trackers run uncalibrated.
     let evaluation = run_tracker(
         args,
         &measurements,
@@ -255,6 +269,7 @@ pub fn execute(args: &Args) -> anyhow::Result<Outcome> {
         &poses,
         &time_base,
         window,
+        &[],
     )?;
     let truth_track = if args.plot.is_some() {
         sample_truth(&evaluation, truth.as_ref())
@@ -345,6 +360,7 @@ fn run_tracker(
     poses: &[lighthouse_geometry::LighthousePose],
     time_base: &EvalConfig,
     window: Option<(f64, f64)>,
+    calibrations: &[Option<lighthouse_geometry::FactoryCalibration>],
 ) -> anyhow::Result<Evaluation> {
     let tracker_config = match &args.tracker_config {
         Some(path) => {
@@ -357,6 +373,9 @@ fn run_tracker(
     };
     let mut tracker =
         lighthouse_track::tracker_by_name(&args.tracker, poses.to_vec(), &tracker_config)?;
+    for (lighthouse, calibration) in calibrations.iter().enumerate() {
+        tracker.set_factory_calibration(lighthouse, *calibration);
+    }
     let config = EvalConfig {
         truth_offset_s: time_base.truth_offset_s,
         truth_time_scale: time_base.truth_time_scale,
@@ -577,6 +596,7 @@ pub fn plot(
 mod sim_source {
     use super::*;
     use lighthouse_eval::{EvalMeasurement, TruthSource};
+    use lighthouse_geometry::FactoryCalibration;
     use lighthouse_proto::gateway::{GatewayFrame, StreamDecoder};
     use lighthouse_proto::mac::Address;
     use lighthouse_proto::radio::{FcsMode, RadioFrame};
@@ -597,9 +617,16 @@ mod sim_source {
         sweep_ticks: u32,
     }
 
-    /// Decodes every report of mote `address` (legacy frames count when `single_mote`).
-    fn decode(bytes: &[u8], address: u64, single_mote: bool) -> (Vec<Report>, usize) {
+    /// Decodes every report of mote `address` (legacy frames count when `single_mote`), and
+    /// the factory calibration of each lighthouse from the station-info records of any mote
+    /// (the last one decoded).
+    fn decode(
+        bytes: &[u8],
+        address: u64,
+        single_mote: bool,
+    ) -> (Vec<Report>, usize, Vec<Option<FactoryCalibration>>) {
         let mut reports = Vec::new();
+        let mut stations: Vec<Option<FactoryCalibration>> = Vec::new();
         let mut bad = 0;
         let mut decoder: StreamDecoder = StreamDecoder::new();
         decoder.push(bytes, |frame| {
@@ -609,11 +636,17 @@ mod sim_source {
             };
             match sniffed.radio_frame(FcsMode::Ignore) {
                 Ok(RadioFrame::Framed { mac, payload }) => {
-                    if mac.src_addr != Address::Extended(address) {
-                        return;
-                    }
+                    let scored = mac.src_addr == Address::Extended(address);
                     for record in payload.records() {
                         match record {
+                            Ok(Record::StationInfo(si)) => {
+                                let k = usize::from(si.lighthouse);
+                                if stations.len() <= k {
+                                    stations.resize(k + 1, None);
+                                }
+                                stations[k] = Some(FactoryCalibration::from_rotors(&si.info.fcal));
+                            }
+                            _ if !scored => {}
                             Ok(Record::Report(r)) => reports.push(Report {
                                 lighthouse: r.lighthouse,
                                 axis: r.axis,
@@ -635,7 +668,7 @@ mod sim_source {
                 Err(_) => bad += 1,
             }
         });
-        (reports, bad)
+        (reports, bad, stations)
     }
 
     /// The simulator's truth, asked in truth time (= simulated time, via the mote-time pairs of
@@ -714,7 +747,26 @@ mod sim_source {
         sim.run_until(args.duration, &mut out);
         let mut index = TruthIndex::new();
         index.extend(out.truth.iter().copied());
-        let (reports, bad_frames) = decode(&out.gateway_bytes, info.address, motes.len() == 1);
+        let (reports, bad_frames, decoded_calibrations) =
+            decode(&out.gateway_bytes, info.address, motes.len() == 1);
+        // Each station's calibration: from the motes' station-info records (the daemon's path),
+        // else the scenario's (what the station sends, float16-rounded).
+        let mut calibration_sources = Vec::new();
+        let calibrations: Vec<Option<FactoryCalibration>> = (0..poses.len())
+            .map(|k| {
+                let (c, source) = match decoded_calibrations.get(k).copied().flatten() {
+                    Some(c) => (Some(c), "ootx"),
+                    None => (sim.station_calibration(k), "scenario"),
+                };
+                let c = c.filter(|c| !c.is_zero());
+                calibration_sources.push(match c {
+                    None => format!("{}: none", lighthouse_sim::station::station_letter(k)),
+                    Some(_) => format!("{}: {source}", lighthouse_sim::station::station_letter(k)),
+                });
+                c
+            })
+            .collect();
+        let applied = args.factory_calibration == FactoryCalibrationMode::Apply;
         if reports.is_empty() {
             bail!("the simulation produced no report of mote {}", args.mote);
         }
@@ -780,10 +832,18 @@ mod sim_source {
             truth_offset_s: truth.offset_s,
             ..EvalConfig::default()
         };
-        let evaluation = run_tracker(args, &measurements, &truth, &poses, &time_base, window)?;
+        let evaluation = run_tracker(
+            args,
+            &measurements,
+            &truth,
+            &poses,
+            &time_base,
+            window,
+            if applied { &calibrations } else { &[] },
+        )?;
         let note = format!(
             "simulated {} s of {} (seed {}), mote {} ({:016x}): {} reports decoded, {} bad frames; \
-             clock estimate {:.1} Hz vs true {:.1} Hz ({:+.1} ppm)",
+             clock estimate {:.1} Hz vs true {:.1} Hz ({:+.1} ppm); factory calibration {} ({})",
             args.duration,
             path.display(),
             args.seed,
@@ -793,7 +853,9 @@ mod sim_source {
             bad_frames,
             rate_hz,
             true_hz,
-            (rate_hz / true_hz - 1.0) * 1e6
+            (rate_hz / true_hz - 1.0) * 1e6,
+            if applied { "applied" } else { "ignored" },
+            calibration_sources.join(", ")
         );
         let truth_track = if args.plot.is_some() {
             sample_truth(&evaluation, &truth)
@@ -838,6 +900,7 @@ mod tests {
             truth_tick_hz: None,
             fit_offset: false,
             lag_profile: false,
+            factory_calibration: FactoryCalibrationMode::Apply,
             max_gap: 0.1,
             outlier_deg: 10.0,
             json: true,
@@ -979,6 +1042,43 @@ mod tests {
                 .unwrap()
                 .to_string()
                 .contains("missing.json")
+        );
+    }
+
+    #[test]
+    fn simulated_factory_calibration_is_applied_by_default_and_can_be_ignored() {
+        let scenario = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../../docs/accuracy/sim_factory_cal.toml");
+        let mut a = args();
+        a.angles = None;
+        a.poses = None;
+        a.truth_angles = None;
+        a.sim = Some(scenario);
+        a.duration = 8.0;
+        a.tracker = "ekf".into();
+        let applied = execute(&a).unwrap();
+        let note = applied.note.unwrap();
+        assert!(note.contains("factory calibration applied"), "{note}");
+        // Both calibrations came over the radio (the motes' station-info records).
+        assert!(note.contains("(A: ootx, B: ootx)"), "{note}");
+        a.factory_calibration = FactoryCalibrationMode::Ignore;
+        let ignored = execute(&a).unwrap();
+        assert!(
+            ignored
+                .note
+                .unwrap()
+                .contains("factory calibration ignored")
+        );
+        let (good, bad) = (&applied.evaluation.report, &ignored.evaluation.report);
+        let p50 = |r: &lighthouse_eval::EvalReport| r.p50_3d_m.unwrap();
+        // ~1.5 deg of distortion moves the uncorrected fixes by centimetres; corrected, the
+        // error is the receiver jitter's (millimetres, as on the ideal demo scenario).
+        assert!(p50(good) < 0.005, "{}", good.to_table());
+        assert!(
+            p50(bad) > 5.0 * p50(good),
+            "{} vs {}",
+            bad.to_table(),
+            good.to_table()
         );
     }
 

@@ -12,7 +12,7 @@ use lighthouse_proto::ootx::{BaseStationInfo, INFO_V6_LEN};
 use lighthouse_sim::Simulation;
 use lighthoused::sample::{STATION_INFO_SCHEMA, StationInfoSample};
 
-use lighthouse_geometry::{AxisCalibration, FactoryCalibration};
+use lighthouse_geometry::FactoryCalibration;
 
 use crate::sim_serial::{MAX_ERROR_M, MEDIAN_ERROR_M, TruthTrack, scenario, truth_at};
 use crate::support::{self, daemon, rig::Rig};
@@ -25,27 +25,7 @@ const SIM_LIMIT_S: f64 = 15.0;
 /// Realistic calibrations (one real v1 station's magnitudes, as docs/accuracy/sim_factory_cal.toml):
 /// distortions of up to ~2.5 degrees.
 fn calibrations() -> [FactoryCalibration; 2] {
-    let axis = |phase, tilt, curve, gibphase, gibmag| AxisCalibration {
-        phase,
-        tilt,
-        curve,
-        gibphase,
-        gibmag,
-    };
-    [
-        FactoryCalibration {
-            axes: [
-                axis(0.031, 0.0101, 0.0015, 1.71, 0.0092),
-                axis(-0.027, -0.0085, 0.0012, -1.68, 0.0078),
-            ],
-        },
-        FactoryCalibration {
-            axes: [
-                axis(-0.024, 0.0093, -0.0017, -1.62, 0.0104),
-                axis(0.029, 0.0112, 0.0019, 1.75, 0.0071),
-            ],
-        },
-    ]
+    lighthouse_geometry::EXAMPLE_CALIBRATIONS
 }
 
 /// What the simulator's station `index` sends, as it is on air (float16).

@@ -6,8 +6,8 @@
 use divan::black_box;
 use lighthouse_geometry::pnp::{Correspondence, PnpConfig, calibrate};
 use lighthouse_geometry::{
-    AngleObservation, Axis, AxisCalibration, FactoryCalibration, LighthousePose, PreparedPair,
-    angle_to_image, angle_to_image_fast, project, triangulate, triangulate2, triangulate2_image,
+    AngleObservation, Axis, FactoryCalibration, LighthousePose, PreparedPair, angle_to_image,
+    angle_to_image_fast, project, triangulate, triangulate2, triangulate2_image,
     triangulate2_image_iterative,
 };
 use nalgebra::{Matrix3, Point3, Vector3};
@@ -290,21 +290,9 @@ fn calibrate_one_lighthouse(bencher: divan::Bencher) {
     bencher.bench_local(|| calibrate(black_box(&corr), black_box(&config)).unwrap());
 }
 
-/// A realistic v1 station calibration (magnitudes of libsurvive's plotted OOTX values).
+/// A realistic v1 station calibration.
 fn factory_calibration() -> FactoryCalibration {
-    let axis = |phase, tilt, curve, gibphase, gibmag| AxisCalibration {
-        phase,
-        tilt,
-        curve,
-        gibphase,
-        gibmag,
-    };
-    FactoryCalibration {
-        axes: [
-            axis(0.031, 0.0101, 0.0015, 1.71, 0.0092),
-            axis(-0.027, -0.0085, 0.0012, -1.68, 0.0078),
-        ],
-    }
+    lighthouse_geometry::EXAMPLE_CALIBRATIONS[0]
 }
 
 /// 1024 measured angle pairs over +-60 degrees.

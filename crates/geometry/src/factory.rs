@@ -198,6 +198,43 @@ fn sin_cos_of_atan(t: f64) -> [f64; 2] {
     [t * c, c]
 }
 
+/// Two example calibrations (stations A and B) of the size real v1 stations report: the
+/// magnitudes of one real station's OOTX values as libsurvive's plotting script lists them
+/// (phase ~0.03 rad, tilt ~0.01 rad, curve ~0.002, gibbous ~0.01 rad), different per station
+/// and rotor; up to ~2.5 deg of distortion over +-60 deg. For tests, benches and the simulator's
+/// calibrated scenario (`docs/accuracy/sim_factory_cal.toml` holds the same values).
+pub const EXAMPLE_CALIBRATIONS: [FactoryCalibration; 2] = {
+    const fn axis(
+        phase: f64,
+        tilt: f64,
+        curve: f64,
+        gibphase: f64,
+        gibmag: f64,
+    ) -> AxisCalibration {
+        AxisCalibration {
+            phase,
+            tilt,
+            curve,
+            gibphase,
+            gibmag,
+        }
+    }
+    [
+        FactoryCalibration {
+            axes: [
+                axis(0.031, 0.0101, 0.0015, 1.71, 0.0092),
+                axis(-0.027, -0.0085, 0.0012, -1.68, 0.0078),
+            ],
+        },
+        FactoryCalibration {
+            axes: [
+                axis(-0.024, 0.0093, -0.0017, -1.62, 0.0104),
+                axis(0.029, 0.0112, 0.0019, 1.75, 0.0071),
+            ],
+        },
+    ]
+};
+
 /// The factory calibration of one base station: rotor 0 (azimuth sweep) and rotor 1
 /// (elevation sweep). `Default` is the zero calibration (no distortion).
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
@@ -393,14 +430,9 @@ mod tests {
         c
     }
 
-    /// A calibration of the size a real v1 station reports (libsurvive's plotted OOTX values).
+    /// A calibration of the size a real v1 station reports.
     fn realistic() -> FactoryCalibration {
-        FactoryCalibration {
-            axes: [
-                axis(0.031, 0.0101, 0.0015, 1.71, 0.0092),
-                axis(-0.027, -0.0085, 0.0012, -1.68, 0.0078),
-            ],
-        }
+        EXAMPLE_CALIBRATIONS[0]
     }
 
     #[test]

@@ -504,10 +504,15 @@ mod tests {
         .unwrap();
         // The same scenario, plus a calibration on both stations.
         let mut stripped = with.clone();
-        for st in &mut stripped.stations {
+        for (st, example) in stripped
+            .stations
+            .iter_mut()
+            .zip(lighthouse_geometry::EXAMPLE_CALIBRATIONS)
+        {
             let c = st.factory_calibration.take().unwrap();
             assert!(!c.is_zero());
-            assert!((0.02..0.04).contains(&c.axes[0].phase.abs()));
+            // The values the tests and benches use (lighthouse_geometry::EXAMPLE_CALIBRATIONS).
+            assert_eq!(c, example);
         }
         assert_eq!(stripped, without);
         // The demo stays an ideal pair of stations.

@@ -4,7 +4,7 @@
 //! correction), plus one clock estimator event. Run with `cargo bench -p lighthouse-track`; divan prints the medians.
 
 use divan::{Bencher, black_box};
-use lighthouse_geometry::{AxisCalibration, FactoryCalibration, LighthousePose, project};
+use lighthouse_geometry::{FactoryCalibration, LighthousePose, project};
 use lighthouse_track::clock::ClockEstimator;
 use lighthouse_track::{Axis, EkfTracker, LatestTracker, Measurement, Tracker, TrackerConfig};
 use nalgebra::{Matrix3, Point3, Vector3};
@@ -37,27 +37,7 @@ fn poses() -> Vec<LighthousePose> {
 
 /// Realistic factory calibrations of the two stations (libsurvive's plotted OOTX magnitudes).
 fn calibrations() -> [FactoryCalibration; 2] {
-    let axis = |phase, tilt, curve, gibphase, gibmag| AxisCalibration {
-        phase,
-        tilt,
-        curve,
-        gibphase,
-        gibmag,
-    };
-    [
-        FactoryCalibration {
-            axes: [
-                axis(0.031, 0.0101, 0.0015, 1.71, 0.0092),
-                axis(-0.027, -0.0085, 0.0012, -1.68, 0.0078),
-            ],
-        },
-        FactoryCalibration {
-            axes: [
-                axis(-0.024, 0.0093, -0.0017, -1.62, 0.0104),
-                axis(0.029, 0.0112, 0.0019, 1.75, 0.0071),
-            ],
-        },
-    ]
+    lighthouse_geometry::EXAMPLE_CALIBRATIONS
 }
 
 /// 4096 slots of measurements (A az, A el, B az, B el, ...) of a mote circling slowly, with

@@ -103,36 +103,12 @@ mod tests {
     use crate::{
         Measurement, TRACKER_NAMES, Tracker, TrackerConfig, TrackerFactory, tracker_by_name,
     };
-    use lighthouse_geometry::AxisCalibration;
     use nalgebra::{Point3, Vector3};
-
-    fn axis(phase: f64, tilt: f64, curve: f64, gibphase: f64, gibmag: f64) -> AxisCalibration {
-        AxisCalibration {
-            phase,
-            tilt,
-            curve,
-            gibphase,
-            gibmag,
-        }
-    }
 
     /// Two stations with calibrations of the size real v1 stations report (libsurvive's
     /// plotted OOTX values): up to ~2 degrees of distortion.
     fn realistic() -> [Option<FactoryCalibration>; 2] {
-        [
-            Some(FactoryCalibration {
-                axes: [
-                    axis(0.031, 0.0101, 0.0015, 1.71, 0.0092),
-                    axis(-0.027, -0.0085, 0.0012, -1.68, 0.0078),
-                ],
-            }),
-            Some(FactoryCalibration {
-                axes: [
-                    axis(-0.024, 0.0093, -0.0017, -1.62, 0.0104),
-                    axis(0.029, 0.0112, 0.0019, 1.75, 0.0071),
-                ],
-            }),
-        ]
+        lighthouse_geometry::EXAMPLE_CALIBRATIONS.map(Some)
     }
 
     fn config() -> TrackerConfig {

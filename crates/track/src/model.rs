@@ -159,20 +159,7 @@ mod tests {
     fn distorted_prediction_is_the_distortion_of_the_ideal_with_a_chained_jacobian() {
         let pose = pose();
         let w = front_point(&pose);
-        let axis_cal =
-            |phase, tilt, curve, gibphase, gibmag| lighthouse_geometry::AxisCalibration {
-                phase,
-                tilt,
-                curve,
-                gibphase,
-                gibmag,
-            };
-        let cal = FactoryCalibration {
-            axes: [
-                axis_cal(0.031, 0.0101, 0.0015, 1.71, 0.0092),
-                axis_cal(-0.027, -0.0085, 0.0012, -1.68, 0.0078),
-            ],
-        };
+        let cal = lighthouse_geometry::EXAMPLE_CALIBRATIONS[0];
         let measured = |p: &Point3<f64>, axis: Axis| {
             let (az, el) = project(&pose, p).unwrap();
             cal.distort_axis(axis, [az, el])

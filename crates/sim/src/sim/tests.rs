@@ -669,27 +669,7 @@ fn random_transmit_delay_cuts_collisions_of_motes_on_the_same_optical_events() {
 /// Realistic factory calibrations (magnitudes of one real v1 station's OOTX values, as plotted
 /// by libsurvive), different for the two stations.
 fn realistic_calibrations() -> [FactoryCalibration; 2] {
-    let axis = |phase, tilt, curve, gibphase, gibmag| lighthouse_geometry::AxisCalibration {
-        phase,
-        tilt,
-        curve,
-        gibphase,
-        gibmag,
-    };
-    [
-        FactoryCalibration {
-            axes: [
-                axis(0.031, 0.0101, 0.0015, 1.71, 0.0092),
-                axis(-0.027, -0.0085, 0.0012, -1.68, 0.0078),
-            ],
-        },
-        FactoryCalibration {
-            axes: [
-                axis(-0.024, 0.0093, -0.0017, -1.62, 0.0104),
-                axis(0.029, 0.0112, 0.0019, 1.75, 0.0071),
-            ],
-        },
-    ]
+    lighthouse_geometry::EXAMPLE_CALIBRATIONS
 }
 
 #[test]

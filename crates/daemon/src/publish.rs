@@ -298,53 +298,49 @@ fn undeclare_mote(outlets: MoteOutlets) {
 
 /// Answers a query with the latest pose of every mote whose pose key it matches.
 fn answer_query(shared: &Shared, prefix: &str, query: &zenoh::query::Query) {
-    shared.queries.fetch_add(1, Ordering::Relaxed);
-    let wanted = query.key_expr().clone();
-    // Build the replies under the lock, send them after releasing it.
-    let replies: Vec<(String, Vec<u8>)> = {
-        let Ok(pipeline) = shared.pipeline.lock() else {
-            return;
-        };
+    answer(shared, query, |pipeline, wanted| {
         pipeline
             .motes()
             .filter_map(|mote| {
                 let key = keys::pose(prefix, mote);
-                let ke = KeyExpr::try_from(key.as_str()).ok()?;
-                if !wanted.intersects(&ke) {
-                    return None;
-                }
+                wanted(&key).then_some(())?;
                 Some((key, pipeline.latest_pose_json(mote)?))
             })
             .collect()
-    };
-    for (key, json) in replies {
-        let _ = query
-            .reply(key, json)
-            .encoding(Encoding::APPLICATION_JSON)
-            .wait();
-    }
+    });
 }
 
 /// Answers a query with the latest info block of every base station whose info key it
 /// matches.
 fn answer_base_query(shared: &Shared, prefix: &str, query: &zenoh::query::Query) {
-    shared.queries.fetch_add(1, Ordering::Relaxed);
-    let wanted = query.key_expr().clone();
-    let replies: Vec<(String, Vec<u8>)> = {
-        let Ok(pipeline) = shared.pipeline.lock() else {
-            return;
-        };
+    answer(shared, query, |pipeline, wanted| {
         pipeline
             .station_lighthouses()
             .filter_map(|lighthouse| {
                 let key = keys::base_info(prefix, lighthouse);
-                let ke = KeyExpr::try_from(key.as_str()).ok()?;
-                if !wanted.intersects(&ke) {
-                    return None;
-                }
+                wanted(&key).then_some(())?;
                 Some((key, pipeline.station_info_json(lighthouse)?))
             })
             .collect()
+    });
+}
+
+/// Counts `query` and answers it with the `(key, JSON)` replies `build` makes under the
+/// pipeline lock (given a test of whether the query wants a key); the replies are sent after the
+/// lock is released.
+fn answer(
+    shared: &Shared,
+    query: &zenoh::query::Query,
+    build: impl FnOnce(&crate::Pipeline, &dyn Fn(&str) -> bool) -> Vec<(String, Vec<u8>)>,
+) {
+    shared.queries.fetch_add(1, Ordering::Relaxed);
+    let wanted = query.key_expr().clone();
+    let wants = |key: &str| KeyExpr::try_from(key).is_ok_and(|ke| wanted.intersects(&ke));
+    let replies = {
+        let Ok(pipeline) = shared.pipeline.lock() else {
+            return;
+        };
+        build(&pipeline, &wants)
     };
     for (key, json) in replies {
         let _ = query

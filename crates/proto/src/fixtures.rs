@@ -3,7 +3,6 @@
 use crate::gateway::{self, GatewayFrame, StreamDecoder};
 use crate::legacy::{LegacyPacket, LegacyRepr};
 use crate::mac::{self, Address};
-use crate::ootx::RotorCalibration;
 use crate::radio::{self, FcsMode, RadioFrame, framed};
 use crate::report::{Record, ReportRepr, StationInfoRepr};
 use crate::{Axis, Error};
@@ -175,31 +174,15 @@ fn framed_station_info() {
         (info.id, info.firmware_version(), info.protocol_version()),
         (0x51B0_0001, 436, 6)
     );
-    assert_eq!(
-        info.fcal,
-        [
-            RotorCalibration {
-                phase: 0.0625,
-                tilt: -0.007_812_5,
-                curve: 0.001_953_125,
-                gibphase: 1.25,
-                gibmag: -0.003_906_25,
-            },
-            RotorCalibration {
-                phase: -0.031_25,
-                tilt: 0.003_906_25,
-                curve: 0.0,
-                gibphase: 2.5,
-                gibmag: 0.015_625,
-            },
-        ]
-    );
+    // (the calibration compared as f32 numbers; the record's own Eq compares wire bytes)
+    let sample = crate::report::tests::sample_station_info();
+    assert_eq!(info.fcal, sample.info.fcal);
     assert_eq!(
         (info.sys_unlock_count, info.hw_version, info.accel_dir),
         (3, 9, [0, 127, -1])
     );
     assert_eq!((info.mode_current, info.sys_faults), (1, 0));
-    assert_eq!(s, crate::report::tests::sample_station_info());
+    assert_eq!(s, sample);
     // and the emitter writes exactly the doc's bytes
     let mut out = [0u8; 127];
     let n = framed::emit(

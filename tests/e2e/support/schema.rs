@@ -1,49 +1,20 @@
-//! The pose JSON Schema of the daemon (`crates/daemon/schema/pose.schema.json`) and a
-//! validator every published sample goes through.
+//! The daemon's JSON Schemas (`crates/daemon/schema/`), compiled, and a validator every
+//! published sample goes through.
 
 use serde_json::Value;
 
-/// Path of the pose schema in the repository.
-pub fn pose_schema_path() -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("schema/pose.schema.json")
-}
-
-/// A compiled pose schema.
-pub struct PoseSchema {
-    validator: jsonschema::Validator,
-}
+/// The compiled pose schema.
+pub struct PoseSchema(Schema);
 
 impl PoseSchema {
     /// Loads and compiles the schema; panics with the reason if it is missing or not a schema.
     pub fn load() -> Self {
-        let path = pose_schema_path();
-        let text = std::fs::read_to_string(&path)
-            .unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
-        let schema: Value = serde_json::from_str(&text)
-            .unwrap_or_else(|e| panic!("{} is not JSON: {e}", path.display()));
-        let validator = jsonschema::validator_for(&schema)
-            .unwrap_or_else(|e| panic!("{} is not a valid JSON Schema: {e}", path.display()));
-        PoseSchema { validator }
+        PoseSchema(Schema::load("pose.schema.json"))
     }
 
     /// Parses `payload` as JSON and validates it; the error lists every violation.
     pub fn check(&self, payload: &[u8]) -> Result<Value, String> {
-        let value: Value = serde_json::from_slice(payload).map_err(|e| {
-            format!(
-                "not JSON ({e}): {}",
-                String::from_utf8_lossy(&payload[..payload.len().min(200)])
-            )
-        })?;
-        let errors: Vec<String> = self
-            .validator
-            .iter_errors(&value)
-            .map(|e| format!("{} at {}", e, e.instance_path))
-            .collect();
-        if errors.is_empty() {
-            Ok(value)
-        } else {
-            Err(format!("{}: {}", errors.join("; "), value))
-        }
+        self.0.check(payload)
     }
 }
 

@@ -62,6 +62,8 @@ pub struct Config {
     pub zenoh: ZenohConfig,
     /// Logging, summary line, status period, systemd.
     pub log: LogConfig,
+    /// Trust in the base stations' factory calibration that the motes radio.
+    pub calibration: CalibrationConfig,
 }
 
 impl Default for Config {
@@ -77,6 +79,7 @@ impl Default for Config {
             validation: ValidationConfig::default(),
             zenoh: ZenohConfig::default(),
             log: LogConfig::default(),
+            calibration: CalibrationConfig::default(),
         }
     }
 }
@@ -113,7 +116,10 @@ pub struct GatewayConfig {
     /// trailing bytes are stale; `true` for a gateway that forwards the real FCS).
     pub check_fcs: bool,
     /// Append every raw byte read from this gateway to this file (for replay and bug reports).
+    /// A file that cannot be opened is a startup error unless `record_best_effort`.
     pub record: Option<PathBuf>,
+    /// Run without the recording (a warning) when `record` cannot be opened.
+    pub record_best_effort: bool,
     /// First reconnect delay after the port is lost or cannot be opened, milliseconds.
     pub retry_initial_ms: u64,
     /// Largest reconnect delay (the delay doubles up to it), milliseconds.
@@ -129,6 +135,7 @@ impl Default for GatewayConfig {
             legacy_mote_id: DEFAULT_LEGACY_MOTE_ID.to_string(),
             check_fcs: false,
             record: None,
+            record_best_effort: false,
             retry_initial_ms: 250,
             retry_max_ms: 5_000,
         }
@@ -153,7 +160,10 @@ pub struct SimulatorConfig {
     /// Stop after this many simulated seconds (unset = run until shut down).
     pub duration_s: Option<f64>,
     /// Append the simulated gateway bytes to this file (a capture for `[replay] capture`).
+    /// A file that cannot be opened is a startup error unless `record_best_effort`.
     pub record: Option<PathBuf>,
+    /// Run without the recording (a warning) when `record` cannot be opened.
+    pub record_best_effort: bool,
 }
 
 impl Default for SimulatorConfig {
@@ -165,6 +175,7 @@ impl Default for SimulatorConfig {
             chunk_ms: 10,
             duration_s: None,
             record: None,
+            record_best_effort: false,
         }
     }
 }
@@ -260,6 +271,17 @@ pub struct MotesConfig {
     pub max_motes: usize,
     /// A mote silent for this long is expired (its liveliness token undeclared), seconds.
     pub idle_expiry_s: f64,
+    /// A new address is tracked (and gets a liveliness token) only after this many of its
+    /// reports were consistent with the lighthouses' 120 Hz cadence (see `docs/config.md`,
+    /// "Admission"); its reports until then are kept and replayed into its tracker.
+    pub admission_reports: u32,
+    /// At most this many new motes are admitted per second and gateway (a token bucket)...
+    pub admission_rate_per_s: f64,
+    /// ... with bursts of up to this many.
+    pub admission_burst: u32,
+    /// Slots of the candidate table (addresses not admitted yet), rounded up to a multiple of
+    /// 4: fixed memory, O(1) per report whatever the flood.
+    pub candidate_slots: usize,
 }
 
 impl Default for MotesConfig {
@@ -267,6 +289,10 @@ impl Default for MotesConfig {
         MotesConfig {
             max_motes: 4096,
             idle_expiry_s: 10.0,
+            admission_reports: 3,
+            admission_rate_per_s: 100.0,
+            admission_burst: 200,
+            candidate_slots: 4096,
         }
     }
 }
@@ -283,6 +309,17 @@ pub struct ValidationConfig {
     /// restart (clock and tracker reset); smaller backward steps are impossible ticks (dropped,
     /// counted), milliseconds.
     pub restart_backstep_ms: f64,
+    /// A report whose mote time runs ahead of the host time elapsed since the mote's previous
+    /// report by more than this (plus 10%) is a jump: like a restart it needs confirmation,
+    /// milliseconds.
+    pub jump_slack_ms: f64,
+    /// A restart or a jump is taken only after this many consistent reports on the new
+    /// timeline with none on the current one meanwhile (1 = at once).
+    pub timeline_confirm_reports: u32,
+    /// A frame whose (mote, 802.15.4 sequence number) was seen less than this long ago is a
+    /// duplicate (another gateway's copy, or a replay): dropped and counted, milliseconds;
+    /// 0 disables the check.
+    pub dedupe_window_ms: f64,
 }
 
 impl Default for ValidationConfig {
@@ -291,8 +328,47 @@ impl Default for ValidationConfig {
             min_angle_deg: 0.0,
             max_angle_deg: 180.0,
             restart_backstep_ms: 1000.0,
+            jump_slack_ms: 100.0,
+            timeline_confirm_reports: 3,
+            dedupe_window_ms: 1000.0,
         }
     }
+}
+
+/// Trust in the base-station info blocks the motes decode and radio.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CalibrationConfig {
+    /// A base station's (new or changed) info block is stored, published and applied only
+    /// once this many distinct tracked motes sent the identical block within
+    /// `vote_window_s`. Use 1 for a single-mote deployment.
+    pub quorum: u32,
+    /// How long a mote's report of a block counts as its vote, seconds.
+    pub vote_window_s: f64,
+    /// Calibrations fixed in the config: for these lighthouse indices the motes' blocks are
+    /// published and compared (a difference is a conflict) but never applied.
+    #[serde(rename = "pin")]
+    pub pins: Vec<PinnedCalibration>,
+}
+
+impl Default for CalibrationConfig {
+    fn default() -> Self {
+        CalibrationConfig {
+            quorum: 2,
+            vote_window_s: 60.0,
+            pins: Vec::new(),
+        }
+    }
+}
+
+/// One pinned base-station calibration (`[[calibration.pin]]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PinnedCalibration {
+    /// Lighthouse index (0 = A).
+    pub lighthouse: u8,
+    /// Rotor 0 (azimuth) then rotor 1 (elevation).
+    pub rotors: [lighthouse_geometry::AxisCalibration; 2],
 }
 
 /// Zenoh session mode.
@@ -397,6 +473,9 @@ pub struct LogConfig {
     pub summary_interval_s: f64,
     /// Period of the status samples (daemon and gateways), seconds.
     pub status_interval_s: f64,
+    /// On shutdown, bytes already read are processed for at most this long; the rest is
+    /// dropped, counted and logged (so SIGTERM is honoured within 5 s), seconds.
+    pub shutdown_drain_s: f64,
 }
 
 impl Default for LogConfig {
@@ -406,6 +485,7 @@ impl Default for LogConfig {
             level: "info".to_string(),
             summary_interval_s: 1.0,
             status_interval_s: 1.0,
+            shutdown_drain_s: 2.0,
         }
     }
 }
@@ -532,13 +612,22 @@ impl Config {
                 }
             }
         }
+        // Every number is checked finite and in range (the range says what makes sense, and
+        // keeps every conversion the daemon makes from it, e.g. to a `Duration`, panic-free).
+        let s = &self.simulator;
+        range_f("simulator.speed", s.speed, 0.0, 1e6)?;
+        range_u("simulator.chunk_ms", s.chunk_ms, 1, 10_000)?;
+        if let Some(d) = s.duration_s {
+            range_f("simulator.duration_s", d, 0.0, 1e9)?;
+        }
+        let r = &self.replay;
+        range_f("replay.speed", r.speed, 0.0, 1e6)?;
+        range_f("replay.tick_hz", r.tick_hz, 1e3, 1e10)?;
         for (i, gateway) in self.gateways.iter().enumerate() {
             if gateway.path.as_os_str().is_empty() {
                 return value("gateway.path", format!("gateway {i} has no `path`"));
             }
-            if gateway.baud == 0 {
-                return value("gateway.baud", format!("gateway {i}: baud must be > 0"));
-            }
+            range_u("gateway.baud", u64::from(gateway.baud), 50, 100_000_000)?;
             crate::MoteId::parse_hex(&gateway.legacy_mote_id).map_err(|message| {
                 ConfigError::Value {
                     key: "gateway.legacy_mote_id",
@@ -551,7 +640,14 @@ impl Config {
                     format!("{:?} is not a valid key chunk", self.gateway_name(i)),
                 );
             }
-            if gateway.retry_initial_ms == 0 || gateway.retry_max_ms < gateway.retry_initial_ms {
+            range_u(
+                "gateway.retry_initial_ms",
+                gateway.retry_initial_ms,
+                1,
+                3_600_000,
+            )?;
+            range_u("gateway.retry_max_ms", gateway.retry_max_ms, 1, 3_600_000)?;
+            if gateway.retry_max_ms < gateway.retry_initial_ms {
                 return value(
                     "gateway.retry_initial_ms",
                     format!("gateway {i}: need 0 < retry_initial_ms <= retry_max_ms"),
@@ -559,34 +655,115 @@ impl Config {
             }
         }
         let t = &self.tracking;
-        if !(t.tick_hz > 0.0 && t.tick_hz.is_finite()) {
-            return value("tracking.tick_hz", format!("{} is not > 0", t.tick_hz));
-        }
-        if !(t.max_angle_age_ms >= 0.0) {
-            return value(
-                "tracking.max_angle_age_ms",
-                format!("{} is not >= 0", t.max_angle_age_ms),
-            );
-        }
-        if self.motes.max_motes == 0 {
-            return value("motes.max_motes", "must be > 0".into());
-        }
-        if !(self.motes.idle_expiry_s > 0.0) {
-            return value(
-                "motes.idle_expiry_s",
-                format!("{} is not > 0", self.motes.idle_expiry_s),
-            );
-        }
+        range_f("tracking.tick_hz", t.tick_hz, 1e3, 1e10)?;
+        range_f(
+            "tracking.max_angle_age_ms",
+            t.max_angle_age_ms,
+            0.0,
+            3_600_000.0,
+        )?;
+        let m = &self.motes;
+        range_u("motes.max_motes", m.max_motes as u64, 1, 10_000_000)?;
+        range_f("motes.idle_expiry_s", m.idle_expiry_s, 0.01, 86_400.0)?;
+        range_u(
+            "motes.admission_reports",
+            u64::from(m.admission_reports),
+            1,
+            64,
+        )?;
+        range_f(
+            "motes.admission_rate_per_s",
+            m.admission_rate_per_s,
+            0.001,
+            1e6,
+        )?;
+        range_u(
+            "motes.admission_burst",
+            u64::from(m.admission_burst),
+            1,
+            1_000_000,
+        )?;
+        range_u(
+            "motes.candidate_slots",
+            m.candidate_slots as u64,
+            4,
+            10_000_000,
+        )?;
         let v = &self.validation;
+        range_f("validation.min_angle_deg", v.min_angle_deg, 0.0, 180.0)?;
+        range_f("validation.max_angle_deg", v.max_angle_deg, 0.0, 180.0)?;
         if !(v.min_angle_deg < v.max_angle_deg) {
             return value(
                 "validation.min_angle_deg",
                 "must be < validation.max_angle_deg".into(),
             );
         }
-        if !(v.restart_backstep_ms >= 0.0) {
-            return value("validation.restart_backstep_ms", "must be >= 0".into());
+        range_f(
+            "validation.restart_backstep_ms",
+            v.restart_backstep_ms,
+            0.0,
+            3_600_000.0,
+        )?;
+        range_f(
+            "validation.jump_slack_ms",
+            v.jump_slack_ms,
+            0.0,
+            3_600_000.0,
+        )?;
+        range_u(
+            "validation.timeline_confirm_reports",
+            u64::from(v.timeline_confirm_reports),
+            1,
+            crate::table::MAX_PENDING_REPORTS as u64,
+        )?;
+        range_f(
+            "validation.dedupe_window_ms",
+            v.dedupe_window_ms,
+            0.0,
+            60_000.0,
+        )?;
+        let c = &self.calibration;
+        range_u("calibration.quorum", u64::from(c.quorum), 1, 1000)?;
+        range_f(
+            "calibration.vote_window_s",
+            c.vote_window_s,
+            0.001,
+            86_400.0,
+        )?;
+        for pin in &c.pins {
+            if usize::from(pin.lighthouse) >= lighthouse_track::MAX_LIGHTHOUSES {
+                return value(
+                    "calibration.pin.lighthouse",
+                    format!("{} is not a lighthouse index (0..4)", pin.lighthouse),
+                );
+            }
+            let pinned = lighthouse_geometry::FactoryCalibration { axes: pin.rotors };
+            if let Err(why) = pinned.check_plausible() {
+                return value("calibration.pin.rotors", why);
+            }
         }
+        range_f(
+            "log.status_interval_s",
+            self.log.status_interval_s,
+            0.01,
+            86_400.0,
+        )?;
+        if self.log.summary_interval_s != 0.0 {
+            range_f(
+                "log.summary_interval_s",
+                self.log.summary_interval_s,
+                0.01,
+                86_400.0,
+            )
+            .map_err(|_| ConfigError::Value {
+                key: "log.summary_interval_s",
+                message: format!(
+                    "{} is not 0 (off) or in [0.01, 86400]",
+                    self.log.summary_interval_s
+                ),
+            })?;
+        }
+        range_f("log.shutdown_drain_s", self.log.shutdown_drain_s, 0.0, 4.0)?;
         if !is_key_chunk(&self.zenoh.key_prefix) {
             return value(
                 "zenoh.key_prefix",
@@ -601,13 +778,33 @@ impl Config {
                 format!("{id:?} is not a valid key chunk"),
             );
         }
-        if !(self.log.status_interval_s > 0.0) {
-            return value("log.status_interval_s", "must be > 0".into());
-        }
-        if !(self.log.summary_interval_s >= 0.0) {
-            return value("log.summary_interval_s", "must be >= 0".into());
-        }
         Ok(())
+    }
+}
+
+/// `Ok` when `v` is finite and in `[lo, hi]`; else an error naming `key`.
+// `!(..)` on purpose: NaN must fail the range check.
+#[allow(clippy::neg_cmp_op_on_partial_ord)]
+fn range_f(key: &'static str, v: f64, lo: f64, hi: f64) -> Result<(), ConfigError> {
+    if v.is_finite() && v >= lo && v <= hi {
+        Ok(())
+    } else {
+        Err(ConfigError::Value {
+            key,
+            message: format!("{v} is not a finite number in [{lo}, {hi}]"),
+        })
+    }
+}
+
+/// `Ok` when `v` is in `[lo, hi]`; else an error naming `key`.
+fn range_u(key: &'static str, v: u64, lo: u64, hi: u64) -> Result<(), ConfigError> {
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(ConfigError::Value {
+            key,
+            message: format!("{v} is not in [{lo}, {hi}]"),
+        })
     }
 }
 

@@ -30,6 +30,15 @@ pub(crate) struct Shared {
     pub queries: AtomicU64,
     pub sources_done: AtomicBool,
     pub started: Instant,
+    /// Rounds the engine finished (the watchdog's proof of progress).
+    pub engine_rounds: AtomicU64,
+    /// Whether the engine is waiting for input (idle is not a stall).
+    pub engine_idle: AtomicBool,
+    /// Chunks and bytes read but not processed because the shutdown drain ran out of time.
+    pub shutdown_dropped_chunks: AtomicU64,
+    pub shutdown_dropped_bytes: AtomicU64,
+    /// Liveliness tokens declared now (one per tracked mote when liveliness is on).
+    pub tokens: AtomicU64,
 }
 
 impl Shared {
@@ -66,6 +75,8 @@ impl Shared {
                 .map(|((n, p, l), d)| l.snapshot(n, p, d))
                 .collect(),
             sources_done: self.sources_done.load(Ordering::Relaxed),
+            liveliness_tokens: self.tokens.load(Ordering::Relaxed),
+            shutdown_dropped_bytes: self.shutdown_dropped_bytes.load(Ordering::Relaxed),
         }
     }
 }
@@ -76,6 +87,9 @@ pub struct Daemon {
     shared: Arc<Shared>,
     stop: watch::Sender<bool>,
     engine: Option<JoinHandle<anyhow::Result<()>>>,
+    housekeeping: Option<JoinHandle<()>>,
+    /// Closed by [`Daemon::shutdown`] once the engine and the housekeeping have ended.
+    outlets: Option<Arc<Outlets>>,
     sources: Vec<JoinHandle<()>>,
     sim_thread: Option<std::thread::JoinHandle<()>>,
     done: watch::Receiver<bool>,
@@ -201,6 +215,11 @@ impl Daemon {
             queries: AtomicU64::new(0),
             sources_done: AtomicBool::new(false),
             started: Instant::now(),
+            engine_rounds: AtomicU64::new(0),
+            engine_idle: AtomicBool::new(true),
+            shutdown_dropped_chunks: AtomicU64::new(0),
+            shutdown_dropped_bytes: AtomicU64::new(0),
+            tokens: AtomicU64::new(0),
         });
 
         let session = crate::publish::open(&config.zenoh).await?;
@@ -216,20 +235,31 @@ impl Daemon {
         )
         .await?;
 
+        let outlets = Arc::new(outlets);
         let (stop, stop_rx) = watch::channel(false);
-        let (tx, rx) = mpsc::channel::<Chunk>(1024);
+        // One bounded queue per source: a flood on one gateway fills its own queue (and then
+        // its serial buffer), never another's; the engine takes from them in turn.
+        let mut receivers = Vec::new();
+        let mut channel = || {
+            let (tx, rx) = mpsc::channel::<Chunk>(SOURCE_QUEUE_CHUNKS);
+            receivers.push(rx);
+            tx
+        };
         let mut tasks = Vec::new();
         let mut sim_thread = None;
         match source {
             SourceKind::Serial => {
                 for (i, g) in config.gateways.iter().enumerate() {
                     let link = shared.links[i].2.clone();
+                    let record =
+                        sources::open_record_for(g.record.as_deref(), g.record_best_effort)?;
                     tasks.push(tokio::spawn(sources::serial_gateway(
                         i,
                         config.gateway_name(i),
                         g.clone(),
+                        record,
                         link,
-                        tx.clone(),
+                        channel(),
                         stop_rx.clone(),
                     )));
                 }
@@ -240,11 +270,14 @@ impl Daemon {
                     speed: config.simulator.speed,
                     chunk_s: config.simulator.chunk_ms as f64 / 1000.0,
                     duration_s: config.simulator.duration_s,
-                    record: config.simulator.record.clone(),
+                    record: sources::open_record_for(
+                        config.simulator.record.as_deref(),
+                        config.simulator.record_best_effort,
+                    )?,
                 };
                 let link = shared.links[0].2.clone();
                 sim_thread = Some(
-                    sources::simulator(0, run, link, tx.clone(), stop_rx.clone())
+                    sources::simulator(0, run, link, channel(), stop_rx.clone())
                         .context("cannot start the simulator thread")?,
                 );
             }
@@ -259,11 +292,11 @@ impl Daemon {
                         tick_hz,
                         speed,
                         link,
-                        tx.clone(),
+                        channel(),
                         stop_rx.clone(),
                     )));
                 } else if let Some(path) = config.replay.capture.clone() {
-                    let (tx, stop_rx) = (tx.clone(), stop_rx.clone());
+                    let (tx, stop_rx) = (channel(), stop_rx.clone());
                     tasks.push(tokio::spawn(async move {
                         if let Err(err) =
                             sources::replay_capture(0, path, speed, link, tx, stop_rx).await
@@ -274,16 +307,24 @@ impl Daemon {
                 }
             }
         }
-        drop(tx);
+        drop(channel);
 
         let (done_tx, done) = watch::channel(false);
+        let times = EngineTimes::from(&config);
+        let kept_outlets = outlets.clone();
+        let housekeeping = tokio::spawn(housekeeping(
+            shared.clone(),
+            outlets.clone(),
+            stop_rx.clone(),
+            times,
+        ));
         let engine = tokio::spawn(engine(
             shared.clone(),
             outlets,
-            rx,
+            receivers,
             stop_rx,
             done_tx,
-            EngineTimes::from(&config),
+            times.shutdown_drain,
         ));
         info!(
             source = ?source,
@@ -295,6 +336,8 @@ impl Daemon {
             shared,
             stop,
             engine: Some(engine),
+            housekeeping: Some(housekeeping),
+            outlets: Some(kept_outlets),
             sources: tasks,
             sim_thread,
             done,
@@ -323,16 +366,39 @@ impl Daemon {
         let _ = done.wait_for(|d| *d).await;
     }
 
-    /// Stops the sources, drains the bytes already read through the pipeline and onto Zenoh,
-    /// undeclares every token, publisher and the queryable, closes the session, and returns
-    /// the final counters.
+    /// Resolves when the engine or the housekeeping task has ended on its own (an error or a
+    /// panic): the daemon cannot go on, and [`run`] returns the error.
+    async fn failed(&mut self) -> anyhow::Error {
+        let (Some(engine), Some(housekeeping)) = (&mut self.engine, &mut self.housekeeping) else {
+            return std::future::pending().await;
+        };
+        tokio::select! {
+            r = engine => {
+                self.engine = None;
+                match r {
+                    Ok(Ok(())) => anyhow!("the engine task ended"),
+                    Ok(Err(e)) => e.context("the engine task failed"),
+                    Err(e) => anyhow!("the engine task panicked: {e}"),
+                }
+            }
+            r = housekeeping => {
+                self.housekeeping = None;
+                match r {
+                    Ok(()) => anyhow!("the housekeeping task ended"),
+                    Err(e) => anyhow!("the housekeeping task panicked: {e}"),
+                }
+            }
+        }
+    }
+
+    /// Stops the sources, drains the bytes already read through the pipeline and onto Zenoh
+    /// (for at most `log.shutdown_drain_s`; what is left is counted and logged), undeclares
+    /// every token, publisher and the queryables, closes the session, and returns the final
+    /// counters.
     pub async fn shutdown(mut self) -> anyhow::Result<StatsSnapshot> {
         let _ = self.stop.send(true);
-        for task in self.sources.drain(..) {
-            let _ = task.await;
-        }
-        if let Some(thread) = self.sim_thread.take() {
-            let _ = tokio::task::spawn_blocking(move || thread.join()).await;
+        if let Some(h) = self.housekeeping.take() {
+            let _ = h.await;
         }
         let result = match self.engine.take() {
             Some(engine) => engine
@@ -340,24 +406,45 @@ impl Daemon {
                 .map_err(|e| anyhow!("engine task failed: {e}"))?,
             None => Ok(()),
         };
+        for task in self.sources.drain(..) {
+            let _ = task.await;
+        }
+        if let Some(thread) = self.sim_thread.take() {
+            let _ = tokio::task::spawn_blocking(move || thread.join()).await;
+        }
+        let closed = match self.outlets.take().map(Arc::try_unwrap) {
+            Some(Ok(outlets)) => outlets.close().await,
+            Some(Err(_)) => Err(anyhow!("the zenoh outlets are still in use at shutdown")),
+            None => Ok(()),
+        };
         let stats = self.shared.snapshot();
-        result.map(|()| stats)
+        result.and(closed).map(|()| stats)
     }
 }
 
 /// Runs the daemon until `shutdown` resolves (or, for a replay with `exit_at_end`, until the
 /// replay ended), with systemd notification (READY, WATCHDOG, STOPPING) when run under
-/// systemd. Returns the final counters.
+/// systemd. Returns the final counters, or an error when a task of the daemon failed or
+/// panicked (the binary then exits non-zero and systemd restarts it).
 pub async fn run(
     config: Config,
     shutdown: impl Future<Output = ()> + Send,
 ) -> anyhow::Result<StatsSnapshot> {
-    let daemon = Daemon::start(config).await?;
+    let mut daemon = Daemon::start(config).await?;
     let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Ready]);
     let exit_at_end = daemon.exit_at_end;
+    let done = daemon.done.clone();
+    let sources_finished = async move {
+        let mut done = done;
+        let _ = done.wait_for(|d| *d).await;
+    };
     tokio::select! {
         () = shutdown => info!("shutdown requested"),
-        () = daemon.sources_finished(), if exit_at_end => info!("sources finished"),
+        () = sources_finished, if exit_at_end => info!("sources finished"),
+        err = daemon.failed() => {
+            let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Stopping]);
+            return Err(err);
+        }
     }
     let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Stopping]);
     let stats = daemon.shutdown().await?;
@@ -370,6 +457,11 @@ pub async fn run(
     );
     Ok(stats)
 }
+
+/// Chunks each source may queue ahead of the engine. A serial read is at most 4 KiB, so a
+/// gateway queues at most 64 KiB (5.7 s of a 115200-baud line); beyond it the reader waits
+/// and the port's own buffer fills: a flood holds up only its own gateway.
+pub(crate) const SOURCE_QUEUE_CHUNKS: usize = 16;
 
 /// The host name (the default daemon id), reduced to key-safe characters.
 fn host_name() -> String {
@@ -395,25 +487,32 @@ fn host_name() -> String {
     }
 }
 
-/// Periods of the engine's housekeeping.
-struct EngineTimes {
-    status: Duration,
-    summary: Option<Duration>,
-    expire: Duration,
+/// Periods of the daemon's housekeeping, from validated settings ([`Config::validate`] keeps
+/// every one finite and in range, so none of these conversions can panic).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct EngineTimes {
+    pub status: Duration,
+    pub summary: Option<Duration>,
+    pub expire: Duration,
+    pub shutdown_drain: Duration,
 }
 
 impl From<&Config> for EngineTimes {
     fn from(config: &Config) -> Self {
+        let secs = |s: f64, lo: f64, hi: f64| {
+            Duration::try_from_secs_f64(s.clamp(lo, hi)).unwrap_or(Duration::from_secs(1))
+        };
         let summary = config.log.summary_interval_s;
         EngineTimes {
-            status: Duration::from_secs_f64(config.log.status_interval_s),
-            summary: (summary > 0.0).then(|| Duration::from_secs_f64(summary)),
-            expire: Duration::from_secs_f64((config.motes.idle_expiry_s / 4.0).clamp(0.05, 1.0)),
+            status: secs(config.log.status_interval_s, 0.01, 86_400.0),
+            summary: (summary > 0.0).then(|| secs(summary, 0.01, 86_400.0)),
+            expire: secs(config.motes.idle_expiry_s / 4.0, 0.05, 1.0),
+            shutdown_drain: secs(config.log.shutdown_drain_s, 0.0, 4.0),
         }
     }
 }
 
-/// What the pipeline produced for one chunk, published after the pipeline lock is released.
+/// What the pipeline produced, published after the pipeline lock is released.
 #[derive(Default)]
 struct Collected {
     arena: Vec<u8>,
@@ -429,100 +528,234 @@ enum Item {
     Removed(Removal),
 }
 
+impl Collected {
+    fn push_json(
+        &mut self,
+        mote: MoteId,
+        json: &[u8],
+        item: impl FnOnce(std::ops::Range<usize>) -> Item,
+    ) {
+        let start = self.arena.len();
+        self.arena.extend_from_slice(json);
+        self.items.push((mote, item(start..self.arena.len())));
+    }
+}
+
 impl Sink for Collected {
     fn pose(&mut self, mote: MoteId, json: &[u8]) {
-        let start = self.arena.len();
-        self.arena.extend_from_slice(json);
-        self.items.push((mote, Item::Pose(start..self.arena.len())));
+        self.push_json(mote, json, Item::Pose);
     }
     fn angles(&mut self, mote: MoteId, json: &[u8]) {
-        let start = self.arena.len();
-        self.arena.extend_from_slice(json);
-        self.items
-            .push((mote, Item::Angles(start..self.arena.len())));
+        self.push_json(mote, json, Item::Angles);
     }
     fn mote_added(&mut self, mote: MoteId) {
         self.items.push((mote, Item::Added));
     }
     fn station_info(&mut self, mote: MoteId, lighthouse: u8, json: &[u8]) {
-        let start = self.arena.len();
-        self.arena.extend_from_slice(json);
-        self.items
-            .push((mote, Item::StationInfo(lighthouse, start..self.arena.len())));
+        self.push_json(mote, json, |r| Item::StationInfo(lighthouse, r));
     }
     fn mote_removed(&mut self, mote: MoteId, why: Removal) {
         self.items.push((mote, Item::Removed(why)));
     }
     fn mote_status(&mut self, mote: MoteId, json: &[u8]) {
-        let start = self.arena.len();
-        self.arena.extend_from_slice(json);
-        self.items
-            .push((mote, Item::Status(start..self.arena.len())));
+        self.push_json(mote, json, Item::Status);
     }
 }
 
 impl Collected {
-    fn publish(&mut self, outlets: &mut Outlets, shared: &Shared) {
+    fn publish(&mut self, outlets: &Outlets, shared: &Shared) {
         let (mut ok, mut failed) = (0u64, 0u64);
         for (mote, item) in self.items.drain(..) {
-            match item {
-                Item::Pose(r) => {
-                    if outlets.pose(mote, &self.arena[r]) {
-                        ok += 1
-                    } else {
-                        failed += 1
-                    }
-                }
-                Item::Angles(r) => {
-                    if outlets.angles(mote, &self.arena[r]) {
-                        ok += 1
-                    } else {
-                        failed += 1
-                    }
-                }
-                Item::Status(r) => {
-                    if outlets.mote_status(mote, &self.arena[r]) {
-                        ok += 1
-                    } else {
-                        failed += 1
-                    }
-                }
+            let put = match item {
+                Item::Pose(r) => outlets.pose(mote, &self.arena[r]),
+                Item::Angles(r) => outlets.angles(mote, &self.arena[r]),
+                Item::Status(r) => outlets.mote_status(mote, &self.arena[r]),
                 Item::StationInfo(lighthouse, r) => {
-                    if outlets.station_info(lighthouse, &self.arena[r]) {
-                        ok += 1
-                    } else {
-                        failed += 1
-                    }
+                    outlets.station_info(lighthouse, &self.arena[r])
                 }
                 Item::Added => {
                     info!(mote = %mote, "new mote");
                     if let Err(err) = outlets.add_mote(mote) {
-                        warn!(mote = %mote, cause = %err, "cannot declare the mote's outlets");
+                        warn!(mote = %mote, cause = %err, "cannot declare the mote's liveliness token");
                     }
+                    continue;
                 }
                 Item::Removed(why) => {
                     if why == Removal::Evicted {
-                        warn!(mote = %mote, "mote evicted: table full (motes.max_motes)");
+                        debug!(mote = %mote, "mote evicted: table full (motes.max_motes)");
                     }
                     outlets.remove_mote(mote);
+                    continue;
                 }
+            };
+            if put {
+                ok += 1;
+            } else {
+                failed += 1;
             }
         }
         self.arena.clear();
         shared.published.fetch_add(ok, Ordering::Relaxed);
         shared.publish_errors.fetch_add(failed, Ordering::Relaxed);
+        shared
+            .tokens
+            .store(outlets.token_count() as u64, Ordering::Relaxed);
     }
 }
 
-/// The engine: runs chunks through the pipeline and publishes; on stop drains what was read.
+/// Takes the next chunk from the sources in turn, starting after the one served last: each
+/// ready source gets one chunk per round, so a flooded gateway cannot delay another's motes.
+/// `Ready(None)` when every source has ended.
+fn poll_sources(
+    receivers: &mut Vec<mpsc::Receiver<Chunk>>,
+    next: &mut usize,
+    cx: &mut std::task::Context<'_>,
+) -> std::task::Poll<Option<Chunk>> {
+    use std::task::Poll;
+    let mut i = 0;
+    while i < receivers.len() {
+        let k = (*next + i) % receivers.len();
+        match receivers[k].poll_recv(cx) {
+            Poll::Ready(Some(chunk)) => {
+                *next = (k + 1) % receivers.len();
+                return Poll::Ready(Some(chunk));
+            }
+            Poll::Ready(None) => {
+                receivers.remove(k);
+                if receivers.is_empty() {
+                    return Poll::Ready(None);
+                }
+                *next %= receivers.len();
+                // the same position now holds the next source
+            }
+            Poll::Pending => i += 1,
+        }
+    }
+    if receivers.is_empty() {
+        Poll::Ready(None)
+    } else {
+        Poll::Pending
+    }
+}
+
+/// Chunks the engine takes (one per ready source, in turn) before it publishes what they gave.
+const ROUND_CHUNKS: usize = 8;
+
+/// The engine: takes chunks from the sources in turn, runs them through the pipeline and
+/// publishes; on stop drains what was read for at most `drain` (the rest is counted and
+/// logged, so SIGTERM is honoured whatever the backlog). Timers live in [`housekeeping`].
 async fn engine(
     shared: Arc<Shared>,
-    mut outlets: Outlets,
-    mut rx: mpsc::Receiver<Chunk>,
+    outlets: Arc<Outlets>,
+    mut receivers: Vec<mpsc::Receiver<Chunk>>,
     mut stop: watch::Receiver<bool>,
     done: watch::Sender<bool>,
-    times: EngineTimes,
+    drain: Duration,
 ) -> anyhow::Result<()> {
+    let mut collected = Collected::default();
+    let mut next = 0usize;
+    let mut sources_open = !receivers.is_empty();
+    if !sources_open {
+        shared.sources_done.store(true, Ordering::Relaxed);
+        let _ = done.send(true);
+    }
+    let process = |chunk: Chunk, collected: &mut Collected| {
+        let mut p = shared.pipeline.lock().unwrap_or_else(|p| p.into_inner());
+        p.push(chunk.gateway, &chunk.bytes, chunk.host_ns, collected);
+    };
+    loop {
+        shared.engine_idle.store(true, Ordering::Relaxed);
+        tokio::select! {
+            biased;
+            _ = stop.changed() => break,
+            chunk = std::future::poll_fn(|cx| poll_sources(&mut receivers, &mut next, cx)), if sources_open => {
+                shared.engine_idle.store(false, Ordering::Relaxed);
+                match chunk {
+                    Some(chunk) => {
+                        process(chunk, &mut collected);
+                        // A round: what else is ready, one chunk per source in turn.
+                        for _ in 1..ROUND_CHUNKS {
+                            let more = std::future::poll_fn(|cx| {
+                                std::task::Poll::Ready(match poll_sources(&mut receivers, &mut next, cx) {
+                                    std::task::Poll::Ready(c) => c,
+                                    std::task::Poll::Pending => None,
+                                })
+                            })
+                            .await;
+                            match more {
+                                Some(chunk) => process(chunk, &mut collected),
+                                None => break,
+                            }
+                        }
+                        collected.publish(&outlets, &shared);
+                        shared.engine_rounds.fetch_add(1, Ordering::Relaxed);
+                        // Let the housekeeping and Zenoh tasks in between rounds.
+                        tokio::task::yield_now().await;
+                    }
+                    None => {
+                        sources_open = false;
+                        shared.sources_done.store(true, Ordering::Relaxed);
+                        let _ = done.send(true);
+                        debug!("all sources ended");
+                    }
+                }
+            }
+        }
+    }
+    shared.engine_idle.store(false, Ordering::Relaxed);
+    // Drain what the sources already read (they are stopping; no more is accepted), within
+    // the drain time.
+    let deadline = Instant::now() + drain;
+    for rx in &mut receivers {
+        rx.close();
+    }
+    let (mut dropped_chunks, mut dropped_bytes) = (0u64, 0u64);
+    for rx in &mut receivers {
+        while let Ok(chunk) = rx.try_recv() {
+            if Instant::now() < deadline {
+                process(chunk, &mut collected);
+                collected.publish(&outlets, &shared);
+            } else {
+                dropped_chunks += 1;
+                dropped_bytes += chunk.bytes.len() as u64;
+            }
+        }
+    }
+    if dropped_chunks > 0 {
+        warn!(
+            chunks = dropped_chunks,
+            bytes = dropped_bytes,
+            drain_s = drain.as_secs_f64(),
+            "shutdown: bytes read but not processed in the drain time, dropped"
+        );
+    }
+    shared
+        .shutdown_dropped_chunks
+        .fetch_add(dropped_chunks, Ordering::Relaxed);
+    shared
+        .shutdown_dropped_bytes
+        .fetch_add(dropped_bytes, Ordering::Relaxed);
+    shared.sources_done.store(true, Ordering::Relaxed);
+    let _ = done.send(true);
+    {
+        let mut p = shared.pipeline.lock().unwrap_or_else(|p| p.into_inner());
+        p.mote_statuses(sources::unix_ns(), &mut collected);
+    }
+    collected.publish(&outlets, &shared);
+    publish_status(&shared, &outlets);
+    Ok(())
+}
+
+/// The timers, off the engine's path: mote expiry, the status samples, the summary line and
+/// the systemd watchdog. The watchdog is pinged only while the engine makes progress (it
+/// finished a round since the last ping, or it is idle waiting for input): a stalled engine
+/// stops the pings and systemd restarts the daemon; a flood does not.
+async fn housekeeping(
+    shared: Arc<Shared>,
+    outlets: Arc<Outlets>,
+    mut stop: watch::Receiver<bool>,
+    times: EngineTimes,
+) {
     let mut collected = Collected::default();
     let mut status = tokio::time::interval(times.status);
     let mut expire = tokio::time::interval(times.expire);
@@ -534,70 +767,41 @@ async fn engine(
     let watchdog = sd_notify::watchdog_enabled(false, &mut watchdog_usec);
     let mut watchdog_tick =
         tokio::time::interval(Duration::from_micros((watchdog_usec / 2).max(100_000)));
-    let mut sources_open = true;
+    let mut last_rounds = u64::MAX;
     let mut last_fixes = (Instant::now(), 0u64);
-
-    let process = |chunk: Chunk, collected: &mut Collected| {
-        if let Ok(mut p) = shared.pipeline.lock() {
-            p.push(chunk.gateway, &chunk.bytes, chunk.host_ns, collected);
-        }
-    };
     loop {
         tokio::select! {
             biased;
             _ = stop.changed() => break,
-            chunk = rx.recv(), if sources_open => match chunk {
-                Some(chunk) => {
-                    process(chunk, &mut collected);
-                    // Take what else is queued before publishing: fewer lock round trips.
-                    while let Ok(chunk) = rx.try_recv() {
-                        process(chunk, &mut collected);
-                        if collected.items.len() > 4096 { break; }
-                    }
-                    collected.publish(&mut outlets, &shared);
+            _ = watchdog_tick.tick(), if watchdog => {
+                let rounds = shared.engine_rounds.load(Ordering::Relaxed);
+                if rounds != last_rounds || shared.engine_idle.load(Ordering::Relaxed) {
+                    let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Watchdog]);
+                } else {
+                    warn!("engine made no progress since the last watchdog period: not pinging");
                 }
-                None => {
-                    sources_open = false;
-                    shared.sources_done.store(true, Ordering::Relaxed);
-                    let _ = done.send(true);
-                    debug!("all sources ended");
-                }
-            },
-            _ = expire.tick() => {
-                if let Ok(mut p) = shared.pipeline.lock() {
-                    p.expire(sources::unix_ns(), &mut collected);
-                }
-                collected.publish(&mut outlets, &shared);
+                last_rounds = rounds;
             }
             _ = status.tick() => {
-                if let Ok(mut p) = shared.pipeline.lock() {
+                {
+                    let mut p = shared.pipeline.lock().unwrap_or_else(|p| p.into_inner());
                     p.mote_statuses(sources::unix_ns(), &mut collected);
                 }
-                collected.publish(&mut outlets, &shared);
+                collected.publish(&outlets, &shared);
                 publish_status(&shared, &outlets);
+            }
+            _ = expire.tick() => {
+                {
+                    let mut p = shared.pipeline.lock().unwrap_or_else(|p| p.into_inner());
+                    p.expire(sources::unix_ns(), &mut collected);
+                }
+                collected.publish(&outlets, &shared);
             }
             _ = summary.tick(), if times.summary.is_some() => {
                 last_fixes = log_summary(&shared, last_fixes);
             }
-            _ = watchdog_tick.tick(), if watchdog => {
-                let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Watchdog]);
-            }
         }
     }
-    // Drain what the sources already read (they are stopping; the channel is closed).
-    rx.close();
-    while let Some(chunk) = rx.recv().await {
-        process(chunk, &mut collected);
-        collected.publish(&mut outlets, &shared);
-    }
-    shared.sources_done.store(true, Ordering::Relaxed);
-    let _ = done.send(true);
-    if let Ok(mut p) = shared.pipeline.lock() {
-        p.mote_statuses(sources::unix_ns(), &mut collected);
-    }
-    collected.publish(&mut outlets, &shared);
-    publish_status(&shared, &outlets);
-    outlets.close().await
 }
 
 fn publish_status(shared: &Shared, outlets: &Outlets) {
@@ -615,9 +819,9 @@ fn publish_status(shared: &Shared, outlets: &Outlets) {
 
 /// Logs the one-line summary; returns the time and fix count it was computed at.
 fn log_summary(shared: &Shared, (then, fixes_then): (Instant, u64)) -> (Instant, u64) {
-    let (counters, motes, sample) = match shared.pipeline.lock() {
-        Ok(p) => (p.counters(), p.mote_count(), p.sample_position()),
-        Err(_) => return (then, fixes_then),
+    let (counters, motes, sample) = {
+        let p = shared.pipeline.lock().unwrap_or_else(|p| p.into_inner());
+        (p.counters(), p.mote_count(), p.sample_position())
     };
     let now = Instant::now();
     let dt = now.duration_since(then).as_secs_f64().max(1e-9);
@@ -628,10 +832,11 @@ fn log_summary(shared: &Shared, (then, fixes_then): (Instant, u64)) -> (Instant,
     };
     info!(
         target: "lighthoused::summary",
-        "{motes} motes, {rate:.1} fixes/s, {sample} ({} reports, {} CRC errors, {} stale refused)",
+        "{motes} motes, {rate:.1} fixes/s, {sample} ({} reports, {} CRC errors, {} stale refused, {} candidates refused)",
         counters.decoded_reports,
         counters.crc_errors,
-        counters.refused_stale
+        counters.refused_stale,
+        counters.candidates_discarded
     );
     (now, counters.fixes)
 }

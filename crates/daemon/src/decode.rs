@@ -29,6 +29,14 @@ pub(crate) enum Decoded {
     },
     /// An IMU record (counted, not tracked yet).
     Imu,
+    /// The start of a framed 802.15.4 frame from `mote`: the items up to the next `Frame`
+    /// are its records. Its sequence number is what duplicates are found by.
+    Frame {
+        /// The frame's source.
+        mote: MoteId,
+        /// Its 802.15.4 sequence number (absent when the frame suppresses it).
+        seq: Option<u8>,
+    },
     /// A base station's info block as a mote decoded it from the station's OOTX frames.
     StationInfo {
         /// The mote that sent it.
@@ -117,6 +125,10 @@ fn decode_psdu(
                     return;
                 }
             };
+            out(Decoded::Frame {
+                mote,
+                seq: mac.sequence_number,
+            });
             for record in payload.records() {
                 match record {
                     Ok(Record::Report(report)) => {

@@ -37,6 +37,7 @@
 //!   ([`StatsSnapshot`]) every `log.status_interval_s`.
 #![deny(missing_docs)]
 
+mod admission;
 pub mod config;
 mod daemon;
 mod decode;

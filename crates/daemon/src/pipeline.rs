@@ -14,6 +14,7 @@ use lighthouse_proto::report::StationInfoRepr;
 use lighthouse_track::{Fix, MAX_LIGHTHOUSES, Measurement, TrackerConfig, trackers::Poses};
 
 use crate::MoteId;
+use crate::admission::{Candidates, HeldReport, Offer};
 use crate::config::{ClockMode, Config};
 use crate::decode::{Decoded, GatewayDecoder};
 use crate::sample::{
@@ -21,7 +22,9 @@ use crate::sample::{
     MoteStatusSample, SampleTime, StationInfoSample, Uncertainty,
 };
 use crate::stats::{GatewayCounters, PipelineCounters};
-use crate::table::{AngleSlot, LastPose, Mote, MoteTable, Removal, StoredFix, TickStep};
+use crate::table::{
+    AngleSlot, LastPose, Mote, MoteTable, PendingTimeline, Removal, StoredFix, Switch, TickStep,
+};
 
 /// Errors of building a pipeline.
 #[derive(Debug, thiserror::Error)]
@@ -73,9 +76,16 @@ pub const CLOCK_LOCK_STD_PPM: f64 = 20.0;
 /// when only its last report is, and `lost` otherwise, seconds.
 pub const MOTE_RECENT_S: f64 = 1.0;
 
-/// Two motes reporting different base-station ids for one lighthouse index less than this many
-/// seconds apart count as a conflict (`station_info_conflicts`).
-pub const STATION_INFO_CONFLICT_WINDOW_S: f64 = 30.0;
+/// Most distinct blocks voted on per lighthouse index, and most voters kept per block.
+const MAX_BLOCKS_PER_INDEX: usize = 8;
+const MAX_VOTERS_PER_BLOCK: usize = 64;
+
+/// The motes that sent one info block (for the quorum), with when each last did.
+#[derive(Debug, Clone)]
+struct Vote {
+    info: StationInfoRepr,
+    voters: Vec<(MoteId, u64)>,
+}
 
 /// What the daemon knows about one base station (by lighthouse index).
 #[derive(Debug, Clone, Copy)]
@@ -195,8 +205,23 @@ pub struct Pipeline {
     restart_backstep_s: f64,
     publish_angles: bool,
     factory_calibration: bool,
-    /// The latest info block per lighthouse index, whichever mote sent it.
+    /// The info block per lighthouse index that a quorum of motes agreed on.
     stations: BTreeMap<u8, Station>,
+    /// Blocks reported per lighthouse index, with their voters.
+    votes: BTreeMap<u8, Vec<Vote>>,
+    /// Distinct motes needed to take a block (`calibration.quorum`).
+    quorum: usize,
+    vote_window_ns: u64,
+    /// Calibrations fixed in the config, by lighthouse index.
+    pins: BTreeMap<u8, FactoryCalibration>,
+    /// New addresses waiting for admission.
+    candidates: Candidates,
+    /// `validation.jump_slack_ms` in seconds.
+    jump_slack_s: f64,
+    /// `validation.timeline_confirm_reports`.
+    confirm_reports: usize,
+    /// `validation.dedupe_window_ms` in ns (0 = off).
+    dedupe_window_ns: u64,
     decoded: Vec<Decoded>,
     json: Vec<u8>,
 }
@@ -230,6 +255,20 @@ impl Pipeline {
             name: tracking.tracker.clone(),
             source,
         })?;
+        let mut trackers = trackers;
+        let pins: BTreeMap<u8, FactoryCalibration> = config
+            .calibration
+            .pins
+            .iter()
+            .map(|p| (p.lighthouse, FactoryCalibration { axes: p.rotors }))
+            .collect();
+        if tracking.factory_calibration {
+            for (&lighthouse, calibration) in &pins {
+                trackers.set_factory_calibration(usize::from(lighthouse), Some(*calibration));
+            }
+        }
+        let m = &config.motes;
+        let v = &config.validation;
         Ok(Pipeline {
             gateways: Vec::new(),
             table: MoteTable::new(config.motes.max_motes, config.motes.idle_expiry_s),
@@ -247,6 +286,21 @@ impl Pipeline {
             publish_angles: config.zenoh.publish_angles,
             factory_calibration: tracking.factory_calibration,
             stations: BTreeMap::new(),
+            votes: BTreeMap::new(),
+            quorum: config.calibration.quorum.max(1) as usize,
+            vote_window_ns: (config.calibration.vote_window_s * 1e9) as u64,
+            pins,
+            candidates: Candidates::new(
+                m.candidate_slots,
+                m.admission_reports,
+                m.admission_rate_per_s,
+                m.admission_burst,
+                tracking.tick_hz,
+            ),
+            jump_slack_s: v.jump_slack_ms / 1000.0,
+            confirm_reports: (v.timeline_confirm_reports as usize)
+                .clamp(1, crate::table::MAX_PENDING_REPORTS),
+            dedupe_window_ns: (v.dedupe_window_ms * 1e6) as u64,
             decoded: Vec::with_capacity(64),
             json: Vec::with_capacity(1024),
         })
@@ -289,8 +343,25 @@ impl Pipeline {
         g.framing_errors += after.framing_errors - before.framing_errors;
         g.radio_errors += after.radio_errors - before.radio_errors;
         g.reports += after.decoded_reports - before.decoded_reports;
+        // Whether the records of the current frame are dropped (a duplicate frame).
+        let mut skip = false;
         for item in decoded.drain(..) {
             match item {
+                Decoded::Frame { mote, seq } => {
+                    skip = false;
+                    if let (Some(seq), true) = (seq, self.dedupe_window_ns > 0)
+                        && let Some(m) = self.table.get_mut(&mote)
+                        && !m.seqs.accept(
+                            seq,
+                            host_unix_ns.saturating_sub(m.last_host_ns),
+                            self.dedupe_window_ns,
+                        )
+                    {
+                        skip = true;
+                        self.counters.duplicate_frames += 1;
+                    }
+                }
+                _ if skip => {}
                 Decoded::Report {
                     mote,
                     lighthouse,
@@ -381,7 +452,14 @@ impl Pipeline {
 
     /// The counters since start.
     pub fn counters(&self) -> PipelineCounters {
-        self.counters
+        let mut c = self.counters;
+        let a = self.candidates.counters;
+        c.candidate_reports = a.offered;
+        c.candidates_discarded = a.discarded;
+        c.candidates_replaced = a.replaced;
+        c.candidates_no_slot = a.no_slot;
+        c.admissions_throttled = a.throttled;
+        c
     }
 
     /// How many motes are in the table.
@@ -397,6 +475,11 @@ impl Pipeline {
     /// Bytes taken by the mote table's entries and their trackers' inline state.
     pub fn table_bytes(&self) -> usize {
         self.table.bytes()
+    }
+
+    /// Bytes of the candidate table (fixed: `motes.candidate_slots`).
+    pub fn candidate_bytes(&self) -> usize {
+        self.candidates.bytes()
     }
 
     /// The latest pose of `mote` serialised as a [`crate::PoseSample`], if it has one.
@@ -494,8 +577,13 @@ impl Pipeline {
             .min_by_key(|(id, _)| *id)
     }
 
-    /// A base station's info block from `mote`: stored per lighthouse index; when new or
-    /// changed, logged, published and (factory calibration on) given to every tracker.
+    /// A base station's info block from `mote`. Trusted only as far as it goes
+    /// (`docs/config.md`, "Base-station calibration trust"): from a tracked (admitted) mote, with
+    /// every calibration value finite and physically plausible
+    /// ([`FactoryCalibration::check_plausible`]); a new or changed block is stored, published
+    /// and (factory calibration on, the index not pinned) given to every tracker only once
+    /// `calibration.quorum` distinct motes sent it within `calibration.vote_window_s`. An
+    /// invalid block never replaces a valid one.
     fn on_station_info(
         &mut self,
         gateway: u16,
@@ -505,53 +593,108 @@ impl Pipeline {
         sink: &mut impl Sink,
     ) {
         let lighthouse = info.lighthouse;
-        let id = info.info.id;
-        let window_ns = (STATION_INFO_CONFLICT_WINDOW_S * 1e9) as u64;
-        let mut applied = None;
-        if let Some(known) = self.stations.get_mut(&lighthouse) {
-            if known.info.info.id != id
-                && known.mote != mote
-                && host_ns.saturating_sub(known.host_ns) < window_ns
-            {
-                self.counters.station_info_conflicts += 1;
+        if self.table.get(&mote).is_none() {
+            self.counters.station_info_unadmitted += 1;
+            return;
+        }
+        let calibration = FactoryCalibration::from_rotors(&info.info.fcal);
+        if let Err(why) = calibration.check_plausible() {
+            self.counters.station_info_invalid += 1;
+            if self.counters.station_info_invalid.is_power_of_two() {
                 tracing::warn!(
                     lighthouse,
-                    id = %format_args!("{id:08x}"),
                     mote = %mote,
-                    other_id = %format_args!("{:08x}", known.info.info.id),
-                    other_mote = %known.mote,
-                    "two motes report different base stations for one lighthouse index"
+                    cause = %why,
+                    invalid = self.counters.station_info_invalid,
+                    "base station info with an implausible calibration: ignored"
                 );
             }
-            let unchanged = known.info == info;
+            return;
+        }
+        if let Some(known) = self.stations.get_mut(&lighthouse)
+            && known.info == info
+        {
             known.mote = mote;
             known.gateway = gateway;
             known.host_ns = host_ns;
-            if unchanged {
-                return;
-            }
-            applied = known.applied;
+            return;
         }
+        // A vote for this block.
+        let window = self.vote_window_ns;
+        let votes = self.votes.entry(lighthouse).or_default();
+        for v in votes.iter_mut() {
+            v.voters
+                .retain(|(_, t)| host_ns.saturating_sub(*t) <= window);
+        }
+        votes.retain(|v| !v.voters.is_empty());
+        let k = match votes.iter().position(|v| v.info == info) {
+            Some(k) => k,
+            None => {
+                if votes.len() >= MAX_BLOCKS_PER_INDEX
+                    && let Some((weakest, _)) =
+                        votes.iter().enumerate().min_by_key(|(_, v)| v.voters.len())
+                {
+                    votes.swap_remove(weakest);
+                }
+                votes.push(Vote {
+                    info,
+                    voters: Vec::new(),
+                });
+                votes.len() - 1
+            }
+        };
+        let vote = &mut votes[k];
+        match vote.voters.iter().position(|(m, _)| *m == mote) {
+            Some(i) => vote.voters[i].1 = host_ns,
+            None if vote.voters.len() < MAX_VOTERS_PER_BLOCK => vote.voters.push((mote, host_ns)),
+            None => {}
+        }
+        let agreed = vote.voters.len();
+        if let Some(known) = self.stations.get(&lighthouse) {
+            self.counters.station_info_conflicts += 1;
+            if self.counters.station_info_conflicts.is_power_of_two() {
+                tracing::warn!(
+                    lighthouse,
+                    id = %format_args!("{:08x}", info.info.id),
+                    mote = %mote,
+                    known_id = %format_args!("{:08x}", known.info.info.id),
+                    known_mote = %known.mote,
+                    agreed,
+                    quorum = self.quorum,
+                    "a mote reports a base-station block that differs from the one in use"
+                );
+            }
+        }
+        if agreed < self.quorum {
+            self.counters.station_info_pending += 1;
+            return;
+        }
+        self.votes.remove(&lighthouse);
         self.counters.station_info_changed += 1;
         let i = &info.info;
         tracing::info!(
             lighthouse,
-            id = %format_args!("{id:08x}"),
+            id = %format_args!("{:08x}", i.id),
             mode = i.mode_current,
             fw = i.firmware_version(),
             protocol = i.protocol_version(),
             mote = %mote,
+            motes = agreed,
             "base station info"
         );
-        let calibration = FactoryCalibration::from_rotors(&i.fcal);
-        let finite = calibration.is_finite();
-        if self.factory_calibration && !finite {
-            tracing::warn!(
-                lighthouse,
-                "base station calibration has non-finite values: not applied"
-            );
-        }
-        let target = (self.factory_calibration && finite).then_some(calibration);
+        let pinned = self.pins.get(&lighthouse).copied();
+        let target = if let Some(pin) = pinned {
+            if pin != calibration {
+                tracing::warn!(
+                    lighthouse,
+                    "the motes' block differs from the pinned calibration: the pin stays"
+                );
+            }
+            self.factory_calibration.then_some(pin)
+        } else {
+            self.factory_calibration.then_some(calibration)
+        };
+        let applied = self.stations.get(&lighthouse).and_then(|s| s.applied);
         if target != applied {
             let index = usize::from(lighthouse);
             // motes seen from now on get it from the factory, the tracked ones directly
@@ -559,7 +702,6 @@ impl Pipeline {
             for (_, m) in self.table.iter_mut() {
                 m.tracker.set_factory_calibration(index, target);
             }
-            applied = target;
         }
         self.stations.insert(
             lighthouse,
@@ -568,7 +710,7 @@ impl Pipeline {
                 mote,
                 gateway,
                 host_ns,
-                applied,
+                applied: target,
             },
         );
         if let Some(json) = self.station_info_json(lighthouse) {
@@ -576,6 +718,7 @@ impl Pipeline {
         }
     }
 
+    /// One decoded report: to the mote if it is tracked, else to the candidates (admission).
     #[allow(clippy::too_many_arguments)]
     fn on_report(
         &mut self,
@@ -588,73 +731,196 @@ impl Pipeline {
         sweep_ticks: u32,
         sink: &mut impl Sink,
     ) {
-        let lighthouse = usize::from(lighthouse);
-        if lighthouse >= self.poses.len() {
+        if usize::from(lighthouse) >= self.poses.len() {
             self.counters.bad_lighthouse += 1;
             return;
         }
-        if self.table.get(&mote_id).is_none() {
-            let counters = &mut self.counters;
-            let ctx = StatusContext {
-                gateways: &self.gateways,
-                tracker: &self.tracker_name,
-                nominal_hz: self.tick_hz,
-            };
-            let json = &mut self.json;
-            self.table.make_room(|id, mote, why| {
-                counters.evictions += 1;
-                tracing::debug!(mote = %id, "mote evicted: table full");
-                json.clear();
-                if serde_json::to_writer(&mut *json, &ctx.status(id, mote, host_ns, Some(why)))
-                    .is_ok()
-                {
-                    sink.mote_status(id, json);
-                }
-                sink.mote_removed(id, why);
-            });
-            let tracker = self.trackers.build();
-            let clock = MoteClock::new(self.clock_mode, self.tick_hz);
-            self.table.insert(
-                mote_id,
-                Mote::new(gateway, host_ns, self.poses.len(), clock, tracker),
-            );
-            self.counters.motes_added += 1;
-            sink.mote_added(mote_id);
+        let report = HeldReport {
+            lighthouse,
+            axis,
+            sync_ticks,
+            sweep_ticks,
+            host_ns,
+        };
+        if self.table.get(&mote_id).is_some() {
+            self.feed(gateway, mote_id, vec![report], sink);
+            return;
         }
-        let Some(mote) = self.table.get_mut(&mote_id) else {
+        let angle = lighthouse_proto::pulse::sweep_ticks_to_angle_rad(sweep_ticks, self.tick_hz);
+        if !(angle > self.min_angle_rad && angle < self.max_angle_rad) {
+            self.counters.invalid_angles += 1;
+            return;
+        }
+        let Offer::Admit(held) = self.candidates.offer(gateway, mote_id, report) else {
             return;
         };
-        mote.gateway = gateway;
-        mote.last_host_ns = host_ns;
+        self.admit(gateway, host_ns, mote_id, sink);
+        self.feed(gateway, mote_id, held, sink);
+    }
+
+    /// Puts a new mote in the table (evicting the longest idle at the cap).
+    fn admit(&mut self, gateway: u16, host_ns: u64, mote_id: MoteId, sink: &mut impl Sink) {
+        let counters = &mut self.counters;
+        let ctx = StatusContext {
+            gateways: &self.gateways,
+            tracker: &self.tracker_name,
+            nominal_hz: self.tick_hz,
+        };
+        let json = &mut self.json;
+        self.table.make_room(|id, mote, why| {
+            counters.evictions += 1;
+            tracing::debug!(mote = %id, "mote evicted: table full");
+            json.clear();
+            if serde_json::to_writer(&mut *json, &ctx.status(id, mote, host_ns, Some(why))).is_ok()
+            {
+                sink.mote_status(id, json);
+            }
+            sink.mote_removed(id, why);
+        });
+        let tracker = self.trackers.build();
+        let clock = MoteClock::new(self.clock_mode, self.tick_hz);
+        self.table.insert(
+            mote_id,
+            Mote::new(gateway, host_ns, self.poses.len(), clock, tracker),
+        );
+        self.counters.motes_added += 1;
+        sink.mote_added(mote_id);
+    }
+
+    /// Feeds reports of a tracked mote in order; a confirmed timeline switch puts its held
+    /// reports first in line.
+    fn feed(
+        &mut self,
+        gateway: u16,
+        mote_id: MoteId,
+        reports: Vec<HeldReport>,
+        sink: &mut impl Sink,
+    ) {
+        let mut queue: std::collections::VecDeque<HeldReport> = reports.into();
+        while let Some(r) = queue.pop_front() {
+            if let Some(replay) = self.timed_report(gateway, mote_id, r, sink) {
+                for held in replay.into_iter().rev() {
+                    queue.push_front(held);
+                }
+            }
+        }
+    }
+
+    /// The tick checks of one report of a tracked mote. A report on the mote's timeline is
+    /// measured; one that would restart the mote (time far back) or jump it ahead (mote time
+    /// running ahead of the host time since its previous report by more than
+    /// `validation.jump_slack_ms` + 10%) is held as evidence for a new timeline, taken only
+    /// when `validation.timeline_confirm_reports` consistent reports agree and none arrived on
+    /// the current one meanwhile: then the held reports are returned for replay.
+    fn timed_report(
+        &mut self,
+        gateway: u16,
+        mote_id: MoteId,
+        r: HeldReport,
+        sink: &mut impl Sink,
+    ) -> Option<Vec<HeldReport>> {
+        let mote = self.table.get_mut(&mote_id)?;
         mote.counters.reports = mote.counters.reports.wrapping_add(1);
 
         let rate = mote.clock.rate_hz(self.tick_hz);
-        let rate_std_ppm = mote.clock.std_ppm();
-        let angle_rad = lighthouse_proto::pulse::sweep_ticks_to_angle_rad(sweep_ticks, rate);
+        let angle_rad = lighthouse_proto::pulse::sweep_ticks_to_angle_rad(r.sweep_ticks, rate);
         if !(angle_rad > self.min_angle_rad && angle_rad < self.max_angle_rad) {
             self.counters.invalid_angles += 1;
             mote.counters.rejected = mote.counters.rejected.wrapping_add(1);
-            return;
+            return None;
         }
         let backstep_ticks = (self.restart_backstep_s * rate) as u64;
-        let ticks = match mote.ticks.step(sync_ticks, backstep_ticks) {
-            TickStep::Forward(t) => t,
-            TickStep::Backward => {
-                self.counters.bad_ticks += 1;
-                mote.counters.rejected = mote.counters.rejected.wrapping_add(1);
-                return;
+        let switch = match mote.ticks.last() {
+            None => None,
+            Some(last) => {
+                let step = i64::from(r.sync_ticks.wrapping_sub(last as u32) as i32);
+                if step >= 0 {
+                    let ahead_s = step as f64 / rate;
+                    let host_s = r.host_ns.saturating_sub(mote.last_host_ns) as f64 / 1e9;
+                    (ahead_s > host_s * 1.1 + self.jump_slack_s).then_some(Switch::Jump)
+                } else if step.unsigned_abs() > backstep_ticks {
+                    Some(Switch::Restart)
+                } else {
+                    self.counters.bad_ticks += 1;
+                    mote.counters.rejected = mote.counters.rejected.wrapping_add(1);
+                    return None;
+                }
             }
-            TickStep::Restart => {
+        };
+        let Some(switch) = switch else {
+            if mote.pending.take().is_some() {
+                self.counters.timeline_rejected += 1;
+            }
+            let TickStep::Forward(ticks) = mote.ticks.step(r.sync_ticks, u64::MAX) else {
+                return None;
+            };
+            self.measure(gateway, mote_id, r, ticks, angle_rad, sink);
+            return None;
+        };
+        // Evidence for another timeline.
+        let max_step = (self.jump_slack_s.max(0.05) * rate) as u64;
+        match &mut mote.pending {
+            Some(p) if p.continues(r.sync_ticks, max_step) => p.reports.push(r),
+            pending => {
+                if pending.is_some() {
+                    self.counters.timeline_rejected += 1;
+                }
+                *pending = Some(Box::new(PendingTimeline {
+                    switch,
+                    reports: vec![r],
+                }));
+            }
+        }
+        let held = mote.pending.as_ref().map_or(0, |p| p.reports.len());
+        if held < self.confirm_reports {
+            self.counters.timeline_held += 1;
+            return None;
+        }
+        let pending = mote.pending.take()?;
+        match pending.switch {
+            Switch::Restart => {
                 self.counters.clock_resets += 1;
                 mote.counters.restarts = mote.counters.restarts.wrapping_add(1);
                 tracing::info!(mote = %mote_id, "mote clock went back: restart, state reset");
                 mote.reset();
-                match mote.ticks.step(sync_ticks, backstep_ticks) {
-                    TickStep::Forward(t) => t,
-                    _ => return,
+            }
+            Switch::Jump => {
+                self.counters.timeline_jumps += 1;
+                tracing::info!(mote = %mote_id, "mote time jumped ahead (confirmed)");
+                if let Some(first) = pending.reports.first() {
+                    mote.ticks.jump_to(first.sync_ticks);
+                    mote.last_host_ns = first.host_ns;
                 }
             }
+        }
+        Some(pending.reports)
+    }
+
+    /// Measures one report on the mote's timeline (`ticks` = its unwrapped sync): angle slot,
+    /// angles sample, tracker, pose.
+    fn measure(
+        &mut self,
+        gateway: u16,
+        mote_id: MoteId,
+        r: HeldReport,
+        ticks: u64,
+        angle_rad: f64,
+        sink: &mut impl Sink,
+    ) {
+        let Some(mote) = self.table.get_mut(&mote_id) else {
+            return;
         };
+        let (lighthouse, axis, sync_ticks, sweep_ticks, host_ns) = (
+            usize::from(r.lighthouse),
+            r.axis,
+            r.sync_ticks,
+            r.sweep_ticks,
+            r.host_ns,
+        );
+        mote.gateway = gateway;
+        mote.last_host_ns = mote.last_host_ns.max(host_ns);
+        let rate = mote.clock.rate_hz(self.tick_hz);
+        let rate_std_ppm = mote.clock.std_ppm();
         // The angle is measured when the laser crosses the mote, `sweep_ticks` after the sync
         // (2.8-5.6 ms at +-30 deg, up to 8.3 ms): that is the measurement's time for the
         // tracker. Keep the mote's time non-decreasing even if the rate estimate moves.

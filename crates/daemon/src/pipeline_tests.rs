@@ -134,6 +134,10 @@ fn config(tracker: &str) -> Config {
     let mut c = Config::default();
     c.tracking.tracker = tracker.to_string();
     c.tracking.clock = ClockMode::Fixed;
+    // The admission rule has tests of its own (`admission`, and below): here a mote is admitted
+    // on its second report of a lighthouse (a round's A elevation), and the held reports are
+    // replayed, so a round gives a fix as it would without admission.
+    c.motes.admission_reports = 1;
     c
 }
 
@@ -274,7 +278,10 @@ fn bad_values_are_counted_not_used() {
     let mut p = pipeline(&c);
     let mut sink = Collect::default();
     let sw = sweeps(POINT_1);
-    let sync = 100_000u32;
+    // The mote is tracked first (one good round), then sends the bad values.
+    p.push(0, &round(9, 7, 0, POINT_1), 1, &mut sink);
+    let before = p.counters();
+    let sync = 1_000_000u32;
     let report = |lighthouse, axis, sync_ticks, sweep_ticks| {
         Record::Report(ReportRepr {
             lighthouse,
@@ -295,14 +302,18 @@ fn bad_values_are_counted_not_used() {
         report(0, Axis::Azimuth, sync + 30, sw[0].2),
         report(0, Axis::Elevation, sync + 25, sw[1].2),
     ];
-    p.push(0, &framed_frame(9, 0, &records), 1, &mut sink);
+    p.push(0, &framed_frame(9, 8, &records), 1, &mut sink);
     let counters = p.counters();
-    assert_eq!(counters.decoded_reports, 5);
+    assert_eq!(counters.decoded_reports - before.decoded_reports, 5);
     assert_eq!(counters.bad_lighthouse, 1);
     assert_eq!(counters.invalid_angles, 2);
     assert_eq!(counters.bad_ticks, 1);
-    assert_eq!(counters.measurements, 1);
-    assert_eq!(counters.fixes, 0);
+    assert_eq!(counters.measurements - before.measurements, 1);
+    assert_eq!(
+        counters.fixes - before.fixes,
+        1,
+        "the good one updates the latest fix"
+    );
     // An unknown payload version is a radio error, not a crash.
     let mut frame_psdu = [0u8; 127];
     let mac = mac::Repr::broadcast_data(0xCAFE, 9, 1);
@@ -373,8 +384,8 @@ fn stale_fixes_are_refused() {
             ootx_bit: None,
         }));
     }
-    for chunk in records.chunks(4) {
-        p.push(0, &framed_frame(1, 1, chunk), 2, &mut sink);
+    for (i, chunk) in records.chunks(4).enumerate() {
+        p.push(0, &framed_frame(1, 1 + i as u8, chunk), 2, &mut sink);
     }
     let counters = p.counters();
     // B's angles are 8 slots older per step: fresh for 100 ms (12 slots), refused after.
@@ -597,48 +608,79 @@ mod station_info {
     const S: u64 = 1_000_000_000;
 
     #[test]
-    fn kept_per_index_published_when_new_or_changed_and_conflicts_counted() {
+    fn a_block_is_taken_from_a_quorum_of_tracked_motes_and_never_replaced_by_an_invalid_one() {
         let c = config("latest");
+        assert_eq!(c.calibration.quorum, 2, "the default quorum");
         let mut p = pipeline(&c);
         let mut sink = Collect::default();
         let schema: serde_json::Value = serde_json::from_str(STATION_INFO_SCHEMA).unwrap();
         let validator = jsonschema::validator_for(&schema).unwrap();
+        // motes 1, 2 and 3 are tracked
+        for m in 1..=3u64 {
+            p.push(0, &round(m, 0, 0, POINT_1), 9 * S, &mut sink);
+        }
         let a = block(0x51B0_0000, 1.0);
-        let b = block(0x51B0_0001, 0.5);
-        // first A from mote 1: published
-        p.push(0, &info_frame(1, 0, 0, a), 10 * S, &mut sink);
-        // the same block from mote 2: counted, not published again
-        p.push(0, &info_frame(2, 0, 0, a), 11 * S, &mut sink);
-        // B from mote 1
-        p.push(0, &info_frame(1, 1, 1, b), 12 * S, &mut sink);
-        // A changes (its unlock counter moved): published again, no conflict (same id)
-        let mut a2 = a;
-        a2.sys_unlock_count = 1;
-        p.push(0, &info_frame(1, 2, 0, a2), 13 * S, &mut sink);
+        // from an address that is not tracked: ignored
+        p.push(0, &info_frame(99, 0, 0, a), 10 * S, &mut sink);
+        assert_eq!(p.counters().station_info_unadmitted, 1);
+        // from mote 1 alone: a vote, not taken
+        p.push(0, &info_frame(1, 1, 0, a), 10 * S, &mut sink);
+        assert!(p.station_info(0).is_none());
+        assert_eq!(p.counters().station_info_pending, 1);
+        // mote 2 agrees: taken, published, applied
+        p.push(0, &info_frame(2, 1, 0, a), 11 * S, &mut sink);
+        let cal_a = FactoryCalibration::from_rotors(&a.fcal);
+        assert_eq!(p.station_info(0).unwrap().id, "51b00000");
+        assert_eq!(p.applied_calibration(0), Some(cal_a));
+        // mote 3 sends it too: unchanged, not published again
+        p.push(0, &info_frame(3, 1, 0, a), 12 * S, &mut sink);
+        assert_eq!(sink.station_infos.len(), 1);
+        assert_eq!(p.counters().station_info_changed, 1);
+
+        // A NaN block, an absurd one (a 1 rad phase) and a plausible but wrong one (phase off by
+        // 0.01 rad), each from one mote: none is taken.
+        let mut nan = a;
+        nan.fcal[0].phase = f32::NAN;
+        let mut absurd = a;
+        absurd.fcal[1].phase = 1.0;
+        let mut wrong = a;
+        wrong.fcal[0].phase += 0.01;
+        // as it comes off the air (float16)
+        let wrong = {
+            let mut bytes = [0u8; INFO_V6_LEN];
+            wrong.emit(&mut bytes);
+            BaseStationInfo::parse(&bytes).unwrap()
+        };
+        p.push(0, &info_frame(1, 2, 0, nan), 13 * S, &mut sink);
+        p.push(0, &info_frame(1, 3, 0, absurd), 13 * S, &mut sink);
+        assert_eq!(p.counters().station_info_invalid, 2);
+        p.push(0, &info_frame(1, 4, 0, wrong), 13 * S, &mut sink);
         let counters = p.counters();
-        assert_eq!(
-            (
-                counters.station_info_received,
-                counters.station_info_changed,
-                counters.station_info_conflicts
-            ),
-            (4, 3, 0)
-        );
-        // no mote entered the table for an info block alone
-        assert!(sink.added.is_empty());
-        let published: Vec<(MoteId, u8)> = sink
-            .station_infos
-            .iter()
-            .map(|(m, l, _)| (*m, *l))
-            .collect();
-        assert_eq!(
-            published,
-            [
-                (MoteId::Extended(1), 0),
-                (MoteId::Extended(1), 1),
-                (MoteId::Extended(1), 0)
-            ]
-        );
+        assert_eq!(counters.station_info_conflicts, 1);
+        assert_eq!(p.applied_calibration(0), Some(cal_a));
+        assert_eq!(sink.station_infos.len(), 1);
+        // The invalid ones from every mote: still never taken.
+        for m in 2..=3u64 {
+            p.push(0, &info_frame(m, 2, 0, nan), 14 * S, &mut sink);
+            p.push(0, &info_frame(m, 3, 0, absurd), 14 * S, &mut sink);
+        }
+        assert_eq!(p.counters().station_info_invalid, 6);
+        assert_eq!(p.applied_calibration(0), Some(cal_a));
+        // The plausible one from a second mote: a quorum, taken (a station that really was
+        // re-calibrated or replaced is followed).
+        p.push(0, &info_frame(2, 4, 0, wrong), 14 * S, &mut sink);
+        let cal_wrong = FactoryCalibration::from_rotors(&wrong.fcal);
+        assert_eq!(p.applied_calibration(0), Some(cal_wrong));
+        assert_eq!(p.counters().station_info_changed, 2);
+        assert_eq!(sink.station_infos.len(), 2);
+        // Votes expire: a block from mote 1 now and from mote 3 after the vote window is no
+        // quorum.
+        let mut b = a;
+        b.id = 0x0BAD_0000;
+        p.push(0, &info_frame(1, 5, 1, b), 20 * S, &mut sink);
+        p.push(0, &info_frame(3, 5, 1, b), 20 * S + 61 * S, &mut sink);
+        assert!(p.station_info(1).is_none());
+
         for (_, _, json) in &sink.station_infos {
             let value: serde_json::Value = serde_json::from_slice(json).unwrap();
             let errors: Vec<String> = validator
@@ -653,46 +695,41 @@ mod station_info {
         assert_eq!((first.fw_version, first.protocol_version), (436, 6));
         assert_eq!((first.mode, first.hw_version, first.sys_faults), (0, 9, 0));
         assert_eq!(first.accel_dir, [0, 127, -1]);
-        assert_eq!(first.mote, "0000000000000001");
+        assert_eq!(first.mote, "0000000000000002");
         assert_eq!(first.gateway, "gw0");
-        assert_eq!(first.host_unix_ns, 10 * S);
+        assert_eq!(first.host_unix_ns, 11 * S);
         // the calibration values exactly as sent (float16 -> f32 -> f64, no rounding on the way)
         assert_eq!(first.fcal[0].phase, Some(f64::from(a.fcal[0].phase)));
         assert_eq!(first.fcal[1].gibmag, Some(f64::from(a.fcal[1].gibmag)));
         assert_eq!(first.fcal[0].gibphase, Some(f64::from(a.fcal[0].gibphase)));
-        // the latest per index
-        let latest_a = p.station_info(0).unwrap();
-        assert_eq!(
-            (latest_a.sys_unlock_count, latest_a.host_unix_ns),
-            (1, 13 * S)
-        );
-        assert_eq!(p.station_info(1).unwrap().id, "51b00001");
-        assert_eq!(p.station_lighthouses().collect::<Vec<_>>(), [0, 1]);
-        assert!(p.station_info(2).is_none());
+        assert_eq!(p.counters().radio_errors + p.counters().unknown_records, 0);
+    }
 
-        // mote 2 says index 0 is another station, 5 s after mote 1's block: a conflict (and the
-        // latest block wins)
-        let other = block(0x0BAD_0000, 0.2);
-        p.push(0, &info_frame(2, 1, 0, other), 18 * S, &mut sink);
-        assert_eq!(p.counters().station_info_conflicts, 1);
-        assert_eq!(p.station_info(0).unwrap().id, "0bad0000");
-        // mote 1 insists on its own, right after: another conflict
-        p.push(0, &info_frame(1, 3, 0, a2), 19 * S, &mut sink);
-        assert_eq!(p.counters().station_info_conflicts, 2);
-        // a station replaced long after the last report of the old one is no conflict
-        let new = block(0x0000_0042, 1.0);
-        p.push(0, &info_frame(2, 2, 0, new), 19 * S + 31 * S, &mut sink);
-        let counters = p.counters();
-        assert_eq!(counters.station_info_conflicts, 2);
-        assert_eq!(
-            (
-                counters.station_info_received,
-                counters.station_info_changed
-            ),
-            (7, 6)
-        );
-        assert_eq!(sink.station_infos.len(), 6);
-        assert_eq!(counters.radio_errors + counters.unknown_records, 0);
+    #[test]
+    fn a_pinned_calibration_is_applied_from_the_start_and_never_replaced() {
+        let a = block(0x51B0_0000, 1.0);
+        let pin = FactoryCalibration::from_rotors(&a.fcal);
+        let mut c = config("latest");
+        c.calibration.quorum = 1;
+        c.calibration.pins = vec![crate::config::PinnedCalibration {
+            lighthouse: 0,
+            rotors: pin.axes,
+        }];
+        c.validate().unwrap();
+        let mut p = pipeline(&c);
+        let mut sink = Collect::default();
+        p.push(0, &round(1, 0, 0, POINT_1), S, &mut sink);
+        let mut other = a;
+        other.fcal[0].phase += 0.02;
+        p.push(0, &info_frame(1, 1, 0, other), 2 * S, &mut sink);
+        // published (what the stations say), not applied (the pin stays)
+        assert_eq!(sink.station_infos.len(), 1);
+        assert_eq!(p.applied_calibration(0), Some(pin));
+        // an implausible pin is a config error naming the key
+        let mut bad = c.clone();
+        bad.calibration.pins[0].rotors[0].tilt = 0.5;
+        let err = bad.validate().unwrap_err().to_string();
+        assert!(err.contains("calibration.pin.rotors"), "{err}");
     }
 
     /// Reports of `point` as a mote would send them from stations whose rotors distort their
@@ -756,6 +793,8 @@ mod station_info {
         for on in [true, false] {
             let mut c = config("latest");
             c.tracking.factory_calibration = on;
+            // one mote's word is enough here (the quorum has its own test)
+            c.calibration.quorum = 1;
             let mut p = pipeline(&c);
             // mote 1 is tracked before the stations' blocks arrive: its angles are distorted
             let before = last_position(&mut p, 1, 0, cal);
@@ -763,8 +802,9 @@ mod station_info {
             assert!(off > 0.01, "the calibration moves the fix by {off} m");
             eprintln!("factory calibration {on}: uncalibrated fix {off:.4} m off");
             let mut sink = Collect::default();
-            p.push(0, &info_frame(9, 0, 0, a), 0, &mut sink);
-            p.push(0, &info_frame(9, 1, 1, b), 0, &mut sink);
+            // (sequence numbers just before mote 1's next rounds, as its radio would send them)
+            p.push(0, &info_frame(1, 250, 0, a), 0, &mut sink);
+            p.push(0, &info_frame(1, 251, 1, b), 0, &mut sink);
             assert_eq!(sink.station_infos.len(), 2, "published either way");
             // mote 1 (tracked) and mote 2 (new) after the blocks
             let tracked = last_position(&mut p, 1, 5, cal);
@@ -983,27 +1023,36 @@ mod mote_status {
         assert_eq!(status.state, MoteStateName::Lost);
         assert!((status.last_heard_age_s - 2.0).abs() < 1e-9);
 
-        // A restart (ticks jump far back): counted, the estimate starts over.
-        let restart = framed_frame(
-            1,
-            0,
-            &[Record::Report(ReportRepr {
-                lighthouse: 0,
-                axis: Axis::Azimuth,
-                sync_ticks: 10,
-                // About boresight (pi/2 is rate / 240 ticks).
-                sweep_ticks: 45_000,
-                ootx_bit: None,
-            })],
-        );
-        p.push(0, &restart, last_ns + 3_000_000_000, &mut sink);
+        // A restart (ticks jump far back): taken once three reports agree on the new timeline
+        // (one alone is held), counted, the estimate starts over.
+        let restart = |k: u32| {
+            framed_frame(
+                1,
+                200 + k as u8,
+                &[Record::Report(ReportRepr {
+                    lighthouse: 0,
+                    axis: Axis::Azimuth,
+                    sync_ticks: 10 + k * SLOT_TICKS,
+                    // About boresight (pi/2 is rate / 240 ticks).
+                    sweep_ticks: 45_000,
+                    ootx_bit: None,
+                })],
+            )
+        };
+        p.push(0, &restart(0), last_ns + 3_000_000_000, &mut sink);
+        assert_eq!(p.counters().clock_resets, 0, "one report is no evidence");
+        assert_eq!(p.counters().timeline_held, 1);
+        for k in 1..3 {
+            p.push(0, &restart(k), last_ns + 3_000_000_000, &mut sink);
+        }
         let status = p
             .mote_status(MoteId::Extended(1), last_ns + 3_000_000_000)
             .unwrap();
         assert_eq!(status.counters.restarts, 1);
         assert_eq!(p.counters().clock_resets, 1);
         assert!(!status.clock.locked);
-        assert!(status.clock.events.unwrap().accepted < 2);
+        // three reports since the restart: one anchors, at most two update
+        assert!(status.clock.events.unwrap().accepted < 3);
     }
 
     #[test]

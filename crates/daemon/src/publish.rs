@@ -1,12 +1,13 @@
 //! Zenoh side of the daemon: the session (peer with scouting by default, or a json5 file,
-//! listen/connect endpoints), per-mote publishers of poses, angles and mote status
+//! listen/connect endpoints), keyed puts of every mote's poses, angles and status on one
+//! declared prefix
 //! (`CongestionControl::Drop` for live sources, so a slow subscriber never stalls the reader;
 //! `Block` for replays, so none is lost: `[zenoh] congestion`), liveliness tokens, the
 //! latest-pose queryable, the base-station info publishers and their latest-info queryable,
 //! and the status publishers.
 use std::collections::HashMap;
-use std::sync::Arc;
 use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex};
 
 use anyhow::{Context, anyhow};
 use zenoh::Wait;
@@ -65,33 +66,39 @@ pub(crate) async fn open(config: &ZenohConfig) -> anyhow::Result<zenoh::Session>
         .map_err(|e| anyhow!("cannot open the zenoh session: {e}"))
 }
 
-/// A mote's declared publishers and token.
-struct MoteOutlets {
-    pose: Publisher<'static>,
-    status: Publisher<'static>,
-    angles: Option<Publisher<'static>>,
-    token: Option<LivelinessToken>,
-}
-
-/// What the engine publishes with.
+/// What the engine and the housekeeping task publish with (shared behind an `Arc`).
+///
+/// Per-mote samples are keyed puts on two key expressions declared once at start
+/// (`<prefix>/mote` and `<prefix>/base`), never per-mote publishers: Zenoh 1.10 gives every
+/// declared key expression (each `declare_publisher` declares one) an id from a 16-bit counter
+/// that is never reused (`zenoh/src/api/session.rs`: `expr_id_counter: AtomicExprId`, "@TODO:
+/// manage rollover and uniqueness"; `ExprId = u16` in `zenoh-protocol`), and it looks up an
+/// existing declaration by a linear scan of all of them (`declare_prefix`). After ~65 k
+/// declarations the ids wrap, collide with live ones and the subscribers drop the samples
+/// ("Received Data for unknown expr_id"); before that, each new mote costs time that grows with
+/// the table. A put on `prefix.join("<id>/pose")` carries the declared prefix's id and the
+/// suffix, so it costs no declaration at all. The only per-mote Zenoh entity is the liveliness
+/// token, whose id is a 32-bit entity id (`Runtime::next_id`) and which declares no key
+/// expression.
 pub(crate) struct Outlets {
     session: zenoh::Session,
+    /// `<prefix>/mote`, declared once.
+    motes_ke: KeyExpr<'static>,
+    /// `<prefix>/base`, declared once.
+    base_ke: KeyExpr<'static>,
     prefix: String,
     publish_angles: bool,
     liveliness: bool,
-    motes: HashMap<MoteId, MoteOutlets>,
+    tokens: Mutex<HashMap<MoteId, LivelinessToken>>,
     daemon_status: Publisher<'static>,
     gateway_status: Vec<Publisher<'static>>,
-    /// `<prefix>/base/<index>/info`, declared when the first block of that index comes.
-    base_info: HashMap<u8, Publisher<'static>>,
-    queryable: Option<Queryable<()>>,
-    base_queryable: Option<Queryable<()>>,
-    /// Congestion control of every publisher ([`crate::config::Congestion`]).
+    queryables: Mutex<Vec<Queryable<()>>>,
+    /// Congestion control of every put ([`crate::config::Congestion`]).
     congestion: CongestionControl,
 }
 
 impl Outlets {
-    /// Declares the status publishers and the latest-pose queryable.
+    /// Declares the two key prefixes, the status publishers and the queryables.
     pub(crate) async fn declare(
         session: zenoh::Session,
         config: &ZenohConfig,
@@ -106,6 +113,14 @@ impl Outlets {
         } else {
             CongestionControl::Drop
         };
+        let motes_ke = session
+            .declare_keyexpr(format!("{prefix}/mote"))
+            .await
+            .map_err(|e| anyhow!("declaring the mote key prefix: {e}"))?;
+        let base_ke = session
+            .declare_keyexpr(format!("{prefix}/base"))
+            .await
+            .map_err(|e| anyhow!("declaring the base key prefix: {e}"))?;
         let status = |key: String| {
             session
                 .declare_publisher(key)
@@ -138,114 +153,82 @@ impl Outlets {
             .map_err(|e| anyhow!("declaring the base-station info queryable: {e}"))?;
         Ok(Outlets {
             session,
+            motes_ke,
+            base_ke,
             prefix,
             publish_angles: config.publish_angles,
             liveliness: config.liveliness,
-            motes: HashMap::new(),
+            tokens: Mutex::new(HashMap::new()),
             daemon_status,
             gateway_status,
-            base_info: HashMap::new(),
-            queryable: Some(queryable),
-            base_queryable: Some(base_queryable),
+            queryables: Mutex::new(vec![queryable, base_queryable]),
             congestion,
         })
     }
 
-    /// Declares a new mote's publishers and liveliness token.
-    pub(crate) fn add_mote(&mut self, mote: MoteId) -> anyhow::Result<()> {
-        let declare = |key: String| {
-            self.session
-                .declare_publisher(key)
-                .encoding(Encoding::APPLICATION_JSON)
-                .congestion_control(self.congestion)
-                .wait()
-                .map_err(|e| anyhow!("declaring a publisher for mote {mote}: {e}"))
-        };
-        let pose = declare(keys::pose(&self.prefix, mote))?;
-        let status = declare(keys::mote_status(&self.prefix, mote))?;
-        let angles = if self.publish_angles {
-            Some(declare(keys::angles(&self.prefix, mote))?)
-        } else {
-            None
-        };
-        let token = if self.liveliness {
-            Some(
-                self.session
-                    .liveliness()
-                    .declare_token(keys::alive(&self.prefix, mote))
-                    .wait()
-                    .map_err(|e| anyhow!("declaring the liveliness token of mote {mote}: {e}"))?,
-            )
-        } else {
-            None
-        };
-        self.motes.insert(
-            mote,
-            MoteOutlets {
-                pose,
-                status,
-                angles,
-                token,
-            },
-        );
+    /// Declares a new mote's liveliness token (its samples need no declaration).
+    pub(crate) fn add_mote(&self, mote: MoteId) -> anyhow::Result<()> {
+        if !self.liveliness {
+            return Ok(());
+        }
+        let token = self
+            .session
+            .liveliness()
+            .declare_token(keys::alive(&self.prefix, mote))
+            .wait()
+            .map_err(|e| anyhow!("declaring the liveliness token of mote {mote}: {e}"))?;
+        if let Some(old) = lock(&self.tokens).insert(mote, token) {
+            let _ = old.undeclare().wait();
+        }
         Ok(())
     }
 
-    /// Undeclares a mote's publishers and token.
-    pub(crate) fn remove_mote(&mut self, mote: MoteId) {
-        if let Some(outlets) = self.motes.remove(&mote) {
-            undeclare_mote(outlets);
+    /// Undeclares a mote's liveliness token.
+    pub(crate) fn remove_mote(&self, mote: MoteId) {
+        let token = lock(&self.tokens).remove(&mote);
+        if let Some(token) = token {
+            let _ = token.undeclare().wait();
         }
+    }
+
+    /// How many liveliness tokens are declared now.
+    pub(crate) fn token_count(&self) -> usize {
+        lock(&self.tokens).len()
+    }
+
+    /// Puts `json` on `<prefix>/<under>/<suffix>` (a keyed put on a declared prefix).
+    fn put(&self, under: &KeyExpr<'static>, suffix: std::fmt::Arguments<'_>, json: &[u8]) -> bool {
+        let mut text = String::with_capacity(24);
+        let _ = std::fmt::Write::write_fmt(&mut text, suffix);
+        let Ok(key) = under.join(&text) else {
+            return false;
+        };
+        self.session
+            .put(key, json.to_vec())
+            .encoding(Encoding::APPLICATION_JSON)
+            .congestion_control(self.congestion)
+            .wait()
+            .is_ok()
     }
 
     /// Puts a pose sample; false when the put failed.
     pub(crate) fn pose(&self, mote: MoteId, json: &[u8]) -> bool {
-        match self.motes.get(&mote) {
-            Some(o) => o.pose.put(json.to_vec()).wait().is_ok(),
-            None => false,
-        }
+        self.put(&self.motes_ke, format_args!("{mote}/pose"), json)
     }
 
     /// Puts a mote status sample; false when the put failed.
     pub(crate) fn mote_status(&self, mote: MoteId, json: &[u8]) -> bool {
-        match self.motes.get(&mote) {
-            Some(o) => o.status.put(json.to_vec()).wait().is_ok(),
-            None => false,
-        }
+        self.put(&self.motes_ke, format_args!("{mote}/status"), json)
     }
 
-    /// Puts an angles sample; false when the put failed.
+    /// Puts an angles sample (when angle publishing is on); false when the put failed.
     pub(crate) fn angles(&self, mote: MoteId, json: &[u8]) -> bool {
-        match self.motes.get(&mote).and_then(|o| o.angles.as_ref()) {
-            Some(p) => p.put(json.to_vec()).wait().is_ok(),
-            None => false,
-        }
+        self.publish_angles && self.put(&self.motes_ke, format_args!("{mote}/angles"), json)
     }
 
-    /// Puts a base station's info sample (declaring its publisher the first time); false when
-    /// the put failed.
-    pub(crate) fn station_info(&mut self, lighthouse: u8, json: &[u8]) -> bool {
-        if !self.base_info.contains_key(&lighthouse) {
-            match self
-                .session
-                .declare_publisher(keys::base_info(&self.prefix, lighthouse))
-                .encoding(Encoding::APPLICATION_JSON)
-                .congestion_control(self.congestion)
-                .wait()
-            {
-                Ok(p) => {
-                    self.base_info.insert(lighthouse, p);
-                }
-                Err(e) => {
-                    tracing::warn!(lighthouse, cause = %e, "cannot declare the base info publisher");
-                    return false;
-                }
-            }
-        }
-        match self.base_info.get(&lighthouse) {
-            Some(p) => p.put(json.to_vec()).wait().is_ok(),
-            None => false,
-        }
+    /// Puts a base station's info sample; false when the put failed.
+    pub(crate) fn station_info(&self, lighthouse: u8, json: &[u8]) -> bool {
+        self.put(&self.base_ke, format_args!("{lighthouse}/info"), json)
     }
 
     /// Puts the status samples.
@@ -260,23 +243,21 @@ impl Outlets {
     }
 
     /// Undeclares everything and closes the session.
-    pub(crate) async fn close(mut self) -> anyhow::Result<()> {
-        for (_, outlets) in self.motes.drain() {
-            undeclare_mote(outlets);
+    pub(crate) async fn close(self) -> anyhow::Result<()> {
+        let tokens: Vec<_> = lock(&self.tokens).drain().map(|(_, t)| t).collect();
+        for token in tokens {
+            let _ = token.undeclare().await;
         }
-        if let Some(q) = self.queryable.take() {
+        let queryables: Vec<_> = lock(&self.queryables).drain(..).collect();
+        for q in queryables {
             let _ = q.undeclare().await;
-        }
-        if let Some(q) = self.base_queryable.take() {
-            let _ = q.undeclare().await;
-        }
-        for (_, p) in self.base_info.drain() {
-            let _ = p.undeclare().await;
         }
         let _ = self.daemon_status.undeclare().await;
-        for p in self.gateway_status.drain(..) {
+        for p in self.gateway_status {
             let _ = p.undeclare().await;
         }
+        let _ = self.session.undeclare(self.motes_ke).await;
+        let _ = self.session.undeclare(self.base_ke).await;
         self.session
             .close()
             .await
@@ -285,15 +266,9 @@ impl Outlets {
     }
 }
 
-fn undeclare_mote(outlets: MoteOutlets) {
-    if let Some(token) = outlets.token {
-        let _ = token.undeclare().wait();
-    }
-    let _ = outlets.pose.undeclare().wait();
-    let _ = outlets.status.undeclare().wait();
-    if let Some(a) = outlets.angles {
-        let _ = a.undeclare().wait();
-    }
+/// Locks `m`, recovering the data if a holder panicked.
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
 /// Answers a query with the latest pose of every mote whose pose key it matches.

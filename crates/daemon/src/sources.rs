@@ -44,6 +44,22 @@ fn open_record(path: &Path) -> anyhow::Result<std::fs::File> {
         .with_context(|| format!("cannot open recording file {}", path.display()))
 }
 
+/// Opens the recording file of a source, if one is configured: a file that cannot be opened
+/// is a startup error, unless `best_effort` (then a warning, and no recording).
+pub(crate) fn open_record_for(
+    path: Option<&Path>,
+    best_effort: bool,
+) -> anyhow::Result<Option<std::fs::File>> {
+    match path.map(open_record).transpose() {
+        Ok(file) => Ok(file),
+        Err(err) if best_effort => {
+            warn!(cause = %format!("{err:#}"), "recording disabled (record_best_effort)");
+            Ok(None)
+        }
+        Err(err) => Err(err.context("set `record_best_effort = true` to run without it")),
+    }
+}
+
 /// Reads one serial gateway until `stop`, reopening it with exponential backoff whenever it is
 /// lost or cannot be opened (the rest of the daemon keeps running).
 #[tracing::instrument(name = "serial", skip_all, fields(gateway = %name, port = %config.path.display()))]
@@ -51,17 +67,11 @@ pub(crate) async fn serial_gateway(
     index: usize,
     name: String,
     config: GatewayConfig,
+    mut record: Option<std::fs::File>,
     link: Arc<GatewayLink>,
     tx: mpsc::Sender<Chunk>,
     mut stop: watch::Receiver<bool>,
 ) {
-    let mut record = match config.record.as_deref().map(open_record).transpose() {
-        Ok(file) => file,
-        Err(err) => {
-            warn!(cause = %err, "recording disabled");
-            None
-        }
-    };
     let mut delay = Duration::from_millis(config.retry_initial_ms);
     let max_delay = Duration::from_millis(config.retry_max_ms);
     let mut buf = vec![0u8; 4096];
@@ -143,7 +153,7 @@ pub(crate) struct SimRun {
     pub speed: f64,
     pub chunk_s: f64,
     pub duration_s: Option<f64>,
-    pub record: Option<PathBuf>,
+    pub record: Option<std::fs::File>,
 }
 
 /// Runs the simulator on its own thread (its work is CPU-bound), paced at `speed` simulated
@@ -163,15 +173,8 @@ pub(crate) fn simulator(
                 speed,
                 chunk_s,
                 duration_s,
-                record,
+                mut record,
             } = run;
-            let mut record = match record.as_deref().map(open_record).transpose() {
-                Ok(file) => file,
-                Err(err) => {
-                    warn!(cause = %err, "recording disabled");
-                    None
-                }
-            };
             link.opens.fetch_add(1, Ordering::Relaxed);
             link.connected.store(true, Ordering::Relaxed);
             let start = Instant::now();

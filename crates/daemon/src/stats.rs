@@ -52,10 +52,36 @@ pub struct PipelineCounters {
     /// Of those, the ones that were new for their lighthouse index or differed from the block
     /// stored for it (each one is logged and published on `lighthouse/base/<index>/info`).
     pub station_info_changed: u64,
-    /// Station-info records whose base-station id differs from the one another mote reported
-    /// for the same lighthouse index less than `STATION_INFO_CONFLICT_WINDOW_S` before (two
-    /// motes disagree on which station is A and which B, or two stations share a mode).
+    /// Valid station-info records that differ from the block in use for their lighthouse
+    /// index (a station replaced, two motes disagreeing on which station is A and which B, or
+    /// a forged block), whether or not a quorum then took them.
     pub station_info_conflicts: u64,
+    /// Station-info records refused for a non-finite or implausible calibration value.
+    pub station_info_invalid: u64,
+    /// Station-info records from addresses not tracked (not admitted yet): ignored.
+    pub station_info_unadmitted: u64,
+    /// Votes for a new or changed block still short of `calibration.quorum`.
+    pub station_info_pending: u64,
+    /// Framed frames dropped as duplicates: their (mote, sequence number) was seen within
+    /// `validation.dedupe_window_ms` (a second gateway's copy, or a replay).
+    pub duplicate_frames: u64,
+    /// Reports of addresses not tracked, offered for admission.
+    pub candidate_reports: u64,
+    /// Candidates restarted by a report off the lighthouse cadence (their reports dropped).
+    pub candidates_discarded: u64,
+    /// Candidates pushed out of the candidate table by newer addresses.
+    pub candidates_replaced: u64,
+    /// Reports of new addresses not held: their candidate set was full of consistent ones.
+    pub candidates_no_slot: u64,
+    /// Admissions deferred by the per-gateway admission rate.
+    pub admissions_throttled: u64,
+    /// Reports held as evidence for a restart or a jump of a tracked mote's time.
+    pub timeline_held: u64,
+    /// Pending restarts or jumps dropped because the current timeline went on (or another
+    /// report contradicted them): what one forged report ahead or behind gets.
+    pub timeline_rejected: u64,
+    /// Confirmed jumps ahead of a mote's time (a long silence; restarts are `clock_resets`).
+    pub timeline_jumps: u64,
 }
 
 /// One gateway's link counters, shared between its reader task and the status publisher.
@@ -163,4 +189,10 @@ pub struct StatsSnapshot {
     pub gateways: Vec<GatewayStats>,
     /// Whether every source has finished (a replay or a simulator with a duration ended).
     pub sources_done: bool,
+    /// Liveliness tokens declared now (the daemon's only per-mote Zenoh entities).
+    #[serde(default)]
+    pub liveliness_tokens: u64,
+    /// Bytes read but dropped at shutdown because the drain ran out of time.
+    #[serde(default)]
+    pub shutdown_dropped_bytes: u64,
 }

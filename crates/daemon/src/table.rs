@@ -120,8 +120,79 @@ pub(crate) enum TickStep {
     Forward(u64),
     /// Time moved backward by less than the restart threshold: an impossible value.
     Backward,
-    /// Time moved backward by more than the threshold: the mote restarted.
+    /// Time moved backward by more than the threshold: the mote restarted (to be confirmed).
     Restart,
+}
+
+/// The most reports a pending timeline holds (`validation.timeline_confirm_reports` is at most
+/// this).
+pub const MAX_PENDING_REPORTS: usize = 8;
+
+/// Whether a timeline switch resets the mote (a restart) or only moves its time on (a jump).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Switch {
+    Restart,
+    Jump,
+}
+
+/// Evidence for a new timeline of a mote (a restart, or a jump ahead): the reports that
+/// disagree with its current one, held until enough agree with each other.
+#[derive(Debug, Clone)]
+pub(crate) struct PendingTimeline {
+    pub switch: Switch,
+    pub reports: Vec<crate::admission::HeldReport>,
+}
+
+impl PendingTimeline {
+    /// Whether `sync` continues this timeline: a forward step of at most `max_step` ticks
+    /// from its latest report.
+    pub(crate) fn continues(&self, sync: u32, max_step: u64) -> bool {
+        self.reports.last().is_some_and(|last| {
+            let step = sync.wrapping_sub(last.sync_ticks) as i32;
+            step > 0 && (step as u64) <= max_step
+        })
+    }
+}
+
+/// Which 802.15.4 sequence numbers of a mote were seen recently: the newest and a bitmap of
+/// the 32 before it (an anti-replay window, RFC 4303 section 3.4.3 style), forgotten when the
+/// mote was silent for longer than the dedupe window. 8 bytes.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct SeqWindow {
+    newest: u8,
+    /// Bit `i` set: `newest - i` was seen (bit 0 = `newest`); 0 = nothing seen.
+    seen: u32,
+}
+
+impl SeqWindow {
+    /// Marks `seq` seen, `silent_ns` after the mote was last heard; false when it was already
+    /// seen (a duplicate), or is 32 or more behind the newest (too old to tell). After a
+    /// silence longer than `window_ns` the numbers start over.
+    pub(crate) fn accept(&mut self, seq: u8, silent_ns: u64, window_ns: u64) -> bool {
+        if self.seen == 0 || silent_ns > window_ns {
+            *self = SeqWindow {
+                newest: seq,
+                seen: 1,
+            };
+            return true;
+        }
+        let ahead = seq.wrapping_sub(self.newest) as i8;
+        if ahead > 0 {
+            self.seen = self.seen.checked_shl(ahead as u32).unwrap_or(0) | 1;
+            self.newest = seq;
+            return true;
+        }
+        let behind = u32::from(ahead.unsigned_abs());
+        if behind >= 32 {
+            return false;
+        }
+        let bit = 1u32 << behind;
+        if self.seen & bit != 0 {
+            return false;
+        }
+        self.seen |= bit;
+        true
+    }
 }
 
 /// Unwraps a mote's u32 tick counter into a u64 (wraps every 2^32 ticks, ~397 s at 10.82 MHz).
@@ -161,6 +232,20 @@ impl TickUnwrap {
     pub(crate) fn reset(&mut self) {
         *self = TickUnwrap::default();
     }
+
+    /// Moves on to `raw`, read as a forward step of up to 2^32 - 1 ticks (a confirmed jump).
+    pub(crate) fn jump_to(&mut self, raw: u32) {
+        if self.last == u64::MAX {
+            self.last = u64::from(raw);
+        } else {
+            self.last += u64::from(raw.wrapping_sub(self.last as u32));
+        }
+    }
+
+    /// The latest unwrapped value, if any.
+    pub(crate) fn last(&self) -> Option<u64> {
+        (self.last != u64::MAX).then_some(self.last)
+    }
 }
 
 /// Per-mote counters.
@@ -178,7 +263,8 @@ pub(crate) struct MoteCounters {
 pub(crate) struct Mote {
     /// Index of the gateway it was last heard through.
     pub gateway: u16,
-    /// Host time it was last heard, UNIX ns.
+    /// Host time of its latest report on its timeline (measured), UNIX ns: reports the
+    /// tick checks refuse do not keep a mote alive.
     pub last_host_ns: u64,
     pub ticks: TickUnwrap,
     /// Mote time of its latest measurement, seconds (kept non-decreasing).
@@ -192,6 +278,10 @@ pub(crate) struct Mote {
     pub counters: MoteCounters,
     pub clock: crate::pipeline::MoteClock,
     pub tracker: Box<dyn Tracker>,
+    /// The recent 802.15.4 sequence numbers (framed frames only).
+    pub seqs: SeqWindow,
+    /// A restart or jump waiting for confirmation.
+    pub pending: Option<Box<PendingTimeline>>,
 }
 
 /// The empty slots of `lighthouses` lighthouses.
@@ -218,6 +308,8 @@ impl Mote {
             counters: MoteCounters::default(),
             clock,
             tracker,
+            seqs: SeqWindow::default(),
+            pending: None,
         }
     }
 
@@ -344,6 +436,7 @@ mod tests {
     #[test]
     fn unwraps_the_u32_tick_counter() {
         let mut t = TickUnwrap::default();
+        assert_eq!(t.last(), None);
         assert_eq!(
             t.step(u32::MAX - 10, 1000),
             TickStep::Forward(u64::from(u32::MAX - 10))
@@ -363,5 +456,26 @@ mod tests {
         assert_eq!(t.step(101u32.wrapping_sub(5000), 1000), TickStep::Restart);
         t.reset();
         assert_eq!(t.step(7, 1000), TickStep::Forward(7));
+    }
+
+    #[test]
+    fn the_sequence_window_drops_duplicates_and_accepts_late_frames() {
+        let w = 1_000_000_000;
+        let mut s = SeqWindow::default();
+        assert!(s.accept(250, 0, w));
+        assert!(!s.accept(250, 1, w), "the same frame twice");
+        assert!(s.accept(252, 1, w));
+        assert!(s.accept(251, 1, w), "late but new");
+        assert!(!s.accept(251, 1, w));
+        // Wraps: 255 -> 3.
+        for seq in [253u8, 254, 255, 0, 1, 2, 3] {
+            assert!(s.accept(seq, 1, w), "{seq}");
+        }
+        assert!(!s.accept(255, 1, w), "seen before the wrap");
+        // 32 or more behind: too old to tell, dropped.
+        assert!(!s.accept(3u8.wrapping_sub(32), 1, w));
+        // After a silence longer than the window the numbers start over.
+        assert!(s.accept(3, w + 1, w));
+        assert!(!s.accept(3, 0, w));
     }
 }

@@ -55,6 +55,21 @@ pub const CORRECT_STEP_TOLERANCE_RAD: f64 = 1e-7;
 /// Most Newton iterations [`FactoryCalibration::correct`] takes.
 pub const CORRECT_MAX_ITERATIONS: usize = 20;
 
+/// The largest magnitude of each factory-calibration value a real v1 base station can have
+/// (absolute bounds, radians except the curve's 1/rad). One real station's values (the module
+/// docs) are phase ~0.03, tilt ~0.01, curve ~0.002, gibbous magnitude ~0.01 and any gibbous
+/// phase: the bounds are five to twenty-five times those (phase 0.2 rad = 11.5 deg, tilt and
+/// the gibbous magnitude 0.05 rad = 2.9 deg, curve 0.05), the gibbous phase one turn either way.
+/// Larger values would be distortions of many degrees that no working station has: such a
+/// block is corrupt or forged.
+pub const PLAUSIBLE_CALIBRATION: AxisCalibration = AxisCalibration {
+    phase: 0.2,
+    tilt: 0.05,
+    curve: 0.05,
+    gibphase: 2.0 * std::f64::consts::PI,
+    gibmag: 0.05,
+};
+
 /// Factory calibration of one rotor, as the base station's OOTX info block reports it.
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -263,6 +278,29 @@ impl FactoryCalibration {
     /// Whether every value is finite.
     pub fn is_finite(&self) -> bool {
         self.axes[0].is_finite() && self.axes[1].is_finite()
+    }
+
+    /// `Ok` when every value is finite and within [`PLAUSIBLE_CALIBRATION`], the bounds of a
+    /// physical v1 base station; else which value is out. The daemon applies no block from the
+    /// air that fails this.
+    pub fn check_plausible(&self) -> Result<(), String> {
+        let b = &PLAUSIBLE_CALIBRATION;
+        for (rotor, a) in self.axes.iter().enumerate() {
+            for (name, value, bound) in [
+                ("phase", a.phase, b.phase),
+                ("tilt", a.tilt, b.tilt),
+                ("curve", a.curve, b.curve),
+                ("gibphase", a.gibphase, b.gibphase),
+                ("gibmag", a.gibmag, b.gibmag),
+            ] {
+                if !(value.is_finite() && value.abs() <= bound) {
+                    return Err(format!(
+                        "rotor {rotor} {name} = {value} is not finite within +-{bound}"
+                    ));
+                }
+            }
+        }
+        Ok(())
     }
 
     /// The angles the base station's sweeps measure for a point whose ideal (pinhole) angles are

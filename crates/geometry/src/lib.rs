@@ -22,7 +22,9 @@ pub use dlt::{
     triangulate2_image, triangulate2_image_iterative,
 };
 pub use error::GeometryError;
-pub use factory::{AxisCalibration, EXAMPLE_CALIBRATIONS, FactoryCalibration};
+pub use factory::{
+    AxisCalibration, EXAMPLE_CALIBRATIONS, FactoryCalibration, PLAUSIBLE_CALIBRATION,
+};
 pub use lighthouse_proto::Axis;
 pub use pnp::{AxisCorrection, CorrectionFit, Correspondence, PnpConfig, PnpResult, calibrate};
 

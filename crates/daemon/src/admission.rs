@@ -1,0 +1,427 @@
+//! Admission of new motes: an address the table does not know is a candidate, held in a
+//! fixed-size set-associative table (O(1) per report whatever the flood, no Zenoh resources),
+//! until its reports show the lighthouses' 120 Hz cadence; then, if its gateway's token bucket
+//! allows, it is admitted and its buffered reports are replayed into its tracker.
+//!
+//! The rule (`docs/config.md`, "Admission"): per lighthouse, the sync times of successive
+//! reports of a genuine mote are whole multiples of one sweep period apart (FACTS.md section 2:
+//! one sweep every 1/120 s). A report whose sync is 1..=`MAX_SLOTS` periods after the
+//! candidate's previous sync of the same lighthouse, within 1% of a whole multiple of the
+//! candidate's period, is *consistent*; the period is learnt from the candidate's first such
+//! step (rounded to whole periods at the nominal rate, so a clock up to ~40% off its nominal
+//! rate is learnt right). A step back, a zero step, a step longer than `MAX_SLOTS` periods or
+//! off the grid restarts the candidate from that report. `needed` consistent steps admit it.
+//! Random tick values pass one step with a probability of about 2e-4 (the step must fall
+//! within `MAX_SLOTS` periods of a u32 counter and within 1% of the grid), so three steps in a
+//! row do not happen by chance; a forger who knows the protocol still passes, and is then
+//! bounded by the admission rate.
+use lighthouse_proto::Axis;
+use lighthouse_track::MAX_LIGHTHOUSES;
+
+use crate::MoteId;
+
+/// Ways per set of the candidate table.
+const WAYS: usize = 4;
+
+/// The longest step between two consistent syncs of one lighthouse, in sweep periods (66 ms:
+/// a genuine mote reports each lighthouse every 2 periods, this tolerates 3 missed reports).
+pub const MAX_SLOTS: u32 = 8;
+
+/// Relative tolerance of a step against a whole multiple of the period (1% of 8.3 ms = 83 us:
+/// far above the receiver's +-5 us jitter, far below a period).
+pub const GRID_TOLERANCE: f64 = 0.01;
+
+/// Reports a candidate keeps for replay on admission.
+pub const CANDIDATE_REPORTS: usize = 8;
+
+/// A candidate not heard from for this long may be replaced by any new address, ns.
+const STALE_NS: u64 = 1_000_000_000;
+
+/// One report held for replay.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct HeldReport {
+    pub lighthouse: u8,
+    pub axis: Axis,
+    pub sync_ticks: u32,
+    pub sweep_ticks: u32,
+    pub host_ns: u64,
+}
+
+const EMPTY_REPORT: HeldReport = HeldReport {
+    lighthouse: 0,
+    axis: Axis::Azimuth,
+    sync_ticks: 0,
+    sweep_ticks: 0,
+    host_ns: 0,
+};
+
+#[derive(Debug, Clone, Copy)]
+struct Slot {
+    id: Option<MoteId>,
+    last_ns: u64,
+    /// Latest sync per lighthouse; `None` = none yet.
+    last_sync: [Option<u32>; MAX_LIGHTHOUSES],
+    /// Ticks per sweep period learnt from the first consistent step (0 = not yet).
+    period: f64,
+    consistent: u32,
+    reports: [HeldReport; CANDIDATE_REPORTS],
+    len: usize,
+}
+
+const EMPTY_SLOT: Slot = Slot {
+    id: None,
+    last_ns: 0,
+    last_sync: [None; MAX_LIGHTHOUSES],
+    period: 0.0,
+    consistent: 0,
+    reports: [EMPTY_REPORT; CANDIDATE_REPORTS],
+    len: 0,
+};
+
+impl Slot {
+    fn start(&mut self, id: MoteId, report: HeldReport) {
+        *self = EMPTY_SLOT;
+        self.id = Some(id);
+        self.last_ns = report.host_ns;
+        self.last_sync[usize::from(report.lighthouse) % MAX_LIGHTHOUSES] = Some(report.sync_ticks);
+        self.hold(report);
+    }
+
+    fn hold(&mut self, report: HeldReport) {
+        if self.len == CANDIDATE_REPORTS {
+            self.reports.copy_within(1.., 0);
+            self.len -= 1;
+        }
+        self.reports[self.len] = report;
+        self.len += 1;
+    }
+}
+
+/// A token bucket: `rate` tokens per second up to `burst`, refilled by host time.
+#[derive(Debug, Clone, Copy)]
+struct Bucket {
+    tokens: f64,
+    last_ns: u64,
+}
+
+/// Counters of the admission.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub(crate) struct AdmissionCounters {
+    /// Reports of addresses not in the table offered to the candidates.
+    pub offered: u64,
+    /// Candidates restarted by an inconsistent report (their held reports dropped).
+    pub discarded: u64,
+    /// Candidates replaced by a new address (their set was full).
+    pub replaced: u64,
+    /// Reports of new addresses not held because their set was full of fresh, consistent
+    /// candidates.
+    pub no_slot: u64,
+    /// Admissions deferred because the gateway's admission rate was used up.
+    pub throttled: u64,
+    /// Candidates admitted.
+    pub admitted: u64,
+}
+
+/// What [`Candidates::offer`] decided.
+#[derive(Debug, PartialEq)]
+pub(crate) enum Offer {
+    /// Held; not (yet) admitted.
+    Held,
+    /// Admitted: these reports (oldest first, the offered one last) go to the new mote.
+    Admit(Vec<HeldReport>),
+}
+
+/// The candidate table and the per-gateway admission buckets.
+pub(crate) struct Candidates {
+    slots: Vec<Slot>,
+    sets: usize,
+    nominal_period: f64,
+    needed: u32,
+    rate_per_ns: f64,
+    burst: f64,
+    buckets: Vec<Bucket>,
+    pub counters: AdmissionCounters,
+}
+
+impl Candidates {
+    /// `slots` candidates (rounded up to whole sets of 4), admitted after `needed` consistent
+    /// steps at `rate_per_s` (bursts of `burst`) per gateway; `tick_hz` is the motes' nominal
+    /// tick rate.
+    pub(crate) fn new(
+        slots: usize,
+        needed: u32,
+        rate_per_s: f64,
+        burst: u32,
+        tick_hz: f64,
+    ) -> Candidates {
+        let sets = slots.div_ceil(WAYS).max(1);
+        Candidates {
+            slots: vec![EMPTY_SLOT; sets * WAYS],
+            sets,
+            nominal_period: tick_hz / 120.0,
+            needed: needed.max(1),
+            rate_per_ns: rate_per_s / 1e9,
+            burst: f64::from(burst.max(1)),
+            buckets: Vec::new(),
+            counters: AdmissionCounters::default(),
+        }
+    }
+
+    /// Bytes of the table (fixed at construction).
+    pub(crate) fn bytes(&self) -> usize {
+        self.slots.len() * std::mem::size_of::<Slot>()
+    }
+
+    fn set_of(&self, id: MoteId) -> usize {
+        // Fibonacci hashing of the address: a forger cannot aim at a set without knowing the
+        // table size, and nearby addresses spread.
+        let raw = match id {
+            MoteId::Extended(a) => a ^ 0x9e37_79b9_7f4a_7c15,
+            MoteId::Short(a) => u64::from(a) ^ 0x5bd1_e995,
+        };
+        let h = raw.wrapping_mul(0x9e37_79b9_7f4a_7c15);
+        ((h >> 32) as usize) % self.sets
+    }
+
+    /// Takes one report of `id` (not in the mote table), read from `gateway`.
+    pub(crate) fn offer(&mut self, gateway: u16, id: MoteId, report: HeldReport) -> Offer {
+        self.counters.offered += 1;
+        let now = report.host_ns;
+        let base = self.set_of(id) * WAYS;
+        let set = &mut self.slots[base..base + WAYS];
+        let slot = match set.iter().position(|s| s.id == Some(id)) {
+            Some(k) => &mut set[k],
+            None => {
+                // An empty way, else the weakest: a stale one, else the one without a
+                // consistent step with the fewest reports, oldest first. Fresh consistent
+                // candidates (genuine motes joining) are never pushed out by a flood of
+                // one-report addresses, and one with two reports only by a stale one.
+                let pick = set.iter().position(|s| s.id.is_none()).or_else(|| {
+                    set.iter()
+                        .enumerate()
+                        .filter(|(_, s)| {
+                            s.consistent == 0 || now.saturating_sub(s.last_ns) > STALE_NS
+                        })
+                        .min_by_key(|(_, s)| (s.consistent, s.len, s.last_ns))
+                        .map(|(k, _)| k)
+                });
+                let Some(k) = pick else {
+                    self.counters.no_slot += 1;
+                    return Offer::Held;
+                };
+                if set[k].id.is_some() {
+                    self.counters.replaced += 1;
+                }
+                set[k].start(id, report);
+                return Offer::Held;
+            }
+        };
+        let lighthouse = usize::from(report.lighthouse) % MAX_LIGHTHOUSES;
+        slot.last_ns = now;
+        match slot.last_sync[lighthouse] {
+            None => {
+                slot.last_sync[lighthouse] = Some(report.sync_ticks);
+                slot.hold(report);
+            }
+            Some(prev) => {
+                let step = report.sync_ticks.wrapping_sub(prev) as i32;
+                let consistent = step > 0 && {
+                    let step = f64::from(step);
+                    let period = if slot.period > 0.0 {
+                        slot.period
+                    } else {
+                        let k = (step / self.nominal_period).round().max(1.0);
+                        step / k
+                    };
+                    let k = (step / period).round();
+                    k >= 1.0
+                        && k <= f64::from(MAX_SLOTS)
+                        && (step - k * period).abs() <= GRID_TOLERANCE * k * period
+                        && {
+                            if slot.period == 0.0 {
+                                slot.period = period;
+                            }
+                            true
+                        }
+                };
+                if consistent {
+                    slot.consistent += 1;
+                    slot.last_sync[lighthouse] = Some(report.sync_ticks);
+                    slot.hold(report);
+                } else {
+                    self.counters.discarded += 1;
+                    slot.start(id, report);
+                    return Offer::Held;
+                }
+            }
+        }
+        if slot.consistent < self.needed {
+            return Offer::Held;
+        }
+        // Ready: one token of the gateway's bucket.
+        let g = usize::from(gateway);
+        if self.buckets.len() <= g {
+            self.buckets.resize(
+                g + 1,
+                Bucket {
+                    tokens: self.burst,
+                    last_ns: now,
+                },
+            );
+        }
+        let b = &mut self.buckets[g];
+        b.tokens =
+            (b.tokens + now.saturating_sub(b.last_ns) as f64 * self.rate_per_ns).min(self.burst);
+        b.last_ns = b.last_ns.max(now);
+        if b.tokens < 1.0 {
+            self.counters.throttled += 1;
+            return Offer::Held;
+        }
+        b.tokens -= 1.0;
+        self.counters.admitted += 1;
+        let held = slot.reports[..slot.len].to_vec();
+        *slot = EMPTY_SLOT;
+        Offer::Admit(held)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const HZ: f64 = 10.82e6;
+    const P: f64 = HZ / 120.0;
+
+    fn report(lighthouse: u8, sync: f64, host_ns: u64) -> HeldReport {
+        HeldReport {
+            lighthouse,
+            axis: Axis::Azimuth,
+            sync_ticks: sync as u32,
+            sweep_ticks: 40_000,
+            host_ns,
+        }
+    }
+
+    /// A genuine mote's reports: lighthouse A and B alternating every period, at `rate` times
+    /// the nominal tick rate.
+    fn genuine(rate: f64, n: usize, start: f64) -> Vec<HeldReport> {
+        (0..n)
+            .map(|i| {
+                let lighthouse = (i % 2) as u8;
+                let sync = start + (i as f64 * P + f64::from(lighthouse) * 4_500.0) * rate;
+                report(lighthouse, sync, 1_000_000 + i as u64 * 8_333_333)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_genuine_mote_is_admitted_after_the_needed_steps_with_its_reports() {
+        for rate in [0.75, 0.92, 1.0, 1.0005, 1.08, 1.3] {
+            let mut c = Candidates::new(64, 3, 100.0, 10, HZ);
+            let id = MoteId::Extended(7);
+            let reports = genuine(rate, 10, 1e6);
+            let mut admitted = None;
+            for (i, r) in reports.iter().enumerate() {
+                if let Offer::Admit(held) = c.offer(0, id, *r) {
+                    admitted = Some((i, held));
+                    break;
+                }
+            }
+            // Reports 0 and 1 open lighthouses A and B; 2, 3, 4 are the three steps.
+            let (i, held) = admitted.unwrap_or_else(|| panic!("rate {rate}: not admitted"));
+            assert_eq!(i, 4, "rate {rate}");
+            assert_eq!(held, reports[..5].to_vec());
+            assert_eq!(c.counters.admitted, 1);
+        }
+    }
+
+    #[test]
+    fn random_ticks_are_never_admitted() {
+        let mut c = Candidates::new(1024, 3, 1e6, 1_000_000, HZ);
+        let mut x = 0x1234_5678_9abc_def0u64;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        // 200 k reports over 100 addresses (2000 each): a flood that repeats addresses.
+        for i in 0..200_000u64 {
+            let id = MoteId::Extended(next() % 100);
+            let r = report((next() % 2) as u8, (next() as u32) as f64, i * 1000);
+            assert_eq!(c.offer(0, id, r), Offer::Held);
+        }
+        assert_eq!(c.counters.admitted, 0);
+        // Most reports restart their candidate (the rest open a lighthouse of one).
+        assert!(c.counters.discarded > 120_000, "{:?}", c.counters);
+    }
+
+    #[test]
+    fn a_replayed_or_stuck_tick_restarts_the_candidate() {
+        let mut c = Candidates::new(64, 3, 100.0, 10, HZ);
+        let id = MoteId::Short(3);
+        let r = genuine(1.0, 4, 5e6);
+        for x in &r[..3] {
+            assert_eq!(c.offer(0, id, *x), Offer::Held);
+        }
+        // The same report again: a zero step.
+        assert_eq!(c.offer(0, id, r[2]), Offer::Held);
+        assert_eq!(c.counters.discarded, 1);
+        // Half a period off the grid.
+        let mut off = r[3];
+        off.sync_ticks = off.sync_ticks.wrapping_add((P / 2.0) as u32);
+        assert_eq!(c.offer(0, id, off), Offer::Held);
+        assert_eq!(
+            c.counters.discarded, 1,
+            "a new lighthouse slot after a restart"
+        );
+    }
+
+    #[test]
+    fn the_admission_rate_is_bounded_per_gateway() {
+        // 1 per second with bursts of 2: 50 genuine candidates on gateway 0 ready at once,
+        // only 2 admitted at once, one more a second later; gateway 1 has its own bucket.
+        let mut c = Candidates::new(256, 1, 1.0, 2, HZ);
+        let mut admitted = [0; 2];
+        for gateway in 0..2u16 {
+            for m in 0..50u64 {
+                let id = MoteId::Extended(u64::from(gateway) * 1000 + m);
+                for r in genuine(1.0, 3, 1e6) {
+                    if let Offer::Admit(_) = c.offer(gateway, id, r) {
+                        admitted[usize::from(gateway)] += 1;
+                    }
+                }
+            }
+        }
+        assert_eq!(admitted, [2, 2]);
+        assert!(c.counters.throttled > 0);
+        // A second later gateway 0's bucket holds one token: a waiting candidate's next
+        // report admits it.
+        let id = MoteId::Extended(10);
+        let mut later = genuine(1.0, 4, 1e6)[3];
+        later.host_ns += 1_000_000_000;
+        assert!(matches!(c.offer(0, id, later), Offer::Admit(_)));
+    }
+
+    #[test]
+    fn a_flood_of_new_addresses_does_not_push_out_a_joining_mote() {
+        // 256 slots (64 sets of 4) and 50 one-report addresses between two reports of the
+        // genuine mote (every 8.3 ms): per set the density of 100 k new addresses a second
+        // on the default 4096 slots.
+        let mut c = Candidates::new(256, 3, 100.0, 10, HZ);
+        let id = MoteId::Extended(0xfeed);
+        let reports = genuine(1.0, 10, 2e6);
+        let mut flood = 1u64 << 40;
+        let mut admitted = false;
+        for r in &reports {
+            for _ in 0..50 {
+                flood += 1;
+                let _ = c.offer(0, MoteId::Extended(flood), report(0, 1.0, r.host_ns));
+            }
+            if let Offer::Admit(_) = c.offer(0, id, *r) {
+                admitted = true;
+            }
+        }
+        assert!(admitted, "{:?}", c.counters);
+    }
+}

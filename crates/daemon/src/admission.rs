@@ -3,14 +3,16 @@
 //! until its reports show the lighthouses' 120 Hz cadence; then, if its gateway's token bucket
 //! allows, it is admitted and its buffered reports are replayed into its tracker.
 //!
-//! The rule (`docs/config.md`, "Admission"): per lighthouse, the sync times of successive
-//! reports of a genuine mote are whole multiples of one sweep period apart (FACTS.md section 2:
-//! one sweep every 1/120 s). A report whose sync is 1..=`MAX_SLOTS` periods after the
-//! candidate's previous sync of the same lighthouse, within 1% of a whole multiple of the
-//! candidate's period, is *consistent*; the period is learnt from the candidate's first such
-//! step (rounded to whole periods at the nominal rate, so a clock up to ~40% off its nominal
-//! rate is learnt right). A step back, a zero step, a step longer than `MAX_SLOTS` periods or
-//! off the grid restarts the candidate from that report. `needed` consistent steps admit it.
+//! The rule (`docs/config.md`, "Admission"): per stream (lighthouse and axis), the tick times
+//! of successive reports of a genuine mote are whole multiples of one sweep period apart
+//! (FACTS.md section 2: one sweep every 1/120 s; a stream is swept every 4 periods). A report
+//! 1..=`MAX_SLOTS` periods after the candidate's previous report of the same stream, within
+//! `GRID_TOLERANCE` of a whole multiple of the period, is *consistent*. The period is learnt
+//! from the candidate's first consistent step (its whole number of periods taken at the
+//! nominal rate `tracking.tick_hz`, so the rule needs the motes' real rate within
+//! `NOMINAL_TOLERANCE` of it). A step back, a zero step or a step off the grid starts the count
+//! over; a step longer than `MAX_SLOTS` periods (missed reports) is neutral. The reports stay
+//! held (at most `CANDIDATE_REPORTS`); `needed` consistent steps without a reset admit it.
 //! Random tick values pass one step with a probability of about 2e-4 (the step must fall
 //! within `MAX_SLOTS` periods of a u32 counter and within 1% of the grid), so three steps in a
 //! row do not happen by chance; a forger who knows the protocol still passes, and is then
@@ -23,9 +25,13 @@ use crate::MoteId;
 /// Ways per set of the candidate table.
 const WAYS: usize = 4;
 
-/// The longest step between two consistent syncs of one lighthouse, in sweep periods (66 ms:
-/// a genuine mote reports each lighthouse every 2 periods, this tolerates 3 missed reports).
-pub const MAX_SLOTS: u32 = 8;
+/// The longest step between two consistent reports of one stream, in sweep periods (133 ms:
+/// a stream is swept every 4 periods, this tolerates 3 missed reports).
+pub const MAX_SLOTS: u32 = 16;
+
+/// How far the motes' real tick rate may be from `tracking.tick_hz` for the first step's whole
+/// number of periods to be read right (1 / (2 x `MAX_SLOTS`)).
+pub const NOMINAL_TOLERANCE: f64 = 0.03;
 
 /// Relative tolerance of a step against a whole multiple of the period (1% of 8.3 ms = 83 us:
 /// far above the receiver's +-5 us jitter, far below a period).
@@ -59,8 +65,8 @@ const EMPTY_REPORT: HeldReport = HeldReport {
 struct Slot {
     id: Option<MoteId>,
     last_ns: u64,
-    /// Latest sync per lighthouse; `None` = none yet.
-    last_sync: [Option<u32>; MAX_LIGHTHOUSES],
+    /// Latest tick per stream (lighthouse x 2 + axis); `None` = none yet.
+    last_sync: [Option<u32>; 2 * MAX_LIGHTHOUSES],
     /// Ticks per sweep period learnt from the first consistent step (0 = not yet).
     period: f64,
     consistent: u32,
@@ -68,10 +74,15 @@ struct Slot {
     len: usize,
 }
 
+/// The stream index of a report (lighthouse x 2 + axis).
+fn stream(r: &HeldReport) -> usize {
+    (usize::from(r.lighthouse) % MAX_LIGHTHOUSES) * 2 + r.axis.index()
+}
+
 const EMPTY_SLOT: Slot = Slot {
     id: None,
     last_ns: 0,
-    last_sync: [None; MAX_LIGHTHOUSES],
+    last_sync: [None; 2 * MAX_LIGHTHOUSES],
     period: 0.0,
     consistent: 0,
     reports: [EMPTY_REPORT; CANDIDATE_REPORTS],
@@ -83,7 +94,7 @@ impl Slot {
         *self = EMPTY_SLOT;
         self.id = Some(id);
         self.last_ns = report.host_ns;
-        self.last_sync[usize::from(report.lighthouse) % MAX_LIGHTHOUSES] = Some(report.sync_ticks);
+        self.last_sync[stream(&report)] = Some(report.sync_ticks);
         self.hold(report);
     }
 
@@ -109,7 +120,7 @@ struct Bucket {
 pub(crate) struct AdmissionCounters {
     /// Reports of addresses not in the table offered to the candidates.
     pub offered: u64,
-    /// Candidates restarted by an inconsistent report (their held reports dropped).
+    /// Inconsistent steps (the candidate's count started over).
     pub discarded: u64,
     /// Candidates replaced by a new address (their set was full).
     pub replaced: u64,
@@ -145,8 +156,8 @@ pub(crate) struct Candidates {
 
 impl Candidates {
     /// `slots` candidates (rounded up to whole sets of 4), admitted after `needed` consistent
-    /// steps at `rate_per_s` (bursts of `burst`) per gateway; `tick_hz` is the motes' nominal
-    /// tick rate.
+    /// steps (0: on the first report) at `rate_per_s` (bursts of `burst`) per gateway;
+    /// `tick_hz` is the motes' nominal tick rate.
     pub(crate) fn new(
         slots: usize,
         needed: u32,
@@ -159,7 +170,7 @@ impl Candidates {
             slots: vec![EMPTY_SLOT; sets * WAYS],
             sets,
             nominal_period: tick_hz / 120.0,
-            needed: needed.max(1),
+            needed,
             rate_per_ns: rate_per_s / 1e9,
             burst: f64::from(burst.max(1)),
             buckets: Vec::new(),
@@ -213,72 +224,94 @@ impl Candidates {
                     self.counters.replaced += 1;
                 }
                 set[k].start(id, report);
-                return Offer::Held;
-            }
-        };
-        let lighthouse = usize::from(report.lighthouse) % MAX_LIGHTHOUSES;
-        slot.last_ns = now;
-        match slot.last_sync[lighthouse] {
-            None => {
-                slot.last_sync[lighthouse] = Some(report.sync_ticks);
-                slot.hold(report);
-            }
-            Some(prev) => {
-                let step = report.sync_ticks.wrapping_sub(prev) as i32;
-                let consistent = step > 0 && {
-                    let step = f64::from(step);
-                    let period = if slot.period > 0.0 {
-                        slot.period
-                    } else {
-                        let k = (step / self.nominal_period).round().max(1.0);
-                        step / k
-                    };
-                    let k = (step / period).round();
-                    k >= 1.0
-                        && k <= f64::from(MAX_SLOTS)
-                        && (step - k * period).abs() <= GRID_TOLERANCE * k * period
-                        && {
-                            if slot.period == 0.0 {
-                                slot.period = period;
-                            }
-                            true
-                        }
-                };
-                if consistent {
-                    slot.consistent += 1;
-                    slot.last_sync[lighthouse] = Some(report.sync_ticks);
-                    slot.hold(report);
-                } else {
-                    self.counters.discarded += 1;
-                    slot.start(id, report);
+                if self.needed > 0 {
                     return Offer::Held;
                 }
+                // no evidence needed: straight to the rate limit
+                let slot = &mut set[k];
+                return Self::admit_if_allowed(
+                    &mut self.buckets,
+                    &mut self.counters,
+                    self.burst,
+                    self.rate_per_ns,
+                    gateway,
+                    slot,
+                );
+            }
+        };
+        let stream = stream(&report);
+        slot.last_ns = now;
+        let previous = slot.last_sync[stream].replace(report.sync_ticks);
+        slot.hold(report);
+        if let Some(prev) = previous {
+            let step = report.sync_ticks.wrapping_sub(prev) as i32;
+            let step = f64::from(step);
+            let nominal = self.nominal_period;
+            let (period, tolerance) = if slot.period > 0.0 {
+                (slot.period, GRID_TOLERANCE)
+            } else {
+                (nominal, NOMINAL_TOLERANCE)
+            };
+            let k = (step / period).round();
+            if step > (f64::from(MAX_SLOTS) + 0.5) * nominal * (1.0 + NOMINAL_TOLERANCE) {
+                // a gap (missed reports): neither for nor against
+            } else if step > 0.0 && k >= 1.0 && (step - k * period).abs() <= tolerance * k * period
+            {
+                slot.consistent += 1;
+                if slot.period == 0.0 {
+                    slot.period = step / k;
+                }
+            } else {
+                // Off the grid, zero or back: the count starts over from this report; what is
+                // held stays held (on admission the tracked mote's own tick checks sort it).
+                self.counters.discarded += 1;
+                slot.consistent = 0;
+                slot.period = 0.0;
+                return Offer::Held;
             }
         }
         if slot.consistent < self.needed {
             return Offer::Held;
         }
-        // Ready: one token of the gateway's bucket.
+        Self::admit_if_allowed(
+            &mut self.buckets,
+            &mut self.counters,
+            self.burst,
+            self.rate_per_ns,
+            gateway,
+            slot,
+        )
+    }
+
+    /// Admits the candidate in `slot` if its gateway's bucket has a token.
+    fn admit_if_allowed(
+        buckets: &mut Vec<Bucket>,
+        counters: &mut AdmissionCounters,
+        burst: f64,
+        rate_per_ns: f64,
+        gateway: u16,
+        slot: &mut Slot,
+    ) -> Offer {
+        let now = slot.last_ns;
         let g = usize::from(gateway);
-        if self.buckets.len() <= g {
-            self.buckets.resize(
+        if buckets.len() <= g {
+            buckets.resize(
                 g + 1,
                 Bucket {
-                    tokens: self.burst,
+                    tokens: burst,
                     last_ns: now,
                 },
             );
         }
-        let b = &mut self.buckets[g];
-        b.tokens =
-            (b.tokens + now.saturating_sub(b.last_ns) as f64 * self.rate_per_ns).min(self.burst);
+        let b = &mut buckets[g];
+        b.tokens = (b.tokens + now.saturating_sub(b.last_ns) as f64 * rate_per_ns).min(burst);
         b.last_ns = b.last_ns.max(now);
         if b.tokens < 1.0 {
-            self.counters.throttled += 1;
+            counters.throttled += 1;
             return Offer::Held;
         }
         b.tokens -= 1.0;
-        self.counters.admitted += 1;
+        counters.admitted += 1;
         let held = slot.reports[..slot.len].to_vec();
         *slot = EMPTY_SLOT;
         Offer::Admit(held)
@@ -302,8 +335,8 @@ mod tests {
         }
     }
 
-    /// A genuine mote's reports: lighthouse A and B alternating every period, at `rate` times
-    /// the nominal tick rate.
+    /// A genuine mote's reports: the azimuth streams of lighthouses A and B alternating every
+    /// period (each stream every 2 periods), at `rate` times the nominal tick rate.
     fn genuine(rate: f64, n: usize, start: f64) -> Vec<HeldReport> {
         (0..n)
             .map(|i| {
@@ -316,7 +349,7 @@ mod tests {
 
     #[test]
     fn a_genuine_mote_is_admitted_after_the_needed_steps_with_its_reports() {
-        for rate in [0.75, 0.92, 1.0, 1.0005, 1.08, 1.3] {
+        for rate in [0.975, 0.99, 1.0, 1.0005, 1.01, 1.025] {
             let mut c = Candidates::new(64, 3, 100.0, 10, HZ);
             let id = MoteId::Extended(7);
             let reports = genuine(rate, 10, 1e6);
@@ -352,12 +385,12 @@ mod tests {
             assert_eq!(c.offer(0, id, r), Offer::Held);
         }
         assert_eq!(c.counters.admitted, 0);
-        // Most reports restart their candidate (the rest open a lighthouse of one).
-        assert!(c.counters.discarded > 120_000, "{:?}", c.counters);
+        // About half the steps go back (the count starts over); nearly all others are gaps.
+        assert!(c.counters.discarded > 90_000, "{:?}", c.counters);
     }
 
     #[test]
-    fn a_replayed_or_stuck_tick_restarts_the_candidate() {
+    fn a_replayed_or_off_grid_tick_starts_the_count_over() {
         let mut c = Candidates::new(64, 3, 100.0, 10, HZ);
         let id = MoteId::Short(3);
         let r = genuine(1.0, 4, 5e6);
@@ -371,10 +404,28 @@ mod tests {
         let mut off = r[3];
         off.sync_ticks = off.sync_ticks.wrapping_add((P / 2.0) as u32);
         assert_eq!(c.offer(0, id, off), Offer::Held);
-        assert_eq!(
-            c.counters.discarded, 1,
-            "a new lighthouse slot after a restart"
-        );
+        assert_eq!(c.counters.discarded, 2);
+        // Three consistent steps after it admit, with the reports held since the start (the
+        // last `CANDIDATE_REPORTS`).
+        let mut admitted = None;
+        for k in 1..=3u32 {
+            for l in 0..2u8 {
+                let mut next = off;
+                next.lighthouse = l;
+                let from = if l == 0 {
+                    r[2].sync_ticks
+                } else {
+                    off.sync_ticks
+                };
+                next.sync_ticks = from.wrapping_add((f64::from(k) * 2.0 * P) as u32);
+                if let Offer::Admit(held) = c.offer(0, id, next) {
+                    admitted.get_or_insert(held);
+                }
+            }
+        }
+        let held = admitted.expect("admitted");
+        assert_eq!(held.len(), CANDIDATE_REPORTS);
+        assert_eq!(c.counters.admitted, 1);
     }
 
     #[test]

@@ -273,7 +273,8 @@ pub struct MotesConfig {
     pub idle_expiry_s: f64,
     /// A new address is tracked (and gets a liveliness token) only after this many of its
     /// reports were consistent with the lighthouses' 120 Hz cadence (see `docs/config.md`,
-    /// "Admission"); its reports until then are kept and replayed into its tracker.
+    /// "Admission"); its reports until then are kept and replayed into its tracker. 0 admits
+    /// on the first report (every address trusted: closed networks and tests).
     pub admission_reports: u32,
     /// At most this many new motes are admitted per second and gateway (a token bucket)...
     pub admission_rate_per_s: f64,
@@ -309,12 +310,16 @@ pub struct ValidationConfig {
     /// restart (clock and tracker reset); smaller backward steps are impossible ticks (dropped,
     /// counted), milliseconds.
     pub restart_backstep_ms: f64,
-    /// A report whose mote time runs ahead of the host time elapsed since the mote's previous
-    /// report by more than this (plus 10%) is a jump: like a restart it needs confirmation,
-    /// milliseconds.
-    pub jump_slack_ms: f64,
-    /// A restart or a jump is taken only after this many consistent reports on the new
-    /// timeline with none on the current one meanwhile (1 = at once).
+    /// A report more than this far ahead of the mote's latest (mote time) is a jump: like a
+    /// restart, it is taken only once confirmed, milliseconds; 0 (default) takes every forward
+    /// step (a wrong one is undone by the mote's next reports: a rewind). Set it where motes
+    /// report densely: a forged report ahead then costs nothing, but a mote that was silent
+    /// that long comes back ~25 ms later, and sparse reports (farther apart than this) are
+    /// lost.
+    pub jump_confirm_ms: f64,
+    /// A restart, a jump or a step back (a report behind the mote's latest) is taken only after
+    /// this many consistent reports on the new timeline with none on the current one meanwhile
+    /// (1 = at once; a step back is then never taken).
     pub timeline_confirm_reports: u32,
     /// A frame whose (mote, 802.15.4 sequence number) was seen less than this long ago is a
     /// duplicate (another gateway's copy, or a replay): dropped and counted, milliseconds;
@@ -328,7 +333,7 @@ impl Default for ValidationConfig {
             min_angle_deg: 0.0,
             max_angle_deg: 180.0,
             restart_backstep_ms: 1000.0,
-            jump_slack_ms: 100.0,
+            jump_confirm_ms: 0.0,
             timeline_confirm_reports: 3,
             dedupe_window_ms: 1000.0,
         }
@@ -668,7 +673,7 @@ impl Config {
         range_u(
             "motes.admission_reports",
             u64::from(m.admission_reports),
-            1,
+            0,
             64,
         )?;
         range_f(
@@ -705,8 +710,8 @@ impl Config {
             3_600_000.0,
         )?;
         range_f(
-            "validation.jump_slack_ms",
-            v.jump_slack_ms,
+            "validation.jump_confirm_ms",
+            v.jump_confirm_ms,
             0.0,
             3_600_000.0,
         )?;

@@ -216,8 +216,8 @@ pub struct Pipeline {
     pins: BTreeMap<u8, FactoryCalibration>,
     /// New addresses waiting for admission.
     candidates: Candidates,
-    /// `validation.jump_slack_ms` in seconds.
-    jump_slack_s: f64,
+    /// `validation.jump_confirm_ms` in seconds.
+    jump_s: f64,
     /// `validation.timeline_confirm_reports`.
     confirm_reports: usize,
     /// `validation.dedupe_window_ms` in ns (0 = off).
@@ -297,7 +297,7 @@ impl Pipeline {
                 m.admission_burst,
                 tracking.tick_hz,
             ),
-            jump_slack_s: v.jump_slack_ms / 1000.0,
+            jump_s: v.jump_confirm_ms / 1000.0,
             confirm_reports: (v.timeline_confirm_reports as usize)
                 .clamp(1, crate::table::MAX_PENDING_REPORTS),
             dedupe_window_ns: (v.dedupe_window_ms * 1e6) as u64,
@@ -806,12 +806,14 @@ impl Pipeline {
         }
     }
 
-    /// The tick checks of one report of a tracked mote. A report on the mote's timeline is
-    /// measured; one that would restart the mote (time far back) or jump it ahead (mote time
-    /// running ahead of the host time since its previous report by more than
-    /// `validation.jump_slack_ms` + 10%) is held as evidence for a new timeline, taken only
-    /// when `validation.timeline_confirm_reports` consistent reports agree and none arrived on
-    /// the current one meanwhile: then the held reports are returned for replay.
+    /// The tick checks of one report of a tracked mote. A report on the mote's timeline (a
+    /// forward step of at most `validation.jump_confirm_ms`) is measured; one that would
+    /// restart the mote (time more than `validation.restart_backstep_ms` back), jump it ahead
+    /// or step it back is held as evidence for a new timeline, taken only when
+    /// `validation.timeline_confirm_reports` consistent reports agree and none arrived on the
+    /// current one meanwhile: then the held reports are returned for replay. One report far
+    /// ahead or behind (forged, replayed or corrupt) moves nothing; if it was accepted (ahead by
+    /// less than the jump bound), the mote's next reports rewind it.
     fn timed_report(
         &mut self,
         gateway: u16,
@@ -835,21 +837,20 @@ impl Pipeline {
             Some(last) => {
                 let step = i64::from(r.sync_ticks.wrapping_sub(last as u32) as i32);
                 if step >= 0 {
-                    let ahead_s = step as f64 / rate;
-                    let host_s = r.host_ns.saturating_sub(mote.last_host_ns) as f64 / 1e9;
-                    (ahead_s > host_s * 1.1 + self.jump_slack_s).then_some(Switch::Jump)
+                    (self.jump_s > 0.0 && step as f64 / rate > self.jump_s).then_some(Switch::Jump)
                 } else if step.unsigned_abs() > backstep_ticks {
                     Some(Switch::Restart)
                 } else {
+                    // An impossible tick, unless the reports after it agree (a rewind).
                     self.counters.bad_ticks += 1;
                     mote.counters.rejected = mote.counters.rejected.wrapping_add(1);
-                    return None;
+                    Some(Switch::Rewind)
                 }
             }
         };
         let Some(switch) = switch else {
-            if mote.pending.take().is_some() {
-                self.counters.timeline_rejected += 1;
+            if let Some(alts) = mote.pending.take() {
+                self.counters.timeline_rejected += alts.len() as u64;
             }
             let TickStep::Forward(ticks) = mote.ticks.step(r.sync_ticks, u64::MAX) else {
                 return None;
@@ -857,26 +858,38 @@ impl Pipeline {
             self.measure(gateway, mote_id, r, ticks, angle_rad, sink);
             return None;
         };
-        // Evidence for another timeline.
-        let max_step = (self.jump_slack_s.max(0.05) * rate) as u64;
-        match &mut mote.pending {
-            Some(p) if p.continues(r.sync_ticks, max_step) => p.reports.push(r),
-            pending => {
-                if pending.is_some() {
+        // Evidence for another timeline: it extends the alternative it continues, else starts
+        // one (replacing the one with fewer reports when two are held).
+        // (a pending timeline goes on in steps of at most the jump bound, or 1 s when off)
+        let max_step = (if self.jump_s > 0.0 { self.jump_s } else { 1.0 } * rate) as u64;
+        let alts = mote.pending.get_or_insert_with(Default::default);
+        let k = match alts
+            .iter()
+            .position(|p| p.continues(r.sync_ticks, max_step))
+        {
+            Some(k) => {
+                alts[k].reports.push(r);
+                k
+            }
+            None => {
+                if alts.len() >= 2 {
                     self.counters.timeline_rejected += 1;
+                    let weakest = usize::from(alts[1].reports.len() < alts[0].reports.len());
+                    alts.swap_remove(weakest);
                 }
-                *pending = Some(Box::new(PendingTimeline {
+                alts.push(PendingTimeline {
                     switch,
                     reports: vec![r],
-                }));
+                });
+                alts.len() - 1
             }
-        }
-        let held = mote.pending.as_ref().map_or(0, |p| p.reports.len());
-        if held < self.confirm_reports {
+        };
+        if alts[k].reports.len() < self.confirm_reports {
             self.counters.timeline_held += 1;
             return None;
         }
-        let pending = mote.pending.take()?;
+        let pending = alts.swap_remove(k);
+        mote.pending = None;
         match pending.switch {
             Switch::Restart => {
                 self.counters.clock_resets += 1;
@@ -889,8 +902,19 @@ impl Pipeline {
                 tracing::info!(mote = %mote_id, "mote time jumped ahead (confirmed)");
                 if let Some(first) = pending.reports.first() {
                     mote.ticks.jump_to(first.sync_ticks);
-                    mote.last_host_ns = first.host_ns;
                 }
+            }
+            Switch::Rewind => {
+                // The latest accepted report was ahead of the mote's real time: the track
+                // built on it is dropped, the clock estimate (which rejects off-grid syncs) kept.
+                self.counters.timeline_rewinds += 1;
+                tracing::warn!(mote = %mote_id, "mote time was ahead of its reports: rewound");
+                if let Some(first) = pending.reports.first() {
+                    mote.ticks.rewind_to(first.sync_ticks);
+                }
+                mote.last_mote_s = f64::NEG_INFINITY;
+                mote.angles.fill([AngleSlot::EMPTY; 2]);
+                mote.tracker.reset();
             }
         }
         Some(pending.reports)

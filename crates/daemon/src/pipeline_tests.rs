@@ -134,10 +134,9 @@ fn config(tracker: &str) -> Config {
     let mut c = Config::default();
     c.tracking.tracker = tracker.to_string();
     c.tracking.clock = ClockMode::Fixed;
-    // The admission rule has tests of its own (`admission`, and below): here a mote is admitted
-    // on its second report of a lighthouse (a round's A elevation), and the held reports are
-    // replayed, so a round gives a fix as it would without admission.
-    c.motes.admission_reports = 1;
+    // The admission rule has tests of its own (`admission`, the default-config test below and
+    // the e2e flood tests): here every address is admitted on its first report.
+    c.motes.admission_reports = 0;
     c
 }
 

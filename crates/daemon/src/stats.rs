@@ -67,7 +67,7 @@ pub struct PipelineCounters {
     pub duplicate_frames: u64,
     /// Reports of addresses not tracked, offered for admission.
     pub candidate_reports: u64,
-    /// Candidates restarted by a report off the lighthouse cadence (their reports dropped).
+    /// Reports of candidates off the lighthouse cadence (the candidate's count started over).
     pub candidates_discarded: u64,
     /// Candidates pushed out of the candidate table by newer addresses.
     pub candidates_replaced: u64,
@@ -82,6 +82,9 @@ pub struct PipelineCounters {
     pub timeline_rejected: u64,
     /// Confirmed jumps ahead of a mote's time (a long silence; restarts are `clock_resets`).
     pub timeline_jumps: u64,
+    /// Confirmed rewinds: a mote's reports went on behind a report that had been taken
+    /// (one report ahead of the mote's real time); its track restarted from them.
+    pub timeline_rewinds: u64,
 }
 
 /// One gateway's link counters, shared between its reader task and the status publisher.

@@ -128,11 +128,14 @@ pub(crate) enum TickStep {
 /// this).
 pub const MAX_PENDING_REPORTS: usize = 8;
 
-/// Whether a timeline switch resets the mote (a restart) or only moves its time on (a jump).
+/// What a confirmed timeline switch does: reset the mote (a restart: time far back), move its
+/// time on (a jump ahead), or go back to where its reports are (a rewind: the mote's latest
+/// report was ahead of its real time, e.g. one forged frame).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Switch {
     Restart,
     Jump,
+    Rewind,
 }
 
 /// Evidence for a new timeline of a mote (a restart, or a jump ahead): the reports that
@@ -242,6 +245,17 @@ impl TickUnwrap {
         }
     }
 
+    /// Goes back to `raw`, read as a backward step of up to 2^32 - 1 ticks (a confirmed rewind).
+    pub(crate) fn rewind_to(&mut self, raw: u32) {
+        if self.last == u64::MAX {
+            self.last = u64::from(raw);
+        } else {
+            self.last = self
+                .last
+                .saturating_sub(u64::from((self.last as u32).wrapping_sub(raw)));
+        }
+    }
+
     /// The latest unwrapped value, if any.
     pub(crate) fn last(&self) -> Option<u64> {
         (self.last != u64::MAX).then_some(self.last)
@@ -280,8 +294,9 @@ pub(crate) struct Mote {
     pub tracker: Box<dyn Tracker>,
     /// The recent 802.15.4 sequence numbers (framed frames only).
     pub seqs: SeqWindow,
-    /// A restart or jump waiting for confirmation.
-    pub pending: Option<Box<PendingTimeline>>,
+    /// Restarts, jumps or rewinds waiting for confirmation (at most two alternatives, so one
+    /// stray report among them does not push out the real one).
+    pub pending: Option<Box<Vec<PendingTimeline>>>,
 }
 
 /// The empty slots of `lighthouses` lighthouses.

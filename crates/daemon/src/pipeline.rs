@@ -343,22 +343,34 @@ impl Pipeline {
         g.framing_errors += after.framing_errors - before.framing_errors;
         g.radio_errors += after.radio_errors - before.radio_errors;
         g.reports += after.decoded_reports - before.decoded_reports;
-        // Whether the records of the current frame are dropped (a duplicate frame).
+        // Whether the records of the current frame are dropped (a duplicate frame), and the
+        // sequence number of a frame from a mote not tracked yet (marked seen if it is admitted
+        // by one of the frame's reports).
         let mut skip = false;
+        let mut untracked: Option<(MoteId, u8)> = None;
         for item in decoded.drain(..) {
+            if let Some((mote, seq)) = untracked
+                && let Some(m) = self.table.get_mut(&mote)
+            {
+                m.seqs.accept(seq, 0, self.dedupe_window_ns);
+                untracked = None;
+            }
             match item {
                 Decoded::Frame { mote, seq } => {
                     skip = false;
-                    if let (Some(seq), true) = (seq, self.dedupe_window_ns > 0)
-                        && let Some(m) = self.table.get_mut(&mote)
-                        && !m.seqs.accept(
-                            seq,
-                            host_unix_ns.saturating_sub(m.last_host_ns),
-                            self.dedupe_window_ns,
-                        )
-                    {
-                        skip = true;
-                        self.counters.duplicate_frames += 1;
+                    untracked = None;
+                    let Some(seq) = seq.filter(|_| self.dedupe_window_ns > 0) else {
+                        continue;
+                    };
+                    match self.table.get_mut(&mote) {
+                        Some(m) => {
+                            let silent = host_unix_ns.saturating_sub(m.last_host_ns);
+                            if !m.seqs.accept(seq, silent, self.dedupe_window_ns) {
+                                skip = true;
+                                self.counters.duplicate_frames += 1;
+                            }
+                        }
+                        None => untracked = Some((mote, seq)),
                     }
                 }
                 _ if skip => {}
@@ -383,6 +395,11 @@ impl Pipeline {
                 }
                 Decoded::Imu => {}
             }
+        }
+        if let Some((mote, seq)) = untracked
+            && let Some(m) = self.table.get_mut(&mote)
+        {
+            m.seqs.accept(seq, 0, self.dedupe_window_ns);
         }
         self.decoded = decoded;
     }

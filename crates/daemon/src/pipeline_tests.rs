@@ -1170,3 +1170,123 @@ mod mote_status {
         assert_eq!(p.tracker_name(), "latest");
     }
 }
+
+// ---- forged, replayed and duplicated frames ----
+
+mod attacks {
+    use super::*;
+
+    /// `rounds` rounds of mote `src` from round `first` (seq = round), sync 4 slots a round.
+    fn rounds(p: &mut Pipeline, sink: &mut Collect, src: u64, first: u32, n: u32) {
+        for r in first..first + n {
+            p.push(
+                0,
+                &round(src, r as u8, 1_000_000 + r * 4 * SLOT_TICKS, POINT_1),
+                u64::from(r) * 33_000_000,
+                sink,
+            );
+        }
+    }
+
+    fn single(src: u64, seq: u8, sync_ticks: u32) -> Vec<u8> {
+        let sw = sweeps(POINT_2);
+        framed_frame(
+            src,
+            seq,
+            &[Record::Report(ReportRepr {
+                lighthouse: 0,
+                axis: Axis::Azimuth,
+                sync_ticks,
+                sweep_ticks: sw[0].2,
+                ootx_bit: None,
+            })],
+        )
+    }
+
+    #[test]
+    fn one_report_far_ahead_or_behind_does_not_lock_the_mote_out() {
+        let c = config("latest");
+        let mut p = pipeline(&c);
+        let mut sink = Collect::default();
+        rounds(&mut p, &mut sink, 1, 0, 10);
+        let fixes = p.counters().fixes;
+        // A forged report 0.5 s ahead (another seq): taken as time moving on...
+        let ahead = 1_000_000 + 10 * 4 * SLOT_TICKS + 60 * SLOT_TICKS;
+        p.push(0, &single(1, 100, ahead), 330_000_000, &mut sink);
+        // ... then the genuine mote goes on: its reports are behind, and three of them rewind
+        // the mote to its real timeline; the track goes on from there.
+        rounds(&mut p, &mut sink, 1, 10, 10);
+        let c1 = p.counters();
+        assert_eq!(c1.timeline_rewinds, 1, "{c1:?}");
+        assert_eq!(c1.clock_resets, 0);
+        assert!(
+            c1.fixes - fixes >= 30,
+            "the genuine mote keeps its fixes: {c1:?}"
+        );
+        let (_, json) = sink.poses.last().unwrap();
+        let last: PoseSample = serde_json::from_slice(json).unwrap();
+        assert!(dist(last.position_m, POINT_1) < POSITION_TOL_M);
+        // A report 10 s behind (a replay of an old frame): held, never a restart while the
+        // mote goes on.
+        let fixes = c1.fixes;
+        p.push(0, &single(1, 200, 10), 660_000_000, &mut sink);
+        rounds(&mut p, &mut sink, 1, 20, 5);
+        let c2 = p.counters();
+        assert_eq!(c2.clock_resets, 0);
+        assert_eq!(c2.timeline_rewinds, 1);
+        assert!(c2.timeline_rejected >= 1);
+        assert_eq!(c2.fixes - fixes, 20, "{c2:?}");
+    }
+
+    #[test]
+    fn with_jump_confirmation_a_report_ahead_is_held_and_a_real_jump_taken() {
+        let mut c = config("latest");
+        c.validation.jump_confirm_ms = 250.0;
+        let mut p = pipeline(&c);
+        let mut sink = Collect::default();
+        rounds(&mut p, &mut sink, 1, 0, 10);
+        let before = p.counters();
+        let ahead = 1_000_000 + 10 * 4 * SLOT_TICKS + 60 * SLOT_TICKS;
+        p.push(0, &single(1, 100, ahead), 330_000_000, &mut sink);
+        rounds(&mut p, &mut sink, 1, 10, 5);
+        let c1 = p.counters();
+        assert_eq!(
+            c1.measurements - before.measurements,
+            20,
+            "the forged one is not"
+        );
+        assert_eq!((c1.timeline_rewinds, c1.timeline_jumps), (0, 0));
+        // The mote silent for 1 s, then back: taken after three reports, none lost.
+        rounds(&mut p, &mut sink, 1, 45, 3);
+        let c2 = p.counters();
+        assert_eq!(c2.timeline_jumps, 1);
+        assert_eq!(c2.measurements - c1.measurements, 12);
+    }
+
+    #[test]
+    fn a_frame_heard_twice_is_tracked_once() {
+        let c = config("latest");
+        let mut p = pipeline(&c);
+        p.add_gateway("gw1", MoteId::Extended(0xabd), false);
+        let mut sink = Collect::default();
+        for r in 0..5u32 {
+            let frame = round(1, r as u8, 1_000_000 + r * 4 * SLOT_TICKS, POINT_1);
+            // both gateways hear it
+            p.push(0, &frame, u64::from(r) * 33_000_000, &mut sink);
+            p.push(1, &frame, u64::from(r) * 33_000_000 + 1_000, &mut sink);
+        }
+        let c1 = p.counters();
+        // (the frame that admits the mote marks its sequence number too)
+        assert_eq!(c1.duplicate_frames, 5);
+        assert_eq!(c1.measurements, 20);
+        // A replay of an old frame (seen 3 frames ago) later: dropped.
+        p.push(
+            0,
+            &round(1, 2, 1_000_000 + 2 * 4 * SLOT_TICKS, POINT_1),
+            200_000_000,
+            &mut sink,
+        );
+        assert_eq!(p.counters().duplicate_frames, 6);
+        assert_eq!(p.counters().measurements, 20);
+    }
+}

@@ -169,8 +169,8 @@ pub(crate) struct SeqWindow {
 
 impl SeqWindow {
     /// Marks `seq` seen, `silent_ns` after the mote was last heard; false when it was already
-    /// seen (a duplicate), or is 32 or more behind the newest (too old to tell). After a
-    /// silence longer than `window_ns` the numbers start over.
+    /// seen (a duplicate). One 32 or more behind the newest is too old to tell, and taken.
+    /// After a silence longer than `window_ns` the numbers start over.
     pub(crate) fn accept(&mut self, seq: u8, silent_ns: u64, window_ns: u64) -> bool {
         if self.seen == 0 || silent_ns > window_ns {
             *self = SeqWindow {
@@ -187,7 +187,9 @@ impl SeqWindow {
         }
         let behind = u32::from(ahead.unsigned_abs());
         if behind >= 32 {
-            return false;
+            // Too far behind to tell: taken (the tick checks judge it). Dropping it would let
+            // one forged frame with a sequence number far ahead silence the mote.
+            return true;
         }
         let bit = 1u32 << behind;
         if self.seen & bit != 0 {
@@ -487,8 +489,9 @@ mod tests {
             assert!(s.accept(seq, 1, w), "{seq}");
         }
         assert!(!s.accept(255, 1, w), "seen before the wrap");
-        // 32 or more behind: too old to tell, dropped.
-        assert!(!s.accept(3u8.wrapping_sub(32), 1, w));
+        // 32 or more behind: too old to tell, taken (the window stays).
+        assert!(s.accept(3u8.wrapping_sub(32), 1, w));
+        assert!(!s.accept(2, 1, w));
         // After a silence longer than the window the numbers start over.
         assert!(s.accept(3, w + 1, w));
         assert!(!s.accept(3, 0, w));

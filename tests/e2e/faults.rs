@@ -232,7 +232,7 @@ async fn the_queryable_gives_a_late_joiner_every_motes_current_pose() {
         Duration::from_secs(10),
         rig.session
             .liveliness()
-            .get("lighthouse/mote/*/alive")
+            .get("lighthouse/alive/*")
             .timeout(Duration::from_secs(3)),
     )
     .await
@@ -245,7 +245,7 @@ async fn the_queryable_gives_a_late_joiner_every_motes_current_pose() {
         let sample = reply.result().expect("a token");
         let key = sample.key_expr().as_str();
         alive.insert(
-            support::mote_of_key(key)
+            key.strip_prefix("lighthouse/alive/")
                 .unwrap_or_else(|| panic!("token on {key}"))
                 .to_owned(),
         );

@@ -160,7 +160,7 @@ pub enum Topic {
     Gateway(String),
     /// `<prefix>/mote/<id>/pose`.
     Pose(String),
-    /// `<prefix>/mote/<id>/alive`.
+    /// `<prefix>/alive/<id>` (a mote's liveliness token).
     Alive(String),
     /// `<prefix>/mote/<id>/status`.
     MoteStatus(String),
@@ -171,6 +171,9 @@ pub enum Topic {
 /// Classifies a key under `prefix`; `None` for keys that are none of ours.
 pub fn classify(prefix: &str, key: &str) -> Option<Topic> {
     let rest = key.strip_prefix(prefix)?.strip_prefix('/')?;
+    if let Some(id) = rest.strip_prefix("alive/") {
+        return (!id.is_empty() && !id.contains('/')).then(|| Topic::Alive(id.to_owned()));
+    }
     let mut parts = rest.split('/');
     let (kind, id, leaf) = (parts.next()?, parts.next()?, parts.next()?);
     if parts.next().is_some() || id.is_empty() {
@@ -181,7 +184,6 @@ pub fn classify(prefix: &str, key: &str) -> Option<Topic> {
         ("daemon", "status") => Some(Topic::Daemon(id)),
         ("gateway", "status") => Some(Topic::Gateway(id)),
         ("mote", "pose") => Some(Topic::Pose(id)),
-        ("mote", "alive") => Some(Topic::Alive(id)),
         ("mote", "status") => Some(Topic::MoteStatus(id)),
         ("base", "info") => Some(Topic::Base(id)),
         _ => None,
@@ -1361,7 +1363,7 @@ impl Listeners {
                     .map_err(|e| anyhow!("subscribing to {key}: {e}"))?,
             );
         }
-        let key = format!("{prefix}/mote/*/alive");
+        let key = format!("{prefix}/alive/*");
         let alive_tx = tx.clone();
         subscribers.push(
             session
@@ -1644,7 +1646,7 @@ mod tests {
         let mut agg = Aggregator::new("lighthouse", T0);
         agg.ingest(Event {
             origin: Origin::Liveliness,
-            ..raw(&key(&format!("mote/{MOTE}/alive")), Vec::new(), T0)
+            ..raw(&key(&format!("alive/{MOTE}")), Vec::new(), T0)
         });
         // 0.5 s of poses at 100 Hz, seq 10..=60 with 5 missing.
         let mut received = 0;
@@ -1820,7 +1822,7 @@ mod tests {
     #[test]
     fn liveliness_delete_marks_a_mote_not_alive() {
         let mut agg = Aggregator::new("lighthouse", T0);
-        let k = key("mote/0007/alive");
+        let k = key("alive/0007");
         let alive = Event {
             origin: Origin::Liveliness,
             ..raw(&k, Vec::new(), T0)

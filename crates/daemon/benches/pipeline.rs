@@ -134,6 +134,9 @@ fn config(tracker: &str, angles: bool) -> Config {
     c.tracking.clock = lighthoused::config::ClockMode::Fixed;
     c.zenoh.publish_angles = angles;
     c.motes.max_motes = MOTES as usize * 2;
+    // These figures are of tracking: every address admitted on its first report (the
+    // admission's own cost is the `flood_new_addresses` / `admit_new_motes` benches).
+    c.motes.admission_reports = 0;
     c
 }
 
@@ -272,6 +275,130 @@ fn reports_per_cpu_second() {
             );
         }
     }
+}
+
+/// `n` frames, each from a new address (`base + i`) with one report of random ticks: a flood
+/// of spoofed addresses.
+fn flood_bytes(n: u64, base: u64) -> Vec<u8> {
+    let mut out = Vec::new();
+    let mut psdu = [0u8; 127];
+    let mut frame = [0u8; 400];
+    let mut x = 0x2545_f491_4f6c_dd1du64;
+    for i in 0..n {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        let records = [Record::Report(ReportRepr {
+            lighthouse: (x & 1) as u8,
+            axis: Axis::Azimuth,
+            sync_ticks: (x >> 16) as u32,
+            sweep_ticks: 40_000 + (x >> 50) as u32,
+            ootx_bit: None,
+        })];
+        let mac = mac::Repr::broadcast_data(0xCAFE, base + i, (i & 0xff) as u8);
+        let len = framed::emit(&mac, &records, &mut psdu).expect("fits");
+        let k = encode_sniffer(1, &psdu[..len], 11, &mut frame).expect("fits");
+        out.extend_from_slice(&frame[..k]);
+    }
+    out
+}
+
+/// Two rounds of genuine reports for each of `n` new motes (`base + i`): each is admitted on its
+/// second round's third report (three consistent steps), with the default admission rule.
+fn genuine_new_motes(n: u64, base: u64) -> Vec<u8> {
+    let poses = poses();
+    let target = Point3::new(0.0, 0.6, 0.9);
+    let mut out = Vec::new();
+    let mut psdu = [0u8; 127];
+    let mut frame = [0u8; 400];
+    for r in 0..2u32 {
+        for m in 0..n {
+            let records: Vec<Record> = [
+                (0, Axis::Azimuth),
+                (0, Axis::Elevation),
+                (1, Axis::Azimuth),
+                (1, Axis::Elevation),
+            ]
+            .iter()
+            .enumerate()
+            .map(|(i, &(l, axis))| {
+                let (az, el) = project(&poses[l], &target).expect("in front");
+                Record::Report(ReportRepr {
+                    lighthouse: l as u8,
+                    axis,
+                    sync_ticks: (1e6 + f64::from(r * 4 + i as u32) * SLOT_TICKS) as u32,
+                    sweep_ticks: angle_rad_to_sweep_ticks(
+                        if axis == Axis::Azimuth { az } else { el },
+                        TICK_HZ,
+                    ),
+                    ootx_bit: None,
+                })
+            })
+            .collect();
+            let mac = mac::Repr::broadcast_data(0xCAFE, base + m, r as u8);
+            let len = framed::emit(&mac, &records, &mut psdu).expect("fits");
+            let k = encode_sniffer(1, &psdu[..len], 11, &mut frame).expect("fits");
+            out.extend_from_slice(&frame[..k]);
+        }
+    }
+    out
+}
+
+/// A pipeline with the default admission (unlimited rate) and `tracked` motes in its table.
+fn pipeline_with_table(tracked: u64) -> Pipeline {
+    let mut c = Config::default();
+    c.tracking.clock = lighthoused::config::ClockMode::Fixed;
+    c.motes.max_motes = 8192;
+    c.motes.admission_rate_per_s = 1e9;
+    c.motes.admission_burst = 1_000_000;
+    let mut p = Pipeline::new(&c, poses()).expect("pipeline");
+    p.add_gateway("bench", MoteId::Extended(1), false);
+    let mut sink = CountingSink::default();
+    p.push(
+        0,
+        &genuine_new_motes(tracked, 0x3000_0000_0000_0000),
+        1,
+        &mut sink,
+    );
+    assert_eq!(p.mote_count() as u64, tracked);
+    p
+}
+
+/// New-address cost: 20,000 frames, each from a new spoofed address with one random report
+/// (held as a candidate, never admitted), into a table of 0 or 4,000 tracked motes. Items =
+/// new addresses.
+#[divan::bench(args = [0, 4000], sample_count = 10)]
+fn flood_new_addresses(bencher: divan::Bencher, tracked: u64) {
+    let bytes = flood_bytes(20_000, 0x5000_0000_0000_0000);
+    bencher
+        .counter(ItemsCount::new(20_000usize))
+        .with_inputs(|| pipeline_with_table(tracked))
+        .bench_local_values(|mut p| {
+            let mut sink = CountingSink::default();
+            for chunk in bytes.chunks(4096) {
+                p.push(0, chunk, 2, &mut sink);
+            }
+            assert_eq!(p.mote_count() as u64, tracked);
+            p
+        });
+}
+
+/// Admission cost: 1,000 genuine new motes (two rounds each, admitted, tracker built, held
+/// reports replayed), into a table of 0 or 4,000 tracked motes. Items = admitted motes.
+#[divan::bench(args = [0, 4000], sample_count = 10)]
+fn admit_new_motes(bencher: divan::Bencher, tracked: u64) {
+    let bytes = genuine_new_motes(1000, 0x6000_0000_0000_0000);
+    bencher
+        .counter(ItemsCount::new(1000usize))
+        .with_inputs(|| pipeline_with_table(tracked))
+        .bench_local_values(|mut p| {
+            let mut sink = CountingSink::default();
+            for chunk in bytes.chunks(4096) {
+                p.push(0, chunk, 2, &mut sink);
+            }
+            assert_eq!(p.mote_count() as u64, tracked + 1000);
+            p
+        });
 }
 
 fn main() {

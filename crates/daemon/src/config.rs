@@ -430,8 +430,12 @@ pub struct ZenohConfig {
     pub key_prefix: String,
     /// Publish `lighthouse/mote/<id>/angles` for every decoded measurement.
     pub publish_angles: bool,
-    /// Declare a liveliness token `lighthouse/mote/<id>` per active mote.
+    /// Declare a liveliness token `lighthouse/alive/<id>` per active mote.
     pub liveliness: bool,
+    /// Tokens are declared for at most this many distinct motes over the process's life (Zenoh
+    /// 1.10 keeps a per-peer mapping for every distinct token key and has 65,535 of them; see
+    /// `docs/config.md`). A mote that comes back reuses its key.
+    pub liveliness_max_keys: usize,
     /// Daemon id in `lighthouse/daemon/<id>/status` (default: the host name).
     pub daemon_id: Option<String>,
     /// Publishers' congestion control: `auto` (block for a replay, drop otherwise), `drop`,
@@ -450,6 +454,7 @@ impl Default for ZenohConfig {
             key_prefix: "lighthouse".to_string(),
             publish_angles: true,
             liveliness: true,
+            liveliness_max_keys: 16_384,
             daemon_id: None,
             congestion: Congestion::Auto,
         }
@@ -727,6 +732,12 @@ impl Config {
             0.0,
             60_000.0,
         )?;
+        range_u(
+            "zenoh.liveliness_max_keys",
+            self.zenoh.liveliness_max_keys as u64,
+            0,
+            60_000,
+        )?;
         let c = &self.calibration;
         range_u("calibration.quorum", u64::from(c.quorum), 1, 1000)?;
         range_f(
@@ -895,5 +906,140 @@ mod tests {
         )
         .unwrap();
         assert_eq!(ok.effective_source(), SourceKind::Replay);
+    }
+
+    /// Every numeric key of the config, by section, and whether it is an integer.
+    const NUMERIC_KEYS: &[(&str, &str, bool)] = &[
+        ("simulator", "seed", true),
+        ("simulator", "speed", false),
+        ("simulator", "chunk_ms", true),
+        ("simulator", "duration_s", false),
+        ("replay", "speed", false),
+        ("replay", "tick_hz", false),
+        ("tracking", "tick_hz", false),
+        ("tracking", "max_angle_age_ms", false),
+        ("motes", "max_motes", true),
+        ("motes", "idle_expiry_s", false),
+        ("motes", "admission_reports", true),
+        ("motes", "admission_rate_per_s", false),
+        ("motes", "admission_burst", true),
+        ("motes", "candidate_slots", true),
+        ("validation", "min_angle_deg", false),
+        ("validation", "max_angle_deg", false),
+        ("validation", "restart_backstep_ms", false),
+        ("validation", "jump_confirm_ms", false),
+        ("validation", "timeline_confirm_reports", true),
+        ("validation", "dedupe_window_ms", false),
+        ("calibration", "quorum", true),
+        ("calibration", "vote_window_s", false),
+        ("log", "summary_interval_s", false),
+        ("log", "status_interval_s", false),
+        ("log", "shutdown_drain_s", false),
+        ("gateway", "baud", true),
+        ("zenoh", "liveliness_max_keys", true),
+        ("gateway", "retry_initial_ms", true),
+        ("gateway", "retry_max_ms", true),
+    ];
+
+    /// Values that break naive code: infinities, NaN, zero, negative, tiny, huge.
+    fn float_value() -> impl proptest::strategy::Strategy<Value = String> {
+        use proptest::prelude::*;
+        prop_oneof![
+            Just("inf".to_string()),
+            Just("-inf".to_string()),
+            Just("nan".to_string()),
+            Just("0.0".to_string()),
+            Just("-0.0".to_string()),
+            Just("1e-12".to_string()),
+            Just("1e300".to_string()),
+            Just("-1.0".to_string()),
+            (-1e7f64..1e7).prop_map(|v| format!("{v:e}")),
+            (0.0f64..10.0).prop_map(|v| format!("{v:e}")),
+        ]
+    }
+
+    fn int_value() -> impl proptest::strategy::Strategy<Value = String> {
+        use proptest::prelude::*;
+        prop_oneof![
+            Just("0".to_string()),
+            Just("-1".to_string()),
+            Just("9223372036854775807".to_string()),
+            Just("4294967296".to_string()),
+            (0i64..100_000).prop_map(|v| v.to_string()),
+            (0i64..10).prop_map(|v| v.to_string()),
+        ]
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(400))]
+        /// Any value of any numeric key (alone or two at once) is either refused with an error
+        /// naming a key, or accepted and then usable: the engine's periods, the pipeline and a
+        /// few frames through it never panic.
+        #[test]
+        fn no_numeric_value_panics(
+            picks in proptest::collection::vec(
+                (0..NUMERIC_KEYS.len(), float_value(), int_value()),
+                1..3,
+            ),
+        ) {
+            let mut sections: std::collections::BTreeMap<&str, Vec<String>> = Default::default();
+            for (k, float, int) in &picks {
+                let (section, key, integer) = NUMERIC_KEYS[*k];
+                let value = if integer { int } else { float };
+                sections.entry(section).or_default().push(format!("{key} = {value}"));
+            }
+            let mut text = String::from("poses = \"p.json\"\n");
+            for (section, lines) in &sections {
+                if *section == "gateway" {
+                    text.push_str("[[gateway]]\npath = \"/dev/null\"\n");
+                } else {
+                    text.push_str(&format!("[{section}]\n"));
+                }
+                for line in lines {
+                    text.push_str(line);
+                    text.push('\n');
+                }
+            }
+            match Config::from_toml_str(&text) {
+                Err(ConfigError::Value { key, .. }) => {
+                    proptest::prop_assert!(NUMERIC_KEYS.iter().any(|(s, k, _)| key == format!("{s}.{k}"))
+                        || key.starts_with("validation.") || key.starts_with("gateway."),
+                        "{key} for {text}");
+                }
+                Err(_) => {} // a TOML type error (e.g. an integer out of range) names the key
+                Ok(config) => {
+                    let _ = crate::daemon::EngineTimes::from(&config);
+                    let mut p = crate::Pipeline::new(&config, crate::pipeline::tests::poses())
+                        .expect("a validated config builds a pipeline");
+                    p.add_gateway("gw0", crate::MoteId::Extended(1), false);
+                    let mut sink = NullSink;
+                    for r in 0..4u32 {
+                        let frame = crate::pipeline::tests::round(
+                            7,
+                            r as u8,
+                            r * 4 * crate::pipeline::tests::SLOT_TICKS,
+                            crate::pipeline::tests::POINT_1,
+                        );
+                        p.push(0, &frame, u64::from(r) * 33_000_000, &mut sink);
+                    }
+                    p.expire(u64::MAX / 2, &mut sink);
+                }
+            }
+        }
+    }
+
+    struct NullSink;
+    impl crate::Sink for NullSink {
+        fn pose(&mut self, _: crate::MoteId, _: &[u8]) {}
+    }
+
+    #[test]
+    fn an_infinite_or_tiny_status_interval_is_refused_naming_the_key() {
+        for v in ["inf", "1e-12", "nan", "0.0"] {
+            let err = Config::from_toml_str(&format!("[log]\nstatus_interval_s = {v}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("log.status_interval_s"), "{v}: {err}");
+        }
     }
 }

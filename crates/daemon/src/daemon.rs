@@ -39,6 +39,8 @@ pub(crate) struct Shared {
     pub shutdown_dropped_bytes: AtomicU64,
     /// Liveliness tokens declared now (one per tracked mote when liveliness is on).
     pub tokens: AtomicU64,
+    /// New motes refused a token (`zenoh.liveliness_max_keys`).
+    pub tokens_refused: AtomicU64,
 }
 
 impl Shared {
@@ -76,6 +78,7 @@ impl Shared {
                 .collect(),
             sources_done: self.sources_done.load(Ordering::Relaxed),
             liveliness_tokens: self.tokens.load(Ordering::Relaxed),
+            liveliness_refused: self.tokens_refused.load(Ordering::Relaxed),
             shutdown_dropped_bytes: self.shutdown_dropped_bytes.load(Ordering::Relaxed),
         }
     }
@@ -220,6 +223,7 @@ impl Daemon {
             shutdown_dropped_chunks: AtomicU64::new(0),
             shutdown_dropped_bytes: AtomicU64::new(0),
             tokens: AtomicU64::new(0),
+            tokens_refused: AtomicU64::new(0),
         });
 
         let session = crate::publish::open(&config.zenoh).await?;
@@ -600,6 +604,10 @@ impl Collected {
         shared
             .tokens
             .store(outlets.token_count() as u64, Ordering::Relaxed);
+        shared.tokens_refused.store(
+            outlets.tokens_refused.load(Ordering::Relaxed),
+            Ordering::Relaxed,
+        );
     }
 }
 

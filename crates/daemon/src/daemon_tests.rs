@@ -139,7 +139,7 @@ async fn publishes_poses_answers_queries_and_declares_liveliness() {
     // One liveliness token per active mote.
     let tokens = session
         .liveliness()
-        .get("lighthouse/mote/*/alive")
+        .get("lighthouse/alive/*")
         .wait()
         .unwrap();
     let mut alive = Vec::new();
@@ -148,7 +148,7 @@ async fn publishes_poses_answers_queries_and_declares_liveliness() {
     }
     alive.sort();
     assert_eq!(alive.len(), 3, "{alive:?}");
-    assert_eq!(alive[0], "lighthouse/mote/0000000000000011/alive");
+    assert_eq!(alive[0], "lighthouse/alive/0000000000000011");
 
     // Status samples carry the counters. (The subscriber's queue may still hold one sent
     // before the first report was decoded: take the samples in order until a later one.)
@@ -178,7 +178,7 @@ async fn publishes_poses_answers_queries_and_declares_liveliness() {
     tokio::time::sleep(Duration::from_millis(300)).await;
     let tokens = session
         .liveliness()
-        .get("lighthouse/mote/*/alive")
+        .get("lighthouse/alive/*")
         .wait()
         .unwrap();
     let mut left = 0;
@@ -241,4 +241,140 @@ async fn startup_errors_name_the_problem() {
         format!("{err:#}").contains("/nonexistent/lighthouses.json"),
         "{err:#}"
     );
+}
+
+/// 1 M mote appearances (a liveliness token declared, a pose, angles and status put, the token
+/// undeclared) through the daemon's own outlets on its real session, with a subscriber peer
+/// connected. The daemon once declared publishers per mote, and Zenoh 1.10's 16-bit
+/// key-expression ids wrapped after ~65 k declarations: publishing died after ~24 k
+/// appearances (issue 10). Here: a 2,000-mote population churning 500 times over, plus 1,000
+/// addresses beyond `zenoh.liveliness_max_keys` (tracked without a token). After the churn the
+/// genuine motes' poses, angles and status still arrive, the queryable answers, and liveliness
+/// shows exactly the tracked motes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_million_mote_appearances_leave_publishing_working() {
+    const POPULATION: u64 = 2_000;
+    const APPEARANCES: u64 = 1_000_000;
+    const KEYS: usize = 2_003;
+    let dir = temp_dir("soak");
+    let capture_path = dir.join("capture.raw");
+    std::fs::write(&capture_path, capture(40)).unwrap();
+    let poses_path = dir.join("poses.json");
+    std::fs::write(&poses_path, POSES_JSON).unwrap();
+    let port = free_port();
+    let mut config = Config::default();
+    config.source = SourceKind::Replay;
+    config.poses = Some(poses_path);
+    config.replay.capture = Some(capture_path);
+    config.replay.speed = 0.0;
+    config.replay.exit_at_end = false;
+    config.tracking.tracker = "latest".into();
+    config.tracking.clock = crate::config::ClockMode::Fixed;
+    config.zenoh.listen = vec![format!("tcp/127.0.0.1:{port}")];
+    config.zenoh.multicast_scouting = Some(false);
+    config.zenoh.daemon_id = Some("soak".into());
+    // the 3 genuine motes and the population
+    config.zenoh.liveliness_max_keys = KEYS;
+    let daemon = Daemon::start(config).await.unwrap();
+    let session = subscriber_session(port);
+    // Counts what arrives during the churn without ever blocking the session.
+    let counted = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let count = counted.clone();
+    let counter = session
+        .declare_subscriber("lighthouse/**")
+        .callback(move |_| {
+            count.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        })
+        .wait()
+        .unwrap();
+    tokio::time::timeout(Duration::from_secs(20), daemon.sources_finished())
+        .await
+        .expect("the replay ends");
+    assert_eq!(daemon.stats().motes, 3);
+
+    let outlets = daemon.outlets.clone().unwrap();
+    let started = std::time::Instant::now();
+    let churn = tokio::task::spawn_blocking(move || {
+        let mote = |i: u64| crate::MoteId::Extended(0x7000_0000_0000_0000 | i);
+        for i in 0..APPEARANCES {
+            let id = mote(i % POPULATION);
+            outlets.add_mote(id).unwrap();
+            assert!(outlets.pose(id, b"{}"));
+            assert!(outlets.angles(id, b"{}"));
+            assert!(outlets.mote_status(id, b"{}"));
+            outlets.remove_mote(id);
+        }
+        // New addresses beyond the token budget: published, no token.
+        for i in 0..1_000 {
+            let id = mote(POPULATION + i);
+            outlets.add_mote(id).unwrap();
+            assert!(outlets.pose(id, b"{}"));
+            outlets.remove_mote(id);
+        }
+        outlets
+            .tokens_refused
+            .load(std::sync::atomic::Ordering::Relaxed)
+    });
+    let refused = churn.await.unwrap();
+    let received = counted.load(std::sync::atomic::Ordering::Relaxed);
+    eprintln!(
+        "{APPEARANCES} appearances of {POPULATION} motes + 1000 beyond the token budget in \
+         {:.1} s, {received} samples and token events received meanwhile",
+        started.elapsed().as_secs_f64()
+    );
+    assert_eq!(refused, 1_000);
+    assert!(received > 0);
+
+    // The genuine motes again, through the engine's own path: poses, angles, status arrive.
+    counter.undeclare().wait().unwrap();
+    let all = session.declare_subscriber("lighthouse/**").wait().unwrap();
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    {
+        let mut collected = super::Collected::default();
+        let mut p = daemon.shared.pipeline.lock().unwrap();
+        let bytes = capture_rounds(40..45);
+        p.push(0, &bytes, super::sources::unix_ns(), &mut collected);
+        p.mote_statuses(super::sources::unix_ns(), &mut collected);
+        drop(p);
+        collected.publish(daemon.outlets.as_ref().unwrap(), &daemon.shared);
+    }
+    let mut kinds = std::collections::BTreeSet::new();
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+    while kinds.len() < 3 {
+        let sample = tokio::time::timeout_at(deadline, all.recv_async())
+            .await
+            .expect("pose, angles and status of the genuine motes after the churn")
+            .unwrap();
+        let key = sample.key_expr().as_str().to_string();
+        if key.starts_with("lighthouse/mote/00000000000000") {
+            kinds.insert(key.rsplit('/').next().unwrap().to_string());
+        }
+    }
+    assert_eq!(
+        kinds.into_iter().collect::<Vec<_>>(),
+        ["angles", "pose", "status"]
+    );
+    let replies = session.get("lighthouse/mote/*/pose").wait().unwrap();
+    let mut answered = 0;
+    while let Ok(reply) = replies.recv_async().await {
+        let _: PoseSample =
+            serde_json::from_slice(&reply.result().unwrap().payload().to_bytes()).unwrap();
+        answered += 1;
+    }
+    assert_eq!(answered, 3);
+    let tokens = session
+        .liveliness()
+        .get("lighthouse/alive/*")
+        .wait()
+        .unwrap();
+    let mut alive = 0;
+    while tokens.recv_async().await.is_ok() {
+        alive += 1;
+    }
+    assert_eq!(alive, 3, "only the tracked motes' tokens are left");
+    let stats = daemon.shutdown().await.unwrap();
+    assert_eq!(stats.publish_errors, 0);
+    assert_eq!(stats.liveliness_refused, 1_000);
+    session.close().wait().unwrap();
+    let _ = std::fs::remove_dir_all(dir);
 }

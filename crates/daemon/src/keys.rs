@@ -23,9 +23,18 @@ pub fn all_mote_statuses(prefix: &str) -> String {
     format!("{prefix}/mote/*/status")
 }
 
-/// `<prefix>/mote/<mote-id>/alive`: the liveliness token of an active mote.
+/// `<prefix>/alive/<mote-id>`: the liveliness token of an active mote. Not under
+/// `<prefix>/mote/`: in Zenoh 1.10, with a remote peer connected, every put costs time in
+/// proportion to the token resources beside its key (measured: a pose put takes 6 us with 10
+/// tokens under `mote/`, 217 us with 1,000 and 1.1 ms with 4,000; 12 us with 1,000 tokens in
+/// their own subtree), so the tokens live in their own.
 pub fn alive(prefix: &str, mote: MoteId) -> String {
-    format!("{prefix}/mote/{mote}/alive")
+    format!("{prefix}/alive/{mote}")
+}
+
+/// `<prefix>/alive/*`: every mote's liveliness token.
+pub fn all_alive(prefix: &str) -> String {
+    format!("{prefix}/alive/*")
 }
 
 /// `<prefix>/mote/*/pose`: what the latest-pose queryable is declared on (and what a
@@ -82,5 +91,10 @@ mod tests {
         assert_eq!(all_mote_statuses("lh"), "lh/mote/*/status");
         assert_eq!(base_info("lighthouse", 1), "lighthouse/base/1/info");
         assert_eq!(all_base_infos("lighthouse"), "lighthouse/base/*/info");
+        assert_eq!(
+            alive("lighthouse", MoteId::Short(2)),
+            "lighthouse/alive/0002"
+        );
+        assert_eq!(all_alive("lighthouse"), "lighthouse/alive/*");
     }
 }

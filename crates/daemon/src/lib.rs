@@ -28,7 +28,8 @@
 //!   estimate and its uncertainty; schema [`sample::MOTE_STATUS_SCHEMA`]) for every mote in the
 //!   table every `log.status_interval_s`, and a last one (state `expired` / `evicted`) when it
 //!   leaves the table;
-//! - liveliness token `<prefix>/mote/<mote-id>/alive` while the mote is in the table;
+//! - liveliness token `<prefix>/alive/<mote-id>` while the mote is in the table (for at most
+//!   `zenoh.liveliness_max_keys` distinct motes over the process's life, see [`keys::alive`]);
 //! - a queryable on `<prefix>/mote/*/pose` answering every matching mote's latest pose;
 //! - `<prefix>/base/<index>/info`: a [`sample::StationInfoSample`] when a base station's OOTX
 //!   info block (decoded by the motes) is first received or changes, and a queryable on

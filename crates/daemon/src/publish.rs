@@ -77,9 +77,17 @@ pub(crate) async fn open(config: &ZenohConfig) -> anyhow::Result<zenoh::Session>
 /// declarations the ids wrap, collide with live ones and the subscribers drop the samples
 /// ("Received Data for unknown expr_id"); before that, each new mote costs time that grows with
 /// the table. A put on `prefix.join("<id>/pose")` carries the declared prefix's id and the
-/// suffix, so it costs no declaration at all. The only per-mote Zenoh entity is the liveliness
-/// token, whose id is a 32-bit entity id (`Runtime::next_id`) and which declares no key
-/// expression.
+/// suffix, so it costs no declaration at all.
+///
+/// The only per-mote Zenoh entity is the liveliness token (a 32-bit entity id). But Zenoh 1.10
+/// routes a token to a remote face with a per-face key mapping (`Resource::decl_key` in
+/// `net/routing/dispatcher/resource.rs`) that is never released when the token goes, picked by
+/// a linear scan for a free 16-bit id (`FaceState::get_next_local_id`): each *distinct* token
+/// key costs memory for the process's life, time linear in the keys before it, and past 65,535
+/// the ids run out. A mote that leaves and comes back reuses its key (measured: 6,000
+/// appearances of 100 addresses 0.5 s, of 6,000 addresses 16.6 s). So tokens are declared for
+/// at most `zenoh.liveliness_max_keys` distinct motes; later new ones are tracked and
+/// published without a token (counted, logged once).
 pub(crate) struct Outlets {
     session: zenoh::Session,
     /// `<prefix>/mote`, declared once.
@@ -90,6 +98,11 @@ pub(crate) struct Outlets {
     publish_angles: bool,
     liveliness: bool,
     tokens: Mutex<HashMap<MoteId, LivelinessToken>>,
+    /// Every mote a token was ever declared for, and how many may be.
+    token_keys: Mutex<std::collections::HashSet<MoteId>>,
+    max_token_keys: usize,
+    /// New motes left without a token because of `max_token_keys`.
+    pub(crate) tokens_refused: std::sync::atomic::AtomicU64,
     daemon_status: Publisher<'static>,
     gateway_status: Vec<Publisher<'static>>,
     queryables: Mutex<Vec<Queryable<()>>>,
@@ -159,6 +172,9 @@ impl Outlets {
             publish_angles: config.publish_angles,
             liveliness: config.liveliness,
             tokens: Mutex::new(HashMap::new()),
+            token_keys: Mutex::new(std::collections::HashSet::new()),
+            max_token_keys: config.liveliness_max_keys,
+            tokens_refused: std::sync::atomic::AtomicU64::new(0),
             daemon_status,
             gateway_status,
             queryables: Mutex::new(vec![queryable, base_queryable]),
@@ -170,6 +186,24 @@ impl Outlets {
     pub(crate) fn add_mote(&self, mote: MoteId) -> anyhow::Result<()> {
         if !self.liveliness {
             return Ok(());
+        }
+        {
+            let mut keys = lock(&self.token_keys);
+            if !keys.contains(&mote) {
+                if keys.len() >= self.max_token_keys {
+                    let refused = self.tokens_refused.fetch_add(1, Ordering::Relaxed) + 1;
+                    if refused.is_power_of_two() {
+                        tracing::warn!(
+                            mote = %mote,
+                            refused,
+                            max = self.max_token_keys,
+                            "zenoh.liveliness_max_keys distinct motes had a token: no token for new ones"
+                        );
+                    }
+                    return Ok(());
+                }
+                keys.insert(mote);
+            }
         }
         let token = self
             .session

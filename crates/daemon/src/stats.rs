@@ -195,6 +195,9 @@ pub struct StatsSnapshot {
     /// Liveliness tokens declared now (the daemon's only per-mote Zenoh entities).
     #[serde(default)]
     pub liveliness_tokens: u64,
+    /// New motes left without a token: `zenoh.liveliness_max_keys` distinct motes had one.
+    #[serde(default)]
+    pub liveliness_refused: u64,
     /// Bytes read but dropped at shutdown because the drain ran out of time.
     #[serde(default)]
     pub shutdown_dropped_bytes: u64,

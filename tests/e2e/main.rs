@@ -20,11 +20,14 @@
 //!   mote's clock estimate converges on its true simulated rate (within 50 ppm, locked, std
 //!   under 50 ppm by 15 s of mote time); the daemon status names its tracker, the gateway
 //!   status counts its frames;
+//! - `flood`: the binary under 100,000 spoofed addresses on one gateway beside 3 genuine motes,
+//!   and 3 more on a second gateway: pose rate, latency, status, RSS, SIGTERM;
 //! - `status`: `lighthouse status` (the CLI's aggregation) against the daemon's simulator.
 
 mod base_info;
 mod binary;
 mod faults;
+mod flood;
 mod mote_status;
 mod sim_serial;
 mod status;

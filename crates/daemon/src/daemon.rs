@@ -463,9 +463,10 @@ pub async fn run(
 }
 
 /// Chunks each source may queue ahead of the engine. A serial read is at most 4 KiB, so a
-/// gateway queues at most 64 KiB (5.7 s of a 115200-baud line); beyond it the reader waits
-/// and the port's own buffer fills: a flood holds up only its own gateway.
-pub(crate) const SOURCE_QUEUE_CHUNKS: usize = 16;
+/// gateway queues at most 16 KiB (1.4 s of a 115200-baud line); beyond it the reader waits
+/// and the port's own buffer fills: a flood holds up only its own gateway, and what it queued
+/// ahead of a genuine frame stays small.
+pub(crate) const SOURCE_QUEUE_CHUNKS: usize = 4;
 
 /// The host name (the default daemon id), reduced to key-safe characters.
 fn host_name() -> String {

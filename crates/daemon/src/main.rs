@@ -207,6 +207,14 @@ async fn shutdown_signal() {
 }
 
 fn main() -> ExitCode {
+    // A panic in any thread or task ends the process with 101 (systemd restarts it), never a
+    // process that stays up with a dead task and publishes nothing.
+    let report = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        report(info);
+        eprintln!("lighthoused: a task panicked: exiting");
+        std::process::exit(101);
+    }));
     let cli = Cli::parse();
     let config = match cli.config() {
         Ok(c) => c,

@@ -159,3 +159,29 @@ async fn a_missing_poses_file_is_named() {
         "the message names the file:\n{stderr}"
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_recording_that_cannot_be_opened_is_a_startup_error() {
+    let record = "/nonexistent-lighthouse-e2e/capture.raw";
+    let stderr = failing_start(
+        "norecord",
+        &format!(
+            "[simulator]\nrecord = \"{record}\"\n[zenoh]\nmulticast_scouting = false\nlisten = [\"tcp/127.0.0.1:0\"]\n"
+        ),
+    )
+    .await;
+    assert!(
+        stderr.contains(record),
+        "the message names the file:\n{stderr}"
+    );
+    assert!(
+        stderr.contains("record_best_effort"),
+        "and the way out:\n{stderr}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_infinite_status_interval_is_a_startup_error_naming_the_key() {
+    let stderr = failing_start("infstatus", "[log]\nstatus_interval_s = inf\n").await;
+    assert!(stderr.contains("log.status_interval_s"), "{stderr}");
+}

@@ -214,6 +214,7 @@ status_interval_s = {STATUS_INTERVAL_S:?}
         zenoh = zenoh_table(port),
     );
     let config_path = pty0.dir().join("lighthoused.toml");
+    let pty0_dir = pty0.dir().to_path_buf();
     std::fs::write(&config_path, &config).expect("config");
 
     // What arrives, with when (callbacks: the subscriber never holds anything up).
@@ -245,9 +246,33 @@ status_interval_s = {STATUS_INTERVAL_S:?}
         .wait()
         .unwrap();
 
+    // systemd's notify socket, with a 1 s watchdog: the daemon pings every 0.5 s while its
+    // engine makes progress.
+    let notify_path = pty0_dir.join("notify.sock");
+    let notify = std::os::unix::net::UnixDatagram::bind(&notify_path).expect("notify socket");
+    notify
+        .set_read_timeout(Some(Duration::from_millis(200)))
+        .unwrap();
+    let notify_stop = Arc::new(AtomicBool::new(false));
+    let notify_done = notify_stop.clone();
+    let notifications = std::thread::spawn(move || {
+        let mut seen: Vec<(Instant, String)> = Vec::new();
+        let mut buf = [0u8; 512];
+        while !notify_done.load(Ordering::Relaxed) {
+            if let Ok(n) = notify.recv(&mut buf) {
+                seen.push((
+                    Instant::now(),
+                    String::from_utf8_lossy(&buf[..n]).into_owned(),
+                ));
+            }
+        }
+        seen
+    });
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_lighthoused"))
         .arg("--config")
         .arg(&config_path)
+        .env("NOTIFY_SOCKET", &notify_path)
+        .env("WATCHDOG_USEC", "1000000")
         .env("RUST_LOG", "warn")
         .stdin(std::process::Stdio::null())
         .stdout(std::process::Stdio::null())
@@ -334,6 +359,8 @@ status_interval_s = {STATUS_INTERVAL_S:?}
     };
     let exit_s = term.elapsed().as_secs_f64();
     stop.store(true, Ordering::Relaxed);
+    notify_stop.store(true, Ordering::Relaxed);
+    let notifications = notifications.join().unwrap();
     let (spoofed, _pty0) = feeder0.await.unwrap();
     let _ = feeder1.await.unwrap();
     let log = log.join().unwrap();
@@ -455,6 +482,23 @@ status_interval_s = {STATUS_INTERVAL_S:?}
         .map(|w| w[1].duration_since(w[0]).as_secs_f64())
         .collect();
     let max_gap = gaps.iter().copied().fold(0.0, f64::max);
+    let pings: Vec<Instant> = notifications
+        .iter()
+        .filter(|(_, m)| m.contains("WATCHDOG=1"))
+        .map(|(at, _)| *at)
+        .collect();
+    let ping_gaps: Vec<f64> = pings
+        .windows(2)
+        .filter(|w| w[1] >= flood_start && w[0] <= flood_end)
+        .map(|w| w[1].duration_since(w[0]).as_secs_f64())
+        .collect();
+    let max_ping_gap = ping_gaps.iter().copied().fold(0.0, f64::max);
+    let ready = notifications.iter().any(|(_, m)| m.contains("READY=1"));
+    let stopping = notifications.iter().any(|(_, m)| m.contains("STOPPING=1"));
+    report.push_str(&format!(
+        "systemd: READY {ready}, STOPPING {stopping}, {} watchdog pings during the flood, max gap {max_ping_gap:.2} s (WatchdogSec 1 s)\n",
+        ping_gaps.len()
+    ));
     let flood_s = flood_end.duration_since(flood_start).as_secs_f64();
     let _ = t0;
     report.push_str(&format!(
@@ -491,6 +535,12 @@ status_interval_s = {STATUS_INTERVAL_S:?}
     assert!(exit.success(), "{report}\n{log}");
     assert!(exit_s <= 5.0, "{report}");
     assert!(!log.contains("panicked"), "{log}");
+    assert!(ready && stopping, "{report}");
+    assert!(ping_gaps.len() >= 8, "{report}");
+    assert!(
+        max_ping_gap < 1.0,
+        "the watchdog must be pinged through a flood\n{report}"
+    );
 }
 
 /// The daemon's latest `candidate_reports` (from its status samples, fetched fresh).

@@ -134,9 +134,11 @@ fn config(tracker: &str, angles: bool) -> Config {
     c.tracking.clock = lighthoused::config::ClockMode::Fixed;
     c.zenoh.publish_angles = angles;
     c.motes.max_motes = MOTES as usize * 2;
-    // These figures are of tracking: every address admitted on its first report (the
-    // admission's own cost is the `flood_new_addresses` / `admit_new_motes` benches).
+    // These figures are of tracking: every address admitted on its first report, no rate limit
+    // (the admission's own cost is the `flood_new_addresses` / `admit_new_motes` benches).
     c.motes.admission_reports = 0;
+    c.motes.admission_rate_per_s = 1e9;
+    c.motes.admission_burst = 1_000_000;
     c
 }
 
@@ -351,6 +353,8 @@ fn pipeline_with_table(tracked: u64) -> Pipeline {
     c.motes.max_motes = 8192;
     c.motes.admission_rate_per_s = 1e9;
     c.motes.admission_burst = 1_000_000;
+    // 5,000 motes joining within one round need more candidate slots than a real joining rate
+    c.motes.candidate_slots = 65_536;
     let mut p = Pipeline::new(&c, poses()).expect("pipeline");
     p.add_gateway("bench", MoteId::Extended(1), false);
     let mut sink = CountingSink::default();

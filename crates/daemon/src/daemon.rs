@@ -311,7 +311,6 @@ impl Daemon {
                 }
             }
         }
-        drop(channel);
 
         let (done_tx, done) = watch::channel(false);
         let times = EngineTimes::from(&config);

@@ -297,7 +297,9 @@ pub(crate) struct Mote {
     /// The recent 802.15.4 sequence numbers (framed frames only).
     pub seqs: SeqWindow,
     /// Restarts, jumps or rewinds waiting for confirmation (at most two alternatives, so one
-    /// stray report among them does not push out the real one).
+    /// stray report among them does not push out the real one). Boxed: 8 bytes in every mote
+    /// (a `Vec` is 24) for what is nearly always empty, within the mote's 1 KiB.
+    #[allow(clippy::box_collection)]
     pub pending: Option<Box<Vec<PendingTimeline>>>,
 }
 

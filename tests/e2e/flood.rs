@@ -268,8 +268,12 @@ status_interval_s = {STATUS_INTERVAL_S:?}
         }
         seen
     });
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_lighthoused"))
-        .arg("--config")
+    // (systemd sets WATCHDOG_PID to the service's pid; sd-notify checks it: the shell's pid
+    // is the daemon's after `exec`)
+    let mut child = std::process::Command::new("sh")
+        .arg("-c")
+        .arg("WATCHDOG_PID=$$ exec \"$0\" --config \"$1\"")
+        .arg(env!("CARGO_BIN_EXE_lighthoused"))
         .arg(&config_path)
         .env("NOTIFY_SOCKET", &notify_path)
         .env("WATCHDOG_USEC", "1000000")

@@ -8,10 +8,10 @@
 //! (FACTS.md section 2: one sweep every 1/120 s; a stream is swept every 4 periods). A report
 //! 1..=`MAX_SLOTS` periods after the candidate's previous report of the same stream, within
 //! `GRID_TOLERANCE` of a whole multiple of the period, is *consistent*. The period is learnt
-//! from the candidate's first consistent step (its whole number of periods taken at the
-//! nominal rate `tracking.tick_hz`, so the rule needs the motes' real rate within
-//! `NOMINAL_TOLERANCE` of it). A step back, a zero step or a step off the grid starts the count
-//! over; a step longer than `MAX_SLOTS` periods (missed reports) is neutral. The reports stay
+//! from the candidate's first consistent step of at most `FIRST_MAX_SLOTS` periods (its whole
+//! number of periods read at the nominal rate `tracking.tick_hz`, so the rule takes motes whose
+//! real rate is within `NOMINAL_TOLERANCE` of it). A step back, a zero step or a step off the
+//! grid starts the count over; a longer step (missed reports) is neutral. The reports stay
 //! held (at most `CANDIDATE_REPORTS`); `needed` consistent steps without a reset admit it.
 //! Random tick values pass one step with a probability of about 2e-4 (the step must fall
 //! within `MAX_SLOTS` periods of a u32 counter and within 1% of the grid), so three steps in a
@@ -30,8 +30,13 @@ const WAYS: usize = 4;
 pub const MAX_SLOTS: u32 = 16;
 
 /// How far the motes' real tick rate may be from `tracking.tick_hz` for the first step's whole
-/// number of periods to be read right (1 / (2 x `MAX_SLOTS`)).
-pub const NOMINAL_TOLERANCE: f64 = 0.03;
+/// number of periods to be read right: 10%, the clock estimator's own prior (the seed's motes
+/// run 8.2% off their nominal 10 MHz). Below 1 / (2 x `FIRST_MAX_SLOTS` + 1), so the reading is
+/// unambiguous.
+pub const NOMINAL_TOLERANCE: f64 = 0.10;
+
+/// The longest step the period is learnt from, in periods (one stream is swept every 4).
+pub const FIRST_MAX_SLOTS: u32 = 4;
 
 /// Relative tolerance of a step against a whole multiple of the period (1% of 8.3 ms = 83 us:
 /// far above the receiver's +-5 us jitter, far below a period).
@@ -200,8 +205,8 @@ impl Candidates {
         let now = report.host_ns;
         let base = self.set_of(id) * WAYS;
         let set = &mut self.slots[base..base + WAYS];
-        let slot = match set.iter().position(|s| s.id == Some(id)) {
-            Some(k) => &mut set[k],
+        let k = match set.iter().position(|s| s.id == Some(id)) {
+            Some(k) => k,
             None => {
                 // An empty way, else the weakest: a stale one, else the one without a
                 // consistent step with the fewest reports, oldest first. Fresh consistent
@@ -224,28 +229,21 @@ impl Candidates {
                     self.counters.replaced += 1;
                 }
                 set[k].start(id, report);
-                if self.needed > 0 {
-                    return Offer::Held;
-                }
-                // no evidence needed: straight to the rate limit
-                let slot = &mut set[k];
-                return Self::admit_if_allowed(
-                    &mut self.buckets,
-                    &mut self.counters,
-                    self.burst,
-                    self.rate_per_ns,
-                    gateway,
-                    slot,
-                );
+                return if self.needed == 0 {
+                    // no evidence needed: straight to the rate limit
+                    self.admit(gateway, base + k)
+                } else {
+                    Offer::Held
+                };
             }
         };
+        let slot = &mut set[k];
         let stream = stream(&report);
         slot.last_ns = now;
         let previous = slot.last_sync[stream].replace(report.sync_ticks);
         slot.hold(report);
         if let Some(prev) = previous {
-            let step = report.sync_ticks.wrapping_sub(prev) as i32;
-            let step = f64::from(step);
+            let step = f64::from(report.sync_ticks.wrapping_sub(prev) as i32);
             let nominal = self.nominal_period;
             let (period, tolerance) = if slot.period > 0.0 {
                 (slot.period, GRID_TOLERANCE)
@@ -253,8 +251,14 @@ impl Candidates {
                 (nominal, NOMINAL_TOLERANCE)
             };
             let k = (step / period).round();
-            if step > (f64::from(MAX_SLOTS) + 0.5) * nominal * (1.0 + NOMINAL_TOLERANCE) {
-                // a gap (missed reports): neither for nor against
+            let longest = if slot.period > 0.0 {
+                MAX_SLOTS
+            } else {
+                FIRST_MAX_SLOTS
+            };
+            if step > (f64::from(longest) + 0.5) * period {
+                // a gap (missed reports), or too long to learn the period from: neither for
+                // nor against
             } else if step > 0.0 && k >= 1.0 && (step - k * period).abs() <= tolerance * k * period
             {
                 slot.consistent += 1;
@@ -273,45 +277,33 @@ impl Candidates {
         if slot.consistent < self.needed {
             return Offer::Held;
         }
-        Self::admit_if_allowed(
-            &mut self.buckets,
-            &mut self.counters,
-            self.burst,
-            self.rate_per_ns,
-            gateway,
-            slot,
-        )
+        self.admit(gateway, base + k)
     }
 
-    /// Admits the candidate in `slot` if its gateway's bucket has a token.
-    fn admit_if_allowed(
-        buckets: &mut Vec<Bucket>,
-        counters: &mut AdmissionCounters,
-        burst: f64,
-        rate_per_ns: f64,
-        gateway: u16,
-        slot: &mut Slot,
-    ) -> Offer {
+    /// Admits the candidate in slot `index` if its gateway's bucket has a token.
+    fn admit(&mut self, gateway: u16, index: usize) -> Offer {
+        let slot = &mut self.slots[index];
         let now = slot.last_ns;
         let g = usize::from(gateway);
-        if buckets.len() <= g {
-            buckets.resize(
+        if self.buckets.len() <= g {
+            self.buckets.resize(
                 g + 1,
                 Bucket {
-                    tokens: burst,
+                    tokens: self.burst,
                     last_ns: now,
                 },
             );
         }
-        let b = &mut buckets[g];
-        b.tokens = (b.tokens + now.saturating_sub(b.last_ns) as f64 * rate_per_ns).min(burst);
+        let b = &mut self.buckets[g];
+        b.tokens =
+            (b.tokens + now.saturating_sub(b.last_ns) as f64 * self.rate_per_ns).min(self.burst);
         b.last_ns = b.last_ns.max(now);
         if b.tokens < 1.0 {
-            counters.throttled += 1;
+            self.counters.throttled += 1;
             return Offer::Held;
         }
         b.tokens -= 1.0;
-        counters.admitted += 1;
+        self.counters.admitted += 1;
         let held = slot.reports[..slot.len].to_vec();
         *slot = EMPTY_SLOT;
         Offer::Admit(held)
@@ -349,7 +341,7 @@ mod tests {
 
     #[test]
     fn a_genuine_mote_is_admitted_after_the_needed_steps_with_its_reports() {
-        for rate in [0.975, 0.99, 1.0, 1.0005, 1.01, 1.025] {
+        for rate in [0.905, 0.924, 0.97, 1.0, 1.0005, 1.03, 1.082, 1.095] {
             let mut c = Candidates::new(64, 3, 100.0, 10, HZ);
             let id = MoteId::Extended(7);
             let reports = genuine(rate, 10, 1e6);

@@ -43,6 +43,29 @@ fn capture_rounds(rounds: std::ops::Range<u32>) -> Vec<u8> {
     bytes
 }
 
+/// A capture replay at `speed` that keeps the daemon up at the end, `latest` tracker at a fixed
+/// rate, listening on `port` with scouting off.
+fn replay_config(
+    capture: std::path::PathBuf,
+    poses: std::path::PathBuf,
+    port: u16,
+    daemon_id: &str,
+    speed: f64,
+) -> Config {
+    let mut config = Config::default();
+    config.source = SourceKind::Replay;
+    config.poses = Some(poses);
+    config.replay.capture = Some(capture);
+    config.replay.speed = speed;
+    config.replay.exit_at_end = false;
+    config.tracking.tracker = "latest".into();
+    config.tracking.clock = crate::config::ClockMode::Fixed;
+    config.zenoh.listen = vec![format!("tcp/127.0.0.1:{port}")];
+    config.zenoh.multicast_scouting = Some(false);
+    config.zenoh.daemon_id = Some(daemon_id.into());
+    config
+}
+
 fn subscriber_session(port: u16) -> zenoh::Session {
     let mut c = zenoh::Config::default();
     c.insert_json5("mode", "\"peer\"").unwrap();
@@ -63,18 +86,7 @@ async fn publishes_poses_answers_queries_and_declares_liveliness() {
     let poses_path = dir.join("poses.json");
     std::fs::write(&poses_path, POSES_JSON).unwrap();
     let port = free_port();
-
-    let mut config = Config::default();
-    config.source = SourceKind::Replay;
-    config.poses = Some(poses_path);
-    config.replay.capture = Some(capture_path);
-    config.replay.speed = 1.0;
-    config.replay.exit_at_end = false;
-    config.tracking.tracker = "latest".into();
-    config.tracking.clock = crate::config::ClockMode::Fixed;
-    config.zenoh.listen = vec![format!("tcp/127.0.0.1:{port}")];
-    config.zenoh.multicast_scouting = Some(false);
-    config.zenoh.daemon_id = Some("test".into());
+    let mut config = replay_config(capture_path, poses_path, port, "test", 1.0);
     config.log.status_interval_s = 0.2;
 
     let daemon = Daemon::start(config).await.unwrap();
@@ -262,17 +274,7 @@ async fn a_million_mote_appearances_leave_publishing_working() {
     let poses_path = dir.join("poses.json");
     std::fs::write(&poses_path, POSES_JSON).unwrap();
     let port = free_port();
-    let mut config = Config::default();
-    config.source = SourceKind::Replay;
-    config.poses = Some(poses_path);
-    config.replay.capture = Some(capture_path);
-    config.replay.speed = 0.0;
-    config.replay.exit_at_end = false;
-    config.tracking.tracker = "latest".into();
-    config.tracking.clock = crate::config::ClockMode::Fixed;
-    config.zenoh.listen = vec![format!("tcp/127.0.0.1:{port}")];
-    config.zenoh.multicast_scouting = Some(false);
-    config.zenoh.daemon_id = Some("soak".into());
+    let mut config = replay_config(capture_path, poses_path, port, "soak", 0.0);
     // the 3 genuine motes and the population
     config.zenoh.liveliness_max_keys = KEYS;
     let daemon = Daemon::start(config).await.unwrap();

@@ -705,6 +705,61 @@ mod station_info {
     }
 
     #[test]
+    fn a_bad_block_from_one_mote_changes_no_pose_and_from_a_quorum_every_pose() {
+        let a = block(0x51B0_0000, 1.0);
+        let as_sent = |info: BaseStationInfo| {
+            let mut bytes = [0u8; INFO_V6_LEN];
+            info.emit(&mut bytes);
+            BaseStationInfo::parse(&bytes).unwrap()
+        };
+        let mut nan = a;
+        nan.fcal[0].tilt = f32::NAN;
+        let mut absurd = a;
+        absurd.fcal[0].gibmag = 0.5;
+        let mut wrong = a;
+        wrong.fcal[0].phase += 0.01;
+        let wrong = as_sent(wrong);
+        // Three motes tracked, block A taken from two of them; then `bad` from `senders`;
+        // then rounds of mote 3: its poses.
+        let run = |bad: &[BaseStationInfo], senders: &[u64]| -> Vec<Vec<u8>> {
+            let mut p = pipeline(&config("latest"));
+            let mut sink = Collect::default();
+            for m in 1..=3u64 {
+                p.push(0, &round(m, 0, 0, POINT_1), S, &mut sink);
+            }
+            for m in 1..=2u64 {
+                p.push(0, &info_frame(m, 1, 0, a), S, &mut sink);
+            }
+            for (i, info) in bad.iter().enumerate() {
+                for &m in senders {
+                    p.push(0, &info_frame(m, 2 + i as u8, 0, *info), 2 * S, &mut sink);
+                }
+            }
+            let mut poses = Collect::default();
+            for r in 1..6u32 {
+                p.push(
+                    0,
+                    &round(3, 10 + r as u8, r * 4 * SLOT_TICKS, POINT_2),
+                    3 * S,
+                    &mut poses,
+                );
+            }
+            poses.poses.into_iter().map(|(_, json)| json).collect()
+        };
+        let clean = run(&[], &[]);
+        assert!(!clean.is_empty());
+        for bad in [nan, absurd, wrong] {
+            assert_eq!(run(&[bad], &[1]), clean, "one mote's block changed a pose");
+        }
+        // invalid blocks from every mote: still no pose changes
+        assert_eq!(run(&[nan, absurd], &[1, 2, 3]), clean);
+        // the plausible one from two motes (the quorum) is applied: every pose moves
+        let moved = run(&[wrong], &[1, 2]);
+        assert_eq!(moved.len(), clean.len());
+        assert!(moved.iter().zip(&clean).all(|(m, c)| m != c));
+    }
+
+    #[test]
     fn a_pinned_calibration_is_applied_from_the_start_and_never_replaced() {
         let a = block(0x51B0_0000, 1.0);
         let pin = FactoryCalibration::from_rotors(&a.fcal);

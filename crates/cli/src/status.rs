@@ -33,6 +33,13 @@ pub const TROUBLE_COUNTERS: &[&str] = &[
     "evictions",
     "expired",
     "publish_errors",
+    // signs of spoofed or corrupt input (docs/config.md: Admission, [validation], [calibration])
+    "candidates_discarded",
+    "candidates_no_slot",
+    "admissions_throttled",
+    "station_info_invalid",
+    "timeline_rejected",
+    "timeline_rewinds",
 ];
 
 /// Parts of counter names that mark trouble (so counters added later show up too).
@@ -1837,6 +1844,30 @@ mod tests {
         assert!(!r.motes[0].alive);
         assert!(r.motes[0].stale, "no pose at all is stale");
         assert_eq!(r.motes[0].pose_age_s, None);
+    }
+
+    #[test]
+    fn attack_counters_are_trouble_and_normal_ones_are_not() {
+        for name in [
+            "candidates_discarded",
+            "admissions_throttled",
+            "station_info_invalid",
+            "station_info_conflicts",
+            "timeline_rewinds",
+            "liveliness_refused",
+            "shutdown_dropped_bytes",
+        ] {
+            assert!(is_trouble(name), "{name}");
+        }
+        // a second gateway's copies and motes joining are normal
+        for name in [
+            "duplicate_frames",
+            "candidate_reports",
+            "station_info_pending",
+            "fixes",
+        ] {
+            assert!(!is_trouble(name), "{name}");
+        }
     }
 
     #[test]

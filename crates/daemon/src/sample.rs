@@ -184,7 +184,7 @@ pub struct MoteStatusSample {
     pub recent_s: f64,
     /// Host time of this status, UNIX nanoseconds.
     pub host_unix_ns: u64,
-    /// Seconds since it was last heard (host time).
+    /// Seconds since its last report that the tick checks took (host time).
     pub last_heard_age_s: f64,
     /// Seconds since its last published fix was measured (host time); null: no fix yet.
     pub last_fix_age_s: Option<f64>,

@@ -180,42 +180,14 @@ fn bytes_per_mote() {
         let poses = poses();
         let mut p = pipeline(&c);
         let mut sink = CountingSink::default();
-        // One round per mote first (table growth happens here), then measure 10,000 more.
+        // One round per mote first (table growth happens here), then measure 10,000 more (two
+        // rounds each, the input built before the measurement).
         let (warm, _) = gateway_bytes(&poses);
         p.push(0, &warm, 1, &mut sink);
+        let more = genuine_new_motes(10_000, 0x2000_0000_0000_0000);
         let before = LIVE.load(Ordering::Relaxed);
         let count = p.mote_count();
-        let mut psdu = [0u8; 127];
-        let mut frame = [0u8; 400];
-        let target = Point3::new(0.0, 0.6, 0.9);
-        for m in 0..10_000u64 {
-            let records: Vec<Record> = [
-                (0, Axis::Azimuth),
-                (0, Axis::Elevation),
-                (1, Axis::Azimuth),
-                (1, Axis::Elevation),
-            ]
-            .iter()
-            .enumerate()
-            .map(|(i, &(l, axis))| {
-                let (az, el) = project(&poses[l], &target).expect("in front");
-                Record::Report(ReportRepr {
-                    lighthouse: l as u8,
-                    axis,
-                    sync_ticks: (1e6 + i as f64 * SLOT_TICKS) as u32,
-                    sweep_ticks: angle_rad_to_sweep_ticks(
-                        if axis == Axis::Azimuth { az } else { el },
-                        TICK_HZ,
-                    ),
-                    ootx_bit: None,
-                })
-            })
-            .collect();
-            let mac = mac::Repr::broadcast_data(0xCAFE, 0x2000_0000_0000_0000 + m, 0);
-            let n = framed::emit(&mac, &records, &mut psdu).expect("fits");
-            let k = encode_sniffer(1, &psdu[..n], 11, &mut frame).expect("fits");
-            p.push(0, &frame[..k], 2, &mut sink);
-        }
+        p.push(0, &more, 2, &mut sink);
         let added = p.mote_count() - count;
         let after = LIVE.load(Ordering::Relaxed);
         let per_mote = (after - before) as f64 / added as f64;
@@ -305,8 +277,9 @@ fn flood_bytes(n: u64, base: u64) -> Vec<u8> {
     out
 }
 
-/// Two rounds of genuine reports for each of `n` new motes (`base + i`): each is admitted on its
-/// second round's third report (three consistent steps), with the default admission rule.
+/// Two rounds of genuine reports for each of `n` new motes (`base + i`) at one point: each is
+/// admitted on its second round's third report (three consistent steps) with the default
+/// admission rule, on its first report with `admission_reports = 0`.
 fn genuine_new_motes(n: u64, base: u64) -> Vec<u8> {
     let poses = poses();
     let target = Point3::new(0.0, 0.6, 0.9);

@@ -183,11 +183,6 @@ impl Candidates {
         }
     }
 
-    /// Bytes of the table (fixed at construction).
-    pub(crate) fn bytes(&self) -> usize {
-        self.slots.len() * std::mem::size_of::<Slot>()
-    }
-
     fn set_of(&self, id: MoteId) -> usize {
         // Fibonacci hashing of the address: a forger cannot aim at a set without knowing the
         // table size, and nearby addresses spread.

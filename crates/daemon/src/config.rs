@@ -594,15 +594,6 @@ impl Config {
                 if self.poses.is_none() {
                     return value("poses", "a poses file is required for a replay".into());
                 }
-                if !(self.replay.speed >= 0.0 && self.replay.speed.is_finite()) {
-                    return value("replay.speed", format!("{} is not >= 0", self.replay.speed));
-                }
-                if !(self.replay.tick_hz > 0.0 && self.replay.tick_hz.is_finite()) {
-                    return value(
-                        "replay.tick_hz",
-                        format!("{} is not > 0", self.replay.tick_hz),
-                    );
-                }
                 crate::MoteId::parse_hex(&self.replay.legacy_mote_id).map_err(|message| {
                     ConfigError::Value {
                         key: "replay.legacy_mote_id",
@@ -610,17 +601,8 @@ impl Config {
                     }
                 })?;
             }
-            SourceKind::Simulator | SourceKind::Auto => {
-                if !(self.simulator.speed >= 0.0 && self.simulator.speed.is_finite()) {
-                    return value(
-                        "simulator.speed",
-                        format!("{} is not >= 0", self.simulator.speed),
-                    );
-                }
-                if self.simulator.chunk_ms == 0 {
-                    return value("simulator.chunk_ms", "must be > 0".into());
-                }
-            }
+            // their numbers are checked below, whatever the source
+            SourceKind::Simulator | SourceKind::Auto => {}
         }
         // Every number is checked finite and in range (the range says what makes sense, and
         // keeps every conversion the daemon makes from it, e.g. to a `Duration`, panic-free).

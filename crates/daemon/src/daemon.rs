@@ -34,8 +34,7 @@ pub(crate) struct Shared {
     pub engine_rounds: AtomicU64,
     /// Whether the engine is waiting for input (idle is not a stall).
     pub engine_idle: AtomicBool,
-    /// Chunks and bytes read but not processed because the shutdown drain ran out of time.
-    pub shutdown_dropped_chunks: AtomicU64,
+    /// Bytes read but not processed because the shutdown drain ran out of time.
     pub shutdown_dropped_bytes: AtomicU64,
     /// Liveliness tokens declared now (one per tracked mote when liveliness is on).
     pub tokens: AtomicU64,
@@ -220,7 +219,6 @@ impl Daemon {
             started: Instant::now(),
             engine_rounds: AtomicU64::new(0),
             engine_idle: AtomicBool::new(true),
-            shutdown_dropped_chunks: AtomicU64::new(0),
             shutdown_dropped_bytes: AtomicU64::new(0),
             tokens: AtomicU64::new(0),
             tokens_refused: AtomicU64::new(0),
@@ -737,9 +735,6 @@ async fn engine(
             "shutdown: bytes read but not processed in the drain time, dropped"
         );
     }
-    shared
-        .shutdown_dropped_chunks
-        .fetch_add(dropped_chunks, Ordering::Relaxed);
     shared
         .shutdown_dropped_bytes
         .fetch_add(dropped_bytes, Ordering::Relaxed);

@@ -246,7 +246,7 @@ impl Pipeline {
         let poses: Poses = poses.into();
         // Checked once here (a bad name or config is a startup error, not a per-mote one); every
         // mote's tracker shares the factory's parameters.
-        let trackers = lighthouse_track::TrackerFactory::new(
+        let mut trackers = lighthouse_track::TrackerFactory::new(
             &tracking.tracker,
             poses.clone(),
             &tracker_config,
@@ -255,7 +255,6 @@ impl Pipeline {
             name: tracking.tracker.clone(),
             source,
         })?;
-        let mut trackers = trackers;
         let pins: BTreeMap<u8, FactoryCalibration> = config
             .calibration
             .pins
@@ -492,11 +491,6 @@ impl Pipeline {
     /// Bytes taken by the mote table's entries and their trackers' inline state.
     pub fn table_bytes(&self) -> usize {
         self.table.bytes()
-    }
-
-    /// Bytes of the candidate table (fixed: `motes.candidate_slots`).
-    pub fn candidate_bytes(&self) -> usize {
-        self.candidates.bytes()
     }
 
     /// The latest pose of `mote` serialised as a [`crate::PoseSample`], if it has one.

@@ -127,7 +127,7 @@ async fn base_info_of_both_stations_reaches_a_subscriber_and_the_query() {
     let motes: Vec<String> = sim.motes().map(|m| format!("{:016x}", m.address)).collect();
     for (index, sample) in &got {
         check(sample, &want[usize::from(*index)]);
-        assert!(motes.contains(&sample.mote), "{}", sample.mote);
+        assert!(motes.contains(&sample.mote.to_string()), "{}", sample.mote);
         assert_eq!(sample.gateway, "gw0");
     }
     assert_eq!(

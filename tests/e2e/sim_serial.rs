@@ -107,7 +107,11 @@ async fn simulated_motes_through_a_pty_arrive_as_valid_poses_near_the_truth() {
     for pose in &poses {
         let sample: lighthoused::PoseSample =
             serde_json::from_value(pose.json.clone()).expect("schema-valid pose deserializes");
-        assert_eq!(sample.mote, pose.mote, "the payload names the key's mote");
+        assert_eq!(
+            sample.mote.to_string(),
+            pose.mote,
+            "the payload names the key's mote"
+        );
         let track = &truth[&pose.mote];
         let tick = sample.time.mote_ticks as u32;
         let truth_pos = truth_at(track, tick, tick_hz)

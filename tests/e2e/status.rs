@@ -1,6 +1,5 @@
 //! `lighthouse status` against a real daemon: lighthoused on its built-in simulator publishes to
-//! this test's Zenoh session, and the CLI's status aggregation (its source file, included by
-//! path: the CLI is a binary crate) lists the simulator's motes as alive with recent poses and
+//! this test's Zenoh session, and the CLI's status aggregation (the `lighthouse-cli` library) lists the simulator's motes as alive with recent poses and
 //! sane positions, each with its state and clock estimate (rate, ppm, std) from its mote status
 //! sample, the daemon's status with its tracker, and its simulator gateway with frame counts.
 
@@ -9,9 +8,7 @@ use std::time::Duration;
 
 use crate::support::{self, daemon, zenoh};
 
-#[path = "../../crates/cli/src/status.rs"]
-#[allow(dead_code)]
-mod cli_status;
+use lighthouse_cli::status as cli_status;
 
 /// The demo scenario's motes move within about 0.15 m of this point (world frame, metres).
 const DEMO_CENTER_M: [f64; 3] = [0.0, 0.6, 0.9];

@@ -99,7 +99,8 @@ async fn take5_replayed_through_the_serial_path_matches_the_latest_tracker() {
     );
 
     // The daemon: the same log as gateway bytes into a pty.
-    let (encoded, skipped) = lighthoused::encode_angle_log(&take5.rows, TICK_HZ).expect("encode");
+    let (encoded, skipped) =
+        lighthouse_data::encode_angle_log(&take5.rows, TICK_HZ).expect("encode");
     let mut pty = PtyGateway::new("take5").expect("pty");
     let port = zenoh::free_port();
     let session = zenoh::listening_session(port).await;

@@ -1,13 +1,6 @@
 //! `lighthouse`: the operator's tools (calibrate, eval, sim, replay, sub, status, decode).
 use clap::{Parser, Subcommand};
-
-mod calibrate;
-mod decode;
-mod eval;
-mod replay;
-mod sim;
-mod status;
-mod sub;
+use lighthouse_cli::{calibrate, decode, eval, replay, sim, status, sub};
 
 /// Operator tools for the lighthouse tracking system.
 #[derive(Parser, Debug)]

@@ -153,14 +153,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let rows = lighthouse_data::read_angle_log(path)
             .with_context(|| format!("reading the angle log {}", path.display()))?;
         // The daemon's own encoder (its replay source uses it too): one copy of the rule.
-        let (encoded, skipped) = lighthoused::encode_angle_log(&rows, args.mote_tick_hz)
+        let (encoded, skipped) = lighthouse_data::encode_angle_log(&rows, args.mote_tick_hz)
             .with_context(|| format!("turning {} into legacy frames", path.display()))?;
         eprintln!(
             "lighthouse replay: {} rows, {} frames, {skipped} rows skipped (no angle or no ticks)",
             rows.len(),
             encoded.len(),
         );
-        lighthoused::pace_by_ticks(encoded.iter().map(|r| r.mote_ticks), args.mote_tick_hz)
+        lighthouse_data::pace_by_ticks(encoded.iter().map(|r| r.mote_ticks), args.mote_tick_hz)
             .into_iter()
             .zip(encoded)
             .map(|(offset_s, r)| (offset_s, r.bytes))
@@ -217,7 +217,7 @@ mod tests {
                     -1000,-1000,-1000,100.5,1361000\n";
         let rows =
             lighthouse_data::angles::parse_angle_log(text, std::path::Path::new("t.csv")).unwrap();
-        let (encoded, skipped) = lighthoused::encode_angle_log(&rows, 10.82e6).unwrap();
+        let (encoded, skipped) = lighthouse_data::encode_angle_log(&rows, 10.82e6).unwrap();
         assert_eq!((encoded.len(), skipped), (2, 1));
         let mut decoder = crate::decode::Decoder::new(false, 10.82e6);
         let mut lines = Vec::new();

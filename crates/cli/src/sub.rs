@@ -10,19 +10,9 @@ use anyhow::Context;
 pub struct Args {
     /// Key expression to subscribe to, e.g. `lighthouse/mote/*/pose`.
     pub keyexpr: String,
-    /// Zenoh endpoint to connect to (repeatable), e.g. `tcp/127.0.0.1:7447` for a daemon or a
-    /// `zenohd` router. When given, multicast scouting is turned off.
-    #[arg(long = "connect", value_name = "ENDPOINT")]
-    pub connect: Vec<String>,
-    /// Zenoh endpoint to listen on (repeatable), e.g. `tcp/127.0.0.1:7448`.
-    #[arg(long = "listen", value_name = "ENDPOINT")]
-    pub listen: Vec<String>,
-    /// Zenoh configuration file (JSON5); `--connect`/`--listen` are applied on top of it.
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<std::path::PathBuf>,
-    /// Zenoh mode: `peer` or `client` (client needs a router in `--connect`).
-    #[arg(long, default_value = "peer")]
-    pub mode: String,
+    /// How to reach the daemons.
+    #[command(flatten)]
+    pub connect: crate::connect::ConnectArgs,
     /// Print each sample as one JSON object (key, kind, encoding, timestamp, payload).
     #[arg(long)]
     pub json: bool,
@@ -41,12 +31,7 @@ pub struct Args {
 /// Builds the Zenoh configuration of `lighthouse sub` from its arguments (the connection
 /// flags it shares with `lighthouse status`).
 fn zenoh_config(args: &Args) -> anyhow::Result<zenoh::Config> {
-    crate::status::zenoh_config(
-        &args.connect,
-        &args.listen,
-        args.config.as_deref(),
-        &args.mode,
-    )
+    Ok(args.connect.session().zenoh_config()?)
 }
 
 /// One sample as printed: the key, the kind (`put`/`delete`), the encoding, the timestamp and
@@ -250,19 +235,20 @@ mod tests {
         assert_eq!(v["payload"], "ff007e");
     }
 
+    #[derive(clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: Args,
+    }
+
+    fn parse(argv: &[&str]) -> Result<Args, clap::Error> {
+        use clap::Parser;
+        Cli::try_parse_from(std::iter::once("sub").chain(argv.iter().copied())).map(|c| c.args)
+    }
+
     #[test]
     fn connect_turns_multicast_scouting_off() {
-        let args = Args {
-            keyexpr: "a/b".into(),
-            connect: vec!["tcp/127.0.0.1:7447".into()],
-            listen: vec![],
-            config: None,
-            mode: "peer".into(),
-            json: false,
-            query: false,
-            count: None,
-            timeout: None,
-        };
+        let args = parse(&["a/b", "--connect", "tcp/127.0.0.1:7447"]).unwrap();
         let config = zenoh_config(&args).unwrap();
         let scouting = config.get_json("scouting/multicast/enabled").unwrap();
         assert_eq!(scouting, "false");
@@ -272,18 +258,9 @@ mod tests {
 
     #[test]
     fn bad_mode_is_a_clear_error() {
-        let args = Args {
-            keyexpr: "a/b".into(),
-            connect: vec![],
-            listen: vec![],
-            config: None,
-            mode: "sideways".into(),
-            json: false,
-            query: false,
-            count: None,
-            timeout: None,
-        };
-        let err = zenoh_config(&args).unwrap_err().to_string();
-        assert!(err.contains("mode"), "{err}");
+        let err = parse(&["a/b", "--mode", "sideways"])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("mode") && err.contains("sideways"), "{err}");
     }
 }

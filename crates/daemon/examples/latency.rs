@@ -6,7 +6,8 @@
 //! A simulated mote sends the paper's legacy 9-byte frames (one report each); the frames are
 //! written one at a time into the master end of a pty that the daemon reads through
 //! tokio-serial, and each `lighthouse/mote/<id>/angles` sample (every measurement) and
-//! `.../pose` sample (every fix) is matched to its frame by the sync tick it carries.
+//! `.../pose` sample (every fix) is matched to its frame by the laser-hit tick it carries
+//! (`time.mote_ticks`: the report's sync tick plus its sweep, low 32 bits).
 
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
@@ -17,15 +18,11 @@ use lighthouse_proto::radio::{FcsMode, RadioFrame};
 use lighthouse_sim::{Scenario, Simulation};
 use tokio::io::AsyncWriteExt;
 
-// The e2e tests' daemon configuration helpers (poses file, `[zenoh]` table, TOML paths): one
-// definition for the tests and this example. It needs nothing beyond this package's
-// dependencies; the parts only the tests use are dead code here.
-#[allow(dead_code)]
-#[path = "../../../tests/e2e/support/daemon.rs"]
-mod daemon;
+// The e2e tests' daemon configuration helpers (poses file, `[zenoh]` table, TOML paths).
+use lighthouse_testkit::daemon;
 
 /// Splits a gateway byte stream into whole HDLC frames (flag ... flag) and keeps the legacy
-/// ones with their sync tick.
+/// ones with their laser-hit tick.
 fn legacy_frames(bytes: &[u8]) -> Vec<(u32, Vec<u8>)> {
     let mut frames = Vec::new();
     let mut start = None;
@@ -37,17 +34,17 @@ fn legacy_frames(bytes: &[u8]) -> Vec<(u32, Vec<u8>)> {
             Some(s) if i > s + 1 => {
                 let raw = &bytes[s..=i];
                 let mut decoder: StreamDecoder = StreamDecoder::new();
-                let mut sync = None;
+                let mut tick = None;
                 decoder.push(raw, |frame| {
                     if let Ok(GatewayFrame::Sniffer(sniffed)) = frame
                         && let Ok(RadioFrame::Legacy(r)) =
                             RadioFrame::parse(sniffed.psdu, FcsMode::Ignore)
                     {
-                        sync = Some(r.sync_ticks);
+                        tick = Some(r.laser_ticks);
                     }
                 });
-                if let Some(sync) = sync {
-                    frames.push((sync, raw.to_vec()));
+                if let Some(tick) = tick {
+                    frames.push((tick, raw.to_vec()));
                 }
                 start = None;
             }
@@ -129,7 +126,7 @@ async fn main() -> anyhow::Result<()> {
     let session = zenoh::open(zconfig)
         .await
         .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
-    // (is_pose, low 32 bits of the sync tick, arrival time) of every sample.
+    // (is_pose, low 32 bits of the laser-hit tick, arrival time) of every sample.
     let (sink, mut arrivals) = tokio::sync::mpsc::unbounded_channel::<(bool, u32, Instant)>();
     let _subscriber = session
         .declare_subscriber("lighthouse/mote/*/*")
@@ -175,7 +172,7 @@ summary_interval_s = 0.0
     let mut poses = Vec::new();
     let mut lost = 0usize;
     let mut seen: HashMap<(bool, u32), Instant> = HashMap::new();
-    for (i, (sync, bytes)) in frames.iter().enumerate() {
+    for (i, (tick, bytes)) in frames.iter().enumerate() {
         let written = Instant::now();
         master.write_all(bytes).await?;
         master.flush().await?;
@@ -185,8 +182,8 @@ summary_interval_s = 0.0
         let angles_deadline = tokio::time::Instant::from_std(written + patience);
         let mut pose_deadline = None;
         loop {
-            let angles_at = seen.get(&(false, *sync)).copied();
-            if angles_at.is_some() && seen.contains_key(&(true, *sync)) {
+            let angles_at = seen.get(&(false, *tick)).copied();
+            if angles_at.is_some() && seen.contains_key(&(true, *tick)) {
                 break;
             }
             let deadline = match (angles_at, pose_deadline) {
@@ -199,18 +196,18 @@ summary_interval_s = 0.0
                 (Some(_), Some(d)) => d,
             };
             match tokio::time::timeout_at(deadline, arrivals.recv()).await {
-                Ok(Some((is_pose, tick, at))) => {
-                    seen.entry((is_pose, tick)).or_insert(at);
+                Ok(Some((is_pose, got, at))) => {
+                    seen.entry((is_pose, got)).or_insert(at);
                 }
                 Ok(None) => anyhow::bail!("the subscriber stopped"),
                 Err(_) => break,
             }
         }
-        let Some(angles_at) = seen.remove(&(false, *sync)) else {
+        let Some(angles_at) = seen.remove(&(false, *tick)) else {
             lost += 1;
             continue;
         };
-        let pose_at = seen.remove(&(true, *sync));
+        let pose_at = seen.remove(&(true, *tick));
         if i >= warmup {
             angles.push(angles_at - written);
             if let Some(p) = pose_at {

@@ -3,6 +3,7 @@
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
+use lighthouse_api::MoteId;
 use serde::{Deserialize, Serialize};
 
 /// Errors of loading or checking a configuration.
@@ -111,7 +112,7 @@ pub struct GatewayConfig {
     pub baud: u32,
     /// Mote id given to the paper's legacy 9-byte frames, which carry no address: 16 or 4
     /// lower-case hex digits.
-    pub legacy_mote_id: String,
+    pub legacy_mote_id: MoteId,
     /// Check the 802.15.4 FCS of sniffed frames (`false` for the OpenWSN sniffer, whose two
     /// trailing bytes are stale; `true` for a gateway that forwards the real FCS).
     pub check_fcs: bool,
@@ -132,7 +133,7 @@ impl Default for GatewayConfig {
             name: None,
             path: PathBuf::new(),
             baud: 115_200,
-            legacy_mote_id: DEFAULT_LEGACY_MOTE_ID.to_string(),
+            legacy_mote_id: DEFAULT_LEGACY_MOTE_ID,
             check_fcs: false,
             record: None,
             record_best_effort: false,
@@ -143,7 +144,7 @@ impl Default for GatewayConfig {
 }
 
 /// Mote id given to legacy frames unless configured.
-pub const DEFAULT_LEGACY_MOTE_ID: &str = "0000000000000001";
+pub const DEFAULT_LEGACY_MOTE_ID: MoteId = MoteId::Extended(1);
 
 /// The built-in simulator.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -194,7 +195,7 @@ pub struct ReplayConfig {
     /// possible.
     pub speed: f64,
     /// Mote id of the replayed legacy frames (16 or 4 lower-case hex digits).
-    pub legacy_mote_id: String,
+    pub legacy_mote_id: MoteId,
     /// Tick rate used to turn the angle log's degrees back into ticks, Hz (the seed's 10.82 MHz).
     pub tick_hz: f64,
     /// Stop the daemon (drain, undeclare, close) when the replay ends; `false` keeps it running.
@@ -207,15 +208,14 @@ impl Default for ReplayConfig {
             angle_log: None,
             capture: None,
             speed: 1.0,
-            legacy_mote_id: DEFAULT_LEGACY_MOTE_ID.to_string(),
+            legacy_mote_id: DEFAULT_LEGACY_MOTE_ID,
             tick_hz: SEED_TICK_HZ,
             exit_at_end: true,
         }
     }
 }
 
-/// The seed mote's measured RF timer rate (FACTS.md section 3).
-pub const SEED_TICK_HZ: f64 = 10.82e6;
+pub use lighthouse_data::angles::SEED_TICK_HZ;
 
 /// How each mote's tick rate is known.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -376,15 +376,8 @@ pub struct PinnedCalibration {
     pub rotors: [lighthouse_geometry::AxisCalibration; 2],
 }
 
-/// Zenoh session mode.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum ZenohMode {
-    /// Peer (default): talks to other peers directly, found by scouting or `connect`.
-    Peer,
-    /// Client of a `zenohd` router given in `connect` (multi-host deployments).
-    Client,
-}
+/// Zenoh session mode (`peer` or `client`).
+pub use lighthouse_api::Mode as ZenohMode;
 
 /// What the daemon's publishers do when Zenoh cannot send a sample yet (a slow subscriber or
 /// link fills the transmission queue).
@@ -441,6 +434,20 @@ pub struct ZenohConfig {
     /// Publishers' congestion control: `auto` (block for a replay, drop otherwise), `drop`,
     /// `block`.
     pub congestion: Congestion,
+}
+
+impl ZenohConfig {
+    /// The session options of this section (the one Zenoh config builder is
+    /// [`lighthouse_api::SessionOptions::zenoh_config`]).
+    pub fn session(&self) -> lighthouse_api::SessionOptions {
+        lighthouse_api::SessionOptions {
+            config_file: self.config_file.clone(),
+            mode: self.mode,
+            listen: self.listen.clone(),
+            connect: self.connect.clone(),
+            multicast_scouting: self.multicast_scouting,
+        }
+    }
 }
 
 impl Default for ZenohConfig {
@@ -594,12 +601,6 @@ impl Config {
                 if self.poses.is_none() {
                     return value("poses", "a poses file is required for a replay".into());
                 }
-                crate::MoteId::parse_hex(&self.replay.legacy_mote_id).map_err(|message| {
-                    ConfigError::Value {
-                        key: "replay.legacy_mote_id",
-                        message,
-                    }
-                })?;
             }
             // their numbers are checked below, whatever the source
             SourceKind::Simulator | SourceKind::Auto => {}
@@ -620,12 +621,6 @@ impl Config {
                 return value("gateway.path", format!("gateway {i} has no `path`"));
             }
             range_u("gateway.baud", u64::from(gateway.baud), 50, 100_000_000)?;
-            crate::MoteId::parse_hex(&gateway.legacy_mote_id).map_err(|message| {
-                ConfigError::Value {
-                    key: "gateway.legacy_mote_id",
-                    message,
-                }
-            })?;
             if !is_key_chunk(&self.gateway_name(i)) {
                 return value(
                     "gateway.name",

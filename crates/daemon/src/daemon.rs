@@ -169,7 +169,7 @@ impl Daemon {
         match source {
             SourceKind::Serial => {
                 for (i, g) in config.gateways.iter().enumerate() {
-                    let id = MoteId::parse_hex(&g.legacy_mote_id).map_err(|e| anyhow!(e))?;
+                    let id = g.legacy_mote_id;
                     let name = config.gateway_name(i);
                     pipeline.add_gateway(&name, id, g.check_fcs);
                     links.push((name, g.path.display().to_string(), Arc::default()));
@@ -180,8 +180,7 @@ impl Daemon {
                 links.push(("sim".to_string(), "simulator".to_string(), Arc::default()));
             }
             SourceKind::Replay => {
-                let id =
-                    MoteId::parse_hex(&config.replay.legacy_mote_id).map_err(|e| anyhow!(e))?;
+                let id = config.replay.legacy_mote_id;
                 pipeline.add_gateway("replay", id, false);
                 let path = config
                     .replay
@@ -197,7 +196,8 @@ impl Daemon {
             (SourceKind::Replay, Some(path)) => {
                 let rows = lighthouse_data::read_angle_log(path)
                     .with_context(|| format!("cannot read the angle log {}", path.display()))?;
-                let (encoded, skipped) = sources::encode_angle_log(&rows, config.replay.tick_hz)?;
+                let (encoded, skipped) =
+                    lighthouse_data::encode_angle_log(&rows, config.replay.tick_hz)?;
                 info!(
                     rows = rows.len(),
                     replayed = encoded.len(),

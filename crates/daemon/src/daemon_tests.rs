@@ -114,7 +114,7 @@ async fn publishes_poses_answers_queries_and_declares_liveliness() {
             format!("lighthouse/mote/{}/pose", pose.mote)
         );
         assert_eq!(sample.encoding(), &zenoh::bytes::Encoding::APPLICATION_JSON);
-        let truth = if pose.mote.ends_with("33") {
+        let truth = if pose.mote.to_string().ends_with("33") {
             POINT_2
         } else {
             POINT_1
@@ -129,7 +129,7 @@ async fn publishes_poses_answers_queries_and_declares_liveliness() {
     while let Ok(reply) = replies.recv_async().await {
         let sample = reply.result().unwrap();
         let pose: PoseSample = serde_json::from_slice(&sample.payload().to_bytes()).unwrap();
-        answered.push(pose.mote);
+        answered.push(pose.mote.to_string());
     }
     answered.sort();
     assert_eq!(

@@ -1332,7 +1332,7 @@ impl StatusContext<'_> {
         };
         let c = &mote.counters;
         MoteStatusSample {
-            mote: id.to_string(),
+            mote: id,
             gateway: self
                 .gateways
                 .get(usize::from(mote.gateway))

@@ -197,7 +197,7 @@ fn two_motes_get_their_own_fixes_and_every_sample_matches_the_schema() {
             .collect();
         assert!(errors.is_empty(), "{errors:?} in {value}");
         let sample: PoseSample = serde_json::from_slice(json).unwrap();
-        assert_eq!(sample.mote, mote.to_string());
+        assert_eq!(sample.mote, *mote);
         let (k, truth) = if *mote == MoteId::Extended(1) {
             (0, POINT_1)
         } else {
@@ -347,7 +347,7 @@ fn legacy_frames_map_to_the_gateways_mote_id_and_ticks_unwrap() {
     assert_eq!(p.counters().bad_ticks + p.counters().clock_resets, 0);
     assert_eq!(p.counters().fixes, 9);
     let last: PoseSample = serde_json::from_slice(&sink.poses.last().unwrap().1).unwrap();
-    assert_eq!(last.mote, "0000000000000abc");
+    assert_eq!(last.mote.to_string(), "0000000000000abc");
     assert!(
         last.time.mote_ticks > u64::from(u32::MAX),
         "{}",
@@ -694,7 +694,7 @@ mod station_info {
         assert_eq!((first.fw_version, first.protocol_version), (436, 6));
         assert_eq!((first.mode, first.hw_version, first.sys_faults), (0, 9, 0));
         assert_eq!(first.accel_dir, [0, 127, -1]);
-        assert_eq!(first.mote, "0000000000000002");
+        assert_eq!(first.mote.to_string(), "0000000000000002");
         assert_eq!(first.gateway, "gw0");
         assert_eq!(first.host_unix_ns, 11 * S);
         // the calibration values exactly as sent (float16 -> f32 -> f64, no rounding on the way)
@@ -1012,7 +1012,7 @@ mod mote_status {
             Some(&status),
             p.mote_status(MoteId::Extended(1), now).as_ref()
         );
-        assert_eq!(status.mote, "0000000000000001");
+        assert_eq!(status.mote.to_string(), "0000000000000001");
         assert_eq!(status.gateway, "gw0");
         assert_eq!(status.tracker, "latest");
         assert_eq!(status.state, MoteStateName::Tracking);
@@ -1161,7 +1161,7 @@ mod mote_status {
         );
         let evicted = checked(&validator, &sink.statuses[0].1);
         assert_eq!(evicted.state, MoteStateName::Evicted);
-        assert_eq!(evicted.mote, "0000000000000001");
+        assert_eq!(evicted.mote.to_string(), "0000000000000001");
         assert_eq!(evicted.counters.reports, 4);
         assert!((evicted.last_heard_age_s - 3.0).abs() < 1e-9);
         // At 8.5 s motes 2 and 3 have been silent > 5 s.

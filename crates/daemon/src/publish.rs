@@ -18,52 +18,13 @@ use zenoh::pubsub::Publisher;
 use zenoh::qos::CongestionControl;
 use zenoh::query::Queryable;
 
-use crate::config::{ZenohConfig, ZenohMode};
+use crate::config::ZenohConfig;
 use crate::daemon::Shared;
 use crate::{MoteId, keys};
 
-/// Builds the zenoh session config from the daemon config.
-pub(crate) fn zenoh_config(config: &ZenohConfig) -> anyhow::Result<zenoh::Config> {
-    let mut zc = match &config.config_file {
-        Some(path) => zenoh::Config::from_file(path)
-            .map_err(|e| anyhow!("zenoh config file {}: {e}", path.display()))?,
-        None => zenoh::Config::default(),
-    };
-    let mut set = |key: &str, value: String| {
-        zc.insert_json5(key, &value)
-            .map_err(|e| anyhow!("zenoh config `{key}` = {value}: {e}"))
-    };
-    let mode = config
-        .mode
-        .or(config.config_file.is_none().then_some(ZenohMode::Peer));
-    if let Some(mode) = mode {
-        let mode = match mode {
-            ZenohMode::Peer => "peer",
-            ZenohMode::Client => "client",
-        };
-        set("mode", format!("{mode:?}"))?;
-    }
-    if !config.listen.is_empty() {
-        set("listen/endpoints", serde_json::to_string(&config.listen)?)?;
-    }
-    if !config.connect.is_empty() {
-        set("connect/endpoints", serde_json::to_string(&config.connect)?)?;
-    }
-    let scouting = config
-        .multicast_scouting
-        .or(config.config_file.is_none().then_some(true));
-    if let Some(on) = scouting {
-        set("scouting/multicast/enabled", on.to_string())?;
-    }
-    Ok(zc)
-}
-
 /// Opens the session.
 pub(crate) async fn open(config: &ZenohConfig) -> anyhow::Result<zenoh::Session> {
-    let zc = zenoh_config(config)?;
-    zenoh::open(zc)
-        .await
-        .map_err(|e| anyhow!("cannot open the zenoh session: {e}"))
+    Ok(config.session().open().await?)
 }
 
 /// What the engine and the housekeeping task publish with (shared behind an `Arc`).
@@ -362,6 +323,7 @@ fn answer(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::ZenohMode;
 
     #[test]
     fn the_shipped_zenoh_files_and_the_toml_keys_make_valid_configs() {
@@ -371,7 +333,10 @@ mod tests {
                 config_file: Some(format!("{deploy}{file}").into()),
                 ..ZenohConfig::default()
             };
-            let zc = zenoh_config(&config).unwrap_or_else(|e| panic!("{file}: {e:#}"));
+            let zc = config
+                .session()
+                .zenoh_config()
+                .unwrap_or_else(|e| panic!("{file}: {e:#}"));
             assert!(
                 zc.get_json("mode")
                     .unwrap()
@@ -389,7 +354,7 @@ mod tests {
             multicast_scouting: Some(false),
             ..ZenohConfig::default()
         };
-        let zc = zenoh_config(&config).unwrap();
+        let zc = config.session().zenoh_config().unwrap();
         assert!(zc.get_json("mode").unwrap().contains("client"));
         assert!(
             zc.get_json("connect/endpoints")
@@ -402,6 +367,6 @@ mod tests {
             connect: vec!["nonsense".into()],
             ..ZenohConfig::default()
         };
-        assert!(zenoh_config(&bad).is_err());
+        assert!(bad.session().zenoh_config().is_err());
     }
 }

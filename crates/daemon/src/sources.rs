@@ -9,7 +9,6 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::Context;
-use lighthouse_proto::legacy::{LegacyRepr, PACKET_LEN};
 use tokio::io::AsyncReadExt;
 use tokio::sync::{mpsc, watch};
 use tracing::{info, warn};
@@ -277,67 +276,12 @@ pub(crate) async fn replay_capture(
     Ok(())
 }
 
-/// One angle-log row re-encoded: its mote time and its gateway bytes.
-#[derive(Debug, Clone)]
-pub struct EncodedRow {
-    /// The row's mote ticks.
-    pub mote_ticks: u32,
-    /// A whole escaped HDLC `'P'` frame carrying the row as a legacy 9-byte PSDU.
-    pub bytes: Vec<u8>,
-}
-
-/// Re-encodes the rows of an angle log that carry an angle (valid or not: the daemon counts
-/// the invalid ones) and a usable tick count, as the gateway would deliver them: a legacy
-/// 9-byte PSDU (sync = the row's ticks, laser = sync + the angle's sweep ticks at `tick_hz`)
-/// plus two FCS slots, in a `'P'` frame. Returns the rows and how many were skipped.
-pub fn encode_angle_log(
-    rows: &[lighthouse_data::AngleRow],
-    tick_hz: f64,
-) -> anyhow::Result<(Vec<EncodedRow>, usize)> {
-    use lighthouse_data::RowStatus;
-    let mut out = Vec::with_capacity(rows.len());
-    let mut skipped = 0;
-    for row in rows {
-        let usable = matches!(row.status, RowStatus::Valid | RowStatus::AngleOutOfRange);
-        let Some(angle) = row
-            .angle
-            .filter(|a| usable && a.rad.is_finite() && a.rad >= 0.0)
-        else {
-            skipped += 1;
-            continue;
-        };
-        if !(row.mote_ticks >= 0.0 && row.mote_ticks <= f64::from(u32::MAX)) {
-            skipped += 1;
-            continue;
-        }
-        let sync_ticks = row.mote_ticks as u32;
-        let sweep = lighthouse_proto::pulse::angle_rad_to_sweep_ticks(angle.rad, tick_hz);
-        let repr = LegacyRepr {
-            lighthouse: angle.stream.lighthouse as u8,
-            axis: angle.stream.axis,
-            sync_ticks,
-            laser_ticks: sync_ticks.wrapping_add(sweep),
-        };
-        let mut psdu = [0u8; PACKET_LEN + 2];
-        let len = lighthouse_proto::radio::emit_legacy(&repr, &mut psdu)
-            .map_err(|e| anyhow::anyhow!("encoding a legacy frame: {e}"))?;
-        let mut frame = [0u8; 64];
-        let n = lighthouse_proto::gateway::encode_sniffer(0x0001, &psdu[..len], 11, &mut frame)
-            .map_err(|e| anyhow::anyhow!("encoding a gateway frame: {e}"))?;
-        out.push(EncodedRow {
-            mote_ticks: sync_ticks,
-            bytes: frame[..n].to_vec(),
-        });
-    }
-    Ok((out, skipped))
-}
-
 /// Replays an angle log as legacy frames, paced by the rows' mote ticks at `tick_hz`
 /// (`speed` x real time) or as fast as possible (`speed` = 0).
 #[allow(clippy::too_many_arguments)]
 pub(crate) async fn replay_angle_log(
     index: usize,
-    rows: Vec<EncodedRow>,
+    rows: Vec<lighthouse_data::EncodedRow>,
     tick_hz: f64,
     speed: f64,
     link: Arc<GatewayLink>,
@@ -349,7 +293,7 @@ pub(crate) async fn replay_angle_log(
     let start = Instant::now();
     // Paced by the rows' ticks, ignoring corrupt values (take 5 has rows with ticks 0, which
     // `ticks - first` would put ~6 minutes ahead).
-    let mut pacer = crate::pace::TickPacer::new();
+    let mut pacer = lighthouse_data::TickPacer::new();
     let batch = if speed > 0.0 { 1 } else { 64 };
     for group in rows.chunks(batch) {
         if speed > 0.0 {

@@ -10,6 +10,7 @@ mod csv;
 pub mod error;
 pub mod optitrack;
 pub mod poses;
+pub mod replay;
 pub mod stream;
 pub mod truth;
 
@@ -17,6 +18,7 @@ pub use angles::{AngleLogSummary, AngleRow, AngleValue, RowStatus, read_angle_lo
 pub use error::{DataError, Result};
 pub use optitrack::{MotiveFrame, MotiveTake, read_motive_csv};
 pub use poses::{NamedPose, PosesFile, read_poses, write_poses};
+pub use replay::{EncodedRow, TickPacer, encode_angle_log, pace_by_ticks};
 pub use stream::AngleStream;
 pub use truth::{TruthAngle, read_truth_angles};
 

@@ -1,7 +1,7 @@
 //! Test support shared by the end-to-end tests: pty gateways, Zenoh sessions, the pose schema,
 //! the recorded data, and collecting published poses with a deadline.
 
-pub mod daemon;
+pub use lighthouse_testkit::daemon;
 pub mod pty;
 pub mod rig;
 pub mod schema;

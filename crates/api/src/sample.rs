@@ -1,9 +1,11 @@
-//! The JSON samples the daemon publishes: a pose per fix (`lighthouse/mote/<id>/pose`, schema
-//! in `crates/daemon/schema/pose.schema.json`), a decoded measurement
+//! The JSON samples the daemon publishes on its per-mote and base-station keys: a pose per fix
+//! (`lighthouse/mote/<id>/pose`, schema in `crates/api/schema/pose.schema.json`), a decoded measurement
 //! (`lighthouse/mote/<id>/angles`), a mote's status with its clock estimate
 //! (`lighthouse/mote/<id>/status`, schema `mote-status.schema.json`) and a base station's info
 //! block (`lighthouse/base/<index>/info`). Subscribers can deserialize them with these types.
 use serde::{Deserialize, Serialize};
+
+use crate::MoteId;
 
 /// The JSON Schema of [`PoseSample`] (draft 2020-12), as shipped in the repository.
 pub const POSE_SCHEMA: &str = include_str!("../schema/pose.schema.json");
@@ -57,7 +59,7 @@ pub struct Quality {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PoseSample {
     /// The mote id (`<mote-id>` of the key): 16 or 4 lower-case hex digits.
-    pub mote: String,
+    pub mote: MoteId,
     /// Sequence number of this mote's fixes, from 0; restarts if the mote was expired.
     pub seq: u64,
     /// Time of the fix (of the measurement that produced it).
@@ -67,7 +69,7 @@ pub struct PoseSample {
     /// Uncertainty of the position.
     pub uncertainty: Uncertainty,
     /// `dlt` or `ekf`.
-    pub method: lighthouse_track::Method,
+    pub method: Method,
     /// The tracker that produced it (`latest`, `fresh-dlt`, `ekf`).
     pub tracker: String,
     /// Quality figures.
@@ -80,6 +82,26 @@ pub struct PoseSample {
     /// uncertainty. Always written by this daemon; optional for older publishers.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub clock: Option<PoseClock>,
+}
+
+/// How a fix was computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// Direct Linear Transform on a set of angles.
+    Dlt,
+    /// Extended Kalman filter on single angles.
+    Ekf,
+}
+
+impl Method {
+    /// The name as written in JSON.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Method::Dlt => "dlt",
+            Method::Ekf => "ekf",
+        }
+    }
 }
 
 /// The mote clock of a pose: the rate its latest angle was converted with.
@@ -175,7 +197,7 @@ pub struct MoteClockSample {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MoteStatusSample {
     /// The mote id (`<mote-id>` of the key).
-    pub mote: String,
+    pub mote: MoteId,
     /// The gateway (or source) it was last heard through.
     pub gateway: String,
     /// What it is doing.
@@ -207,7 +229,7 @@ pub struct MoteStatusSample {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AnglesSample {
     /// The mote id.
-    pub mote: String,
+    pub mote: MoteId,
     /// Sequence number of this mote's measurements, from 0.
     pub seq: u64,
     /// Time of the measurement.
@@ -297,7 +319,7 @@ pub struct StationInfoSample {
     /// Factory calibration of rotor 0 (azimuth sweep) and rotor 1 (elevation sweep).
     pub fcal: [RotorCalibrationSample; 2],
     /// The mote whose record this is (16 or 4 lower-case hex digits).
-    pub mote: String,
+    pub mote: MoteId,
     /// The gateway (or source) the record came through.
     pub gateway: String,
     /// Host time the record was read, UNIX nanoseconds.
@@ -308,7 +330,7 @@ impl StationInfoSample {
     /// The sample of `info` received from `mote` through `gateway` at `host_unix_ns`.
     pub fn new(
         info: &lighthouse_proto::report::StationInfoRepr,
-        mote: crate::MoteId,
+        mote: MoteId,
         gateway: &str,
         host_unix_ns: u64,
     ) -> StationInfoSample {
@@ -324,7 +346,7 @@ impl StationInfoSample {
             sys_faults: i.sys_faults,
             sys_unlock_count: i.sys_unlock_count,
             fcal: [(&i.fcal[0]).into(), (&i.fcal[1]).into()],
-            mote: mote.to_string(),
+            mote,
             gateway: gateway.to_string(),
             host_unix_ns,
         }

@@ -1,8 +1,6 @@
 //! Daemon configurations for the tests: a serial gateway on a pty or a `[replay]` source, poses
 //! from a file, Zenoh in peer mode connecting only to the test's own loopback listener; and
 //! starting and stopping the daemon with bounded waits.
-//!
-//! Self-contained (no `super::`): `crates/daemon/examples/latency.rs` includes it by `#[path]`.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;

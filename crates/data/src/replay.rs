@@ -1,7 +1,63 @@
-//! Pacing a replay by a mote's u32 tick counter, shared by the daemon's angle-log replay and
-//! `lighthouse replay`: corrupt tick values (a step backwards, e.g. take 5's rows with ticks 0,
-//! or a jump of more than half the 32-bit range ahead) do not move the replay clock, a 32-bit
-//! wrap does.
+//! Replaying an angle log as the gateway would deliver it, shared by the daemon's replay source
+//! and `lighthouse replay`: each row re-encoded as a legacy frame in gateway bytes
+//! ([`encode_angle_log`]), and paced by the mote's u32 tick counter ([`TickPacer`]): corrupt
+//! tick values (a step backwards, e.g. take 5's rows with ticks 0, or a jump of more than half
+//! the 32-bit range ahead) do not move the replay clock, a 32-bit wrap does.
+use lighthouse_proto::legacy::{LegacyRepr, PACKET_LEN};
+
+use crate::{AngleRow, RowStatus};
+
+/// One angle-log row re-encoded: its mote time and its gateway bytes.
+#[derive(Debug, Clone)]
+pub struct EncodedRow {
+    /// The row's mote ticks.
+    pub mote_ticks: u32,
+    /// A whole escaped HDLC `'P'` frame carrying the row as a legacy 9-byte PSDU.
+    pub bytes: Vec<u8>,
+}
+
+/// Re-encodes the rows of an angle log that carry an angle (valid or not: the daemon counts
+/// the invalid ones) and a usable tick count, as the gateway would deliver them: a legacy
+/// 9-byte PSDU (sync = the row's ticks, laser = sync + the angle's sweep ticks at `tick_hz`)
+/// plus two FCS slots, in a `'P'` frame. Returns the rows and how many were skipped.
+pub fn encode_angle_log(
+    rows: &[AngleRow],
+    tick_hz: f64,
+) -> Result<(Vec<EncodedRow>, usize), lighthouse_proto::Error> {
+    let mut out = Vec::with_capacity(rows.len());
+    let mut skipped = 0;
+    for row in rows {
+        let usable = matches!(row.status, RowStatus::Valid | RowStatus::AngleOutOfRange);
+        let Some(angle) = row
+            .angle
+            .filter(|a| usable && a.rad.is_finite() && a.rad >= 0.0)
+        else {
+            skipped += 1;
+            continue;
+        };
+        if !(row.mote_ticks >= 0.0 && row.mote_ticks <= f64::from(u32::MAX)) {
+            skipped += 1;
+            continue;
+        }
+        let sync_ticks = row.mote_ticks as u32;
+        let sweep = lighthouse_proto::pulse::angle_rad_to_sweep_ticks(angle.rad, tick_hz);
+        let repr = LegacyRepr {
+            lighthouse: angle.stream.lighthouse as u8,
+            axis: angle.stream.axis,
+            sync_ticks,
+            laser_ticks: sync_ticks.wrapping_add(sweep),
+        };
+        let mut psdu = [0u8; PACKET_LEN + 2];
+        let len = lighthouse_proto::radio::emit_legacy(&repr, &mut psdu)?;
+        let mut frame = [0u8; 64];
+        let n = lighthouse_proto::gateway::encode_sniffer(0x0001, &psdu[..len], 11, &mut frame)?;
+        out.push(EncodedRow {
+            mote_ticks: sync_ticks,
+            bytes: frame[..n].to_vec(),
+        });
+    }
+    Ok((out, skipped))
+}
 
 /// The replay clock of one tick stream: feed every row's ticks in order with
 /// [`TickPacer::offset_s`].

@@ -3,8 +3,8 @@
 //! and closes. [`run`] is what `main` calls: start, notify systemd, wait for the shutdown future
 //! (or the end of a replay), stop.
 use std::future::Future;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, anyhow, bail};
@@ -18,75 +18,14 @@ use crate::config::{ClockMode, Config, SourceKind};
 use crate::pipeline::{Pipeline, Sink};
 use crate::publish::Outlets;
 use crate::sources::{self, Chunk, SimRun};
-use crate::stats::{GatewayLink, StatsSnapshot};
+use crate::state::{GatewaySlot, State};
+use crate::stats::StatsSnapshot;
 use crate::table::Removal;
-
-/// State shared by the engine, the queryable and [`Daemon::stats`].
-pub(crate) struct Shared {
-    pub pipeline: Mutex<Pipeline>,
-    pub links: Vec<(String, String, Arc<GatewayLink>)>,
-    pub published: AtomicU64,
-    pub publish_errors: AtomicU64,
-    pub queries: AtomicU64,
-    pub sources_done: AtomicBool,
-    pub started: Instant,
-    /// Rounds the engine finished (the watchdog's proof of progress).
-    pub engine_rounds: AtomicU64,
-    /// Whether the engine is waiting for input (idle is not a stall).
-    pub engine_idle: AtomicBool,
-    /// Bytes read but not processed because the shutdown drain ran out of time.
-    pub shutdown_dropped_bytes: AtomicU64,
-    /// Liveliness tokens declared now (one per tracked mote when liveliness is on).
-    pub tokens: AtomicU64,
-    /// New motes refused a token (`zenoh.liveliness_max_keys`).
-    pub tokens_refused: AtomicU64,
-}
-
-impl Shared {
-    fn snapshot(&self) -> StatsSnapshot {
-        let (pipeline, motes, mote_table_bytes, tracker, decoded) = {
-            let p = match self.pipeline.lock() {
-                Ok(p) => p,
-                Err(poisoned) => poisoned.into_inner(),
-            };
-            let decoded: Vec<_> = (0..self.links.len())
-                .map(|i| p.gateway_counters(i).unwrap_or_default())
-                .collect();
-            (
-                p.counters(),
-                p.mote_count(),
-                p.table_bytes(),
-                p.tracker_name().to_string(),
-                decoded,
-            )
-        };
-        StatsSnapshot {
-            uptime_s: self.started.elapsed().as_secs_f64(),
-            tracker,
-            motes,
-            mote_table_bytes,
-            pipeline,
-            published: self.published.load(Ordering::Relaxed),
-            publish_errors: self.publish_errors.load(Ordering::Relaxed),
-            queries: self.queries.load(Ordering::Relaxed),
-            gateways: self
-                .links
-                .iter()
-                .zip(decoded)
-                .map(|((n, p, l), d)| l.snapshot(n, p, d))
-                .collect(),
-            sources_done: self.sources_done.load(Ordering::Relaxed),
-            liveliness_tokens: self.tokens.load(Ordering::Relaxed),
-            liveliness_refused: self.tokens_refused.load(Ordering::Relaxed),
-            shutdown_dropped_bytes: self.shutdown_dropped_bytes.load(Ordering::Relaxed),
-        }
-    }
-}
 
 /// A running daemon (see the crate docs). Dropping it without [`Daemon::shutdown`] stops the
 /// sources and the engine but does not wait for them.
 pub struct Daemon {
-    shared: Arc<Shared>,
+    shared: Arc<State>,
     stop: watch::Sender<bool>,
     engine: Option<JoinHandle<anyhow::Result<()>>>,
     housekeeping: Option<JoinHandle<()>>,
@@ -172,12 +111,20 @@ impl Daemon {
                     let id = g.legacy_mote_id;
                     let name = config.gateway_name(i);
                     pipeline.add_gateway(&name, id, g.check_fcs);
-                    links.push((name, g.path.display().to_string(), Arc::default()));
+                    links.push(GatewaySlot {
+                        name,
+                        path: g.path.display().to_string(),
+                        link: Arc::default(),
+                    });
                 }
             }
             SourceKind::Simulator | SourceKind::Auto => {
                 pipeline.add_gateway("sim", MoteId::Extended(1), false);
-                links.push(("sim".to_string(), "simulator".to_string(), Arc::default()));
+                links.push(GatewaySlot {
+                    name: "sim".into(),
+                    path: "simulator".into(),
+                    link: Arc::default(),
+                });
             }
             SourceKind::Replay => {
                 let id = config.replay.legacy_mote_id;
@@ -188,7 +135,11 @@ impl Daemon {
                     .as_ref()
                     .or(config.replay.capture.as_ref());
                 let path = path.map(|p| p.display().to_string()).unwrap_or_default();
-                links.push(("replay".to_string(), path, Arc::default()));
+                links.push(GatewaySlot {
+                    name: "replay".into(),
+                    path,
+                    link: Arc::default(),
+                });
             }
         }
         // An angle log is read now so a bad file is a startup error.
@@ -209,24 +160,11 @@ impl Daemon {
             _ => None,
         };
 
-        let shared = Arc::new(Shared {
-            pipeline: Mutex::new(pipeline),
-            links,
-            published: AtomicU64::new(0),
-            publish_errors: AtomicU64::new(0),
-            queries: AtomicU64::new(0),
-            sources_done: AtomicBool::new(false),
-            started: Instant::now(),
-            engine_rounds: AtomicU64::new(0),
-            engine_idle: AtomicBool::new(true),
-            shutdown_dropped_bytes: AtomicU64::new(0),
-            tokens: AtomicU64::new(0),
-            tokens_refused: AtomicU64::new(0),
-        });
+        let shared = Arc::new(State::new(pipeline, links));
 
         let session = crate::publish::open(&config.zenoh).await?;
         let daemon_id = config.zenoh.daemon_id.clone().unwrap_or_else(host_name);
-        let gateway_names: Vec<String> = shared.links.iter().map(|(n, _, _)| n.clone()).collect();
+        let gateway_names: Vec<String> = shared.gateways().iter().map(|g| g.name.clone()).collect();
         let outlets = Outlets::declare(
             session,
             &config.zenoh,
@@ -252,7 +190,7 @@ impl Daemon {
         match source {
             SourceKind::Serial => {
                 for (i, g) in config.gateways.iter().enumerate() {
-                    let link = shared.links[i].2.clone();
+                    let link = shared.gateways()[i].link.clone();
                     let record =
                         sources::open_record_for(g.record.as_deref(), g.record_best_effort)?;
                     tasks.push(tokio::spawn(sources::serial_gateway(
@@ -277,14 +215,14 @@ impl Daemon {
                         config.simulator.record_best_effort,
                     )?,
                 };
-                let link = shared.links[0].2.clone();
+                let link = shared.gateways()[0].link.clone();
                 sim_thread = Some(
                     sources::simulator(0, run, link, channel(), stop_rx.clone())
                         .context("cannot start the simulator thread")?,
                 );
             }
             SourceKind::Replay => {
-                let link = shared.links[0].2.clone();
+                let link = shared.gateways()[0].link.clone();
                 let speed = config.replay.speed;
                 if let Some(rows) = angle_rows {
                     let tick_hz = config.replay.tick_hz;
@@ -354,10 +292,7 @@ impl Daemon {
 
     /// The ids of the motes in the table now.
     pub fn motes(&self) -> Vec<MoteId> {
-        match self.shared.pipeline.lock() {
-            Ok(p) => p.motes().collect(),
-            Err(_) => Vec::new(),
-        }
+        self.shared.pipeline().motes().collect()
     }
 
     /// Resolves once every source has ended and its bytes went through the pipeline (a replay
@@ -565,7 +500,7 @@ impl Sink for Collected {
 }
 
 impl Collected {
-    fn publish(&mut self, outlets: &Outlets, shared: &Shared) {
+    fn publish(&mut self, outlets: &Outlets, shared: &State) {
         let (mut ok, mut failed) = (0u64, 0u64);
         for (mote, item) in self.items.drain(..) {
             let put = match item {
@@ -597,14 +532,10 @@ impl Collected {
             }
         }
         self.arena.clear();
-        shared.published.fetch_add(ok, Ordering::Relaxed);
-        shared.publish_errors.fetch_add(failed, Ordering::Relaxed);
-        shared
-            .tokens
-            .store(outlets.token_count() as u64, Ordering::Relaxed);
-        shared.tokens_refused.store(
+        shared.count_published(ok, failed);
+        shared.set_tokens(
+            outlets.token_count() as u64,
             outlets.tokens_refused.load(Ordering::Relaxed),
-            Ordering::Relaxed,
         );
     }
 }
@@ -651,7 +582,7 @@ const ROUND_CHUNKS: usize = 8;
 /// publishes; on stop drains what was read for at most `drain` (the rest is counted and
 /// logged, so SIGTERM is honoured whatever the backlog). Timers live in [`housekeeping`].
 async fn engine(
-    shared: Arc<Shared>,
+    shared: Arc<State>,
     outlets: Arc<Outlets>,
     mut receivers: Vec<mpsc::Receiver<Chunk>>,
     mut stop: watch::Receiver<bool>,
@@ -662,20 +593,20 @@ async fn engine(
     let mut next = 0usize;
     let mut sources_open = !receivers.is_empty();
     if !sources_open {
-        shared.sources_done.store(true, Ordering::Relaxed);
+        shared.set_sources_done();
         let _ = done.send(true);
     }
     let process = |chunk: Chunk, collected: &mut Collected| {
-        let mut p = shared.pipeline.lock().unwrap_or_else(|p| p.into_inner());
+        let mut p = shared.pipeline();
         p.push(chunk.gateway, &chunk.bytes, chunk.host_ns, collected);
     };
     loop {
-        shared.engine_idle.store(true, Ordering::Relaxed);
+        shared.set_engine_idle(true);
         tokio::select! {
             biased;
             _ = stop.changed() => break,
             chunk = std::future::poll_fn(|cx| poll_sources(&mut receivers, &mut next, cx)), if sources_open => {
-                shared.engine_idle.store(false, Ordering::Relaxed);
+                shared.set_engine_idle(false);
                 match chunk {
                     Some(chunk) => {
                         process(chunk, &mut collected);
@@ -694,13 +625,13 @@ async fn engine(
                             }
                         }
                         collected.publish(&outlets, &shared);
-                        shared.engine_rounds.fetch_add(1, Ordering::Relaxed);
+                        shared.engine_round();
                         // Let the housekeeping and Zenoh tasks in between rounds.
                         tokio::task::yield_now().await;
                     }
                     None => {
                         sources_open = false;
-                        shared.sources_done.store(true, Ordering::Relaxed);
+                        shared.set_sources_done();
                         let _ = done.send(true);
                         debug!("all sources ended");
                     }
@@ -708,7 +639,7 @@ async fn engine(
             }
         }
     }
-    shared.engine_idle.store(false, Ordering::Relaxed);
+    shared.set_engine_idle(false);
     // Drain what the sources already read (they are stopping; no more is accepted), within
     // the drain time.
     let deadline = Instant::now() + drain;
@@ -735,13 +666,11 @@ async fn engine(
             "shutdown: bytes read but not processed in the drain time, dropped"
         );
     }
-    shared
-        .shutdown_dropped_bytes
-        .fetch_add(dropped_bytes, Ordering::Relaxed);
-    shared.sources_done.store(true, Ordering::Relaxed);
+    shared.count_shutdown_dropped(dropped_bytes);
+    shared.set_sources_done();
     let _ = done.send(true);
     {
-        let mut p = shared.pipeline.lock().unwrap_or_else(|p| p.into_inner());
+        let mut p = shared.pipeline();
         p.mote_statuses(sources::unix_ns(), &mut collected);
     }
     collected.publish(&outlets, &shared);
@@ -754,7 +683,7 @@ async fn engine(
 /// finished a round since the last ping, or it is idle waiting for input): a stalled engine
 /// stops the pings and systemd restarts the daemon; a flood does not.
 async fn housekeeping(
-    shared: Arc<Shared>,
+    shared: Arc<State>,
     outlets: Arc<Outlets>,
     mut stop: watch::Receiver<bool>,
     times: EngineTimes,
@@ -777,8 +706,8 @@ async fn housekeeping(
             biased;
             _ = stop.changed() => break,
             _ = watchdog_tick.tick(), if watchdog => {
-                let rounds = shared.engine_rounds.load(Ordering::Relaxed);
-                if rounds != last_rounds || shared.engine_idle.load(Ordering::Relaxed) {
+                let (rounds, idle) = shared.engine_progress();
+                if rounds != last_rounds || idle {
                     let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Watchdog]);
                 } else {
                     warn!("engine made no progress since the last watchdog period: not pinging");
@@ -787,7 +716,7 @@ async fn housekeeping(
             }
             _ = status.tick() => {
                 {
-                    let mut p = shared.pipeline.lock().unwrap_or_else(|p| p.into_inner());
+                    let mut p = shared.pipeline();
                     p.mote_statuses(sources::unix_ns(), &mut collected);
                 }
                 collected.publish(&outlets, &shared);
@@ -795,7 +724,7 @@ async fn housekeeping(
             }
             _ = expire.tick() => {
                 {
-                    let mut p = shared.pipeline.lock().unwrap_or_else(|p| p.into_inner());
+                    let mut p = shared.pipeline();
                     p.expire(sources::unix_ns(), &mut collected);
                 }
                 collected.publish(&outlets, &shared);
@@ -807,7 +736,7 @@ async fn housekeeping(
     }
 }
 
-fn publish_status(shared: &Shared, outlets: &Outlets) {
+fn publish_status(shared: &State, outlets: &Outlets) {
     let snapshot = shared.snapshot();
     let daemon = serde_json::to_vec(&snapshot).unwrap_or_default();
     let gateways: Vec<Vec<u8>> = snapshot
@@ -816,14 +745,13 @@ fn publish_status(shared: &Shared, outlets: &Outlets) {
         .map(|g| serde_json::to_vec(g).unwrap_or_default())
         .collect();
     let (ok, failed) = outlets.status(&daemon, &gateways);
-    shared.published.fetch_add(ok, Ordering::Relaxed);
-    shared.publish_errors.fetch_add(failed, Ordering::Relaxed);
+    shared.count_published(ok, failed);
 }
 
 /// Logs the one-line summary; returns the time and fix count it was computed at.
-fn log_summary(shared: &Shared, (then, fixes_then): (Instant, u64)) -> (Instant, u64) {
+fn log_summary(shared: &State, (then, fixes_then): (Instant, u64)) -> (Instant, u64) {
     let (counters, motes, sample) = {
-        let p = shared.pipeline.lock().unwrap_or_else(|p| p.into_inner());
+        let p = shared.pipeline();
         (p.counters(), p.mote_count(), p.sample_position())
     };
     let now = Instant::now();

@@ -333,7 +333,7 @@ async fn a_million_mote_appearances_leave_publishing_working() {
     tokio::time::sleep(Duration::from_millis(200)).await;
     {
         let mut collected = super::Collected::default();
-        let mut p = daemon.shared.pipeline.lock().unwrap();
+        let mut p = daemon.shared.pipeline();
         let bytes = capture_rounds(40..45);
         p.push(0, &bytes, super::sources::unix_ns(), &mut collected);
         p.mote_statuses(super::sources::unix_ns(), &mut collected);

@@ -43,9 +43,11 @@ pub mod config;
 mod daemon;
 mod decode;
 mod json;
+mod mote_clock;
 pub mod pipeline;
 mod publish;
 mod sources;
+mod state;
 pub mod stats;
 mod table;
 

@@ -19,7 +19,7 @@ use zenoh::qos::CongestionControl;
 use zenoh::query::Queryable;
 
 use crate::config::ZenohConfig;
-use crate::daemon::Shared;
+use crate::state::State;
 use crate::{MoteId, keys};
 
 /// Opens the session.
@@ -78,7 +78,7 @@ impl Outlets {
         config: &ZenohConfig,
         daemon_id: &str,
         gateway_names: &[String],
-        shared: Arc<Shared>,
+        shared: Arc<State>,
         block: bool,
     ) -> anyhow::Result<Outlets> {
         let prefix = config.key_prefix.clone();
@@ -267,7 +267,7 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 }
 
 /// Answers a query with the latest pose of every mote whose pose key it matches.
-fn answer_query(shared: &Shared, prefix: &str, query: &zenoh::query::Query) {
+fn answer_query(shared: &State, prefix: &str, query: &zenoh::query::Query) {
     answer(shared, query, |pipeline, wanted| {
         pipeline
             .motes()
@@ -282,7 +282,7 @@ fn answer_query(shared: &Shared, prefix: &str, query: &zenoh::query::Query) {
 
 /// Answers a query with the latest info block of every base station whose info key it
 /// matches.
-fn answer_base_query(shared: &Shared, prefix: &str, query: &zenoh::query::Query) {
+fn answer_base_query(shared: &State, prefix: &str, query: &zenoh::query::Query) {
     answer(shared, query, |pipeline, wanted| {
         pipeline
             .station_lighthouses()
@@ -299,19 +299,14 @@ fn answer_base_query(shared: &Shared, prefix: &str, query: &zenoh::query::Query)
 /// pipeline lock (given a test of whether the query wants a key); the replies are sent after the
 /// lock is released.
 fn answer(
-    shared: &Shared,
+    shared: &State,
     query: &zenoh::query::Query,
     build: impl FnOnce(&crate::Pipeline, &dyn Fn(&str) -> bool) -> Vec<(String, Vec<u8>)>,
 ) {
-    shared.queries.fetch_add(1, Ordering::Relaxed);
+    shared.count_query();
     let wanted = query.key_expr().clone();
     let wants = |key: &str| KeyExpr::try_from(key).is_ok_and(|ke| wanted.intersects(&ke));
-    let replies = {
-        let Ok(pipeline) = shared.pipeline.lock() else {
-            return;
-        };
-        build(&pipeline, &wants)
-    };
+    let replies = { build(&shared.pipeline(), &wants) };
     for (key, json) in replies {
         let _ = query
             .reply(key, json)

@@ -292,7 +292,7 @@ pub(crate) struct Mote {
     /// Sequence number of the next measurement.
     pub measurement_seq: u64,
     pub counters: MoteCounters,
-    pub clock: crate::pipeline::MoteClock,
+    pub clock: crate::mote_clock::MoteClock,
     pub tracker: Box<dyn Tracker>,
     /// The recent 802.15.4 sequence numbers (framed frames only).
     pub seqs: SeqWindow,
@@ -313,7 +313,7 @@ impl Mote {
         gateway: u16,
         host_ns: u64,
         lighthouses: usize,
-        clock: crate::pipeline::MoteClock,
+        clock: crate::mote_clock::MoteClock,
         tracker: Box<dyn Tracker>,
     ) -> Mote {
         Mote {

@@ -38,8 +38,9 @@ type Chunks = Arc<Mutex<Vec<(usize, Vec<u8>, u64)>>>;
 struct Expected(std::collections::HashSet<(String, u32)>);
 
 impl lighthoused::Sink for Expected {
-    fn pose(&mut self, mote: lighthoused::MoteId, json: &[u8]) {
-        let v: serde_json::Value = serde_json::from_slice(json).expect("pose JSON");
+    fn pose(&mut self, pose: &lighthoused::PoseEvent<'_>) {
+        let mote = pose.mote;
+        let v: serde_json::Value = serde_json::from_slice(&pose.to_json()).expect("pose JSON");
         let tick = v["time"]["mote_ticks"].as_u64().expect("ticks") as u32;
         self.0.insert((mote.to_string(), tick));
     }

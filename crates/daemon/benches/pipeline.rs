@@ -17,7 +17,7 @@ use lighthouse_proto::pulse::angle_rad_to_sweep_ticks;
 use lighthouse_proto::radio::framed;
 use lighthouse_proto::report::{Record, ReportRepr};
 use lighthoused::config::Config;
-use lighthoused::{MoteId, Pipeline, Sink};
+use lighthoused::{AnglesEvent, MoteId, Pipeline, PoseEvent, Sink};
 use nalgebra::{Matrix3, Point3, Rotation3, Vector3};
 
 /// Counts live heap bytes (to measure the memory of a tracked mote).
@@ -116,15 +116,35 @@ fn gateway_bytes(poses: &[LighthousePose]) -> (Vec<u8>, u64) {
 struct CountingSink {
     json_bytes: usize,
     poses: usize,
+    /// Whether measurements are encoded (`zenoh.publish_angles`).
+    angles: bool,
+    buf: Vec<u8>,
 }
 
+impl CountingSink {
+    fn new(c: &Config) -> CountingSink {
+        CountingSink {
+            angles: c.zenoh.publish_angles,
+            ..CountingSink::default()
+        }
+    }
+}
+
+/// Encodes what the daemon publishes (poses, and measurements when `angles`), as its engine
+/// does, into a reused buffer.
 impl Sink for CountingSink {
-    fn pose(&mut self, _mote: MoteId, json: &[u8]) {
-        self.json_bytes += json.len();
+    fn pose(&mut self, pose: &PoseEvent<'_>) {
+        self.buf.clear();
+        lighthoused::encode::pose(&mut self.buf, pose);
+        self.json_bytes += self.buf.len();
         self.poses += 1;
     }
-    fn angles(&mut self, _mote: MoteId, json: &[u8]) {
-        self.json_bytes += json.len();
+    fn angles(&mut self, angles: &AnglesEvent<'_>) {
+        if self.angles {
+            self.buf.clear();
+            lighthoused::encode::angles(&mut self.buf, angles);
+            self.json_bytes += self.buf.len();
+        }
     }
 }
 
@@ -158,7 +178,7 @@ fn bytes_to_json<const ANGLES: bool>(bencher: divan::Bencher, tracker: &str) {
         .counter(ItemsCount::new(reports))
         .with_inputs(|| pipeline(&c))
         .bench_local_values(|mut p| {
-            let mut sink = CountingSink::default();
+            let mut sink = CountingSink::new(&c);
             for chunk in bytes.chunks(4096) {
                 p.push(0, chunk, 1, &mut sink);
             }
@@ -179,7 +199,7 @@ fn bytes_per_mote() {
         c.motes.max_motes = 20_000;
         let poses = poses();
         let mut p = pipeline(&c);
-        let mut sink = CountingSink::default();
+        let mut sink = CountingSink::new(&c);
         // One round per mote first (table growth happens here), then measure 10,000 more (two
         // rounds each, the input built before the measurement).
         let (warm, _) = gateway_bytes(&poses);
@@ -232,7 +252,7 @@ fn reports_per_cpu_second() {
             let mut json = 0usize;
             while thread_cpu_s().unwrap_or(start) - start < 2.0 {
                 let mut p = pipeline(&c);
-                let mut sink = CountingSink::default();
+                let mut sink = CountingSink::new(&c);
                 for chunk in bytes.chunks(4096) {
                     p.push(0, chunk, 1, &mut sink);
                 }
@@ -330,7 +350,7 @@ fn pipeline_with_table(tracked: u64) -> Pipeline {
     c.motes.candidate_slots = 65_536;
     let mut p = Pipeline::new(&c, poses()).expect("pipeline");
     p.add_gateway("bench", MoteId::Extended(1), false);
-    let mut sink = CountingSink::default();
+    let mut sink = CountingSink::new(&c);
     p.push(
         0,
         &genuine_new_motes(tracked, 0x3000_0000_0000_0000),
@@ -351,7 +371,7 @@ fn flood_new_addresses(bencher: divan::Bencher, tracked: u64) {
         .counter(ItemsCount::new(20_000usize))
         .with_inputs(|| pipeline_with_table(tracked))
         .bench_local_values(|mut p| {
-            let mut sink = CountingSink::default();
+            let mut sink = CountingSink::new(&Config::default());
             for chunk in bytes.chunks(4096) {
                 p.push(0, chunk, 2, &mut sink);
             }
@@ -369,7 +389,7 @@ fn admit_new_motes(bencher: divan::Bencher, tracked: u64) {
         .counter(ItemsCount::new(1000usize))
         .with_inputs(|| pipeline_with_table(tracked))
         .bench_local_values(|mut p| {
-            let mut sink = CountingSink::default();
+            let mut sink = CountingSink::new(&Config::default());
             for chunk in bytes.chunks(4096) {
                 p.push(0, chunk, 2, &mut sink);
             }

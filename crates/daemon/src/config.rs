@@ -1007,7 +1007,7 @@ mod tests {
 
     struct NullSink;
     impl crate::Sink for NullSink {
-        fn pose(&mut self, _: crate::MoteId, _: &[u8]) {}
+        fn pose(&mut self, _: &crate::PoseEvent<'_>) {}
     }
 
     #[test]

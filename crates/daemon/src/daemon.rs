@@ -4,7 +4,6 @@
 //! (or the end of a replay), stop.
 use std::future::Future;
 use std::sync::Arc;
-use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, anyhow, bail};
@@ -14,13 +13,13 @@ use tokio::task::JoinHandle;
 use tracing::{debug, info, warn};
 
 use crate::MoteId;
+use crate::collect::Collected;
 use crate::config::{ClockMode, Config, SourceKind};
-use crate::pipeline::{Pipeline, Sink};
+use crate::pipeline::Pipeline;
 use crate::publish::Outlets;
 use crate::sources::{self, Chunk, SimRun};
 use crate::state::{GatewaySlot, State};
 use crate::stats::StatsSnapshot;
-use crate::table::Removal;
 
 /// A running daemon (see the crate docs). Dropping it without [`Daemon::shutdown`] stops the
 /// sources and the engine but does not wait for them.
@@ -449,97 +448,6 @@ impl From<&Config> for EngineTimes {
     }
 }
 
-/// What the pipeline produced, published after the pipeline lock is released.
-#[derive(Default)]
-struct Collected {
-    arena: Vec<u8>,
-    items: Vec<(MoteId, Item)>,
-}
-
-enum Item {
-    Pose(std::ops::Range<usize>),
-    Angles(std::ops::Range<usize>),
-    StationInfo(u8, std::ops::Range<usize>),
-    Status(std::ops::Range<usize>),
-    Added,
-    Removed(Removal),
-}
-
-impl Collected {
-    fn push_json(
-        &mut self,
-        mote: MoteId,
-        json: &[u8],
-        item: impl FnOnce(std::ops::Range<usize>) -> Item,
-    ) {
-        let start = self.arena.len();
-        self.arena.extend_from_slice(json);
-        self.items.push((mote, item(start..self.arena.len())));
-    }
-}
-
-impl Sink for Collected {
-    fn pose(&mut self, mote: MoteId, json: &[u8]) {
-        self.push_json(mote, json, Item::Pose);
-    }
-    fn angles(&mut self, mote: MoteId, json: &[u8]) {
-        self.push_json(mote, json, Item::Angles);
-    }
-    fn mote_added(&mut self, mote: MoteId) {
-        self.items.push((mote, Item::Added));
-    }
-    fn station_info(&mut self, mote: MoteId, lighthouse: u8, json: &[u8]) {
-        self.push_json(mote, json, |r| Item::StationInfo(lighthouse, r));
-    }
-    fn mote_removed(&mut self, mote: MoteId, why: Removal) {
-        self.items.push((mote, Item::Removed(why)));
-    }
-    fn mote_status(&mut self, mote: MoteId, json: &[u8]) {
-        self.push_json(mote, json, Item::Status);
-    }
-}
-
-impl Collected {
-    fn publish(&mut self, outlets: &Outlets, shared: &State) {
-        let (mut ok, mut failed) = (0u64, 0u64);
-        for (mote, item) in self.items.drain(..) {
-            let put = match item {
-                Item::Pose(r) => outlets.pose(mote, &self.arena[r]),
-                Item::Angles(r) => outlets.angles(mote, &self.arena[r]),
-                Item::Status(r) => outlets.mote_status(mote, &self.arena[r]),
-                Item::StationInfo(lighthouse, r) => {
-                    outlets.station_info(lighthouse, &self.arena[r])
-                }
-                Item::Added => {
-                    info!(mote = %mote, "new mote");
-                    if let Err(err) = outlets.add_mote(mote) {
-                        warn!(mote = %mote, cause = %err, "cannot declare the mote's liveliness token");
-                    }
-                    continue;
-                }
-                Item::Removed(why) => {
-                    if why == Removal::Evicted {
-                        debug!(mote = %mote, "mote evicted: table full (motes.max_motes)");
-                    }
-                    outlets.remove_mote(mote);
-                    continue;
-                }
-            };
-            if put {
-                ok += 1;
-            } else {
-                failed += 1;
-            }
-        }
-        self.arena.clear();
-        shared.count_published(ok, failed);
-        shared.set_tokens(
-            outlets.token_count() as u64,
-            outlets.tokens_refused.load(Ordering::Relaxed),
-        );
-    }
-}
-
 /// Takes the next chunk from the sources in turn, starting after the one served last: each
 /// ready source gets one chunk per round, so a flooded gateway cannot delay another's motes.
 /// `Ready(None)` when every source has ended.
@@ -589,7 +497,7 @@ async fn engine(
     done: watch::Sender<bool>,
     drain: Duration,
 ) -> anyhow::Result<()> {
-    let mut collected = Collected::default();
+    let mut collected = Collected::new(outlets.publishes_angles());
     let mut next = 0usize;
     let mut sources_open = !receivers.is_empty();
     if !sources_open {
@@ -688,7 +596,7 @@ async fn housekeeping(
     mut stop: watch::Receiver<bool>,
     times: EngineTimes,
 ) {
-    let mut collected = Collected::default();
+    let mut collected = Collected::new(outlets.publishes_angles());
     let mut status = tokio::time::interval(times.status);
     let mut expire = tokio::time::interval(times.expire);
     let mut summary = tokio::time::interval(times.summary.unwrap_or(Duration::from_secs(3600)));

@@ -332,7 +332,7 @@ async fn a_million_mote_appearances_leave_publishing_working() {
     let all = session.declare_subscriber("lighthouse/**").wait().unwrap();
     tokio::time::sleep(Duration::from_millis(200)).await;
     {
-        let mut collected = super::Collected::default();
+        let mut collected = crate::collect::Collected::new(true);
         let mut p = daemon.shared.pipeline();
         let bytes = capture_rounds(40..45);
         p.push(0, &bytes, super::sources::unix_ns(), &mut collected);

@@ -39,9 +39,12 @@
 #![deny(missing_docs)]
 
 mod admission;
+mod collect;
 pub mod config;
 mod daemon;
 mod decode;
+pub mod encode;
+pub mod events;
 mod json;
 mod mote_clock;
 pub mod pipeline;
@@ -53,6 +56,7 @@ mod table;
 
 pub use config::{Config, ConfigError};
 pub use daemon::{Daemon, run};
+pub use events::{AnglesEvent, PoseEvent};
 pub use lighthouse_api::{AnglesSample, MoteStatusSample, PoseSample, StationInfoSample};
 pub use lighthouse_api::{MoteId, keys, sample};
 pub use pipeline::{Pipeline, PipelineError, Sink};

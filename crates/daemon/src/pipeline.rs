@@ -5,21 +5,21 @@
 //! table -> info JSON and the trackers' factory calibration.
 //! The daemon's engine task and the `pipeline` bench drive the same code.
 use std::collections::BTreeMap;
-use std::f64::consts::PI;
 use std::sync::Arc;
 
 use lighthouse_geometry::{FactoryCalibration, LighthousePose};
 use lighthouse_proto::Axis;
 use lighthouse_proto::report::StationInfoRepr;
-use lighthouse_track::{Fix, MAX_LIGHTHOUSES, Measurement, TrackerConfig, trackers::Poses};
+use lighthouse_track::{MAX_LIGHTHOUSES, Measurement, TrackerConfig, trackers::Poses};
 
 use crate::MoteId;
 use crate::admission::{Candidates, HeldReport, Offer};
 use crate::config::{ClockMode, Config};
 use crate::decode::{Decoded, GatewayDecoder};
+use crate::events::{AnglesEvent, PoseEvent};
 use crate::mote_clock::MoteClock;
 use crate::sample::{
-    MoteCountersSample, MoteStateName, MoteStatusSample, SampleTime, StationInfoSample, Uncertainty,
+    MoteCountersSample, MoteStateName, MoteStatusSample, SampleTime, StationInfoSample,
 };
 use crate::stats::{GatewayCounters, PipelineCounters};
 use crate::table::{
@@ -47,24 +47,22 @@ pub enum PipelineError {
     },
 }
 
-/// Receives what the pipeline produces. Default methods ignore the event.
+/// Receives what the pipeline produces, as typed events (the daemon encodes them with
+/// [`crate::encode`]). Default methods ignore the event.
 pub trait Sink {
-    /// A fix of `mote`, serialised as a [`crate::PoseSample`].
-    fn pose(&mut self, mote: MoteId, json: &[u8]);
-    /// A decoded measurement of `mote`, serialised as a [`crate::AnglesSample`] (only when
-    /// angle publishing is on).
-    fn angles(&mut self, _mote: MoteId, _json: &[u8]) {}
+    /// A fix.
+    fn pose(&mut self, pose: &PoseEvent<'_>);
+    /// A decoded measurement.
+    fn angles(&mut self, _angles: &AnglesEvent<'_>) {}
     /// `mote` entered the table.
     fn mote_added(&mut self, _mote: MoteId) {}
     /// `mote` left the table (evicted at the cap or expired).
     fn mote_removed(&mut self, _mote: MoteId, _why: crate::table::Removal) {}
-    /// The info block of base station `lighthouse` was first received or changed (reported by
-    /// `mote`), serialised as a [`StationInfoSample`].
-    fn station_info(&mut self, _mote: MoteId, _lighthouse: u8, _json: &[u8]) {}
-    /// A status of `mote`, serialised as a [`MoteStatusSample`]: from
-    /// [`Pipeline::mote_statuses`], and a last one (state `expired` / `evicted`) just before
-    /// [`Sink::mote_removed`].
-    fn mote_status(&mut self, _mote: MoteId, _json: &[u8]) {}
+    /// The info block of a base station was first received or changed.
+    fn station_info(&mut self, _info: &StationInfoSample) {}
+    /// A status of a mote: from [`Pipeline::mote_statuses`], and a last one (state `expired`
+    /// / `evicted`) just before [`Sink::mote_removed`].
+    fn mote_status(&mut self, _status: &MoteStatusSample) {}
 }
 
 pub use crate::mote_clock::CLOCK_LOCK_STD_PPM;
@@ -99,8 +97,6 @@ struct Station {
 /// One gateway's decoder and name.
 struct Gateway {
     name: Arc<str>,
-    /// The name as a JSON string literal.
-    name_json: Box<[u8]>,
     decoder: GatewayDecoder,
     /// The decode counters of this gateway's bytes.
     counters: GatewayCounters,
@@ -113,7 +109,6 @@ pub struct Pipeline {
     counters: PipelineCounters,
     poses: Poses,
     trackers: lighthouse_track::TrackerFactory,
-    tracker_json: Box<[u8]>,
     tracker_name: Box<str>,
     tick_hz: f64,
     clock_mode: ClockMode,
@@ -121,7 +116,6 @@ pub struct Pipeline {
     min_angle_rad: f64,
     max_angle_rad: f64,
     restart_backstep_s: f64,
-    publish_angles: bool,
     factory_calibration: bool,
     /// The info block per lighthouse index that a quorum of motes agreed on.
     stations: BTreeMap<u8, Station>,
@@ -141,7 +135,6 @@ pub struct Pipeline {
     /// `validation.dedupe_window_ms` in ns (0 = off).
     dedupe_window_ns: u64,
     decoded: Vec<Decoded>,
-    json: Vec<u8>,
 }
 
 impl Pipeline {
@@ -192,7 +185,6 @@ impl Pipeline {
             counters: PipelineCounters::default(),
             poses,
             trackers,
-            tracker_json: crate::json::string_literal(&tracking.tracker),
             tracker_name: tracking.tracker.as_str().into(),
             tick_hz: tracking.tick_hz,
             clock_mode: tracking.clock,
@@ -200,7 +192,6 @@ impl Pipeline {
             min_angle_rad: config.validation.min_angle_deg.to_radians(),
             max_angle_rad: config.validation.max_angle_deg.to_radians(),
             restart_backstep_s: config.validation.restart_backstep_ms / 1000.0,
-            publish_angles: config.zenoh.publish_angles,
             factory_calibration: tracking.factory_calibration,
             stations: BTreeMap::new(),
             votes: BTreeMap::new(),
@@ -219,7 +210,6 @@ impl Pipeline {
                 .clamp(1, crate::table::MAX_PENDING_REPORTS),
             dedupe_window_ns: (v.dedupe_window_ms * 1e6) as u64,
             decoded: Vec::with_capacity(64),
-            json: Vec::with_capacity(1024),
         })
     }
 
@@ -229,7 +219,6 @@ impl Pipeline {
     pub fn add_gateway(&mut self, name: &str, legacy_mote: MoteId, check_fcs: bool) -> usize {
         self.gateways.push(Gateway {
             name: name.into(),
-            name_json: crate::json::string_literal(name),
             decoder: GatewayDecoder::new(legacy_mote, check_fcs),
             counters: GatewayCounters::default(),
         });
@@ -330,33 +319,21 @@ impl Pipeline {
             tracker: &self.tracker_name,
             nominal_hz: self.tick_hz,
         };
-        let mut json = std::mem::take(&mut self.json);
         self.table.expire(now_unix_ns, |id, mote, why| {
             counters.expired += 1;
             tracing::info!(mote = %id, "mote expired");
-            json.clear();
-            if serde_json::to_writer(&mut json, &ctx.status(id, mote, now_unix_ns, Some(why)))
-                .is_ok()
-            {
-                sink.mote_status(id, &json);
-            }
+            sink.mote_status(&ctx.status(id, mote, now_unix_ns, Some(why)));
             sink.mote_removed(id, why);
         });
-        self.json = json;
     }
 
     /// Hands the status of every mote in the table at host time `now_unix_ns` to
     /// `sink.mote_status` (the daemon calls it every `log.status_interval_s`).
     pub fn mote_statuses(&mut self, now_unix_ns: u64, sink: &mut impl Sink) {
-        let mut json = std::mem::take(&mut self.json);
         let ctx = self.status_context();
         for (id, mote) in self.table.iter() {
-            json.clear();
-            if serde_json::to_writer(&mut json, &ctx.status(*id, mote, now_unix_ns, None)).is_ok() {
-                sink.mote_status(*id, &json);
-            }
+            sink.mote_status(&ctx.status(*id, mote, now_unix_ns, None));
         }
-        self.json = json;
     }
 
     /// The status of `mote` at host time `now_unix_ns`, if it is in the table.
@@ -411,24 +388,25 @@ impl Pipeline {
         self.table.bytes()
     }
 
-    /// The latest pose of `mote` serialised as a [`crate::PoseSample`], if it has one.
-    pub fn latest_pose_json(&self, mote: MoteId) -> Option<Vec<u8>> {
+    /// The latest pose of `mote`, if it has one.
+    pub fn latest_pose(&self, mote: MoteId) -> Option<PoseEvent<'_>> {
         let m = self.table.get(&mote)?;
         let last = m.last_pose.as_ref()?;
-        let gateway: &[u8] = self
-            .gateways
-            .get(usize::from(last.gateway))
-            .map_or(b"\"\"", |g| &g.name_json);
-        let mut out = Vec::with_capacity(512);
-        write_pose(
-            &mut out,
+        Some(self.pose_event(mote, last))
+    }
+
+    /// The event of `mote`'s pose `last`.
+    fn pose_event<'a>(&'a self, mote: MoteId, last: &'a LastPose) -> PoseEvent<'a> {
+        PoseEvent {
             mote,
             last,
-            &self.tracker_json,
-            gateway,
-            &self.poses,
-        );
-        Some(out)
+            tracker: &self.tracker_name,
+            gateway: self
+                .gateways
+                .get(usize::from(last.gateway))
+                .map_or("", |g| &g.name),
+            poses: &self.poses,
+        }
     }
 
     /// The state of one mote: its latest angle per lighthouse and axis with their times, and
@@ -484,12 +462,6 @@ impl Pipeline {
             .get(usize::from(s.gateway))
             .map_or("", |g| &g.name);
         Some(StationInfoSample::new(&s.info, s.mote, gateway, s.host_ns))
-    }
-
-    /// [`Self::station_info`] serialised (the payload of `lighthouse/base/<index>/info`).
-    pub fn station_info_json(&self, lighthouse: u8) -> Option<Vec<u8>> {
-        self.station_info(lighthouse)
-            .and_then(|s| serde_json::to_vec(&s).ok())
     }
 
     /// The factory calibration given to the trackers for `lighthouse` (none: no info block yet,
@@ -642,8 +614,8 @@ impl Pipeline {
                 applied: target,
             },
         );
-        if let Some(json) = self.station_info_json(lighthouse) {
-            sink.station_info(mote, lighthouse, &json);
+        if let Some(sample) = self.station_info(lighthouse) {
+            sink.station_info(&sample);
         }
     }
 
@@ -695,15 +667,10 @@ impl Pipeline {
             tracker: &self.tracker_name,
             nominal_hz: self.tick_hz,
         };
-        let json = &mut self.json;
         self.table.make_room(|id, mote, why| {
             counters.evictions += 1;
             tracing::debug!(mote = %id, "mote evicted: table full");
-            json.clear();
-            if serde_json::to_writer(&mut *json, &ctx.status(id, mote, host_ns, Some(why))).is_ok()
-            {
-                sink.mote_status(id, json);
-            }
+            sink.mote_status(&ctx.status(id, mote, host_ns, Some(why)));
             sink.mote_removed(id, why);
         });
         let tracker = self.trackers.build();
@@ -889,30 +856,26 @@ impl Pipeline {
             host_ns,
         };
         self.counters.measurements += 1;
-        let gateway_json: &[u8] = self
+        let gateway_name: &str = self
             .gateways
             .get(usize::from(gateway))
-            .map_or(b"\"\"", |g| &g.name_json);
+            .map_or("", |g| &g.name);
         // The measurement's tick: the laser hit (the unwrapped sync plus the sweep).
         let hit_ticks = ticks + u64::from(sweep_ticks);
-        if self.publish_angles {
-            self.json.clear();
-            let time = SampleTime {
+        sink.angles(&AnglesEvent {
+            mote: mote_id,
+            seq: mote.measurement_seq,
+            time: SampleTime {
                 host_unix_ns: host_ns,
                 mote_ticks: hit_ticks,
                 mote_s,
-            };
-            let angle = (lighthouse as u8, axis, angle_rad, sweep_ticks);
-            write_angles(
-                &mut self.json,
-                mote_id,
-                mote.measurement_seq,
-                time,
-                angle,
-                gateway_json,
-            );
-            sink.angles(mote_id, &self.json);
-        }
+            },
+            lighthouse: lighthouse as u8,
+            axis,
+            angle_rad,
+            sweep_ticks,
+            gateway: gateway_name,
+        });
         mote.measurement_seq += 1;
 
         let measurement = Measurement {
@@ -954,16 +917,13 @@ impl Pipeline {
         mote.last_pose = Some(last);
         mote.counters.fixes = mote.counters.fixes.wrapping_add(1);
         self.counters.fixes += 1;
-        self.json.clear();
-        write_pose(
-            &mut self.json,
-            mote_id,
-            &last,
-            &self.tracker_json,
-            gateway_json,
-            &self.poses,
-        );
-        sink.pose(mote_id, &self.json);
+        sink.pose(&PoseEvent {
+            mote: mote_id,
+            last: &last,
+            tracker: &self.tracker_name,
+            gateway: gateway_name,
+            poses: &self.poses,
+        });
     }
 }
 
@@ -1005,221 +965,6 @@ pub struct MoteState {
     pub last_position_m: Option<[f64; 3]>,
     /// Bytes its table entry and tracker take (inline sizes).
     pub bytes: usize,
-}
-
-/// A stack buffer for a mote id's hex text.
-#[derive(Default)]
-struct IdBuf([u8; 16]);
-
-impl IdBuf {
-    fn format(&mut self, id: MoteId) -> &[u8] {
-        const HEX: &[u8; 16] = b"0123456789abcdef";
-        let (value, digits) = match id {
-            MoteId::Extended(a) => (a, 16),
-            MoteId::Short(a) => (u64::from(a), 4),
-        };
-        for i in 0..digits {
-            self.0[digits - 1 - i] = HEX[((value >> (4 * i)) & 0xf) as usize];
-        }
-        &self.0[..digits]
-    }
-}
-
-/// Serialises an [`crate::AnglesSample`] into `out` (see [`crate::json`]); `angle` is
-/// (lighthouse, axis, radians, sweep ticks).
-fn write_angles(
-    out: &mut Vec<u8>,
-    mote: MoteId,
-    seq: u64,
-    time: SampleTime,
-    angle: (u8, Axis, f64, u32),
-    gateway_json: &[u8],
-) {
-    use crate::json::{fixed, uint};
-    let (lighthouse, axis, angle_rad, sweep_ticks) = angle;
-    let mut id_buf = IdBuf::default();
-    out.extend_from_slice(b"{\"mote\":\"");
-    out.extend_from_slice(id_buf.format(mote));
-    out.extend_from_slice(b"\",\"seq\":");
-    uint(out, seq);
-    out.push(b',');
-    write_time(out, &time);
-    out.extend_from_slice(b",\"lighthouse\":");
-    uint(out, u64::from(lighthouse));
-    out.extend_from_slice(b",\"axis\":");
-    out.extend_from_slice(match axis {
-        Axis::Azimuth => b"\"azimuth\"".as_slice(),
-        Axis::Elevation => b"\"elevation\"".as_slice(),
-    });
-    out.extend_from_slice(b",\"angle_rad\":");
-    fixed(out, angle_rad, 9);
-    out.extend_from_slice(b",\"sweep_ticks\":");
-    uint(out, u64::from(sweep_ticks));
-    out.extend_from_slice(b",\"gateway\":");
-    out.extend_from_slice(gateway_json);
-    out.push(b'}');
-}
-
-/// `"time":{...}` of a sample: ns and ticks as integers, mote seconds to the nanosecond.
-fn write_time(out: &mut Vec<u8>, time: &SampleTime) {
-    use crate::json::{fixed, uint};
-    out.extend_from_slice(b"\"time\":{\"host_unix_ns\":");
-    uint(out, time.host_unix_ns);
-    out.extend_from_slice(b",\"mote_ticks\":");
-    uint(out, time.mote_ticks);
-    out.extend_from_slice(b",\"mote_s\":");
-    fixed(out, time.mote_s, 9);
-    out.push(b'}');
-}
-
-/// Serialises a [`crate::PoseSample`] into `out` (see [`crate::json`]): positions and
-/// uncertainties to the micrometre, ages to the microsecond, rms to 1e-6 deg.
-fn write_pose(
-    out: &mut Vec<u8>,
-    mote: MoteId,
-    last: &LastPose,
-    tracker_json: &[u8],
-    gateway_json: &[u8],
-    poses: &[LighthousePose],
-) {
-    use crate::json::{fixed, fixed3, opt_fixed, uint};
-    let fix: &Fix = &last.fix.fix();
-    let mut lighthouses = [0u8; MAX_LIGHTHOUSES];
-    let mut n = 0;
-    for l in fix.lighthouses.iter().filter(|l| *l < MAX_LIGHTHOUSES) {
-        lighthouses[n] = l as u8;
-        n += 1;
-    }
-    let lighthouses = &lighthouses[..n];
-    let mut id_buf = IdBuf::default();
-    out.extend_from_slice(b"{\"mote\":\"");
-    out.extend_from_slice(id_buf.format(mote));
-    out.extend_from_slice(b"\",\"seq\":");
-    uint(out, last.seq);
-    out.push(b',');
-    let time = SampleTime {
-        host_unix_ns: last.host_ns,
-        mote_ticks: last.mote_ticks,
-        mote_s: fix.time_s,
-    };
-    write_time(out, &time);
-    out.extend_from_slice(b",\"position_m\":");
-    fixed3(out, fix.position_m, 6);
-    out.push(b',');
-    let u = uncertainty(fix, lighthouses, poses);
-    out.extend_from_slice(b"\"uncertainty\":{\"std_m\":");
-    fixed3(out, u.std_m, 6);
-    out.extend_from_slice(b",\"covariance_m2\":");
-    match &u.covariance_m2 {
-        Some(c) => {
-            // To 1e-12 m^2: a 1 um standard deviation still has six digits. Symmetric: each
-            // off-diagonal entry is formatted once and its text copied to the mirror entry.
-            out.extend_from_slice(b"[[");
-            fixed(out, c[0][0], 12);
-            out.push(b',');
-            let xy = out.len();
-            fixed(out, c[0][1], 12);
-            let xy = xy..out.len();
-            out.push(b',');
-            let xz = out.len();
-            fixed(out, c[0][2], 12);
-            let xz = xz..out.len();
-            out.extend_from_slice(b"],[");
-            if c[1][0] == c[0][1] {
-                out.extend_from_within(xy.clone());
-            } else {
-                fixed(out, c[1][0], 12);
-            }
-            out.push(b',');
-            fixed(out, c[1][1], 12);
-            out.push(b',');
-            let yz = out.len();
-            fixed(out, c[1][2], 12);
-            let yz = yz..out.len();
-            out.extend_from_slice(b"],[");
-            if c[2][0] == c[0][2] {
-                out.extend_from_within(xz);
-            } else {
-                fixed(out, c[2][0], 12);
-            }
-            out.push(b',');
-            if c[2][1] == c[1][2] {
-                out.extend_from_within(yz);
-            } else {
-                fixed(out, c[2][1], 12);
-            }
-            out.push(b',');
-            fixed(out, c[2][2], 12);
-            out.extend_from_slice(b"]]");
-        }
-        None => out.extend_from_slice(b"null"),
-    }
-    out.extend_from_slice(b"},\"method\":");
-    out.extend_from_slice(match fix.method {
-        lighthouse_track::Method::Dlt => b"\"dlt\"".as_slice(),
-        lighthouse_track::Method::Ekf => b"\"ekf\"".as_slice(),
-    });
-    out.extend_from_slice(b",\"tracker\":");
-    out.extend_from_slice(tracker_json);
-    out.extend_from_slice(b",\"quality\":{\"reprojection_rms_deg\":");
-    opt_fixed(
-        out,
-        fix.reprojection_rms_deg
-            .filter(|v| v.is_finite())
-            .map(|v| v.max(0.0)),
-        6,
-    );
-    out.extend_from_slice(b",\"ray_distance_m\":");
-    opt_fixed(
-        out,
-        fix.ray_distance_m
-            .filter(|v| v.is_finite())
-            .map(|v| v.max(0.0)),
-        6,
-    );
-    out.extend_from_slice(b",\"max_angle_age_s\":");
-    fixed(
-        out,
-        if fix.max_age_s.is_finite() {
-            fix.max_age_s.max(0.0)
-        } else {
-            0.0
-        },
-        6,
-    );
-    out.extend_from_slice(b",\"angle_ages_s\":");
-    out.push(b'[');
-    for (i, &l) in lighthouses.iter().enumerate() {
-        if i > 0 {
-            out.push(b',');
-        }
-        let ages = last.ages_s[usize::from(l)];
-        out.push(b'[');
-        opt_fixed(out, (!ages[0].is_nan()).then_some(f64::from(ages[0])), 6);
-        out.push(b',');
-        opt_fixed(out, (!ages[1].is_nan()).then_some(f64::from(ages[1])), 6);
-        out.push(b']');
-    }
-    out.extend_from_slice(b"]},\"lighthouses\":");
-    out.push(b'[');
-    for (i, &l) in lighthouses.iter().enumerate() {
-        if i > 0 {
-            out.push(b',');
-        }
-        uint(out, u64::from(l));
-    }
-    out.extend_from_slice(b"],\"gateway\":");
-    out.extend_from_slice(gateway_json);
-    // The rate to the mHz (1e-10 relative), its std to 1e-4 ppm.
-    out.extend_from_slice(b",\"clock\":{\"rate_hz\":");
-    fixed(out, last.clock_rate_hz, 3);
-    out.extend_from_slice(b",\"std_ppm\":");
-    opt_fixed(
-        out,
-        (last.clock_std_ppm.is_finite()).then_some(f64::from(last.clock_std_ppm).max(0.0)),
-        4,
-    );
-    out.extend_from_slice(b"}}");
 }
 
 /// What a mote status needs from the pipeline besides the mote.
@@ -1275,45 +1020,6 @@ impl StatusContext<'_> {
             },
             clock: mote.clock.sample(self.nominal_hz),
         }
-    }
-}
-
-/// Per-axis std of a fix: from the covariance, else (DLT) the reprojection RMS in radians
-/// times the mean range to the lighthouses used (a rough isotropic figure).
-fn uncertainty(fix: &Fix, lighthouses: &[u8], poses: &[LighthousePose]) -> Uncertainty {
-    if let Some(cov) = fix
-        .covariance_m2
-        .filter(|c| c.iter().flatten().all(|v| v.is_finite()))
-    {
-        return Uncertainty {
-            std_m: [
-                cov[0][0].max(0.0).sqrt(),
-                cov[1][1].max(0.0).sqrt(),
-                cov[2][2].max(0.0).sqrt(),
-            ],
-            covariance_m2: Some(cov),
-        };
-    }
-    let rms_rad = fix
-        .reprojection_rms_deg
-        .filter(|v| v.is_finite())
-        .unwrap_or(0.0)
-        * PI
-        / 180.0;
-    let p = fix.position_m;
-    let (sum, count) = lighthouses
-        .iter()
-        .filter_map(|l| poses.get(usize::from(*l)))
-        .map(|pose| {
-            let c = pose.center_world_m();
-            ((p[0] - c.x).powi(2) + (p[1] - c.y).powi(2) + (p[2] - c.z).powi(2)).sqrt()
-        })
-        .fold((0.0, 0usize), |(s, n), r| (s + r, n + 1));
-    let mean_range = if count == 0 { 0.0 } else { sum / count as f64 };
-    let std = (rms_rad * mean_range).max(0.0);
-    Uncertainty {
-        std_m: [std; 3],
-        covariance_m2: None,
     }
 }
 

@@ -15,7 +15,8 @@ use nalgebra::Point3;
 
 use super::*;
 use crate::config::Config;
-use crate::sample::{AnglesSample, POSE_SCHEMA, PoseSample};
+use crate::events::{AnglesEvent, PoseEvent};
+use crate::sample::{AnglesSample, MoteStatusSample, POSE_SCHEMA, PoseSample, StationInfoSample};
 
 pub(crate) const TICK_HZ: f64 = 10.82e6;
 /// Ticks between two slots (1/120 s).
@@ -107,12 +108,13 @@ struct Collect {
     order: Vec<(MoteId, &'static str)>,
 }
 
+/// Encodes every event as the daemon publishes it (measurements too).
 impl Sink for Collect {
-    fn pose(&mut self, mote: MoteId, json: &[u8]) {
-        self.poses.push((mote, json.to_vec()));
+    fn pose(&mut self, pose: &PoseEvent<'_>) {
+        self.poses.push((pose.mote, pose.to_json()));
     }
-    fn angles(&mut self, mote: MoteId, json: &[u8]) {
-        self.angles.push((mote, json.to_vec()));
+    fn angles(&mut self, angles: &AnglesEvent<'_>) {
+        self.angles.push((angles.mote, angles.to_json()));
     }
     fn mote_added(&mut self, mote: MoteId) {
         self.added.push(mote);
@@ -121,12 +123,14 @@ impl Sink for Collect {
         self.removed.push((mote, why));
         self.order.push((mote, "removed"));
     }
-    fn mote_status(&mut self, mote: MoteId, json: &[u8]) {
-        self.statuses.push((mote, json.to_vec()));
-        self.order.push((mote, "status"));
+    fn mote_status(&mut self, status: &MoteStatusSample) {
+        let json = serde_json::to_vec(status).unwrap();
+        self.statuses.push((status.mote, json));
+        self.order.push((status.mote, "status"));
     }
-    fn station_info(&mut self, mote: MoteId, lighthouse: u8, json: &[u8]) {
-        self.station_infos.push((mote, lighthouse, json.to_vec()));
+    fn station_info(&mut self, info: &StationInfoSample) {
+        let json = serde_json::to_vec(info).unwrap();
+        self.station_infos.push((info.mote, info.lighthouse, json));
     }
 }
 
@@ -225,7 +229,7 @@ fn two_motes_get_their_own_fixes_and_every_sample_matches_the_schema() {
     }
     // The queryable's answer is the last pose.
     let latest: PoseSample =
-        serde_json::from_slice(&p.latest_pose_json(MoteId::Extended(2)).unwrap()).unwrap();
+        serde_json::from_slice(&p.latest_pose(MoteId::Extended(2)).unwrap().to_json()).unwrap();
     assert_eq!(latest.seq, 16);
     let state = p.mote_state(MoteId::Extended(1)).unwrap();
     assert_eq!(state.angles.len(), 4);

@@ -217,6 +217,12 @@ impl Outlets {
     }
 
     /// Puts an angles sample (when angle publishing is on); false when the put failed.
+    /// Whether measurements are published (`zenoh.publish_angles`).
+    pub(crate) fn publishes_angles(&self) -> bool {
+        self.publish_angles
+    }
+
+    /// Puts a measurement (when measurements are published).
     pub(crate) fn angles(&self, mote: MoteId, json: &[u8]) -> bool {
         self.publish_angles && self.put(&self.motes_ke, format_args!("{mote}/angles"), json)
     }
@@ -274,7 +280,7 @@ fn answer_query(shared: &State, prefix: &str, query: &zenoh::query::Query) {
             .filter_map(|mote| {
                 let key = keys::pose(prefix, mote);
                 wanted(&key).then_some(())?;
-                Some((key, pipeline.latest_pose_json(mote)?))
+                Some((key, pipeline.latest_pose(mote)?.to_json()))
             })
             .collect()
     });
@@ -289,7 +295,10 @@ fn answer_base_query(shared: &State, prefix: &str, query: &zenoh::query::Query) 
             .filter_map(|lighthouse| {
                 let key = keys::base_info(prefix, lighthouse);
                 wanted(&key).then_some(())?;
-                Some((key, pipeline.station_info_json(lighthouse)?))
+                Some((
+                    key,
+                    serde_json::to_vec(&pipeline.station_info(lighthouse)?).ok()?,
+                ))
             })
             .collect()
     });

@@ -1,0 +1,253 @@
+//! The JSON encoder of the daemon's hot-path samples: the pipeline's [`PoseEvent`] and
+//! [`AnglesEvent`] written as the `lighthouse-api` [`crate::PoseSample`] and
+//! [`crate::AnglesSample`] (same fields, same order), with the fixed-decimal number writer of
+//! [`crate::json`] (several times faster than serde's shortest float form; measured by the
+//! `pipeline` bench). The other samples (status, station info) go through serde.
+use std::f64::consts::PI;
+
+use lighthouse_geometry::LighthousePose;
+use lighthouse_proto::Axis;
+use lighthouse_track::{Fix, MAX_LIGHTHOUSES};
+
+use crate::MoteId;
+use crate::events::{AnglesEvent, PoseEvent};
+use crate::json::{fixed, fixed3, opt_fixed, string_literal_into as string_literal, uint};
+use crate::sample::{SampleTime, Uncertainty};
+
+/// The mote id's text (`MoteId`'s `Display`, the one formatting of ids).
+fn mote_id(out: &mut Vec<u8>, mote: MoteId) {
+    use std::io::Write as _;
+    let _ = write!(out, "{mote}");
+}
+
+/// Appends `event` as an [`crate::AnglesSample`] to `out`.
+pub fn angles(out: &mut Vec<u8>, event: &AnglesEvent<'_>) {
+    let AnglesEvent {
+        mote,
+        seq,
+        time,
+        lighthouse,
+        axis,
+        angle_rad,
+        sweep_ticks,
+        gateway,
+    } = *event;
+    out.extend_from_slice(b"{\"mote\":\"");
+    mote_id(out, mote);
+    out.extend_from_slice(b"\",\"seq\":");
+    uint(out, seq);
+    out.push(b',');
+    write_time(out, &time);
+    out.extend_from_slice(b",\"lighthouse\":");
+    uint(out, u64::from(lighthouse));
+    out.extend_from_slice(b",\"axis\":");
+    out.extend_from_slice(match axis {
+        Axis::Azimuth => b"\"azimuth\"".as_slice(),
+        Axis::Elevation => b"\"elevation\"".as_slice(),
+    });
+    out.extend_from_slice(b",\"angle_rad\":");
+    fixed(out, angle_rad, 9);
+    out.extend_from_slice(b",\"sweep_ticks\":");
+    uint(out, u64::from(sweep_ticks));
+    out.extend_from_slice(b",\"gateway\":");
+    string_literal(out, gateway);
+    out.push(b'}');
+}
+
+/// `"time":{...}` of a sample: ns and ticks as integers, mote seconds to the nanosecond.
+fn write_time(out: &mut Vec<u8>, time: &SampleTime) {
+    out.extend_from_slice(b"\"time\":{\"host_unix_ns\":");
+    uint(out, time.host_unix_ns);
+    out.extend_from_slice(b",\"mote_ticks\":");
+    uint(out, time.mote_ticks);
+    out.extend_from_slice(b",\"mote_s\":");
+    fixed(out, time.mote_s, 9);
+    out.push(b'}');
+}
+
+/// Appends `event` as a [`crate::PoseSample`] to `out`: positions and uncertainties to the
+/// micrometre, ages to the microsecond, rms to 1e-6 deg.
+pub fn pose(out: &mut Vec<u8>, event: &PoseEvent<'_>) {
+    let PoseEvent {
+        mote,
+        last,
+        tracker,
+        gateway,
+        poses,
+    } = *event;
+    let fix: &Fix = &last.fix.fix();
+    let mut lighthouses = [0u8; MAX_LIGHTHOUSES];
+    let mut n = 0;
+    for l in fix.lighthouses.iter().filter(|l| *l < MAX_LIGHTHOUSES) {
+        lighthouses[n] = l as u8;
+        n += 1;
+    }
+    let lighthouses = &lighthouses[..n];
+    out.extend_from_slice(b"{\"mote\":\"");
+    mote_id(out, mote);
+    out.extend_from_slice(b"\",\"seq\":");
+    uint(out, last.seq);
+    out.push(b',');
+    let time = SampleTime {
+        host_unix_ns: last.host_ns,
+        mote_ticks: last.mote_ticks,
+        mote_s: fix.time_s,
+    };
+    write_time(out, &time);
+    out.extend_from_slice(b",\"position_m\":");
+    fixed3(out, fix.position_m, 6);
+    out.push(b',');
+    let u = uncertainty(fix, lighthouses, poses);
+    out.extend_from_slice(b"\"uncertainty\":{\"std_m\":");
+    fixed3(out, u.std_m, 6);
+    out.extend_from_slice(b",\"covariance_m2\":");
+    match &u.covariance_m2 {
+        Some(c) => {
+            // To 1e-12 m^2: a 1 um standard deviation still has six digits. Symmetric: each
+            // off-diagonal entry is formatted once and its text copied to the mirror entry.
+            out.extend_from_slice(b"[[");
+            fixed(out, c[0][0], 12);
+            out.push(b',');
+            let xy = out.len();
+            fixed(out, c[0][1], 12);
+            let xy = xy..out.len();
+            out.push(b',');
+            let xz = out.len();
+            fixed(out, c[0][2], 12);
+            let xz = xz..out.len();
+            out.extend_from_slice(b"],[");
+            if c[1][0] == c[0][1] {
+                out.extend_from_within(xy.clone());
+            } else {
+                fixed(out, c[1][0], 12);
+            }
+            out.push(b',');
+            fixed(out, c[1][1], 12);
+            out.push(b',');
+            let yz = out.len();
+            fixed(out, c[1][2], 12);
+            let yz = yz..out.len();
+            out.extend_from_slice(b"],[");
+            if c[2][0] == c[0][2] {
+                out.extend_from_within(xz);
+            } else {
+                fixed(out, c[2][0], 12);
+            }
+            out.push(b',');
+            if c[2][1] == c[1][2] {
+                out.extend_from_within(yz);
+            } else {
+                fixed(out, c[2][1], 12);
+            }
+            out.push(b',');
+            fixed(out, c[2][2], 12);
+            out.extend_from_slice(b"]]");
+        }
+        None => out.extend_from_slice(b"null"),
+    }
+    out.extend_from_slice(b"},\"method\":");
+    out.extend_from_slice(match fix.method {
+        lighthouse_track::Method::Dlt => b"\"dlt\"".as_slice(),
+        lighthouse_track::Method::Ekf => b"\"ekf\"".as_slice(),
+    });
+    out.extend_from_slice(b",\"tracker\":");
+    string_literal(out, tracker);
+    out.extend_from_slice(b",\"quality\":{\"reprojection_rms_deg\":");
+    opt_fixed(
+        out,
+        fix.reprojection_rms_deg
+            .filter(|v| v.is_finite())
+            .map(|v| v.max(0.0)),
+        6,
+    );
+    out.extend_from_slice(b",\"ray_distance_m\":");
+    opt_fixed(
+        out,
+        fix.ray_distance_m
+            .filter(|v| v.is_finite())
+            .map(|v| v.max(0.0)),
+        6,
+    );
+    out.extend_from_slice(b",\"max_angle_age_s\":");
+    fixed(
+        out,
+        if fix.max_age_s.is_finite() {
+            fix.max_age_s.max(0.0)
+        } else {
+            0.0
+        },
+        6,
+    );
+    out.extend_from_slice(b",\"angle_ages_s\":");
+    out.push(b'[');
+    for (i, &l) in lighthouses.iter().enumerate() {
+        if i > 0 {
+            out.push(b',');
+        }
+        let ages = last.ages_s[usize::from(l)];
+        out.push(b'[');
+        opt_fixed(out, (!ages[0].is_nan()).then_some(f64::from(ages[0])), 6);
+        out.push(b',');
+        opt_fixed(out, (!ages[1].is_nan()).then_some(f64::from(ages[1])), 6);
+        out.push(b']');
+    }
+    out.extend_from_slice(b"]},\"lighthouses\":");
+    out.push(b'[');
+    for (i, &l) in lighthouses.iter().enumerate() {
+        if i > 0 {
+            out.push(b',');
+        }
+        uint(out, u64::from(l));
+    }
+    out.extend_from_slice(b"],\"gateway\":");
+    string_literal(out, gateway);
+    // The rate to the mHz (1e-10 relative), its std to 1e-4 ppm.
+    out.extend_from_slice(b",\"clock\":{\"rate_hz\":");
+    fixed(out, last.clock_rate_hz, 3);
+    out.extend_from_slice(b",\"std_ppm\":");
+    opt_fixed(
+        out,
+        (last.clock_std_ppm.is_finite()).then_some(f64::from(last.clock_std_ppm).max(0.0)),
+        4,
+    );
+    out.extend_from_slice(b"}}");
+}
+
+/// Per-axis std of a fix: from the covariance, else (DLT) the reprojection RMS in radians
+/// times the mean range to the lighthouses used (a rough isotropic figure).
+fn uncertainty(fix: &Fix, lighthouses: &[u8], poses: &[LighthousePose]) -> Uncertainty {
+    if let Some(cov) = fix
+        .covariance_m2
+        .filter(|c| c.iter().flatten().all(|v| v.is_finite()))
+    {
+        return Uncertainty {
+            std_m: [
+                cov[0][0].max(0.0).sqrt(),
+                cov[1][1].max(0.0).sqrt(),
+                cov[2][2].max(0.0).sqrt(),
+            ],
+            covariance_m2: Some(cov),
+        };
+    }
+    let rms_rad = fix
+        .reprojection_rms_deg
+        .filter(|v| v.is_finite())
+        .unwrap_or(0.0)
+        * PI
+        / 180.0;
+    let p = fix.position_m;
+    let (sum, count) = lighthouses
+        .iter()
+        .filter_map(|l| poses.get(usize::from(*l)))
+        .map(|pose| {
+            let c = pose.center_world_m();
+            ((p[0] - c.x).powi(2) + (p[1] - c.y).powi(2) + (p[2] - c.z).powi(2)).sqrt()
+        })
+        .fold((0.0, 0usize), |(s, n), r| (s + r, n + 1));
+    let mean_range = if count == 0 { 0.0 } else { sum / count as f64 };
+    let std = (rms_rad * mean_range).max(0.0);
+    Uncertainty {
+        std_m: [std; 3],
+        covariance_m2: None,
+    }
+}

@@ -1,16 +1,14 @@
-//! Benchmarks: a two-lighthouse fix (the previous iterative path `old_*`, the closed-form
-//! `triangulate2*` and `PreparedPair`), N-lighthouse DLT, one PnP calibration, the factory
-//! calibration's `distort` and `correct`. Run with
+//! Benchmarks: a two-lighthouse fix (`triangulate2`, `triangulate2_image`), N-lighthouse DLT,
+//! one PnP calibration, the factory calibration's `distort` and `correct`. Run with
 //! `cargo bench -p lighthouse-geometry`; divan prints the medians.
 
 use divan::black_box;
 use lighthouse_geometry::pnp::{Correspondence, PnpConfig, calibrate};
 use lighthouse_geometry::{
-    AngleObservation, Axis, FactoryCalibration, LighthousePose, PreparedPair, angle_to_image,
-    angle_to_image_fast, project, triangulate, triangulate2, triangulate2_image,
-    triangulate2_image_iterative,
+    AngleObservation, Axis, FactoryCalibration, LighthousePose, angle_to_image, project,
+    triangulate, triangulate2, triangulate2_image,
 };
-use nalgebra::{Matrix3, Point3, Vector3};
+use nalgebra::{Point3, Vector3};
 use rand::{Rng, SeedableRng, rngs::SmallRng};
 use rand_distr::{Distribution, Normal};
 
@@ -18,15 +16,17 @@ fn main() {
     divan::main();
 }
 
+/// Runs `f` on the inputs in turn, one per iteration.
+fn cycle<T, R>(bencher: divan::Bencher, inputs: &[T], f: impl Fn(&T) -> R) {
+    let mut i = 0;
+    bencher.bench_local(|| {
+        i = (i + 1) % inputs.len();
+        f(black_box(&inputs[i]))
+    });
+}
+
 fn look_at(c: Point3<f64>, target: Point3<f64>) -> LighthousePose {
-    let z = (target - c).normalize();
-    let x = Vector3::z().cross(&z).normalize();
-    let y = z.cross(&x);
-    LighthousePose::new(
-        Matrix3::from_rows(&[x.transpose(), y.transpose(), z.transpose()]),
-        c,
-    )
-    .unwrap()
+    LighthousePose::looking_at(c, target, Vector3::z()).unwrap()
 }
 
 /// Lighthouses about 1.2 m around and 1 m above the working volume, like the seed setup.
@@ -70,58 +70,6 @@ fn observations(poses: &[LighthousePose]) -> Vec<Vec<AngleObservation>> {
         .collect()
 }
 
-#[divan::bench]
-fn fix_two_lighthouses_fast(bencher: divan::Bencher) {
-    let poses = poses(2);
-    let sets: Vec<[f64; 4]> = observations(&poses)
-        .iter()
-        .map(|o| {
-            [
-                o[0].angle_rad,
-                o[1].angle_rad,
-                o[2].angle_rad,
-                o[3].angle_rad,
-            ]
-        })
-        .collect();
-    let mut i = 0;
-    bencher.bench_local(|| {
-        i = (i + 1) & 1023;
-        triangulate2(
-            black_box(&poses[0]),
-            black_box(&poses[1]),
-            black_box(&sets[i]),
-        )
-    });
-}
-
-/// The same fix from image-plane coordinates (a tracker converting each angle once on arrival).
-#[divan::bench]
-fn fix_two_lighthouses_image(bencher: divan::Bencher) {
-    let poses = poses(2);
-    let sets: Vec<[f64; 4]> = observations(&poses)
-        .iter()
-        .map(|o| {
-            [
-                o[0].angle_rad,
-                o[1].angle_rad,
-                o[2].angle_rad,
-                o[3].angle_rad,
-            ]
-            .map(angle_to_image)
-        })
-        .collect();
-    let mut i = 0;
-    bencher.bench_local(|| {
-        i = (i + 1) & 1023;
-        triangulate2_image(
-            black_box(&poses[0]),
-            black_box(&poses[1]),
-            black_box(&sets[i]),
-        )
-    });
-}
-
 /// The 1024 angle sets `[az_a, el_a, az_b, el_b]` of two lighthouses.
 fn angle_sets(poses: &[LighthousePose]) -> Vec<[f64; 4]> {
     observations(poses)
@@ -130,126 +78,40 @@ fn angle_sets(poses: &[LighthousePose]) -> Vec<[f64; 4]> {
         .collect()
 }
 
-/// Baseline: the previous `triangulate2` (library `tan` per angle, iterative Newton).
 #[divan::bench]
-fn old_fix_two_lighthouses(bencher: divan::Bencher) {
+fn fix_two_lighthouses_fast(bencher: divan::Bencher) {
     let poses = poses(2);
-    let sets = angle_sets(&poses);
-    let mut i = 0;
-    bencher.bench_local(|| {
-        i = (i + 1) & 1023;
-        let image = black_box(&sets[i]).map(angle_to_image);
-        triangulate2_image_iterative(black_box(&poses[0]), black_box(&poses[1]), &image)
+    cycle(bencher, &angle_sets(&poses), |angles| {
+        triangulate2(black_box(&poses[0]), black_box(&poses[1]), angles)
     });
 }
 
-/// Baseline: the previous `triangulate2_image` (iterative Newton, 3x3 solve per step).
+/// The same fix from image-plane coordinates (a tracker converting each angle once on arrival).
 #[divan::bench]
-fn old_fix_two_lighthouses_image(bencher: divan::Bencher) {
+fn fix_two_lighthouses_image(bencher: divan::Bencher) {
     let poses = poses(2);
     let sets: Vec<[f64; 4]> = angle_sets(&poses)
         .iter()
         .map(|a| a.map(angle_to_image))
         .collect();
-    let mut i = 0;
-    bencher.bench_local(|| {
-        i = (i + 1) & 1023;
-        triangulate2_image_iterative(
-            black_box(&poses[0]),
-            black_box(&poses[1]),
-            black_box(&sets[i]),
-        )
-    });
-}
-
-/// `PreparedPair` from angles: fix and quality figures.
-#[divan::bench]
-fn prepared_fix(bencher: divan::Bencher) {
-    let poses = poses(2);
-    let pair = PreparedPair::new(&poses[0], &poses[1]);
-    let sets = angle_sets(&poses);
-    let mut i = 0;
-    bencher.bench_local(|| {
-        i = (i + 1) & 1023;
-        black_box(&pair).triangulate(black_box(&sets[i]))
-    });
-}
-
-/// `PreparedPair` from image coordinates: fix and quality figures.
-#[divan::bench]
-fn prepared_fix_image(bencher: divan::Bencher) {
-    let poses = poses(2);
-    let pair = PreparedPair::new(&poses[0], &poses[1]);
-    let sets: Vec<[f64; 4]> = angle_sets(&poses)
-        .iter()
-        .map(|a| a.map(angle_to_image))
-        .collect();
-    let mut i = 0;
-    bencher.bench_local(|| {
-        i = (i + 1) & 1023;
-        black_box(&pair).triangulate_image(black_box(&sets[i]))
-    });
-}
-
-/// `PreparedPair` from angles, position only.
-#[divan::bench]
-fn prepared_position(bencher: divan::Bencher) {
-    let poses = poses(2);
-    let pair = PreparedPair::new(&poses[0], &poses[1]);
-    let sets = angle_sets(&poses);
-    let mut i = 0;
-    bencher.bench_local(|| {
-        i = (i + 1) & 1023;
-        black_box(&pair).position(black_box(&sets[i]))
-    });
-}
-
-/// `PreparedPair` from image coordinates, position only.
-#[divan::bench]
-fn prepared_position_image(bencher: divan::Bencher) {
-    let poses = poses(2);
-    let pair = PreparedPair::new(&poses[0], &poses[1]);
-    let sets: Vec<[f64; 4]> = angle_sets(&poses)
-        .iter()
-        .map(|a| a.map(angle_to_image))
-        .collect();
-    let mut i = 0;
-    bencher.bench_local(|| {
-        i = (i + 1) & 1023;
-        black_box(&pair).position_image(black_box(&sets[i]))
+    cycle(bencher, &sets, |image| {
+        triangulate2_image(black_box(&poses[0]), black_box(&poses[1]), image)
     });
 }
 
 /// Four angles to image coordinates with the library `tan`.
 #[divan::bench]
-fn image_from_angles_libm(bencher: divan::Bencher) {
-    let sets = angle_sets(&poses(2));
-    let mut i = 0;
-    bencher.bench_local(|| {
-        i = (i + 1) & 1023;
-        black_box(&sets[i]).map(angle_to_image)
-    });
-}
-
-/// Four angles to image coordinates with `angle_to_image_fast`.
-#[divan::bench]
-fn image_from_angles_fast(bencher: divan::Bencher) {
-    let sets = angle_sets(&poses(2));
-    let mut i = 0;
-    bencher.bench_local(|| {
-        i = (i + 1) & 1023;
-        black_box(&sets[i]).map(angle_to_image_fast)
+fn image_from_angles(bencher: divan::Bencher) {
+    cycle(bencher, &angle_sets(&poses(2)), |angles| {
+        angles.map(angle_to_image)
     });
 }
 
 #[divan::bench(args = [2, 3, 4])]
 fn dlt_n_lighthouses(bencher: divan::Bencher, n: usize) {
     let poses = poses(n);
-    let sets = observations(&poses);
-    let mut i = 0;
-    bencher.bench_local(|| {
-        i = (i + 1) & 1023;
-        triangulate(black_box(&poses), black_box(&sets[i]))
+    cycle(bencher, &observations(&poses), |obs| {
+        triangulate(black_box(&poses), obs)
     });
 }
 
@@ -312,21 +174,15 @@ fn distorted_pairs(c: &FactoryCalibration) -> Vec<[f64; 2]> {
 #[divan::bench]
 fn factory_correct(bencher: divan::Bencher) {
     let c = factory_calibration();
-    let pairs = distorted_pairs(&c);
-    let mut i = 0;
-    bencher.bench_local(|| {
-        i = (i + 1) % pairs.len();
-        black_box(&c).correct(black_box(pairs[i]))
+    cycle(bencher, &distorted_pairs(&c), |pair| {
+        black_box(&c).correct(*pair)
     });
 }
 
 #[divan::bench]
 fn factory_distort_with_jacobian(bencher: divan::Bencher) {
     let c = factory_calibration();
-    let pairs = distorted_pairs(&c);
-    let mut i = 0;
-    bencher.bench_local(|| {
-        i = (i + 1) % pairs.len();
-        black_box(&c).distort_with_jacobian(black_box(pairs[i]))
+    cycle(bencher, &distorted_pairs(&c), |pair| {
+        black_box(&c).distort_with_jacobian(*pair)
     });
 }

@@ -7,7 +7,7 @@
 //! `y = X_L.y / X_L.z`, each as the angle `atan(x) + pi/2` (pi/2 = boresight).
 
 use crate::{Axis, GeometryError, Result};
-use core::f64::consts::FRAC_PI_2;
+use core::f64::consts::{FRAC_PI_2, FRAC_PI_4};
 use nalgebra::{Matrix3, Matrix3x4, Point3, Vector3};
 
 /// Tolerance on `|R R^T - I|` accepted by [`LighthousePose::new`] (poses read from JSON carry
@@ -24,6 +24,37 @@ pub fn angle_to_image(angle_rad: f64) -> f64 {
 #[inline]
 pub fn image_to_angle(u: f64) -> f64 {
     u.atan() + FRAC_PI_2
+}
+
+/// [`angle_to_image`] without the library `tan`, for angles in (0, pi): relative error below
+/// 2e-15 (tested against `tan`), branch-free, one division. The two-lighthouse fast path
+/// ([`crate::triangulate2`]) converts with it.
+///
+/// `|u| <= pi/4` uses the [7/8] convergent of Lambert's continued fraction
+/// `tan z = z / (1 - z^2 / (3 - z^2 / (5 - ...)))` (truncation error below 5e-16 relative on
+/// that interval, integer coefficients computed exactly); larger `|u|` uses
+/// `tan u = 1 / tan(pi/2 - |u|)` with `pi/2` to two doubles. Outside (0, pi) the result is
+/// meaningless (callers validate with [`is_valid_angle`] first).
+#[inline]
+pub(crate) fn angle_to_image_fast(angle_rad: f64) -> f64 {
+    /// `pi/2 - FRAC_PI_2`.
+    const PI_2_LO: f64 = 6.123_233_995_736_766e-17;
+    let u = angle_rad - FRAC_PI_2;
+    let a = u.abs();
+    let reflect = a > FRAC_PI_4;
+    // Exact subtraction (Sterbenz) for a in [pi/4, pi/2], then the low part of pi/2.
+    let z = if reflect {
+        (FRAC_PI_2 - a) + PI_2_LO
+    } else {
+        a
+    };
+    let w = z * z;
+    // Estrin's scheme: a shorter dependency chain than Horner's.
+    let w2 = w * w;
+    let num = z * ((2_027_025.0 - 270_270.0 * w) + w2 * (6_930.0 - 36.0 * w));
+    let den = (2_027_025.0 - 945_945.0 * w) + w2 * ((51_975.0 - 630.0 * w) + w2);
+    let (n, d) = if reflect { (den, num) } else { (num, den) };
+    (n / d).copysign(u)
 }
 
 /// Whether an angle can be a sweep angle: finite and strictly inside (0, pi).
@@ -103,6 +134,25 @@ impl LighthousePose {
         })
     }
 
+    /// A lighthouse at `center` looking at `target`: its +z axis towards the target, its +x
+    /// along `up x z` and its +y along `z x x` (`up` is a world direction, e.g. +z). `None`
+    /// when `target` is `center`, `up` is parallel to the line of sight, or an input is not
+    /// finite.
+    pub fn looking_at(
+        center_world_m: Point3<f64>,
+        target_world_m: Point3<f64>,
+        up: Vector3<f64>,
+    ) -> Option<LighthousePose> {
+        let z = (target_world_m - center_world_m).try_normalize(0.0)?;
+        let x = up.cross(&z).try_normalize(0.0)?;
+        let y = z.cross(&x);
+        LighthousePose::new(
+            Matrix3::from_rows(&[x.transpose(), y.transpose(), z.transpose()]),
+            center_world_m,
+        )
+        .ok()
+    }
+
     /// The rotation `R` (world -> lighthouse).
     pub fn rotation_world_to_lighthouse(&self) -> &Matrix3<f64> {
         &self.rotation
@@ -160,6 +210,7 @@ pub fn project(pose: &LighthousePose, world: &Point3<f64>) -> Option<(f64, f64)>
 mod tests {
     use super::*;
     use crate::testutil::look_at;
+    use rand::{Rng, SeedableRng, rngs::SmallRng};
 
     const TOL: f64 = 1e-12;
 
@@ -219,28 +270,48 @@ mod tests {
 
     #[test]
     fn take5_poses_are_accepted_and_see_the_volume() {
-        // Lighthouse A of shared/data/take5/lighthouses.json.
-        let r = Matrix3::new(
-            -0.9937829401886943,
-            0.0966559347291603,
-            -0.05525484658875067,
-            0.10258671524927014,
-            0.9878043825092082,
-            -0.11712586285687192,
-            0.0432600698598515,
-            -0.1220660975751822,
-            -0.9915787584344911,
-        );
-        let pose = LighthousePose::new(
-            r,
-            Point3::new(0.2712112661907137, 0.9967747240410216, 1.5821252103809633),
-        )
-        .unwrap();
+        // Lighthouse A of take 5, from the file lighthouse-data serves them from.
+        let file: serde_json::Value =
+            serde_json::from_str(include_str!("../../data/testdata/take5_lighthouses.json"))
+                .unwrap();
+        let a = &file["lighthouses"][0];
+        assert_eq!(a["name"], "A");
+        let number = |v: &serde_json::Value| v.as_f64().unwrap();
+        let r = Matrix3::from_fn(|i, j| number(&a["rotation_world_to_lighthouse"][i][j]));
+        let c = &a["center_world_m"];
+        let pose = LighthousePose::new(r, Point3::new(number(&c[0]), number(&c[1]), number(&c[2])))
+            .unwrap();
         // A point 1 m below the lighthouse is in front of it, near the boresight.
         let (az, el) = project(&pose, &Point3::new(0.27, 1.0, 0.58)).unwrap();
         assert!(
             (az - FRAC_PI_2).abs() < 0.2 && (el - FRAC_PI_2).abs() < 0.2,
             "{az} {el}"
         );
+    }
+
+    #[test]
+    fn angle_to_image_fast_matches_tan() {
+        let mut rng = SmallRng::seed_from_u64(11);
+        let mut worst: f64 = 0.0;
+        let edges = [
+            f64::MIN_POSITIVE,
+            1e-9,
+            FRAC_PI_2 - FRAC_PI_4,
+            FRAC_PI_2,
+            FRAC_PI_2 + FRAC_PI_4,
+            FRAC_PI_2 + 1e-12,
+            core::f64::consts::PI - 1e-9,
+        ];
+        let random = (0..200_000).map(|_| rng.random_range(1e-6..core::f64::consts::PI - 1e-6));
+        for a in edges.into_iter().chain(random) {
+            let (fast, libm) = (angle_to_image_fast(a), angle_to_image(a));
+            let rel = (fast - libm).abs() / libm.abs().max(1e-300);
+            assert!(
+                rel < 2e-15 || (fast - libm).abs() < 1e-300,
+                "{a}: {fast} vs {libm}"
+            );
+            worst = worst.max(rel);
+        }
+        println!("angle_to_image_fast: worst relative error {worst:e}");
     }
 }

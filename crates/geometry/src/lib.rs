@@ -17,10 +17,7 @@ pub mod pnp;
 pub use camera::{
     ImagePoint, LighthousePoint, LighthousePose, angle_to_image, image_to_angle, project,
 };
-pub use dlt::{
-    AngleObservation, PreparedPair, Triangulation, angle_to_image_fast, triangulate, triangulate2,
-    triangulate2_image, triangulate2_image_iterative,
-};
+pub use dlt::{AngleObservation, Triangulation, triangulate, triangulate2, triangulate2_image};
 pub use error::GeometryError;
 pub use factory::{
     AxisCalibration, EXAMPLE_CALIBRATIONS, FactoryCalibration, PLAUSIBLE_CALIBRATION,

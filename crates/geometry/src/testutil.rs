@@ -1,10 +1,11 @@
 //! Seeded synthetic scenes shared by the unit tests.
 
 use crate::camera::LighthousePose;
-use nalgebra::{Matrix3, Point3, Rotation3, Vector3};
+use nalgebra::{Point3, Rotation3, Vector3};
 use rand::{Rng, rngs::SmallRng};
 
-/// A lighthouse at `center` looking at `target` (its +z towards the target).
+/// A lighthouse at `center` looking at `target` (its +z towards the target), rolled by `roll`
+/// radians about its boresight.
 pub fn look_at(center: Point3<f64>, target: Point3<f64>, roll: f64) -> LighthousePose {
     let z = (target - center).normalize();
     let up = if z.z.abs() < 0.9 {
@@ -12,10 +13,9 @@ pub fn look_at(center: Point3<f64>, target: Point3<f64>, roll: f64) -> Lighthous
     } else {
         Vector3::x()
     };
-    let x = up.cross(&z).normalize();
-    let y = z.cross(&x);
-    let r_lw = Matrix3::from_columns(&[x, y, z]); // lighthouse -> world
-    let r = Rotation3::from_axis_angle(&Vector3::z_axis(), roll).into_inner() * r_lw.transpose();
+    let pose = LighthousePose::looking_at(center, target, up).unwrap();
+    let r = Rotation3::from_axis_angle(&Vector3::z_axis(), roll).into_inner()
+        * pose.rotation_world_to_lighthouse();
     LighthousePose::new(r, center).unwrap()
 }
 

@@ -79,6 +79,30 @@ struct RawPose {
     center_world_m: [f64; 3],
 }
 
+/// The pose file of take 5 of the seed data (`shared/data/take5/lighthouses.json`, copied to
+/// `crates/data/testdata/`): lighthouses A and B as calibrated for that recording. The one
+/// copy of these numbers in the workspace; tests and benchmarks take the poses from here.
+pub const TAKE5_JSON: &str = include_str!("../testdata/take5_lighthouses.json");
+
+/// [`TAKE5_JSON`] parsed.
+pub fn take5_file() -> PosesFile {
+    // The text is compiled in and parsed by this crate's tests: it cannot fail at run time.
+    parse_poses(TAKE5_JSON, Path::new("take5_lighthouses.json"))
+        .expect("the compiled-in take 5 pose file parses")
+}
+
+/// The lighthouse poses of take 5 (index 0 = A, 1 = B), for geometry and tracking.
+pub fn take5() -> Vec<lighthouse_geometry::LighthousePose> {
+    take5_file()
+        .lighthouses
+        .iter()
+        .map(|p| {
+            p.to_geometry()
+                .expect("the take 5 rotations are rotations to geometry's tolerance")
+        })
+        .collect()
+}
+
 /// Reads the poses of a pose file.
 pub fn read_poses(path: impl AsRef<Path>) -> Result<Vec<NamedPose>> {
     Ok(read_poses_file(path)?.lighthouses)
@@ -198,30 +222,67 @@ pub fn write_poses(path: impl AsRef<Path>, poses: &[NamedPose]) -> Result<()> {
 mod tests {
     use super::*;
 
-    const SAMPLE: &str = r#"{
+    /// Take 5's lighthouse A in a compact layout of the format: a row of R per line, no
+    /// `projection` (the numbers written back from [`take5_file`] as they are in the file).
+    fn sample() -> String {
+        let a = &take5_file().lighthouses[0];
+        let (r, c) = (&a.rotation_world_to_lighthouse, &a.center_world_m);
+        let row = |i: usize| format!("[{:?}, {:?}, {:?}]", r[(i, 0)], r[(i, 1)], r[(i, 2)]);
+        format!(
+            r#"{{
  "frame": "OptiTrack world frame, metres",
  "lighthouses": [
-  {
+  {{
    "name": "A",
-   "rotation_world_to_lighthouse": [[-0.9937829401886943, 0.0966559347291603, -0.05525484658875067],
-    [0.10258671524927014, 0.9878043825092082, -0.11712586285687192],
-    [0.0432600698598515, -0.1220660975751822, -0.9915787584344911]],
-   "center_world_m": [0.2712112661907137, 0.9967747240410216, 1.5821252103809633]
-  }
+   "rotation_world_to_lighthouse": [{},
+    {},
+    {}],
+   "center_world_m": [{:?}, {:?}, {:?}]
+  }}
  ]
-}"#;
+}}"#,
+            row(0),
+            row(1),
+            row(2),
+            c.x,
+            c.y,
+            c.z
+        )
+    }
+
+    /// A number of take 5's pose file as the JSON text has it (without this crate's reader).
+    fn raw_take5(pointer: &str) -> f64 {
+        let v: serde_json::Value = serde_json::from_str(TAKE5_JSON).unwrap();
+        v.pointer(pointer)
+            .and_then(serde_json::Value::as_f64)
+            .unwrap()
+    }
 
     #[test]
     fn reads_rows_as_rows_and_round_trips() {
-        let f = parse_poses(SAMPLE, Path::new("p.json")).unwrap();
+        let f = parse_poses(&sample(), Path::new("p.json")).unwrap();
         assert_eq!(f.frame.as_deref(), Some("OptiTrack world frame, metres"));
         assert_eq!(f.projection, None);
         let p = &f.lighthouses[0];
         assert_eq!(p.name, "A");
         // Row-major in the file: R[0][1] is the first row's second element.
-        assert_eq!(p.rotation_world_to_lighthouse[(0, 1)], 0.0966559347291603);
-        assert_eq!(p.rotation_world_to_lighthouse[(1, 0)], 0.10258671524927014);
-        assert_eq!(p.center_world_m.z, 1.5821252103809633);
+        let rows = "/lighthouses/0/rotation_world_to_lighthouse";
+        assert_eq!(
+            p.rotation_world_to_lighthouse[(0, 1)],
+            raw_take5(&format!("{rows}/0/1"))
+        );
+        assert_eq!(
+            p.rotation_world_to_lighthouse[(1, 0)],
+            raw_take5(&format!("{rows}/1/0"))
+        );
+        assert_ne!(
+            p.rotation_world_to_lighthouse[(0, 1)],
+            p.rotation_world_to_lighthouse[(1, 0)]
+        );
+        assert_eq!(
+            p.center_world_m.z,
+            raw_take5("/lighthouses/0/center_world_m/2")
+        );
         let text = poses_to_json(&f.lighthouses);
         let back = parse_poses(&text, Path::new("q.json")).unwrap();
         assert_eq!(back.lighthouses, f.lighthouses);
@@ -230,15 +291,23 @@ mod tests {
 
     #[test]
     fn rejects_non_rotations_naming_the_field_and_line() {
-        let bad = SAMPLE.replace("0.9878043825092082", "0.5");
+        let elt = format!(
+            "{:?}",
+            take5_file().lighthouses[0].rotation_world_to_lighthouse[(1, 1)]
+        );
+        let bad = sample().replace(&elt, "0.5");
+        assert_ne!(bad, sample());
         let e = parse_poses(&bad, Path::new("p.json")).unwrap_err();
         let msg = e.to_string();
         assert!(
             msg.contains("p.json:6: field `lighthouses[0].rotation_world_to_lighthouse`"),
             "{msg}"
         );
-        let e =
-            parse_poses(&SAMPLE.replace("\"name\"", "\"nom\""), Path::new("p.json")).unwrap_err();
+        let e = parse_poses(
+            &sample().replace("\"name\"", "\"nom\""),
+            Path::new("p.json"),
+        )
+        .unwrap_err();
         assert!(matches!(e, DataError::Json { .. }), "{e}");
         assert!(e.to_string().contains("name"), "{e}");
         let e = parse_poses(r#"{"lighthouses": []}"#, Path::new("p.json")).unwrap_err();
@@ -247,7 +316,7 @@ mod tests {
 
     #[test]
     fn converts_to_and_from_geometry() {
-        let f = parse_poses(SAMPLE, Path::new("p.json")).unwrap();
+        let f = parse_poses(&sample(), Path::new("p.json")).unwrap();
         let g = f.lighthouses[0].to_geometry().unwrap();
         assert_eq!(g.center_world_m(), &f.lighthouses[0].center_world_m);
         // The lighthouse's own centre projects to the lighthouse origin.
@@ -257,8 +326,25 @@ mod tests {
     }
 
     #[test]
+    fn take5_is_the_testdata_file() {
+        let f = take5_file();
+        let names: Vec<_> = f.lighthouses.iter().map(|p| p.name.as_str()).collect();
+        assert_eq!(names, ["A", "B"]);
+        assert_eq!(f.projection.as_deref(), Some(DEFAULT_PROJECTION));
+        let poses = take5();
+        assert_eq!(poses.len(), 2);
+        for (pose, named) in poses.iter().zip(&f.lighthouses) {
+            assert_eq!(NamedPose::from_geometry(&named.name, pose), *named);
+        }
+        assert_eq!(
+            poses[1].center_world_m().x,
+            raw_take5("/lighthouses/1/center_world_m/0")
+        );
+    }
+
+    #[test]
     fn write_then_read() {
-        let f = parse_poses(SAMPLE, Path::new("p.json")).unwrap();
+        let f = parse_poses(&sample(), Path::new("p.json")).unwrap();
         let dir = std::env::temp_dir().join(format!("lh-data-poses-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("poses.json");

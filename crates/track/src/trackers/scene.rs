@@ -3,7 +3,7 @@
 
 use crate::{Axis, Measurement};
 use lighthouse_geometry::{FactoryCalibration, LighthousePose, project};
-use nalgebra::{Matrix3, Point3};
+use nalgebra::Point3;
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
@@ -11,39 +11,10 @@ use rand_distr::{Distribution, Normal};
 /// Seconds per sweep slot (1/120 s).
 pub const SLOT_S: f64 = 1.0 / 120.0;
 
-/// The calibrated poses of take 5 (`shared/data/take5/lighthouses.json`).
+/// The calibrated poses of take 5 (`shared/data/take5/lighthouses.json`, served by
+/// lighthouse-data).
 pub fn take5_poses() -> Vec<LighthousePose> {
-    let a = LighthousePose::new(
-        Matrix3::new(
-            -0.9937829401886943,
-            0.0966559347291603,
-            -0.05525484658875067,
-            0.10258671524927014,
-            0.9878043825092082,
-            -0.11712586285687192,
-            0.0432600698598515,
-            -0.1220660975751822,
-            -0.9915787584344911,
-        ),
-        Point3::new(0.2712112661907137, 0.9967747240410216, 1.5821252103809633),
-    )
-    .unwrap();
-    let b = LighthousePose::new(
-        Matrix3::new(
-            -0.9823005157326784,
-            -0.07659756998529899,
-            -0.17093422437786213,
-            -0.07580039904819502,
-            0.9970601640305352,
-            -0.011195034950213357,
-            0.17128921826971036,
-            0.0019599938135957166,
-            -0.9852188397147115,
-        ),
-        Point3::new(0.8091122916258009, 0.9831063809507196, 1.5857261700424057),
-    )
-    .unwrap();
-    vec![a, b]
+    lighthouse_data::poses::take5()
 }
 
 /// A point in the take 5 working volume (about 1.2 m below the lighthouses).

@@ -101,7 +101,7 @@ mod tests {
     use super::*;
     use crate::trackers::scene::{self, Noise, Sample};
     use crate::{
-        Measurement, TRACKER_NAMES, Tracker, TrackerConfig, TrackerFactory, tracker_by_name,
+        Measurement, Tracker, TrackerConfig, TrackerFactory, TrackerKind, tracker_by_name,
     };
     use nalgebra::{Point3, Vector3};
 
@@ -157,7 +157,7 @@ mod tests {
             .map(|(a, b)| (a.measurement.angle_rad - b.measurement.angle_rad).abs())
             .fold(0.0, f64::max);
         assert!(shift > 0.02, "{shift}");
-        for name in TRACKER_NAMES {
+        for name in TrackerKind::ALL.map(TrackerKind::name) {
             let (reference, _) = score(
                 &mut *tracker_by_name(name, poses.clone(), &config()).unwrap(),
                 &ideal,
@@ -257,7 +257,7 @@ mod tests {
         };
         let samples = scene::stream(&poses, circle, 0.0, 400, noise, 9);
         let cals = realistic();
-        for name in TRACKER_NAMES {
+        for name in TrackerKind::ALL.map(TrackerKind::name) {
             let mut plain = tracker_by_name(name, poses.clone(), &config()).unwrap();
             let mut cleared = tracker_by_name(name, poses.clone(), &config()).unwrap();
             cleared.set_factory_calibration(0, cals[0]);
@@ -287,7 +287,7 @@ mod tests {
             drop_fraction: 0.0,
         };
         let samples = scene::stream_calibrated(&poses, &cals, circle, 0.0, 300, noise, 3);
-        for name in TRACKER_NAMES {
+        for name in TrackerKind::ALL.map(TrackerKind::name) {
             let mut factory = TrackerFactory::new(name, poses.clone(), &config()).unwrap();
             let before = factory.build();
             factory.set_factory_calibration(0, cals[0]);

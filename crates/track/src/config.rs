@@ -197,4 +197,55 @@ mod tests {
             })
         ));
     }
+
+    #[test]
+    fn defaults_round_trip_through_toml_and_json() {
+        let config = TrackerConfig::default();
+        let text = toml::to_string(&config).unwrap();
+        assert_eq!(toml::from_str::<TrackerConfig>(&text).unwrap(), config);
+        let json = serde_json::to_string(&config).unwrap();
+        assert_eq!(
+            serde_json::from_str::<TrackerConfig>(&json).unwrap(),
+            config
+        );
+        // Every field has a default: an empty table is the default config.
+        assert_eq!(toml::from_str::<TrackerConfig>("").unwrap(), config);
+        let clock = crate::clock::ClockConfig::default();
+        let text = toml::to_string(&clock).unwrap();
+        assert_eq!(
+            toml::from_str::<crate::clock::ClockConfig>(&text).unwrap(),
+            clock
+        );
+    }
+
+    #[test]
+    fn a_config_file_embeds_the_tracker_settings() {
+        // How the daemon embeds them: `[tracking]` with the kind and `[tracking.ekf]`.
+        #[derive(Debug, Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct Tracking {
+            tracker: crate::TrackerKind,
+            #[serde(flatten)]
+            config: TrackerConfig,
+        }
+        #[derive(Debug, Deserialize)]
+        struct File {
+            tracking: Tracking,
+        }
+        let text = "[tracking]\ntracker = \"fresh-dlt\"\nmax_age_s = 0.05\n\n\
+                    [tracking.ekf]\ngate_chi2 = 9.0\nangle_std_deg = [[1.0, 2.0], [3.0, 4.0], \
+                    [0.5, 0.5], [0.5, 0.5]]\n";
+        let file: File = toml::from_str(text).unwrap();
+        assert_eq!(file.tracking.tracker, crate::TrackerKind::FreshDlt);
+        let c = file.tracking.config;
+        assert_eq!(c.max_age_s, 0.05);
+        assert_eq!(c.ekf.gate_chi2, 9.0);
+        assert_eq!(c.ekf.angle_std_deg[1], [3.0, 4.0]);
+        assert_eq!(c.ekf.huber_sigma, EkfConfig::default().huber_sigma);
+        c.validate().unwrap();
+        // A misspelt setting is an error, not silently the default.
+        let e = toml::from_str::<TrackerConfig>("[ekf]\ngate_chi = 9.0\n").unwrap_err();
+        assert!(e.to_string().contains("gate_chi"), "{e}");
+        assert!(toml::from_str::<TrackerConfig>("max_age = 0.1\n").is_err());
+    }
 }

@@ -3,7 +3,7 @@
 /// Why a tracker could not be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum TrackError {
-    /// `tracker_by_name` got a name that is not in [`crate::TRACKER_NAMES`].
+    /// A tracker name that is not a [`crate::TrackerKind`]'s name.
     #[error("unknown tracker {name:?} (known: latest, fresh-dlt, ekf)")]
     UnknownTracker {
         /// The name given.

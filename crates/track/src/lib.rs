@@ -3,8 +3,8 @@
 //! fixes. Accuracy on the seed recordings: `docs/accuracy.md`.
 //!
 //! - [`trackers`]: [`LatestTracker`] (the paper's method), [`FreshDltTracker`], [`EkfTracker`]
-//!   and [`SmoothedEkfTracker`] (fixed-lag smoother, for eval), chosen by name with
-//!   [`tracker_by_name`].
+//!   and [`SmoothedEkfTracker`] (fixed-lag smoother, for eval), chosen by [`TrackerKind`]
+//!   (`"ekf".parse()`, serde) and built with [`TrackerKind::build`] or a [`TrackerFactory`].
 //! - [`model`]: the single-angle measurement model with its analytic Jacobian and the
 //!   Cramer-Rao bound of a set of angles.
 //! - [`clock`]: the crystal-free mote's tick rate from the lighthouse cadence.
@@ -27,8 +27,8 @@ pub use error::TrackError;
 pub use lighthouse_geometry::FactoryCalibration;
 pub use lighthouse_proto::Axis;
 pub use trackers::{
-    EkfTracker, FreshDltTracker, LatestTracker, Poses, SmoothedEkfTracker, TRACKER_NAMES,
-    TrackerFactory, tracker_by_name,
+    EkfTracker, FreshDltTracker, LatestTracker, Poses, SmoothedEkfTracker, TrackerFactory,
+    TrackerKind, tracker_by_name,
 };
 
 /// The most lighthouses a tracker handles (poses are indexed 0..MAX_LIGHTHOUSES).

@@ -261,7 +261,7 @@ mod tests {
     use super::*;
     use crate::trackers::scene::{self, Noise, SLOT_S};
     use crate::trackers::tracker_by_name;
-    use crate::{Axis, TRACKER_NAMES, TrackError};
+    use crate::{Axis, TrackError, TrackerKind};
     use nalgebra::Point3;
 
     const EXACT_M: f64 = 1e-9;
@@ -359,7 +359,7 @@ mod tests {
     #[test]
     fn tracker_by_name_builds_every_name_and_rejects_others() {
         let poses = scene::take5_poses();
-        for name in TRACKER_NAMES {
+        for name in TrackerKind::ALL.map(TrackerKind::name) {
             let tracker = tracker_by_name(name, poses.clone(), &TrackerConfig::default()).unwrap();
             assert_eq!(tracker.name(), name);
         }

@@ -1,4 +1,5 @@
-//! The selectable trackers (`latest`, `fresh-dlt`, `ekf`) and [`tracker_by_name`].
+//! The selectable trackers ([`TrackerKind`]: `ekf`, `fresh-dlt`, `latest`, `ekf-smooth`) and
+//! the [`TrackerFactory`] that builds them for many motes.
 
 mod dlt;
 mod ekf;
@@ -9,37 +10,99 @@ pub use ekf::{EkfState, EkfStats, EkfTracker, ProcessModel};
 pub use smoother::SmoothedEkfTracker;
 
 use crate::{MAX_LIGHTHOUSES, TrackError, Tracker, TrackerConfig};
+use core::fmt;
+use core::str::FromStr;
 use lighthouse_geometry::LighthousePose;
+use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 /// The lighthouse poses a tracker uses, shared between the trackers of many motes.
 pub type Poses = Arc<[LighthousePose]>;
 
-/// The names [`tracker_by_name`] accepts, the default (best live tracker) first. `ekf-smooth`
-/// publishes each fix [`crate::EkfConfig::smoother_lag`] measurements late (eval, recordings).
-pub const TRACKER_NAMES: [&str; 4] = ["ekf", "fresh-dlt", "latest", "ekf-smooth"];
+/// The selectable trackers. In config files and on the command line each is its kebab-case
+/// name (`ekf`, `fresh-dlt`, `latest`, `ekf-smooth`): serde, [`FromStr`] (so clap can parse it
+/// with `value_parser`) and [`Display`](fmt::Display) all use [`TrackerKind::name`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TrackerKind {
+    /// [`EkfTracker`]: the EKF on single angles (the best live tracker, the default).
+    #[default]
+    Ekf,
+    /// [`FreshDltTracker`]: a DLT fix from the angles no older than the age limit.
+    FreshDlt,
+    /// [`LatestTracker`]: the paper's method, a DLT fix from the latest angle of each stream.
+    Latest,
+    /// [`SmoothedEkfTracker`]: the EKF with a fixed-lag smoother; publishes each fix
+    /// [`crate::EkfConfig::smoother_lag`] measurements late (eval, recordings).
+    EkfSmooth,
+}
 
-/// Builds the tracker called `name` (one of [`TRACKER_NAMES`]) for one mote.
-///
-/// `poses` (2 to [`MAX_LIGHTHOUSES`] of them) may be a `Vec`, a slice or an already shared
-/// [`Poses`] (cheap to clone for many motes). The config is validated first.
+impl TrackerKind {
+    /// Every kind, the default (best live tracker) first.
+    pub const ALL: [TrackerKind; 4] = [
+        TrackerKind::Ekf,
+        TrackerKind::FreshDlt,
+        TrackerKind::Latest,
+        TrackerKind::EkfSmooth,
+    ];
+
+    /// The kind's stable name, as in config files, `--tracker` and [`Tracker::name`].
+    pub const fn name(self) -> &'static str {
+        match self {
+            TrackerKind::Ekf => "ekf",
+            TrackerKind::FreshDlt => "fresh-dlt",
+            TrackerKind::Latest => "latest",
+            TrackerKind::EkfSmooth => "ekf-smooth",
+        }
+    }
+
+    /// Builds a tracker of this kind for one mote.
+    ///
+    /// `poses` (2 to [`MAX_LIGHTHOUSES`] of them) may be a `Vec`, a slice or an already shared
+    /// [`Poses`] (cheap to clone for many motes). The config is validated first.
+    pub fn build(
+        self,
+        poses: impl Into<Poses>,
+        config: &TrackerConfig,
+    ) -> Result<Box<dyn Tracker>, TrackError> {
+        let poses = poses.into();
+        Ok(match self {
+            TrackerKind::Latest => Box::new(LatestTracker::new(poses, config)?),
+            TrackerKind::FreshDlt => Box::new(FreshDltTracker::new(poses, config)?),
+            TrackerKind::Ekf => Box::new(EkfTracker::new(poses, config)?),
+            TrackerKind::EkfSmooth => Box::new(SmoothedEkfTracker::new(poses, config)?),
+        })
+    }
+}
+
+impl fmt::Display for TrackerKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for TrackerKind {
+    type Err = TrackError;
+
+    /// The kind called `name` ([`TrackerKind::name`]); [`TrackError::UnknownTracker`] else.
+    fn from_str(name: &str) -> Result<TrackerKind, TrackError> {
+        TrackerKind::ALL
+            .into_iter()
+            .find(|kind| kind.name() == name)
+            .ok_or_else(|| TrackError::UnknownTracker {
+                name: name.to_owned(),
+            })
+    }
+}
+
+/// Builds the tracker called `name` for one mote: `name.parse::<TrackerKind>()` then
+/// [`TrackerKind::build`]. A thin wrapper for the callers that still hold the name as a string.
 pub fn tracker_by_name(
     name: &str,
     poses: impl Into<Poses>,
     config: &TrackerConfig,
 ) -> Result<Box<dyn Tracker>, TrackError> {
-    let poses = poses.into();
-    Ok(match name {
-        "latest" => Box::new(LatestTracker::new(poses, config)?),
-        "fresh-dlt" => Box::new(FreshDltTracker::new(poses, config)?),
-        "ekf" => Box::new(EkfTracker::new(poses, config)?),
-        "ekf-smooth" => Box::new(SmoothedEkfTracker::new(poses, config)?),
-        _ => {
-            return Err(TrackError::UnknownTracker {
-                name: name.to_owned(),
-            });
-        }
-    })
+    name.parse::<TrackerKind>()?.build(poses, config)
 }
 
 /// Builds trackers of one kind for many motes (the daemon's mote table): the configuration is
@@ -60,42 +123,54 @@ enum Template {
 }
 
 impl TrackerFactory {
-    /// A factory of the tracker called `name` (one of [`TRACKER_NAMES`]); the same checks and
-    /// errors as [`tracker_by_name`].
+    /// A factory of the tracker called `name`: `name.parse::<TrackerKind>()` then
+    /// [`TrackerFactory::for_kind`]. A thin wrapper for the callers that still hold the name as
+    /// a string.
     pub fn new(
         name: &str,
         poses: impl Into<Poses>,
         config: &TrackerConfig,
     ) -> Result<TrackerFactory, TrackError> {
+        TrackerFactory::for_kind(name.parse()?, poses, config)
+    }
+
+    /// A factory of trackers of `kind`; the same checks and errors as [`TrackerKind::build`].
+    pub fn for_kind(
+        kind: TrackerKind,
+        poses: impl Into<Poses>,
+        config: &TrackerConfig,
+    ) -> Result<TrackerFactory, TrackError> {
         let poses = poses.into();
-        let template = match name {
-            "latest" => Template::Latest(LatestTracker::with_params(dlt::DltParams::new(
-                poses, config,
-            )?)),
-            "fresh-dlt" => Template::FreshDlt(FreshDltTracker::with_params(dlt::DltParams::new(
-                poses, config,
-            )?)),
-            "ekf" => Template::Ekf(Box::new(EkfTracker::with_params(ekf::EkfParams::new(
-                poses, config,
-            )?))),
-            "ekf-smooth" => Template::EkfSmooth(Box::new(SmoothedEkfTracker::new(poses, config)?)),
-            _ => {
-                return Err(TrackError::UnknownTracker {
-                    name: name.to_owned(),
-                });
+        let template = match kind {
+            TrackerKind::Latest => Template::Latest(LatestTracker::with_params(
+                dlt::DltParams::new(poses, config)?,
+            )),
+            TrackerKind::FreshDlt => Template::FreshDlt(FreshDltTracker::with_params(
+                dlt::DltParams::new(poses, config)?,
+            )),
+            TrackerKind::Ekf => Template::Ekf(Box::new(EkfTracker::with_params(
+                ekf::EkfParams::new(poses, config)?,
+            ))),
+            TrackerKind::EkfSmooth => {
+                Template::EkfSmooth(Box::new(SmoothedEkfTracker::new(poses, config)?))
             }
         };
         Ok(TrackerFactory { template })
     }
 
-    /// The tracker's name.
-    pub fn name(&self) -> &'static str {
+    /// The kind of tracker built.
+    pub fn kind(&self) -> TrackerKind {
         match &self.template {
-            Template::Latest(t) => t.name(),
-            Template::FreshDlt(t) => t.name(),
-            Template::Ekf(t) => t.name(),
-            Template::EkfSmooth(t) => t.name(),
+            Template::Latest(_) => TrackerKind::Latest,
+            Template::FreshDlt(_) => TrackerKind::FreshDlt,
+            Template::Ekf(_) => TrackerKind::Ekf,
+            Template::EkfSmooth(_) => TrackerKind::EkfSmooth,
         }
+    }
+
+    /// The tracker's name ([`TrackerKind::name`] of [`TrackerFactory::kind`]).
+    pub fn name(&self) -> &'static str {
+        self.kind().name()
     }
 
     /// Sets (`None`: clears) the factory calibration of lighthouse `lighthouse` for every
@@ -147,6 +222,36 @@ mod factory_tests {
     use super::*;
 
     #[test]
+    fn tracker_kinds_are_their_names_everywhere() {
+        let names: Vec<_> = TrackerKind::ALL.iter().map(|k| k.name()).collect();
+        assert_eq!(names, ["ekf", "fresh-dlt", "latest", "ekf-smooth"]);
+        assert_eq!(TrackerKind::default(), TrackerKind::ALL[0]);
+        let poses = scene::take5_poses();
+        for kind in TrackerKind::ALL {
+            assert_eq!(kind.to_string(), kind.name());
+            assert_eq!(kind.name().parse::<TrackerKind>(), Ok(kind));
+            let json = serde_json::to_string(&kind).unwrap();
+            assert_eq!(json, format!("\"{}\"", kind.name()));
+            assert_eq!(serde_json::from_str::<TrackerKind>(&json).unwrap(), kind);
+            let tracker = kind
+                .build(poses.clone(), &TrackerConfig::default())
+                .unwrap();
+            assert_eq!(tracker.name(), kind.name());
+        }
+        assert_eq!(
+            "nope".parse::<TrackerKind>(),
+            Err(TrackError::UnknownTracker {
+                name: "nope".into()
+            })
+        );
+        assert!(serde_json::from_str::<TrackerKind>("\"Ekf\"").is_err());
+        assert!(matches!(
+            tracker_by_name("nope", poses, &TrackerConfig::default()),
+            Err(TrackError::UnknownTracker { .. })
+        ));
+    }
+
+    #[test]
     fn factory_trackers_share_the_config_and_match_tracker_by_name() {
         let poses = scene::take5_poses();
         let noise = Noise {
@@ -156,12 +261,15 @@ mod factory_tests {
         };
         let samples = scene::stream(&poses, |_| scene::centre(), 0.0, 400, noise, 7);
         let config = TrackerConfig::default();
-        for name in TRACKER_NAMES {
+        for kind in TrackerKind::ALL {
+            let name = kind.name();
             let factory = TrackerFactory::new(name, poses.clone(), &config).unwrap();
             assert_eq!(factory.name(), name);
+            assert_eq!(factory.kind(), kind);
             let mut a = factory.build();
             let mut b = factory.build();
             let mut reference = tracker_by_name(name, poses.clone(), &config).unwrap();
+            assert_eq!(reference.name(), name);
             let mut fixes = 0;
             for s in &samples {
                 let want = reference.update(&s.measurement);

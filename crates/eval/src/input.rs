@@ -2,6 +2,7 @@
 //! tracker measurements, each remembering the log row it came from.
 use lighthouse_data::AngleRow;
 use lighthouse_track::Measurement;
+use lighthouse_track::clock::TickUnwrap;
 
 /// One measurement fed to the tracker.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -15,29 +16,23 @@ pub struct EvalMeasurement {
 /// The valid rows of an angle log as measurements in time order.
 ///
 /// `time_s = unwrapped mote_ticks / tick_hz`: a valid tick count more than 2^31 below the
-/// previous valid one (in file order) is taken as a wrap of the 32-bit timer. Rows are then
+/// previous valid one (in file order) is taken as a wrap of the 32-bit timer
+/// ([`TickUnwrap::follow`]). Rows are then
 /// sorted by time (stable, so equal times keep file order). Invalid rows are not included;
 /// count them with [`lighthouse_data::AngleLogSummary`].
 pub fn measurements_from_log(rows: &[AngleRow], tick_hz: f64) -> Vec<EvalMeasurement> {
-    const WRAP: f64 = 4_294_967_296.0;
-    let mut offset = 0.0;
-    let mut previous: Option<f64> = None;
+    let mut ticks = TickUnwrap::default();
     let mut out: Vec<EvalMeasurement> = Vec::with_capacity(rows.len());
     for row in rows {
-        let Some((angle, ticks)) = row.valid() else {
+        let Some((angle, raw)) = row.valid() else {
             continue;
         };
-        let ticks = f64::from(ticks);
-        if previous.is_some_and(|p| p - ticks > WRAP / 2.0) {
-            offset += WRAP;
-        }
-        previous = Some(ticks);
         out.push(EvalMeasurement {
             measurement: Measurement {
                 lighthouse: angle.stream.lighthouse,
                 axis: angle.stream.axis,
                 angle_rad: angle.rad,
-                time_s: (ticks + offset) / tick_hz,
+                time_s: ticks.follow(raw) as f64 / tick_hz,
             },
             row: Some(row.index),
         });

@@ -1,0 +1,332 @@
+//! A mote's u32 tick counter unwrapped into a u64 ([`TickUnwrap`]), and its tick rate, fixed
+//! or estimated ([`TickClock`]).
+
+use super::{ClockEstimator, ClockStats};
+use serde::{Deserialize, Serialize};
+
+/// The signed step from the raw tick value `from` to `to`, read as signed 32-bit: forward
+/// steps of up to 2^31 - 1 ticks are positive, anything further (mod 2^32) negative. The one
+/// rule every unwrap of the mote's counter builds on.
+#[inline]
+pub fn signed_step(from: u32, to: u32) -> i32 {
+    to.wrapping_sub(from) as i32
+}
+
+/// What [`TickUnwrap::step`] made of a raw value.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TickStep {
+    /// Time moved forward (or stayed): the unwrapped value.
+    Forward(u64),
+    /// Time moved backward by less than the restart threshold: an impossible value.
+    Backward,
+    /// Time moved backward by more than the threshold: the mote restarted (to be confirmed).
+    Restart,
+}
+
+/// Unwraps a mote's u32 tick counter into a u64 (wraps every 2^32 ticks, ~397 s at 10.82 MHz).
+/// `u64::MAX` = not started (8 bytes instead of 16 with a flag; the counter cannot get there:
+/// 54,000 years at 10.82 MHz).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TickUnwrap {
+    last: u64,
+}
+
+impl Default for TickUnwrap {
+    fn default() -> Self {
+        TickUnwrap { last: u64::MAX }
+    }
+}
+
+impl TickUnwrap {
+    /// Takes the next raw value. A step is read as signed 32-bit ([`signed_step`]), so forward
+    /// jumps of up to 2^31 ticks (~198 s at 10.82 MHz) are time moving on, and bigger ones a
+    /// restart.
+    pub fn step(&mut self, raw: u32, restart_backstep_ticks: u64) -> TickStep {
+        if self.last == u64::MAX {
+            self.last = u64::from(raw);
+            return TickStep::Forward(self.last);
+        }
+        let delta = signed_step(self.last as u32, raw);
+        if delta >= 0 {
+            self.last += delta as u64;
+            TickStep::Forward(self.last)
+        } else if u64::from(delta.unsigned_abs()) > restart_backstep_ticks {
+            TickStep::Restart
+        } else {
+            TickStep::Backward
+        }
+    }
+
+    /// Takes the next raw value of a log read in file order, where rows may be a little out of
+    /// time order: a drop of more than 2^31 ticks below the previous raw value is the counter
+    /// wrapping (time moves on), a smaller drop is time going back that far, and any rise
+    /// (however large) is time moving on. Returns the unwrapped value.
+    pub fn follow(&mut self, raw: u32) -> u64 {
+        match self.last() {
+            Some(last) if raw < last as u32 && (last as u32) - raw <= 1 << 31 => {
+                self.rewind_to(raw)
+            }
+            _ => self.jump_to(raw),
+        }
+        self.last
+    }
+
+    /// Starts again at the next value.
+    pub fn reset(&mut self) {
+        *self = TickUnwrap::default();
+    }
+
+    /// Moves on to `raw`, read as a forward step of up to 2^32 - 1 ticks (a confirmed jump).
+    pub fn jump_to(&mut self, raw: u32) {
+        if self.last == u64::MAX {
+            self.last = u64::from(raw);
+        } else {
+            self.last += u64::from(raw.wrapping_sub(self.last as u32));
+        }
+    }
+
+    /// Goes back to `raw`, read as a backward step of up to 2^32 - 1 ticks (a confirmed rewind).
+    pub fn rewind_to(&mut self, raw: u32) {
+        if self.last == u64::MAX {
+            self.last = u64::from(raw);
+        } else {
+            self.last = self
+                .last
+                .saturating_sub(u64::from((self.last as u32).wrapping_sub(raw)));
+        }
+    }
+
+    /// The latest unwrapped value, if any.
+    pub fn last(&self) -> Option<u64> {
+        (self.last != u64::MAX).then_some(self.last)
+    }
+}
+
+/// How a mote's tick rate is known (a config value: `fixed` or `estimate`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ClockMode {
+    /// Every mote ticks at the configured rate.
+    Fixed,
+    /// Estimated per mote from the lighthouses' 120 Hz sync cadence, starting at the configured
+    /// rate.
+    Estimate,
+}
+
+/// A mote's tick rate: the caller's fixed rate, or estimated from the lighthouses' 120 Hz
+/// cadence by a [`ClockEstimator`] (boxed: the fixed mode stays 8 bytes, and a mote table's
+/// thousands of motes in fixed mode carry no estimator). The fixed rate is not stored: every
+/// call that needs it takes it (`fixed_hz`), so the caller keeps one copy for all motes.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TickClock {
+    /// The caller's fixed rate.
+    Fixed,
+    /// Estimated from the sync times.
+    Estimated(Box<ClockEstimator>),
+}
+
+impl TickClock {
+    /// A clock of `mode`; an estimate starts from `nominal_hz`.
+    pub fn new(mode: ClockMode, nominal_hz: f64) -> TickClock {
+        match mode {
+            ClockMode::Fixed => TickClock::Fixed,
+            ClockMode::Estimate => TickClock::Estimated(Box::new(ClockEstimator::new(nominal_hz))),
+        }
+    }
+
+    /// The clock's mode.
+    pub fn mode(&self) -> ClockMode {
+        match self {
+            TickClock::Fixed => ClockMode::Fixed,
+            TickClock::Estimated(_) => ClockMode::Estimate,
+        }
+    }
+
+    /// The estimator (`None` in the fixed mode).
+    pub fn estimator(&self) -> Option<&ClockEstimator> {
+        match self {
+            TickClock::Fixed => None,
+            TickClock::Estimated(e) => Some(e),
+        }
+    }
+
+    /// The rate, Hz (`fixed_hz` in the fixed mode).
+    pub fn rate_hz(&self, fixed_hz: f64) -> f64 {
+        self.estimator().map_or(fixed_hz, |e| e.rate_hz())
+    }
+
+    /// The 1-sigma uncertainty of the rate, ppm (`None` in the fixed mode).
+    pub fn std_ppm(&self) -> Option<f64> {
+        self.estimator().map(|e| e.std_ppm())
+    }
+
+    /// Whether the estimate has converged to `max_std_ppm` or better (never in the fixed mode).
+    pub fn is_locked(&self, max_std_ppm: f64) -> bool {
+        self.estimator().is_some_and(|e| e.is_locked(max_std_ppm))
+    }
+
+    /// The estimator's counters (`None` in the fixed mode).
+    pub fn stats(&self) -> Option<ClockStats> {
+        self.estimator().map(|e| e.stats())
+    }
+
+    /// Takes a sync time (raw, and unwrapped by the caller's [`TickUnwrap`]) of a report of
+    /// `lighthouse`; returns the measurement's mote time in seconds: `unwrapped / fixed_hz` in
+    /// the fixed mode, the estimator's time base
+    /// ([`ClockEstimator::ticks_to_seconds`] after [`ClockEstimator::observe_sync`]) else.
+    pub fn observe_sync(
+        &mut self,
+        lighthouse: usize,
+        raw_ticks: u32,
+        unwrapped: u64,
+        fixed_hz: f64,
+    ) -> f64 {
+        match self {
+            TickClock::Fixed => unwrapped as f64 / fixed_hz,
+            TickClock::Estimated(e) => {
+                e.observe_sync(lighthouse, raw_ticks);
+                e.ticks_to_seconds(raw_ticks)
+            }
+        }
+    }
+
+    /// Starts the estimate again from its nominal rate (the mote restarted); nothing in the
+    /// fixed mode.
+    pub fn reset(&mut self) {
+        if let TickClock::Estimated(e) = self {
+            **e = ClockEstimator::new(e.nominal_hz());
+        }
+    }
+
+    /// Heap bytes besides the inline pointer.
+    pub fn heap_bytes(&self) -> usize {
+        self.estimator().map_or(0, size_of_val)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unwraps_the_u32_tick_counter() {
+        let mut t = TickUnwrap::default();
+        assert_eq!(t.last(), None);
+        assert_eq!(
+            t.step(u32::MAX - 10, 1000),
+            TickStep::Forward(u64::from(u32::MAX - 10))
+        );
+        assert_eq!(t.step(5, 1000), TickStep::Forward(u64::from(u32::MAX) + 6));
+        assert_eq!(
+            t.step(100, 1000),
+            TickStep::Forward(u64::from(u32::MAX) + 101)
+        );
+        // A small step back is impossible (dropped), the counter does not move.
+        assert_eq!(t.step(50, 1000), TickStep::Backward);
+        assert_eq!(
+            t.step(101, 1000),
+            TickStep::Forward(u64::from(u32::MAX) + 102)
+        );
+        // A big step back is a restart.
+        assert_eq!(t.step(101u32.wrapping_sub(5000), 1000), TickStep::Restart);
+        t.reset();
+        assert_eq!(t.step(7, 1000), TickStep::Forward(7));
+    }
+
+    #[test]
+    fn jumps_and_rewinds_are_read_the_long_way() {
+        let mut t = TickUnwrap::default();
+        t.jump_to(10);
+        assert_eq!(t.last(), Some(10));
+        // A jump of more than 2^31 (a step would call it a restart) moves forward.
+        t.jump_to(5);
+        assert_eq!(t.last(), Some(u64::from(u32::MAX) + 6));
+        // A rewind of more than 2^31 (a step would call it forward) goes back.
+        t.rewind_to(20);
+        assert_eq!(t.last(), Some(20));
+        // Never below zero.
+        t.rewind_to(30);
+        assert_eq!(t.last(), Some(0));
+        let mut fresh = TickUnwrap::default();
+        fresh.rewind_to(9);
+        assert_eq!(fresh.last(), Some(9));
+    }
+
+    #[test]
+    fn follows_a_log_in_file_order() {
+        let mut t = TickUnwrap::default();
+        assert_eq!(t.follow(4_294_967_000), 4_294_967_000);
+        // A big drop is a wrap, a rise (even past 2^31) time moving on, a small drop a rewind.
+        assert_eq!(t.follow(100), (1 << 32) + 100);
+        assert_eq!(t.follow(50), (1 << 32) + 50);
+        assert_eq!(t.follow(3_000_000_000), (1 << 32) + 3_000_000_000);
+        assert_eq!(t.follow(3_000_000_000 - (1 << 31)), (1 << 32) + 852_516_352);
+        assert_eq!(t.follow(0), 1 << 32);
+        assert_eq!(t.follow(4_000_000_000), (1 << 32) + 4_000_000_000);
+        assert_eq!(t.follow(5), (2 << 32) + 5);
+    }
+
+    #[test]
+    fn the_signed_step_is_the_short_way_round() {
+        assert_eq!(signed_step(u32::MAX, 4), 5);
+        assert_eq!(signed_step(4, u32::MAX), -5);
+        assert_eq!(signed_step(0, 1 << 31), i32::MIN);
+        assert_eq!(signed_step(0, (1 << 31) - 1), i32::MAX);
+    }
+
+    #[test]
+    fn a_fixed_clock_is_the_callers_rate_and_eight_bytes() {
+        assert_eq!(size_of::<TickClock>(), 8);
+        let mut fixed = TickClock::new(ClockMode::Fixed, 10e6);
+        assert_eq!(fixed.mode(), ClockMode::Fixed);
+        assert_eq!(fixed.rate_hz(10.82e6), 10.82e6);
+        assert_eq!(fixed.std_ppm(), None);
+        assert_eq!(fixed.stats(), None);
+        assert!(!fixed.is_locked(1e9));
+        assert_eq!(fixed.heap_bytes(), 0);
+        assert_eq!(
+            fixed.observe_sync(0, 7, (1 << 32) + 7, 2.0),
+            2_147_483_651.5
+        );
+        fixed.reset();
+        assert_eq!(fixed, TickClock::Fixed);
+    }
+
+    #[test]
+    fn an_estimated_clock_is_its_estimator() {
+        let mut clock = TickClock::new(ClockMode::Estimate, 10e6);
+        let mut reference = ClockEstimator::new(10e6);
+        assert_eq!(clock.mode(), ClockMode::Estimate);
+        assert_eq!(clock.heap_bytes(), size_of::<ClockEstimator>());
+        for slot in 0..600u32 {
+            let lighthouse = ((slot % 4) / 2) as usize;
+            let t = f64::from(slot) / 120.0 + if lighthouse == 1 { 417e-6 } else { 0.0 };
+            let raw = (t * 10.82e6) as u32;
+            let time_s = clock.observe_sync(lighthouse, raw, 0, 1.0);
+            reference.observe_sync(lighthouse, raw);
+            assert_eq!(time_s, reference.ticks_to_seconds(raw));
+        }
+        assert_eq!(clock.rate_hz(1.0), reference.rate_hz());
+        assert_eq!(clock.std_ppm(), Some(reference.std_ppm()));
+        assert_eq!(clock.stats(), Some(reference.stats()));
+        assert!(clock.is_locked(20.0) && reference.is_locked(20.0));
+        clock.reset();
+        // Back to the nominal rate, no events (the state holds NaNs: compared by its parts).
+        let fresh = ClockEstimator::new(10e6);
+        assert_eq!(clock.rate_hz(1.0), fresh.rate_hz());
+        assert_eq!(clock.std_ppm(), Some(fresh.std_ppm()));
+        assert_eq!(clock.stats(), Some(fresh.stats()));
+        assert_eq!(
+            format!("{clock:?}"),
+            format!("{:?}", TickClock::Estimated(Box::new(fresh)))
+        );
+    }
+
+    #[test]
+    fn clock_modes_are_kebab_case() {
+        assert_eq!(
+            serde_json::to_string(&[ClockMode::Fixed, ClockMode::Estimate]).unwrap(),
+            r#"["fixed","estimate"]"#
+        );
+    }
+}

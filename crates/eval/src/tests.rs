@@ -399,7 +399,7 @@ impl Tracker for NumpyLatest {
         for (k, angle) in self.latest.iter().enumerate() {
             let s = AngleStream::from_index(k);
             let p = self.poses[s.lighthouse].projection_matrix();
-            let u = ((*angle)? - std::f64::consts::FRAC_PI_2).tan();
+            let u = lighthouse_geometry::angle_to_image((*angle)?);
             rows.push(p.row(2) * u - p.row(s.axis.index()));
         }
         let svd = nalgebra::Matrix4::from_rows(&rows).svd(false, true);

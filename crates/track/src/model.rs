@@ -2,8 +2,7 @@
 //! the world position) and the position covariance / Cramer-Rao bound of a set of angles.
 
 use crate::Axis;
-use core::f64::consts::FRAC_PI_2;
-use lighthouse_geometry::{FactoryCalibration, LighthousePose};
+use lighthouse_geometry::{FactoryCalibration, LighthousePose, image_to_angle};
 use nalgebra::{Matrix3, Point3, Vector3};
 
 /// The angle a lighthouse would measure for a world point, with its gradient.
@@ -13,6 +12,14 @@ pub struct AnglePrediction {
     pub angle_rad: f64,
     /// Gradient of the angle with respect to the world position, rad/m.
     pub gradient: Vector3<f64>,
+}
+
+/// `world` in the lighthouse's frame, `None` when it is not strictly in front of the
+/// lighthouse or not finite (the same rule as `lighthouse_geometry::project`).
+#[inline]
+fn in_front(pose: &LighthousePose, world: &Point3<f64>) -> Option<Vector3<f64>> {
+    let q = pose.to_lighthouse(world).0;
+    (q.z > 0.0 && q.iter().all(|v| v.is_finite())).then_some(q)
 }
 
 /// Predicts the sweep angle of `axis` for the world point `world`, with the analytic Jacobian.
@@ -28,10 +35,7 @@ pub fn predict_angle(
     world: &Point3<f64>,
     axis: Axis,
 ) -> Option<AnglePrediction> {
-    let q = pose.to_lighthouse(world).0;
-    if q.z.is_nan() || q.z <= 0.0 || !q.iter().all(|v| v.is_finite()) {
-        return None;
-    }
+    let q = in_front(pose, world)?;
     let row = axis.index();
     let numerator = q[row];
     let denominator = numerator * numerator + q.z * q.z;
@@ -39,7 +43,7 @@ pub fn predict_angle(
     gradient_lighthouse[row] = q.z / denominator;
     gradient_lighthouse[2] = -numerator / denominator;
     Some(AnglePrediction {
-        angle_rad: (numerator / q.z).atan() + FRAC_PI_2,
+        angle_rad: image_to_angle(numerator / q.z),
         gradient: pose.rotation_world_to_lighthouse().transpose() * gradient_lighthouse,
     })
 }
@@ -56,12 +60,9 @@ pub fn predict_distorted_angle(
     axis: Axis,
     calibration: &FactoryCalibration,
 ) -> Option<AnglePrediction> {
-    let q = pose.to_lighthouse(world).0;
-    if q.z.is_nan() || q.z <= 0.0 || !q.iter().all(|v| v.is_finite()) {
-        return None;
-    }
+    let q = in_front(pose, world)?;
     let image = [q.x / q.z, q.y / q.z];
-    let ideal = [image[0].atan() + FRAC_PI_2, image[1].atan() + FRAC_PI_2];
+    let ideal = image.map(image_to_angle);
     let (angle_rad, [j_az, j_el]) =
         calibration.distort_axis_image_with_gradient(axis, ideal, image);
     // d az / d q = (q.z, 0, -q.x) / (q.x^2 + q.z^2), d el / d q = (0, q.z, -q.y) / (q.y^2 + q.z^2).
@@ -118,6 +119,16 @@ mod tests {
         pose.center_world_m() + pose.direction_to_world(&Vector3::new(0.15, -0.2, 1.2))
     }
 
+    /// `d f / d w_k` by central differences (step 1e-6 m).
+    fn central_difference(f: impl Fn(&Point3<f64>) -> f64, w: Point3<f64>, k: usize) -> f64 {
+        let h = 1e-6;
+        let mut plus = w;
+        plus[k] += h;
+        let mut minus = w;
+        minus[k] -= h;
+        (f(&plus) - f(&minus)) / (2.0 * h)
+    }
+
     #[test]
     fn prediction_matches_geometry_project() {
         let pose = pose();
@@ -135,17 +146,12 @@ mod tests {
         let w = front_point(&pose);
         for axis in [Axis::Azimuth, Axis::Elevation] {
             let g = predict_angle(&pose, &w, axis).unwrap().gradient;
+            let a = |p: &Point3<f64>| {
+                let (az, el) = project(&pose, p).unwrap();
+                if axis == Axis::Azimuth { az } else { el }
+            };
             for k in 0..3 {
-                let h = 1e-6;
-                let mut plus = w;
-                plus[k] += h;
-                let mut minus = w;
-                minus[k] -= h;
-                let a = |p: &Point3<f64>| {
-                    let (az, el) = project(&pose, p).unwrap();
-                    if axis == Axis::Azimuth { az } else { el }
-                };
-                let numeric = (a(&plus) - a(&minus)) / (2.0 * h);
+                let numeric = central_difference(a, w, k);
                 assert!(
                     (numeric - g[k]).abs() < 1e-7,
                     "axis {axis:?} k {k}: {numeric} vs {}",
@@ -170,12 +176,7 @@ mod tests {
             let ideal = predict_angle(&pose, &w, axis).unwrap();
             assert!((p.angle_rad - ideal.angle_rad).abs() > 0.01);
             for k in 0..3 {
-                let h = 1e-6;
-                let mut plus = w;
-                plus[k] += h;
-                let mut minus = w;
-                minus[k] -= h;
-                let numeric = (measured(&plus, axis) - measured(&minus, axis)) / (2.0 * h);
+                let numeric = central_difference(|p| measured(p, axis), w, k);
                 assert!(
                     (numeric - p.gradient[k]).abs() < 1e-7,
                     "axis {axis:?} k {k}: {numeric} vs {}",

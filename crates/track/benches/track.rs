@@ -7,7 +7,7 @@ use divan::{Bencher, black_box};
 use lighthouse_geometry::{FactoryCalibration, LighthousePose, project};
 use lighthouse_track::clock::ClockEstimator;
 use lighthouse_track::{Axis, EkfTracker, LatestTracker, Measurement, Tracker, TrackerConfig};
-use nalgebra::{Matrix3, Point3, Vector3};
+use nalgebra::{Point3, Vector3};
 use rand::{SeedableRng, rngs::SmallRng};
 use rand_distr::{Distribution, Normal};
 
@@ -16,14 +16,7 @@ fn main() {
 }
 
 fn look_at(c: Point3<f64>, target: Point3<f64>) -> LighthousePose {
-    let z = (target - c).normalize();
-    let x = Vector3::z().cross(&z).normalize();
-    let y = z.cross(&x);
-    LighthousePose::new(
-        Matrix3::from_rows(&[x.transpose(), y.transpose(), z.transpose()]),
-        c,
-    )
-    .unwrap()
+    LighthousePose::looking_at(c, target, Vector3::z()).unwrap()
 }
 
 /// Two lighthouses 0.54 m apart, 1.2 m above the working volume (the take 5 geometry).
@@ -41,12 +34,8 @@ fn calibrations() -> [FactoryCalibration; 2] {
 }
 
 /// 4096 slots of measurements (A az, A el, B az, B el, ...) of a mote circling slowly, with
-/// 0.1 deg noise; the stream repeats with time shifted by its length.
-fn stream(poses: &[LighthousePose]) -> Vec<Measurement> {
-    stream_from(poses, None)
-}
-
-/// [`stream`], measured by stations with the factory calibrations `calibrations`.
+/// 0.1 deg noise, measured by stations with the factory calibrations `calibrations` (`None`:
+/// ideal); the stream repeats with time shifted by its length.
 fn stream_from(
     poses: &[LighthousePose],
     calibrations: Option<&[FactoryCalibration; 2]>,
@@ -80,8 +69,17 @@ fn stream_from(
         .collect()
 }
 
-/// Feeds the tracker one measurement per iteration, in time order, after a warm-up.
-fn bench_tracker(bencher: Bencher, mut tracker: impl Tracker, measurements: &[Measurement]) {
+/// Feeds the tracker one measurement per iteration, in time order, after a warm-up; with
+/// `calibrated`, the stations have (and the tracker knows) [`calibrations`].
+fn bench_tracker(bencher: Bencher, mut tracker: impl Tracker, calibrated: bool) {
+    let cals = calibrations();
+    let measurements = stream_from(&poses(), calibrated.then_some(&cals));
+    if calibrated {
+        for (i, c) in cals.iter().enumerate() {
+            tracker.set_factory_calibration(i, Some(*c));
+        }
+    }
+    let measurements = &measurements[..];
     let period = measurements.len() as f64 / 120.0;
     let warm = measurements
         .iter()
@@ -110,42 +108,30 @@ fn config() -> TrackerConfig {
 
 #[divan::bench]
 fn ekf_update(bencher: Bencher) {
-    let poses = poses();
-    let measurements = stream(&poses);
-    let tracker = EkfTracker::new(poses, &config()).unwrap();
-    bench_tracker(bencher, tracker, &measurements);
+    bench_tracker(bencher, EkfTracker::new(poses(), &config()).unwrap(), false);
 }
 
 #[divan::bench]
 fn latest_update(bencher: Bencher) {
-    let poses = poses();
-    let measurements = stream(&poses);
-    let tracker = LatestTracker::new(poses, &config()).unwrap();
-    bench_tracker(bencher, tracker, &measurements);
+    bench_tracker(
+        bencher,
+        LatestTracker::new(poses(), &config()).unwrap(),
+        false,
+    );
 }
 
 #[divan::bench]
 fn ekf_update_calibrated(bencher: Bencher) {
-    let poses = poses();
-    let cals = calibrations();
-    let measurements = stream_from(&poses, Some(&cals));
-    let mut tracker = EkfTracker::new(poses, &config()).unwrap();
-    for (i, c) in cals.iter().enumerate() {
-        tracker.set_factory_calibration(i, Some(*c));
-    }
-    bench_tracker(bencher, tracker, &measurements);
+    bench_tracker(bencher, EkfTracker::new(poses(), &config()).unwrap(), true);
 }
 
 #[divan::bench]
 fn latest_update_calibrated(bencher: Bencher) {
-    let poses = poses();
-    let cals = calibrations();
-    let measurements = stream_from(&poses, Some(&cals));
-    let mut tracker = LatestTracker::new(poses, &config()).unwrap();
-    for (i, c) in cals.iter().enumerate() {
-        tracker.set_factory_calibration(i, Some(*c));
-    }
-    bench_tracker(bencher, tracker, &measurements);
+    bench_tracker(
+        bencher,
+        LatestTracker::new(poses(), &config()).unwrap(),
+        true,
+    );
 }
 
 #[divan::bench]

@@ -115,13 +115,65 @@ pub(crate) fn dlt_fix(
     })
 }
 
+/// The state of a DLT tracker: the shared parameters and the latest angle of every stream.
+#[derive(Debug, Clone)]
+struct DltCore {
+    params: Arc<DltParams>,
+    angles: LatestAngles,
+}
+
+impl DltCore {
+    fn new(params: Arc<DltParams>) -> Self {
+        DltCore {
+            params,
+            angles: LatestAngles::new(),
+        }
+    }
+
+    /// Stores `measurement` and, when the angles no older than `max_age_s` (`None`: any age)
+    /// give both angles of at least `min_complete` lighthouses, makes a DLT fix from them.
+    fn update(
+        &mut self,
+        measurement: &Measurement,
+        max_age_s: Option<f64>,
+        min_complete: usize,
+    ) -> Option<Fix> {
+        let lighthouses = self.params.poses.len();
+        if !is_usable(measurement, lighthouses) {
+            return None;
+        }
+        self.angles.insert(measurement);
+        let selection = self
+            .angles
+            .select(lighthouses, measurement.time_s, max_age_s);
+        if selection.complete.len() < min_complete {
+            return None;
+        }
+        dlt_fix(
+            &self.params.poses,
+            &selection,
+            measurement.time_s,
+            &self.params.noise_rad,
+            &self.params.calibration,
+            &self.angles,
+        )
+    }
+
+    fn set_factory_calibration(
+        &mut self,
+        lighthouse: usize,
+        calibration: Option<FactoryCalibration>,
+    ) {
+        set_params_calibration(&mut self.params, lighthouse, calibration);
+    }
+}
+
 /// The paper's tracker: keeps the most recent angle of each stream and, once every lighthouse
 /// has both angles, computes a DLT fix at each new measurement, however old the other angles
 /// are. The fix's time is the new measurement's; `max_age_s` is the age of the oldest angle.
 #[derive(Debug, Clone)]
 pub struct LatestTracker {
-    params: Arc<DltParams>,
-    angles: LatestAngles,
+    core: DltCore,
 }
 
 impl LatestTracker {
@@ -134,45 +186,29 @@ impl LatestTracker {
     /// A tracker on already checked, shared parameters.
     pub(crate) fn with_params(params: Arc<DltParams>) -> Self {
         LatestTracker {
-            params,
-            angles: LatestAngles::new(),
+            core: DltCore::new(params),
         }
     }
 
     /// The latest angle of every stream.
     pub fn angles(&self) -> &LatestAngles {
-        &self.angles
+        &self.core.angles
     }
 }
 
 impl Tracker for LatestTracker {
     fn name(&self) -> &'static str {
-        "latest"
+        super::TrackerKind::Latest.name()
     }
 
     fn update(&mut self, measurement: &Measurement) -> Option<Fix> {
-        if !is_usable(measurement, self.params.poses.len()) {
-            return None;
-        }
-        self.angles.insert(measurement);
-        let selection = self
-            .angles
-            .select(self.params.poses.len(), measurement.time_s, None);
-        if selection.complete.len() != self.params.poses.len() {
-            return None;
-        }
-        dlt_fix(
-            &self.params.poses,
-            &selection,
-            measurement.time_s,
-            &self.params.noise_rad,
-            &self.params.calibration,
-            &self.angles,
-        )
+        // Every lighthouse's two angles (no more than the poses can be complete).
+        let all = self.core.params.poses.len();
+        self.core.update(measurement, None, all)
     }
 
     fn reset(&mut self) {
-        self.angles.clear();
+        self.core.angles.clear();
     }
 
     fn set_factory_calibration(
@@ -180,7 +216,7 @@ impl Tracker for LatestTracker {
         lighthouse: usize,
         calibration: Option<FactoryCalibration>,
     ) {
-        set_params_calibration(&mut self.params, lighthouse, calibration);
+        self.core.set_factory_calibration(lighthouse, calibration);
     }
 }
 
@@ -190,8 +226,7 @@ impl Tracker for LatestTracker {
 /// other fresh angle (a single angle of a third lighthouse) is used too.
 #[derive(Debug, Clone)]
 pub struct FreshDltTracker {
-    params: Arc<DltParams>,
-    angles: LatestAngles,
+    core: DltCore,
 }
 
 impl FreshDltTracker {
@@ -204,47 +239,28 @@ impl FreshDltTracker {
     /// A tracker on already checked, shared parameters.
     pub(crate) fn with_params(params: Arc<DltParams>) -> Self {
         FreshDltTracker {
-            params,
-            angles: LatestAngles::new(),
+            core: DltCore::new(params),
         }
     }
 
     /// The maximum angle age used, seconds.
     pub fn max_age_s(&self) -> f64 {
-        self.params.max_age_s
+        self.core.params.max_age_s
     }
 }
 
 impl Tracker for FreshDltTracker {
     fn name(&self) -> &'static str {
-        "fresh-dlt"
+        super::TrackerKind::FreshDlt.name()
     }
 
     fn update(&mut self, measurement: &Measurement) -> Option<Fix> {
-        if !is_usable(measurement, self.params.poses.len()) {
-            return None;
-        }
-        self.angles.insert(measurement);
-        let selection = self.angles.select(
-            self.params.poses.len(),
-            measurement.time_s,
-            Some(self.params.max_age_s),
-        );
-        if selection.complete.len() < 2 {
-            return None;
-        }
-        dlt_fix(
-            &self.params.poses,
-            &selection,
-            measurement.time_s,
-            &self.params.noise_rad,
-            &self.params.calibration,
-            &self.angles,
-        )
+        let max_age_s = self.core.params.max_age_s;
+        self.core.update(measurement, Some(max_age_s), 2)
     }
 
     fn reset(&mut self) {
-        self.angles.clear();
+        self.core.angles.clear();
     }
 
     fn set_factory_calibration(
@@ -252,7 +268,7 @@ impl Tracker for FreshDltTracker {
         lighthouse: usize,
         calibration: Option<FactoryCalibration>,
     ) {
-        set_params_calibration(&mut self.params, lighthouse, calibration);
+        self.core.set_factory_calibration(lighthouse, calibration);
     }
 }
 

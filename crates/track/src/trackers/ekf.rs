@@ -483,7 +483,7 @@ impl EkfTracker {
 
 impl Tracker for EkfTracker {
     fn name(&self) -> &'static str {
-        "ekf"
+        super::TrackerKind::Ekf.name()
     }
 
     fn update(&mut self, measurement: &Measurement) -> Option<Fix> {

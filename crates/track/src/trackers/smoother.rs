@@ -68,7 +68,7 @@ impl SmoothedEkfTracker {
 
 impl Tracker for SmoothedEkfTracker {
     fn name(&self) -> &'static str {
-        "ekf-smooth"
+        super::TrackerKind::EkfSmooth.name()
     }
 
     fn update(&mut self, measurement: &Measurement) -> Option<Fix> {

@@ -1,0 +1,280 @@
+//! Tests of the EKF tracker on synthetic take 5 scenes.
+
+use super::*;
+use crate::model::position_crb;
+use crate::trackers::LatestTracker;
+use crate::trackers::scene::{self, Noise, Sample};
+use crate::{Axis, TrackerConfig};
+use nalgebra::Vector3;
+
+/// Test noise: 0.1 deg on every stream, the config told the truth.
+const SIGMA_DEG: f64 = 0.1;
+
+/// The default config, with the angle noise told the truth.
+fn config(sigma_deg: f64) -> TrackerConfig {
+    let mut config = TrackerConfig::default();
+    config.ekf.angle_std_deg = [[sigma_deg; 2]; MAX_LIGHTHOUSES];
+    config
+}
+
+fn noise(outlier_fraction: f64) -> Noise {
+    Noise {
+        sigma_rad: SIGMA_DEG.to_radians(),
+        outlier_fraction,
+        drop_fraction: 0.02,
+    }
+}
+
+/// RMSE of the tracker's fixes against truth for samples after `settle_s`.
+fn run(tracker: &mut dyn Tracker, samples: &[Sample], settle_s: f64) -> (f64, usize) {
+    let mut errors = Vec::new();
+    for s in samples {
+        if let Some(fix) = tracker.update(&s.measurement)
+            && s.measurement.time_s >= settle_s
+        {
+            errors.push(scene::error_m(fix.position_m, &s.truth));
+        }
+    }
+    (scene::rmse(&errors), errors.len())
+}
+
+/// sqrt(trace) of the CRB of one set of the four angles at `p`.
+fn crb_rmse(p: &Point3<f64>) -> f64 {
+    let poses = scene::take5_poses();
+    let sigma = SIGMA_DEG.to_radians();
+    let angles = [
+        (0, Axis::Azimuth),
+        (0, Axis::Elevation),
+        (1, Axis::Azimuth),
+        (1, Axis::Elevation),
+    ]
+    .map(|(l, a)| (&poses[l], a, sigma));
+    position_crb(p, angles).unwrap().trace().sqrt()
+}
+
+fn circle(t: f64) -> Point3<f64> {
+    // Radius 0.1 m, period 4 s: 0.16 m/s, 0.25 m/s^2, a slow hand-moved mote.
+    let w = 2.0 * core::f64::consts::PI / 4.0;
+    scene::centre()
+        + Vector3::new(
+            0.1 * (w * t).cos(),
+            0.1 * (w * t).sin(),
+            0.03 * (w * t).sin(),
+        )
+}
+
+#[test]
+fn single_dlt_fix_is_within_1_3x_of_the_cramer_rao_bound() {
+    let poses = scene::take5_poses();
+    let c = scene::centre();
+    let mut errors = Vec::new();
+    for trial in 0..2000 {
+        let mut tracker = LatestTracker::new(poses.clone(), &config(SIGMA_DEG)).unwrap();
+        let samples = scene::stream(
+            &poses,
+            |_| c,
+            0.0,
+            4,
+            Noise {
+                drop_fraction: 0.0,
+                ..noise(0.0)
+            },
+            trial,
+        );
+        let fix = samples
+            .iter()
+            .filter_map(|s| tracker.update(&s.measurement))
+            .last()
+            .unwrap();
+        errors.push(scene::error_m(fix.position_m, &c));
+    }
+    let rmse = scene::rmse(&errors);
+    let bound = crb_rmse(&c);
+    eprintln!(
+        "single DLT fix: RMSE {rmse:.5} m, CRB {bound:.5} m, ratio {:.3}",
+        rmse / bound
+    );
+    assert!(
+        rmse < 1.3 * bound && rmse > 0.8 * bound,
+        "DLT RMSE {rmse} vs CRB {bound}"
+    );
+}
+
+#[test]
+fn static_steady_state_is_below_the_single_fix_bound() {
+    let poses = scene::take5_poses();
+    let c = scene::centre();
+    let samples = scene::stream(&poses, |_| c, 0.0, 1200, noise(0.0), 11);
+    let mut tracker = EkfTracker::new(poses.clone(), &config(SIGMA_DEG)).unwrap();
+    let (rmse, n) = run(&mut tracker, &samples, 3.0);
+    assert!(n > 800);
+    let bound = crb_rmse(&c);
+    eprintln!("static EKF: steady-state RMSE {rmse:.5} m vs single-fix CRB {bound:.5} m");
+    assert!(
+        rmse < bound,
+        "EKF steady-state RMSE {rmse} vs single-fix CRB {bound}"
+    );
+    // Its reported covariance is consistent with its error (NEES-like check on the trace).
+    let cov = Matrix3::from(tracker.state().unwrap().position_covariance());
+    assert!(cov.trace().sqrt() < 3.0 * bound && cov.trace().sqrt() > 0.1 * rmse);
+}
+
+#[test]
+fn moving_mote_rmse_is_below_the_single_fix_bound() {
+    let poses = scene::take5_poses();
+    let samples = scene::stream(&poses, circle, 0.0, 1200, noise(0.0), 12);
+    let mut ekf = EkfTracker::new(poses.clone(), &config(SIGMA_DEG)).unwrap();
+    let (rmse, n) = run(&mut ekf, &samples, 2.0);
+    assert!(n > 900, "fixes {n}");
+    let bound = crb_rmse(&scene::centre());
+    eprintln!("moving EKF (0.16 m/s circle): RMSE {rmse:.5} m vs single-fix CRB {bound:.5} m");
+    // The stated bound for a moving mote (0.16 m/s, 0.25 m/s^2): the single-fix CRB.
+    assert!(rmse < bound, "moving EKF RMSE {rmse} vs CRB {bound}");
+}
+
+#[test]
+fn five_percent_outliers_move_rmse_by_at_most_10_percent() {
+    let poses = scene::take5_poses();
+    for (seed, trajectory) in [
+        (21u64, circle as fn(f64) -> Point3<f64>),
+        (22, |_| scene::centre()),
+    ] {
+        let clean = scene::stream(&poses, trajectory, 0.0, 2400, noise(0.0), seed);
+        let dirty = scene::stream(&poses, trajectory, 0.0, 2400, noise(0.05), seed);
+        let outliers = dirty.iter().filter(|s| s.outlier).count();
+        assert!(outliers > 80, "outliers {outliers}");
+        let mut a = EkfTracker::new(poses.clone(), &config(SIGMA_DEG)).unwrap();
+        let mut b = EkfTracker::new(poses.clone(), &config(SIGMA_DEG)).unwrap();
+        let (rmse_clean, _) = run(&mut a, &clean, 2.0);
+        let (rmse_dirty, n) = run(&mut b, &dirty, 2.0);
+        assert!(n > 1800);
+        eprintln!(
+            "outliers seed {seed}: clean RMSE {rmse_clean:.5} m, 5% outliers {rmse_dirty:.5} m ({:+.1}%)",
+            (rmse_dirty / rmse_clean - 1.0) * 100.0
+        );
+        assert!(
+            rmse_dirty <= 1.1 * rmse_clean,
+            "seed {seed}: clean {rmse_clean} dirty {rmse_dirty} {:?} {:?}",
+            a.stats(),
+            b.stats()
+        );
+        assert!(b.stats().rejected as usize >= outliers * 9 / 10);
+    }
+}
+
+#[test]
+fn a_mote_that_jumped_is_reacquired() {
+    let poses = scene::take5_poses();
+    let jump = |t: f64| {
+        if t < 2.0 {
+            scene::centre()
+        } else {
+            scene::centre() + Vector3::new(0.3, -0.2, 0.1)
+        }
+    };
+    let samples = scene::stream(&poses, jump, 0.0, 480, noise(0.0), 31);
+    let mut ekf = EkfTracker::new(poses.clone(), &config(SIGMA_DEG)).unwrap();
+    let mut late = Vec::new();
+    for s in &samples {
+        let fix = ekf.update(&s.measurement);
+        if s.measurement.time_s > 2.5 {
+            late.push(scene::error_m(fix.unwrap().position_m, &s.truth));
+        }
+    }
+    assert!(ekf.stats().initialisations >= 2);
+    // Half a second after the jump the filter tracks the new position as well as a
+    // single fix of four angles would, and no fix is far off.
+    let bound = crb_rmse(&(scene::centre() + Vector3::new(0.3, -0.2, 0.1)));
+    assert!(
+        scene::rmse(&late) < bound,
+        "late RMSE {} vs {bound}",
+        scene::rmse(&late)
+    );
+    assert!(late.iter().all(|&e| e < 4.0 * bound));
+}
+
+#[test]
+fn each_angle_at_its_own_time_beats_sample_and_hold() {
+    // Noiseless, fast motion (0.6 m/s): the latest tracker mixes angles of different
+    // times; the EKF models the motion between them.
+    let poses = scene::take5_poses();
+    let fast = |t: f64| scene::centre() + Vector3::new(0.5, 0.3, 0.1) * (t - 1.0);
+    let quiet = Noise {
+        sigma_rad: 1e-5,
+        outlier_fraction: 0.0,
+        drop_fraction: 0.0,
+    };
+    let samples = scene::stream(&poses, fast, 0.0, 240, quiet, 41);
+    let mut ekf = EkfTracker::new(poses.clone(), &config(0.01)).unwrap();
+    let mut latest = LatestTracker::new(poses.clone(), &config(0.01)).unwrap();
+    let (rmse_ekf, _) = run(&mut ekf, &samples, 1.0);
+    let (rmse_latest, _) = run(&mut latest, &samples, 1.0);
+    assert!(
+        rmse_ekf < 0.2 * rmse_latest,
+        "ekf {rmse_ekf} latest {rmse_latest} {:?}",
+        ekf.stats()
+    );
+    assert!(rmse_ekf < 1e-3);
+}
+
+#[test]
+fn small_enough_for_a_mote_table() {
+    assert!(
+        core::mem::size_of::<EkfTracker>() <= 1024,
+        "{}",
+        core::mem::size_of::<EkfTracker>()
+    );
+}
+
+#[test]
+fn predict_matches_the_constant_velocity_model() {
+    let mut state = EkfState::at_rest(
+        Point3::new(1.0, 2.0, 3.0),
+        Matrix3::identity() * 1e-4,
+        0.5,
+        0.0,
+    );
+    state.mean[3] = 0.2;
+    let p0 = state.covariance;
+    let cv = ProcessModel {
+        accel_psd_m2_s3: 2.0,
+        velocity_decay_s: 0.0,
+    };
+    state.predict(0.5, &cv, Some(Vector3::new(0.0, 0.0, 1.0)));
+    assert!((state.mean[0] - 1.1).abs() < 1e-12);
+    assert!((state.mean[2] - (3.0 + 0.5 * 0.25)).abs() < 1e-12);
+    assert!((state.mean[5] - 0.5).abs() < 1e-12);
+    // Dense F P F^T + Q for comparison.
+    let mut f = Matrix6::identity();
+    for k in 0..3 {
+        f[(k, k + 3)] = 0.5;
+    }
+    let mut q = Matrix6::zeros();
+    for k in 0..3 {
+        q[(k, k)] = 2.0 * 0.125 / 3.0;
+        q[(k, k + 3)] = 2.0 * 0.25 / 2.0;
+        q[(k + 3, k)] = 2.0 * 0.25 / 2.0;
+        q[(k + 3, k + 3)] = 2.0 * 0.5;
+    }
+    let expected = f * p0 * f.transpose() + q;
+    assert!((state.covariance - expected).abs().max() < 1e-15);
+    // Going back in time changes nothing.
+    let before = state;
+    state.predict(0.1, &cv, None);
+    assert_eq!(state, before);
+}
+
+#[test]
+fn a_packed_state_round_trips_a_symmetric_covariance_exactly() {
+    let mut cov = Matrix6::from_fn(|i, j| 1e-3 * (i as f64 + 1.0) / (1.0 + (i + j) as f64));
+    cov = (cov + cov.transpose()) * 0.5;
+    let state = EkfState {
+        mean: Vector6::from_fn(|i, _| i as f64 - 2.5),
+        covariance: cov,
+        time_s: 12.5,
+    };
+    let packed = PackedState::pack(&state);
+    assert_eq!(packed.get(), Some(state));
+    assert_eq!(PackedState::NONE.get(), None);
+    assert!(std::mem::size_of::<PackedState>() <= 224);
+}

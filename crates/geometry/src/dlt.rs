@@ -245,13 +245,8 @@ fn newton_null_vector(n: &Normal) -> Option<[f64; 3]> {
     for _ in 0..MAX_ITERATIONS {
         // Adjugate of the symmetric S = B - l I; its leading minors s00, c22, det must be > 0.
         let (s00, s11, s22) = (b00 - lambda, b11 - lambda, b22 - lambda);
-        let c00 = s11 * s22 - b12 * b12;
-        let c01 = b02 * b12 - b01 * s22;
-        let c02 = b01 * b12 - b02 * s11;
-        let c11 = s00 * s22 - b02 * b02;
-        let c12 = b01 * b02 - s00 * b12;
-        let c22 = s00 * s11 - b01 * b01;
-        let det = s00 * c00 + b01 * c01 + b02 * c02;
+        let ([c00, c01, c02, c11, c12, c22], det) =
+            symmetric_adjugate([s00, b01, b02, s11, b12, s22]);
         if !(s00 > 0.0 && c22 > 0.0 && det > 0.0) {
             return None;
         }
@@ -525,6 +520,21 @@ fn newton2(
     }))
 }
 
+/// The adjugate `(c00, c01, c02, c11, c12, c22)` and the determinant of the symmetric 3x3
+/// matrix with the distinct entries `(s00, s01, s02, s11, s12, s22)`.
+#[inline(always)]
+fn symmetric_adjugate(s: [f64; 6]) -> ([f64; 6], f64) {
+    let [s00, s01, s02, s11, s12, s22] = s;
+    let c00 = s11 * s22 - s12 * s12;
+    let c01 = s02 * s12 - s01 * s22;
+    let c02 = s01 * s12 - s02 * s11;
+    let c11 = s00 * s22 - s02 * s02;
+    let c12 = s01 * s02 - s00 * s12;
+    let c22 = s00 * s11 - s01 * s01;
+    let det = s00 * c00 + s01 * c01 + s02 * c02;
+    ([c00, c01, c02, c11, c12, c22], det)
+}
+
 #[inline(always)]
 fn dot3(a: &[f64; 3], b: &[f64; 3]) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
@@ -705,16 +715,10 @@ fn closed_form_general(
 /// above [`PARALLEL_TOLERANCE`]. NaN input fails the comparisons and returns `None`.
 #[inline(always)]
 fn closed_form_solve(normal: &Normal) -> Option<[f64; 3]> {
-    let [b00, b01, b02, b11, b12, b22] = normal.b;
+    let [b00, _, _, b11, _, b22] = normal.b;
     let (g, c) = (normal.g, normal.c);
     // Adjugate of the symmetric B; Sylvester: B positive definite iff b00, c22, det > 0.
-    let c00 = b11 * b22 - b12 * b12;
-    let c01 = b02 * b12 - b01 * b22;
-    let c02 = b01 * b12 - b02 * b11;
-    let c11 = b00 * b22 - b02 * b02;
-    let c12 = b01 * b02 - b00 * b12;
-    let c22 = b00 * b11 - b01 * b01;
-    let det = b00 * c00 + b01 * c01 + b02 * c02;
+    let ([c00, c01, c02, c11, c12, c22], det) = symmetric_adjugate(normal.b);
     let tr = b00 + b11 + b22;
     let adj_f2 = c00 * c00 + c11 * c11 + c22 * c22 + 2.0 * (c01 * c01 + c02 * c02 + c12 * c12);
     if !(b00 > 0.0

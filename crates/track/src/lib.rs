@@ -113,7 +113,8 @@ pub struct Fix {
 ///
 /// One tracker per mote. `eval` and the daemon drive any implementation the same way.
 pub trait Tracker: Send {
-    /// Short stable name (`latest`, `fresh-dlt`, `ekf`), as given to `--tracker`.
+    /// Short stable name ([`TrackerKind::name`]: `latest`, `fresh-dlt`, `ekf`, `ekf-smooth`), as
+    /// given to `--tracker`.
     fn name(&self) -> &'static str;
     /// Takes one measurement; returns a fix when this measurement produced one.
     fn update(&mut self, measurement: &Measurement) -> Option<Fix>;

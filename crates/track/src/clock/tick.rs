@@ -71,6 +71,17 @@ impl TickUnwrap {
         self.last
     }
 
+    /// Moves to `raw` the short way round ([`signed_step`]: forward up to 2^31 - 1 ticks, else
+    /// back, never below 0), whatever the direction (reports out of time order, unwrapped to
+    /// be sorted). Returns the unwrapped value.
+    pub fn move_to(&mut self, raw: u32) -> u64 {
+        match self.last() {
+            Some(last) if signed_step(last as u32, raw) < 0 => self.rewind_to(raw),
+            _ => self.jump_to(raw),
+        }
+        self.last
+    }
+
     /// Starts again at the next value.
     pub fn reset(&mut self) {
         *self = TickUnwrap::default();
@@ -264,6 +275,20 @@ mod tests {
         assert_eq!(t.follow(0), 1 << 32);
         assert_eq!(t.follow(4_000_000_000), (1 << 32) + 4_000_000_000);
         assert_eq!(t.follow(5), (2 << 32) + 5);
+    }
+
+    #[test]
+    fn moves_the_short_way_round_either_way() {
+        let mut t = TickUnwrap::default();
+        assert_eq!(t.move_to(u32::MAX - 1), u64::from(u32::MAX - 1));
+        assert_eq!(t.move_to(3), u64::from(u32::MAX) + 4);
+        assert_eq!(t.move_to(u32::MAX), u64::from(u32::MAX));
+        assert_eq!(
+            t.move_to(u32::MAX - (1 << 31)),
+            u64::from(u32::MAX - (1 << 31))
+        );
+        // Exactly 2^31 ahead is read as 2^31 back, which would be below 0.
+        assert_eq!(t.move_to(u32::MAX), 0);
     }
 
     #[test]

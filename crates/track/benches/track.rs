@@ -1,7 +1,8 @@
 //! Benchmarks: one EKF update (single angle: predict, gate, Huber-weighted correction) and one
 //! latest-tracker update (store + two-lighthouse DLT), per call in steady state, each also with
 //! the stations' factory calibrations set (EKF: distorted prediction; latest: pairwise
-//! correction), plus one clock estimator event. Run with `cargo bench -p lighthouse-track`; divan prints the medians.
+//! correction: the `true` case of each), plus one clock estimator event. Run with
+//! `cargo bench -p lighthouse-track`; divan prints the medians.
 
 use divan::{Bencher, black_box};
 use lighthouse_geometry::{FactoryCalibration, LighthousePose, project};
@@ -106,31 +107,23 @@ fn config() -> TrackerConfig {
     config
 }
 
-#[divan::bench]
-fn ekf_update(bencher: Bencher) {
-    bench_tracker(bencher, EkfTracker::new(poses(), &config()).unwrap(), false);
-}
-
-#[divan::bench]
-fn latest_update(bencher: Bencher) {
+/// `calibrated`: with the stations' factory calibrations (the EKF predicts distorted angles).
+#[divan::bench(args = [false, true])]
+fn ekf_update(bencher: Bencher, calibrated: bool) {
     bench_tracker(
         bencher,
-        LatestTracker::new(poses(), &config()).unwrap(),
-        false,
+        EkfTracker::new(poses(), &config()).unwrap(),
+        calibrated,
     );
 }
 
-#[divan::bench]
-fn ekf_update_calibrated(bencher: Bencher) {
-    bench_tracker(bencher, EkfTracker::new(poses(), &config()).unwrap(), true);
-}
-
-#[divan::bench]
-fn latest_update_calibrated(bencher: Bencher) {
+/// `calibrated`: with the stations' factory calibrations (pairwise correction before the DLT).
+#[divan::bench(args = [false, true])]
+fn latest_update(bencher: Bencher, calibrated: bool) {
     bench_tracker(
         bencher,
         LatestTracker::new(poses(), &config()).unwrap(),
-        true,
+        calibrated,
     );
 }
 

@@ -150,7 +150,7 @@ impl Sink for CountingSink {
 
 fn config(tracker: &str, angles: bool) -> Config {
     let mut c = Config::default();
-    c.tracking.tracker = tracker.to_string();
+    c.tracking.tracker = tracker.parse().expect("tracker kind");
     c.tracking.clock = lighthoused::config::ClockMode::Fixed;
     c.zenoh.publish_angles = angles;
     c.motes.max_motes = MOTES as usize * 2;

@@ -238,7 +238,10 @@ impl Candidates {
         let previous = slot.last_sync[stream].replace(report.sync_ticks);
         slot.hold(report);
         if let Some(prev) = previous {
-            let step = f64::from(report.sync_ticks.wrapping_sub(prev) as i32);
+            let step = f64::from(lighthouse_track::clock::signed_step(
+                prev,
+                report.sync_ticks,
+            ));
             let nominal = self.nominal_period;
             let (period, tolerance) = if slot.period > 0.0 {
                 (slot.period, GRID_TOLERANCE)

@@ -4,6 +4,7 @@ use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
 use lighthouse_api::MoteId;
+use lighthouse_track::TrackerKind;
 use serde::{Deserialize, Serialize};
 
 /// Errors of loading or checking a configuration.
@@ -217,15 +218,8 @@ impl Default for ReplayConfig {
 
 pub use lighthouse_data::angles::SEED_TICK_HZ;
 
-/// How each mote's tick rate is known.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum ClockMode {
-    /// Every mote ticks at `tracking.tick_hz`.
-    Fixed,
-    /// Estimated per mote from the lighthouses' 120 Hz sync cadence, starting at `tracking.tick_hz`.
-    Estimate,
-}
+/// How each mote's tick rate is known (`fixed` or `estimate`).
+pub use lighthouse_track::clock::ClockMode;
 
 /// Tracking.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -233,8 +227,8 @@ pub enum ClockMode {
 pub struct TrackingConfig {
     /// Tracker per mote: `ekf` (default: the most accurate, docs/accuracy.md), `fresh-dlt` (DLT
     /// only on angles younger than `max_angle_age_ms`), `latest` (the paper's DLT on the latest
-    /// angles).
-    pub tracker: String,
+    /// angles), `ekf-smooth`.
+    pub tracker: TrackerKind,
     /// `estimate` (default) or `fixed` (see [`ClockMode`]). An angle-log replay always decodes
     /// at the fixed `replay.tick_hz` its angles were encoded with.
     pub clock: ClockMode,
@@ -249,16 +243,21 @@ pub struct TrackingConfig {
     /// mote's tracker for that lighthouse, as soon as it is first received or changes.
     /// Default true. The info is published on `lighthouse/base/<index>/info` either way.
     pub factory_calibration: bool,
+    /// `[tracking.ekf]`: the EKF's model (angle noise per lighthouse and axis, process noise,
+    /// gates; `lighthouse_track::EkfConfig`, units in its field names). Defaults: see
+    /// `docs/config.md`.
+    pub ekf: lighthouse_track::EkfConfig,
 }
 
 impl Default for TrackingConfig {
     fn default() -> Self {
         TrackingConfig {
-            tracker: "ekf".to_string(),
+            tracker: TrackerKind::Ekf,
             clock: ClockMode::Estimate,
             tick_hz: SEED_TICK_HZ,
             max_angle_age_ms: 100.0,
             factory_calibration: true,
+            ekf: lighthouse_track::EkfConfig::default(),
         }
     }
 }

@@ -58,7 +58,7 @@ fn replay_config(
     config.replay.capture = Some(capture);
     config.replay.speed = speed;
     config.replay.exit_at_end = false;
-    config.tracking.tracker = "latest".into();
+    config.tracking.tracker = lighthouse_track::TrackerKind::Latest;
     config.tracking.clock = crate::config::ClockMode::Fixed;
     config.zenoh.listen = vec![format!("tcp/127.0.0.1:{port}")];
     config.zenoh.multicast_scouting = Some(false);
@@ -220,7 +220,7 @@ async fn a_fast_replay_runs_to_the_end_and_exits() {
     config.poses = Some(poses_path);
     config.replay.capture = Some(capture_path);
     config.replay.speed = 0.0;
-    config.tracking.tracker = "latest".into();
+    config.tracking.tracker = lighthouse_track::TrackerKind::Latest;
     config.tracking.clock = crate::config::ClockMode::Fixed;
     config.zenoh.listen = vec![format!("tcp/127.0.0.1:{}", free_port())];
     config.zenoh.multicast_scouting = Some(false);

@@ -47,7 +47,7 @@ struct Cli {
     speed: Option<f64>,
     /// Tracker: ekf (default), fresh-dlt or latest.
     #[arg(long, env = "LIGHTHOUSED_TRACKER")]
-    tracker: Option<String>,
+    tracker: Option<lighthouse_track::TrackerKind>,
     /// Refuse fixes with an angle older than this, ms (0 = off).
     #[arg(long, env = "LIGHTHOUSED_MAX_ANGLE_AGE_MS")]
     max_angle_age_ms: Option<f64>,
@@ -137,7 +137,7 @@ impl Cli {
             config.simulator.speed = speed;
         }
         if let Some(t) = &self.tracker {
-            config.tracking.tracker = t.clone();
+            config.tracking.tracker = *t;
         }
         if let Some(age) = self.max_angle_age_ms {
             config.tracking.max_angle_age_ms = age;

@@ -10,6 +10,7 @@ use std::sync::Arc;
 use lighthouse_geometry::{FactoryCalibration, LighthousePose};
 use lighthouse_proto::Axis;
 use lighthouse_proto::report::StationInfoRepr;
+use lighthouse_track::clock::{TickClock, TickStep, signed_step};
 use lighthouse_track::{MAX_LIGHTHOUSES, Measurement, TrackerConfig, trackers::Poses};
 
 use crate::MoteId;
@@ -17,13 +18,12 @@ use crate::admission::{Candidates, HeldReport, Offer};
 use crate::config::{ClockMode, Config};
 use crate::decode::{Decoded, GatewayDecoder};
 use crate::events::{AnglesEvent, PoseEvent};
-use crate::mote_clock::MoteClock;
 use crate::sample::{
     MoteCountersSample, MoteStateName, MoteStatusSample, SampleTime, StationInfoSample,
 };
 use crate::stats::{GatewayCounters, PipelineCounters};
 use crate::table::{
-    AngleSlot, LastPose, Mote, MoteTable, PendingTimeline, Removal, StoredFix, Switch, TickStep,
+    AngleSlot, LastPose, Mote, MoteTable, PendingTimeline, Removal, StoredFix, Switch,
 };
 
 /// Errors of building a pipeline.
@@ -152,18 +152,18 @@ impl Pipeline {
             (tracking.max_angle_age_ms > 0.0).then_some(tracking.max_angle_age_ms / 1000.0);
         let tracker_config = TrackerConfig {
             max_age_s: max_age_s.unwrap_or(lighthouse_track::DEFAULT_MAX_AGE_S),
-            ..TrackerConfig::default()
+            ekf: tracking.ekf.clone(),
         };
         let poses: Poses = poses.into();
         // Checked once here (a bad name or config is a startup error, not a per-mote one); every
         // mote's tracker shares the factory's parameters.
-        let mut trackers = lighthouse_track::TrackerFactory::new(
-            &tracking.tracker,
+        let mut trackers = lighthouse_track::TrackerFactory::for_kind(
+            tracking.tracker,
             poses.clone(),
             &tracker_config,
         )
         .map_err(|source| PipelineError::Tracker {
-            name: tracking.tracker.clone(),
+            name: tracking.tracker.to_string(),
             source,
         })?;
         let pins: BTreeMap<u8, FactoryCalibration> = config
@@ -185,7 +185,7 @@ impl Pipeline {
             counters: PipelineCounters::default(),
             poses,
             trackers,
-            tracker_name: tracking.tracker.as_str().into(),
+            tracker_name: tracking.tracker.name().into(),
             tick_hz: tracking.tick_hz,
             clock_mode: tracking.clock,
             max_age_s,
@@ -674,7 +674,7 @@ impl Pipeline {
             sink.mote_removed(id, why);
         });
         let tracker = self.trackers.build();
-        let clock = MoteClock::new(self.clock_mode, self.tick_hz);
+        let clock = TickClock::new(self.clock_mode, self.tick_hz);
         self.table.insert(
             mote_id,
             Mote::new(gateway, host_ns, self.poses.len(), clock, tracker),
@@ -731,7 +731,7 @@ impl Pipeline {
         let switch = match mote.ticks.last() {
             None => None,
             Some(last) => {
-                let step = i64::from(r.sync_ticks.wrapping_sub(last as u32) as i32);
+                let step = i64::from(signed_step(last as u32, r.sync_ticks));
                 if step >= 0 {
                     (self.jump_s > 0.0 && step as f64 / rate > self.jump_s).then_some(Switch::Jump)
                 } else if step.unsigned_abs() > backstep_ticks {
@@ -1018,7 +1018,7 @@ impl StatusContext<'_> {
                 fixes: u64::from(c.fixes),
                 measurements: mote.measurement_seq,
             },
-            clock: mote.clock.sample(self.nominal_hz),
+            clock: crate::mote_clock::clock_sample(&mote.clock, self.nominal_hz),
         }
     }
 }

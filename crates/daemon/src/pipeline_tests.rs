@@ -1,7 +1,6 @@
 //! Tests of the synchronous pipeline with real proto frames: a known world point projected
 //! through real poses, encoded as the mote and gateway would, decoded back to fixes.
 #![allow(clippy::field_reassign_with_default)]
-use std::path::Path;
 
 use lighthouse_geometry::{LighthousePose, project};
 use lighthouse_proto::Axis;
@@ -22,22 +21,11 @@ pub(crate) const TICK_HZ: f64 = 10.82e6;
 /// Ticks between two slots (1/120 s).
 pub(crate) const SLOT_TICKS: u32 = (TICK_HZ / 120.0) as u32;
 
-/// The take 5 poses (shared/data/take5/lighthouses.json).
-pub(crate) const POSES_JSON: &str = r#"{"lighthouses": [
- {"name": "A", "rotation_world_to_lighthouse": [[-0.9937829401886943, 0.0966559347291603, -0.05525484658875067],
-   [0.10258671524927014, 0.9878043825092082, -0.11712586285687192], [0.0432600698598515, -0.1220660975751822, -0.9915787584344911]],
-  "center_world_m": [0.2712112661907137, 0.9967747240410216, 1.5821252103809633]},
- {"name": "B", "rotation_world_to_lighthouse": [[-0.9823005157326784, -0.07659756998529899, -0.17093422437786213],
-   [-0.07580039904819502, 0.9970601640305352, -0.011195034950213357], [0.17128921826971036, 0.0019599938135957166, -0.9852188397147115]],
-  "center_world_m": [0.8091122916258009, 0.9831063809507196, 1.5857261700424057]}]}"#;
+/// The take 5 poses file (shared/data/take5/lighthouses.json, as lighthouse-data ships it).
+pub(crate) const POSES_JSON: &str = lighthouse_data::poses::TAKE5_JSON;
 
 pub(crate) fn poses() -> Vec<LighthousePose> {
-    lighthouse_data::poses::parse_poses(POSES_JSON, Path::new("test"))
-        .unwrap()
-        .lighthouses
-        .iter()
-        .map(|p| LighthousePose::new(p.rotation_world_to_lighthouse, p.center_world_m).unwrap())
-        .collect()
+    lighthouse_data::poses::take5()
 }
 
 /// Sweep ticks of the four angles of `point` (A az, A el, B az, B el).
@@ -136,7 +124,7 @@ impl Sink for Collect {
 
 fn config(tracker: &str) -> Config {
     let mut c = Config::default();
-    c.tracking.tracker = tracker.to_string();
+    c.tracking.tracker = tracker.parse().expect("tracker kind");
     c.tracking.clock = ClockMode::Fixed;
     // The admission rule has tests of its own (`admission`, the default-config test below and
     // the e2e flood tests): here every address is admitted on its first report.
@@ -441,8 +429,8 @@ fn the_table_is_bounded_by_the_cap_and_the_idle_expiry() {
 
 #[test]
 fn a_bad_tracker_name_is_a_startup_error() {
-    let c = config("kalman-ish");
-    let err = Pipeline::new(&c, poses()).err().unwrap();
+    // The tracker is an enum of the config: a bad name is refused when the file is read.
+    let err = Config::from_toml_str("[tracking]\ntracker = \"kalman-ish\"\n").unwrap_err();
     assert!(err.to_string().contains("kalman-ish"), "{err}");
     let err = Pipeline::new(&config("latest"), poses()[..1].to_vec())
         .err()
@@ -545,7 +533,7 @@ fn ekf_poses_carry_a_covariance_and_match_the_schema() {
 #[test]
 fn the_default_is_the_ekf_with_the_clock_estimate_and_a_mote_takes_at_most_1_kib() {
     let c = Config::default();
-    assert_eq!(c.tracking.tracker, "ekf");
+    assert_eq!(c.tracking.tracker, lighthouse_track::TrackerKind::Ekf);
     assert_eq!(c.tracking.clock, ClockMode::Estimate);
     let mut p = pipeline(&c);
     let mut sink = Collect::default();

@@ -4,6 +4,7 @@
 //! an idle expiry, so a flood of spoofed addresses cannot grow memory.
 use std::collections::HashMap;
 
+use lighthouse_track::clock::{TickClock, TickUnwrap};
 use lighthouse_track::{Fix, MAX_LIGHTHOUSES, Tracker};
 
 use crate::MoteId;
@@ -113,17 +114,6 @@ pub(crate) struct LastPose {
     pub clock_std_ppm: f32,
 }
 
-/// Result of unwrapping one u32 tick value.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum TickStep {
-    /// Time moved forward (or stayed): the unwrapped value.
-    Forward(u64),
-    /// Time moved backward by less than the restart threshold: an impossible value.
-    Backward,
-    /// Time moved backward by more than the threshold: the mote restarted (to be confirmed).
-    Restart,
-}
-
 /// The most reports a pending timeline holds (`validation.timeline_confirm_reports` is at most
 /// this).
 pub const MAX_PENDING_REPORTS: usize = 8;
@@ -151,7 +141,7 @@ impl PendingTimeline {
     /// from its latest report.
     pub(crate) fn continues(&self, sync: u32, max_step: u64) -> bool {
         self.reports.last().is_some_and(|last| {
-            let step = sync.wrapping_sub(last.sync_ticks) as i32;
+            let step = lighthouse_track::clock::signed_step(last.sync_ticks, sync);
             step > 0 && (step as u64) <= max_step
         })
     }
@@ -200,70 +190,6 @@ impl SeqWindow {
     }
 }
 
-/// Unwraps a mote's u32 tick counter into a u64 (wraps every 2^32 ticks, ~397 s at 10.82 MHz).
-/// `u64::MAX` = not started (8 bytes instead of 16 with a flag; the counter cannot get there:
-/// 54,000 years at 10.82 MHz).
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct TickUnwrap {
-    last: u64,
-}
-
-impl Default for TickUnwrap {
-    fn default() -> Self {
-        TickUnwrap { last: u64::MAX }
-    }
-}
-
-impl TickUnwrap {
-    /// Takes the next raw value. A step is read as signed 32-bit, so forward jumps of up to
-    /// 2^31 ticks (~198 s at 10.82 MHz) are time moving on, and bigger ones a restart.
-    pub(crate) fn step(&mut self, raw: u32, restart_backstep_ticks: u64) -> TickStep {
-        if self.last == u64::MAX {
-            self.last = u64::from(raw);
-            return TickStep::Forward(self.last);
-        }
-        let delta = raw.wrapping_sub(self.last as u32) as i32;
-        if delta >= 0 {
-            self.last += delta as u64;
-            TickStep::Forward(self.last)
-        } else if u64::from(delta.unsigned_abs()) > restart_backstep_ticks {
-            TickStep::Restart
-        } else {
-            TickStep::Backward
-        }
-    }
-
-    /// Starts again at the next value.
-    pub(crate) fn reset(&mut self) {
-        *self = TickUnwrap::default();
-    }
-
-    /// Moves on to `raw`, read as a forward step of up to 2^32 - 1 ticks (a confirmed jump).
-    pub(crate) fn jump_to(&mut self, raw: u32) {
-        if self.last == u64::MAX {
-            self.last = u64::from(raw);
-        } else {
-            self.last += u64::from(raw.wrapping_sub(self.last as u32));
-        }
-    }
-
-    /// Goes back to `raw`, read as a backward step of up to 2^32 - 1 ticks (a confirmed rewind).
-    pub(crate) fn rewind_to(&mut self, raw: u32) {
-        if self.last == u64::MAX {
-            self.last = u64::from(raw);
-        } else {
-            self.last = self
-                .last
-                .saturating_sub(u64::from((self.last as u32).wrapping_sub(raw)));
-        }
-    }
-
-    /// The latest unwrapped value, if any.
-    pub(crate) fn last(&self) -> Option<u64> {
-        (self.last != u64::MAX).then_some(self.last)
-    }
-}
-
 /// Per-mote counters.
 #[derive(Debug, Clone, Copy, Default)]
 pub(crate) struct MoteCounters {
@@ -292,7 +218,7 @@ pub(crate) struct Mote {
     /// Sequence number of the next measurement.
     pub measurement_seq: u64,
     pub counters: MoteCounters,
-    pub clock: crate::mote_clock::MoteClock,
+    pub clock: TickClock,
     pub tracker: Box<dyn Tracker>,
     /// The recent 802.15.4 sequence numbers (framed frames only).
     pub seqs: SeqWindow,
@@ -313,7 +239,7 @@ impl Mote {
         gateway: u16,
         host_ns: u64,
         lighthouses: usize,
-        clock: crate::mote_clock::MoteClock,
+        clock: TickClock,
         tracker: Box<dyn Tracker>,
     ) -> Mote {
         Mote {
@@ -451,31 +377,6 @@ impl MoteTable {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn unwraps_the_u32_tick_counter() {
-        let mut t = TickUnwrap::default();
-        assert_eq!(t.last(), None);
-        assert_eq!(
-            t.step(u32::MAX - 10, 1000),
-            TickStep::Forward(u64::from(u32::MAX - 10))
-        );
-        assert_eq!(t.step(5, 1000), TickStep::Forward(u64::from(u32::MAX) + 6));
-        assert_eq!(
-            t.step(100, 1000),
-            TickStep::Forward(u64::from(u32::MAX) + 101)
-        );
-        // A small step back is impossible (dropped), the counter does not move.
-        assert_eq!(t.step(50, 1000), TickStep::Backward);
-        assert_eq!(
-            t.step(101, 1000),
-            TickStep::Forward(u64::from(u32::MAX) + 102)
-        );
-        // A big step back is a restart.
-        assert_eq!(t.step(101u32.wrapping_sub(5000), 1000), TickStep::Restart);
-        t.reset();
-        assert_eq!(t.step(7, 1000), TickStep::Forward(7));
-    }
 
     #[test]
     fn the_sequence_window_drops_duplicates_and_accepts_late_frames() {

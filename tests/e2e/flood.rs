@@ -40,7 +40,8 @@ struct Expected(std::collections::HashSet<(String, u32)>);
 impl lighthoused::Sink for Expected {
     fn pose(&mut self, pose: &lighthoused::PoseEvent<'_>) {
         let mote = pose.mote;
-        let v: serde_json::Value = serde_json::from_slice(&pose.to_json()).expect("pose JSON");
+        let v: serde_json::Value =
+            serde_json::from_slice(&lighthoused::encode::pose_json(pose)).expect("pose JSON");
         let tick = v["time"]["mote_ticks"].as_u64().expect("ticks") as u32;
         self.0.insert((mote.to_string(), tick));
     }
@@ -374,7 +375,8 @@ status_interval_s = {STATUS_INTERVAL_S:?}
     let mut expected = Expected::default();
     {
         let parsed = lighthoused::Config::from_toml_str(&config).expect("config");
-        let mut pipeline = lighthoused::Pipeline::new(&parsed, station_poses).expect("pipeline");
+        let mut pipeline =
+            lighthoused::Pipeline::new(&parsed.pipeline(), station_poses).expect("pipeline");
         pipeline.add_gateway("gw0", lighthoused::MoteId::Extended(1), false);
         pipeline.add_gateway("gw1", lighthoused::MoteId::Extended(1), false);
         for (gateway, bytes, unix_ns) in chunks.lock().unwrap().iter() {

@@ -163,7 +163,7 @@ fn config(tracker: &str, angles: bool) -> Config {
 }
 
 fn pipeline(c: &Config) -> Pipeline {
-    let mut p = Pipeline::new(c, poses()).expect("pipeline");
+    let mut p = Pipeline::new(&c.pipeline(), poses()).expect("pipeline");
     p.add_gateway("bench", MoteId::Extended(1), false);
     p
 }
@@ -348,7 +348,7 @@ fn pipeline_with_table(tracked: u64) -> Pipeline {
     c.motes.admission_burst = 1_000_000;
     // 5,000 motes joining within one round need more candidate slots than a real joining rate
     c.motes.candidate_slots = 65_536;
-    let mut p = Pipeline::new(&c, poses()).expect("pipeline");
+    let mut p = Pipeline::new(&c.pipeline(), poses()).expect("pipeline");
     p.add_gateway("bench", MoteId::Extended(1), false);
     let mut sink = CountingSink::new(&c);
     p.push(

@@ -6,7 +6,7 @@ use std::future::Future;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, anyhow, bail};
+use anyhow::{anyhow, bail};
 use lighthouse_geometry::LighthousePose;
 use tokio::sync::{mpsc, watch};
 use tokio::task::JoinHandle;
@@ -14,10 +14,12 @@ use tracing::{debug, info, warn};
 
 use crate::MoteId;
 use crate::collect::Collected;
-use crate::config::{ClockMode, Config, SourceKind};
+use crate::config::Config;
+use crate::launch::Prepared;
 use crate::pipeline::Pipeline;
 use crate::publish::Outlets;
-use crate::sources::{self, Chunk, SimRun};
+use crate::settings::{Settings, Times};
+use crate::sources::{self, Chunk};
 use crate::state::{GatewaySlot, State};
 use crate::stats::StatsSnapshot;
 
@@ -60,195 +62,52 @@ impl Daemon {
     /// status publishers, and starts the sources and the engine. Every startup problem (missing
     /// poses file, bad port list, zenoh endpoint in use...) is an error naming it.
     pub async fn start(config: Config) -> anyhow::Result<Daemon> {
-        config.validate()?;
-        let source = config.effective_source();
-
-        // The simulator is built first: without a poses file its stations' poses are used.
-        let mut sim = None;
-        if source == SourceKind::Simulator {
-            let scenario = match &config.simulator.scenario {
-                Some(path) => lighthouse_sim::Scenario::load(path)
-                    .map_err(|e| anyhow!("simulator scenario {}: {e}", path.display()))?,
-                None => lighthouse_sim::Scenario::default_demo(),
-            };
-            let options = lighthouse_sim::SimOptions {
-                record_truth: false,
-                threads: 1,
-            };
-            sim = Some(
-                lighthouse_sim::Simulation::with_options(scenario, config.simulator.seed, options)
-                    .map_err(|e| anyhow!("simulator: {e}"))?,
-            );
-        }
-        let poses = match (&config.poses, &sim) {
+        let settings = Settings::resolve(config)?;
+        // What can fail before anything runs (the simulator is built first: without a poses
+        // file its stations' poses are used).
+        let prepared = Prepared::new(&settings.source)?;
+        let poses = match (&settings.poses, prepared.station_poses()) {
             (Some(path), _) => load_poses(path)?,
-            (None, Some(sim)) => sim.station_poses().to_vec(),
+            (None, Some(stations)) => stations.to_vec(),
             (None, None) => bail!("no lighthouse poses: set `poses` in the config"),
         };
-        // An angle log holds angles, re-encoded as ticks at `replay.tick_hz`: decode them at
-        // that same fixed rate (an estimate of the recording's clock would distort them).
-        let mut config = config;
-        if source == SourceKind::Replay && config.replay.angle_log.is_some() {
-            if config.tracking.clock != ClockMode::Fixed
-                || config.tracking.tick_hz != config.replay.tick_hz
-            {
-                info!(
-                    tick_hz = config.replay.tick_hz,
-                    "angle-log replay: fixed tick rate"
-                );
-            }
-            config.tracking.clock = ClockMode::Fixed;
-            config.tracking.tick_hz = config.replay.tick_hz;
+        let mut pipeline = Pipeline::new(&settings.pipeline, poses)?;
+        let mut gateways = Vec::new();
+        for slot in prepared.slots() {
+            pipeline.add_gateway(&slot.name, slot.legacy_mote, slot.check_fcs);
+            gateways.push(GatewaySlot {
+                name: slot.name,
+                path: slot.path,
+                link: Arc::default(),
+            });
         }
-        let mut pipeline = Pipeline::new(&config, poses)?;
+        let shared = Arc::new(State::new(pipeline, gateways));
 
-        // Sources -> gateway slots of the pipeline.
-        let mut links = Vec::new();
-        match source {
-            SourceKind::Serial => {
-                for (i, g) in config.gateways.iter().enumerate() {
-                    let id = g.legacy_mote_id;
-                    let name = config.gateway_name(i);
-                    pipeline.add_gateway(&name, id, g.check_fcs);
-                    links.push(GatewaySlot {
-                        name,
-                        path: g.path.display().to_string(),
-                        link: Arc::default(),
-                    });
-                }
-            }
-            SourceKind::Simulator | SourceKind::Auto => {
-                pipeline.add_gateway("sim", MoteId::Extended(1), false);
-                links.push(GatewaySlot {
-                    name: "sim".into(),
-                    path: "simulator".into(),
-                    link: Arc::default(),
-                });
-            }
-            SourceKind::Replay => {
-                let id = config.replay.legacy_mote_id;
-                pipeline.add_gateway("replay", id, false);
-                let path = config
-                    .replay
-                    .angle_log
-                    .as_ref()
-                    .or(config.replay.capture.as_ref());
-                let path = path.map(|p| p.display().to_string()).unwrap_or_default();
-                links.push(GatewaySlot {
-                    name: "replay".into(),
-                    path,
-                    link: Arc::default(),
-                });
-            }
-        }
-        // An angle log is read now so a bad file is a startup error.
-        let angle_rows = match (&source, &config.replay.angle_log) {
-            (SourceKind::Replay, Some(path)) => {
-                let rows = lighthouse_data::read_angle_log(path)
-                    .with_context(|| format!("cannot read the angle log {}", path.display()))?;
-                let (encoded, skipped) =
-                    lighthouse_data::encode_angle_log(&rows, config.replay.tick_hz)?;
-                info!(
-                    rows = rows.len(),
-                    replayed = encoded.len(),
-                    skipped,
-                    "angle log loaded"
-                );
-                Some(encoded)
-            }
-            _ => None,
-        };
-
-        let shared = Arc::new(State::new(pipeline, links));
-
-        let session = crate::publish::open(&config.zenoh).await?;
-        let daemon_id = config.zenoh.daemon_id.clone().unwrap_or_else(host_name);
+        let session = crate::publish::open(&settings.zenoh).await?;
         let gateway_names: Vec<String> = shared.gateways().iter().map(|g| g.name.clone()).collect();
         let outlets = Outlets::declare(
             session,
-            &config.zenoh,
-            &daemon_id,
+            &settings.zenoh,
+            &settings.daemon_id,
             &gateway_names,
             shared.clone(),
-            config.zenoh.congestion.blocks(source),
+            settings.block,
         )
         .await?;
-
         let outlets = Arc::new(outlets);
-        let (stop, stop_rx) = watch::channel(false);
+
         // One bounded queue per source: a flood on one gateway fills its own queue (and then
         // its serial buffer), never another's; the engine takes from them in turn.
-        let mut receivers = Vec::new();
-        let mut channel = || {
-            let (tx, rx) = mpsc::channel::<Chunk>(SOURCE_QUEUE_CHUNKS);
-            receivers.push(rx);
-            tx
-        };
-        let mut tasks = Vec::new();
-        let mut sim_thread = None;
-        match source {
-            SourceKind::Serial => {
-                for (i, g) in config.gateways.iter().enumerate() {
-                    let link = shared.gateways()[i].link.clone();
-                    let record =
-                        sources::open_record_for(g.record.as_deref(), g.record_best_effort)?;
-                    tasks.push(tokio::spawn(sources::serial_gateway(
-                        i,
-                        config.gateway_name(i),
-                        g.clone(),
-                        record,
-                        link,
-                        channel(),
-                        stop_rx.clone(),
-                    )));
-                }
-            }
-            SourceKind::Simulator | SourceKind::Auto => {
-                let run = SimRun {
-                    sim: sim.take().ok_or_else(|| anyhow!("simulator not built"))?,
-                    speed: config.simulator.speed,
-                    chunk_s: config.simulator.chunk_ms as f64 / 1000.0,
-                    duration_s: config.simulator.duration_s,
-                    record: sources::open_record_for(
-                        config.simulator.record.as_deref(),
-                        config.simulator.record_best_effort,
-                    )?,
-                };
-                let link = shared.gateways()[0].link.clone();
-                sim_thread = Some(
-                    sources::simulator(0, run, link, channel(), stop_rx.clone())
-                        .context("cannot start the simulator thread")?,
-                );
-            }
-            SourceKind::Replay => {
-                let link = shared.gateways()[0].link.clone();
-                let speed = config.replay.speed;
-                if let Some(rows) = angle_rows {
-                    let tick_hz = config.replay.tick_hz;
-                    tasks.push(tokio::spawn(sources::replay_angle_log(
-                        0,
-                        rows,
-                        tick_hz,
-                        speed,
-                        link,
-                        channel(),
-                        stop_rx.clone(),
-                    )));
-                } else if let Some(path) = config.replay.capture.clone() {
-                    let (tx, stop_rx) = (channel(), stop_rx.clone());
-                    tasks.push(tokio::spawn(async move {
-                        if let Err(err) =
-                            sources::replay_capture(0, path, speed, link, tx, stop_rx).await
-                        {
-                            warn!(cause = %format!("{err:#}"), "capture replay failed");
-                        }
-                    }));
-                }
-            }
-        }
+        let (stop, stop_rx) = watch::channel(false);
+        let (senders, receivers): (Vec<_>, Vec<_>) = shared
+            .gateways()
+            .iter()
+            .map(|_| mpsc::channel::<Chunk>(SOURCE_QUEUE_CHUNKS))
+            .unzip();
+        let running = prepared.spawn(shared.gateways(), senders, &stop_rx)?;
 
         let (done_tx, done) = watch::channel(false);
-        let times = EngineTimes::from(&config);
+        let times = settings.times;
         let kept_outlets = outlets.clone();
         let housekeeping = tokio::spawn(housekeeping(
             shared.clone(),
@@ -265,9 +124,9 @@ impl Daemon {
             times.shutdown_drain,
         ));
         info!(
-            source = ?source,
-            tracker = %config.tracking.tracker,
-            daemon = %daemon_id,
+            source = settings.source.kind(),
+            tracker = %settings.pipeline.tracking.tracker,
+            daemon = %settings.daemon_id,
             "lighthoused started"
         );
         Ok(Daemon {
@@ -276,11 +135,10 @@ impl Daemon {
             engine: Some(engine),
             housekeeping: Some(housekeeping),
             outlets: Some(kept_outlets),
-            sources: tasks,
-            sim_thread,
+            sources: running.tasks,
+            sim_thread: running.thread,
             done,
-            exit_at_end: source == SourceKind::Replay && config.replay.exit_at_end
-                || source == SourceKind::Simulator && config.simulator.duration_s.is_some(),
+            exit_at_end: settings.exit_at_end,
         })
     }
 
@@ -398,55 +256,6 @@ pub async fn run(
 /// and the port's own buffer fills: a flood holds up only its own gateway, and what it queued
 /// ahead of a genuine frame stays small.
 pub(crate) const SOURCE_QUEUE_CHUNKS: usize = 4;
-
-/// The host name (the default daemon id), reduced to key-safe characters.
-fn host_name() -> String {
-    let name = std::fs::read_to_string("/proc/sys/kernel/hostname")
-        .ok()
-        .or_else(|| std::env::var("HOSTNAME").ok())
-        .unwrap_or_default();
-    let name: String = name
-        .trim()
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.' {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect();
-    if name.is_empty() {
-        "lighthoused".to_string()
-    } else {
-        name
-    }
-}
-
-/// Periods of the daemon's housekeeping, from validated settings ([`Config::validate`] keeps
-/// every one finite and in range, so none of these conversions can panic).
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct EngineTimes {
-    pub status: Duration,
-    pub summary: Option<Duration>,
-    pub expire: Duration,
-    pub shutdown_drain: Duration,
-}
-
-impl From<&Config> for EngineTimes {
-    fn from(config: &Config) -> Self {
-        let secs = |s: f64, lo: f64, hi: f64| {
-            Duration::try_from_secs_f64(s.clamp(lo, hi)).unwrap_or(Duration::from_secs(1))
-        };
-        let summary = config.log.summary_interval_s;
-        EngineTimes {
-            status: secs(config.log.status_interval_s, 0.01, 86_400.0),
-            summary: (summary > 0.0).then(|| secs(summary, 0.01, 86_400.0)),
-            expire: secs(config.motes.idle_expiry_s / 4.0, 0.05, 1.0),
-            shutdown_drain: secs(config.log.shutdown_drain_s, 0.0, 4.0),
-        }
-    }
-}
 
 /// Takes the next chunk from the sources in turn, starting after the one served last: each
 /// ready source gets one chunk per round, so a flooded gateway cannot delay another's motes.
@@ -594,7 +403,7 @@ async fn housekeeping(
     shared: Arc<State>,
     outlets: Arc<Outlets>,
     mut stop: watch::Receiver<bool>,
-    times: EngineTimes,
+    times: Times,
 ) {
     let mut collected = Collected::new(outlets.publishes_angles());
     let mut status = tokio::time::interval(times.status);

@@ -14,6 +14,20 @@ use crate::events::{AnglesEvent, PoseEvent};
 use crate::json::{fixed, fixed3, opt_fixed, string_literal_into as string_literal, uint};
 use crate::sample::{SampleTime, Uncertainty};
 
+/// `event` as its JSON sample.
+pub fn pose_json(event: &PoseEvent<'_>) -> Vec<u8> {
+    let mut out = Vec::with_capacity(512);
+    pose(&mut out, event);
+    out
+}
+
+/// `event` as its JSON sample.
+pub fn angles_json(event: &AnglesEvent<'_>) -> Vec<u8> {
+    let mut out = Vec::with_capacity(256);
+    angles(&mut out, event);
+    out
+}
+
 /// The mote id's text (`MoteId`'s `Display`, the one formatting of ids).
 fn mote_id(out: &mut Vec<u8>, mote: MoteId) {
     use std::io::Write as _;

@@ -1,5 +1,5 @@
 //! What the pipeline hands its [`crate::Sink`]: typed events borrowing the pipeline's state
-//! (nothing is formatted there). [`crate::encode`] writes them as the published JSON; a test
+//! (nothing is formatted there). `crate::encode` writes them as the published JSON; a test
 //! or a bench reads them directly.
 use lighthouse_geometry::LighthousePose;
 use lighthouse_proto::Axis;
@@ -30,13 +30,6 @@ impl PoseEvent<'_> {
     /// Position, metres (world frame of the lighthouse poses).
     pub fn position_m(&self) -> [f64; 3] {
         self.last.fix.fix().position_m
-    }
-
-    /// The pose as its JSON sample.
-    pub fn to_json(&self) -> Vec<u8> {
-        let mut out = Vec::with_capacity(512);
-        crate::encode::pose(&mut out, self);
-        out
     }
 }
 
@@ -71,13 +64,4 @@ pub struct AnglesEvent<'a> {
     pub sweep_ticks: u32,
     /// The gateway (or source) it came through.
     pub gateway: &'a str,
-}
-
-impl AnglesEvent<'_> {
-    /// The measurement as its JSON sample.
-    pub fn to_json(&self) -> Vec<u8> {
-        let mut out = Vec::with_capacity(256);
-        crate::encode::angles(&mut out, self);
-        out
-    }
 }

@@ -15,12 +15,13 @@ use lighthouse_track::{MAX_LIGHTHOUSES, Measurement, TrackerConfig, trackers::Po
 
 use crate::MoteId;
 use crate::admission::{Candidates, HeldReport, Offer};
-use crate::config::{ClockMode, Config};
+use crate::config::ClockMode;
 use crate::decode::{Decoded, GatewayDecoder};
 use crate::events::{AnglesEvent, PoseEvent};
 use crate::sample::{
     MoteCountersSample, MoteStateName, MoteStatusSample, SampleTime, StationInfoSample,
 };
+use crate::settings::PipelineSettings;
 use crate::stats::{GatewayCounters, PipelineCounters};
 use crate::table::{
     AngleSlot, LastPose, Mote, MoteTable, PendingTimeline, Removal, StoredFix, Switch,
@@ -140,7 +141,10 @@ pub struct Pipeline {
 impl Pipeline {
     /// A pipeline with the tracking, table and validation settings of `config` and the
     /// lighthouse `poses` (index 0 = A). Gateways are added with [`Pipeline::add_gateway`].
-    pub fn new(config: &Config, poses: Vec<LighthousePose>) -> Result<Pipeline, PipelineError> {
+    pub fn new(
+        config: &PipelineSettings,
+        poses: Vec<LighthousePose>,
+    ) -> Result<Pipeline, PipelineError> {
         if poses.len() < 2 || poses.len() > MAX_LIGHTHOUSES {
             return Err(PipelineError::PoseCount {
                 got: poses.len(),

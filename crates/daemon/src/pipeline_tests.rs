@@ -99,10 +99,11 @@ struct Collect {
 /// Encodes every event as the daemon publishes it (measurements too).
 impl Sink for Collect {
     fn pose(&mut self, pose: &PoseEvent<'_>) {
-        self.poses.push((pose.mote, pose.to_json()));
+        self.poses.push((pose.mote, crate::encode::pose_json(pose)));
     }
     fn angles(&mut self, angles: &AnglesEvent<'_>) {
-        self.angles.push((angles.mote, angles.to_json()));
+        self.angles
+            .push((angles.mote, crate::encode::angles_json(angles)));
     }
     fn mote_added(&mut self, mote: MoteId) {
         self.added.push(mote);
@@ -133,7 +134,7 @@ fn config(tracker: &str) -> Config {
 }
 
 fn pipeline(c: &Config) -> Pipeline {
-    let mut p = Pipeline::new(c, poses()).unwrap();
+    let mut p = Pipeline::new(&c.pipeline(), poses()).unwrap();
     p.add_gateway("gw0", MoteId::Extended(0xabc), false);
     p
 }
@@ -216,8 +217,10 @@ fn two_motes_get_their_own_fixes_and_every_sample_matches_the_schema() {
         assert!(a.angle_rad > 0.0 && a.angle_rad < std::f64::consts::PI);
     }
     // The queryable's answer is the last pose.
-    let latest: PoseSample =
-        serde_json::from_slice(&p.latest_pose(MoteId::Extended(2)).unwrap().to_json()).unwrap();
+    let latest: PoseSample = serde_json::from_slice(&crate::encode::pose_json(
+        &p.latest_pose(MoteId::Extended(2)).unwrap(),
+    ))
+    .unwrap();
     assert_eq!(latest.seq, 16);
     let state = p.mote_state(MoteId::Extended(1)).unwrap();
     assert_eq!(state.angles.len(), 4);
@@ -432,7 +435,7 @@ fn a_bad_tracker_name_is_a_startup_error() {
     // The tracker is an enum of the config: a bad name is refused when the file is read.
     let err = Config::from_toml_str("[tracking]\ntracker = \"kalman-ish\"\n").unwrap_err();
     assert!(err.to_string().contains("kalman-ish"), "{err}");
-    let err = Pipeline::new(&config("latest"), poses()[..1].to_vec())
+    let err = Pipeline::new(&config("latest").pipeline(), poses()[..1].to_vec())
         .err()
         .unwrap();
     assert!(err.to_string().contains("poses"), "{err}");

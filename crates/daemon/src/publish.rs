@@ -280,7 +280,7 @@ fn answer_query(shared: &State, prefix: &str, query: &zenoh::query::Query) {
             .filter_map(|mote| {
                 let key = keys::pose(prefix, mote);
                 wanted(&key).then_some(())?;
-                Some((key, pipeline.latest_pose(mote)?.to_json()))
+                Some((key, crate::encode::pose_json(&pipeline.latest_pose(mote)?)))
             })
             .collect()
     });

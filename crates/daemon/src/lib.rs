@@ -53,6 +53,7 @@ mod publish;
 pub mod settings;
 mod sources;
 mod state;
+mod stations;
 pub mod stats;
 mod table;
 

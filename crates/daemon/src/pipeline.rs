@@ -22,6 +22,7 @@ use crate::sample::{
     MoteCountersSample, MoteStateName, MoteStatusSample, SampleTime, StationInfoSample,
 };
 use crate::settings::PipelineSettings;
+use crate::stations::Stations;
 use crate::stats::{GatewayCounters, PipelineCounters};
 use crate::table::{
     AngleSlot, LastPose, Mote, MoteTable, PendingTimeline, Removal, StoredFix, Switch,
@@ -72,29 +73,6 @@ pub use crate::mote_clock::CLOCK_LOCK_STD_PPM;
 /// when only its last report is, and `lost` otherwise, seconds.
 pub const MOTE_RECENT_S: f64 = 1.0;
 
-/// Most distinct blocks voted on per lighthouse index, and most voters kept per block.
-const MAX_BLOCKS_PER_INDEX: usize = 8;
-const MAX_VOTERS_PER_BLOCK: usize = 64;
-
-/// The motes that sent one info block (for the quorum), with when each last did.
-#[derive(Debug, Clone)]
-struct Vote {
-    info: StationInfoRepr,
-    voters: Vec<(MoteId, u64)>,
-}
-
-/// What the daemon knows about one base station (by lighthouse index).
-#[derive(Debug, Clone, Copy)]
-struct Station {
-    info: StationInfoRepr,
-    /// The mote that last reported it, through which gateway, when.
-    mote: MoteId,
-    gateway: u16,
-    host_ns: u64,
-    /// The calibration given to the trackers for this index (factory calibration on).
-    applied: Option<FactoryCalibration>,
-}
-
 /// One gateway's decoder and name.
 struct Gateway {
     name: Arc<str>,
@@ -117,16 +95,8 @@ pub struct Pipeline {
     min_angle_rad: f64,
     max_angle_rad: f64,
     restart_backstep_s: f64,
-    factory_calibration: bool,
-    /// The info block per lighthouse index that a quorum of motes agreed on.
-    stations: BTreeMap<u8, Station>,
-    /// Blocks reported per lighthouse index, with their voters.
-    votes: BTreeMap<u8, Vec<Vote>>,
-    /// Distinct motes needed to take a block (`calibration.quorum`).
-    quorum: usize,
-    vote_window_ns: u64,
-    /// Calibrations fixed in the config, by lighthouse index.
-    pins: BTreeMap<u8, FactoryCalibration>,
+    /// The base stations' info blocks and the votes on them.
+    stations: Stations,
     /// New addresses waiting for admission.
     candidates: Candidates,
     /// `validation.jump_confirm_ms` in seconds.
@@ -196,12 +166,7 @@ impl Pipeline {
             min_angle_rad: config.validation.min_angle_deg.to_radians(),
             max_angle_rad: config.validation.max_angle_deg.to_radians(),
             restart_backstep_s: config.validation.restart_backstep_ms / 1000.0,
-            factory_calibration: tracking.factory_calibration,
-            stations: BTreeMap::new(),
-            votes: BTreeMap::new(),
-            quorum: config.calibration.quorum.max(1) as usize,
-            vote_window_ns: (config.calibration.vote_window_s * 1e9) as u64,
-            pins,
+            stations: Stations::new(&config.calibration, pins, tracking.factory_calibration),
             candidates: Candidates::new(
                 m.candidate_slots,
                 m.admission_reports,
@@ -455,12 +420,12 @@ impl Pipeline {
 
     /// The lighthouse indices whose base-station info block is known, ascending.
     pub fn station_lighthouses(&self) -> impl Iterator<Item = u8> + '_ {
-        self.stations.keys().copied()
+        self.stations.lighthouses()
     }
 
     /// The latest info block of base station `lighthouse` (whichever mote reported it last).
     pub fn station_info(&self, lighthouse: u8) -> Option<StationInfoSample> {
-        let s = self.stations.get(&lighthouse)?;
+        let s = self.stations.get(lighthouse)?;
         let gateway = self
             .gateways
             .get(usize::from(s.gateway))
@@ -471,7 +436,7 @@ impl Pipeline {
     /// The factory calibration given to the trackers for `lighthouse` (none: no info block yet,
     /// `tracking.factory_calibration` off, or a block with non-finite values).
     pub fn applied_calibration(&self, lighthouse: u8) -> Option<FactoryCalibration> {
-        self.stations.get(&lighthouse).and_then(|s| s.applied)
+        self.stations.get(lighthouse).and_then(|s| s.applied)
     }
 
     /// The latest position of some mote with a pose (for the summary line).
@@ -502,105 +467,13 @@ impl Pipeline {
             self.counters.station_info_unadmitted += 1;
             return;
         }
-        let calibration = FactoryCalibration::from_rotors(&info.info.fcal);
-        if let Err(why) = calibration.check_plausible() {
-            self.counters.station_info_invalid += 1;
-            if self.counters.station_info_invalid.is_power_of_two() {
-                tracing::warn!(
-                    lighthouse,
-                    mote = %mote,
-                    cause = %why,
-                    invalid = self.counters.station_info_invalid,
-                    "base station info with an implausible calibration: ignored"
-                );
-            }
+        let Some(target) = self
+            .stations
+            .offer(gateway, host_ns, mote, info, &mut self.counters)
+        else {
             return;
-        }
-        if let Some(known) = self.stations.get_mut(&lighthouse)
-            && known.info == info
-        {
-            known.mote = mote;
-            known.gateway = gateway;
-            known.host_ns = host_ns;
-            return;
-        }
-        // A vote for this block.
-        let window = self.vote_window_ns;
-        let votes = self.votes.entry(lighthouse).or_default();
-        for v in votes.iter_mut() {
-            v.voters
-                .retain(|(_, t)| host_ns.saturating_sub(*t) <= window);
-        }
-        votes.retain(|v| !v.voters.is_empty());
-        let k = match votes.iter().position(|v| v.info == info) {
-            Some(k) => k,
-            None => {
-                if votes.len() >= MAX_BLOCKS_PER_INDEX
-                    && let Some((weakest, _)) =
-                        votes.iter().enumerate().min_by_key(|(_, v)| v.voters.len())
-                {
-                    votes.swap_remove(weakest);
-                }
-                votes.push(Vote {
-                    info,
-                    voters: Vec::new(),
-                });
-                votes.len() - 1
-            }
         };
-        let vote = &mut votes[k];
-        match vote.voters.iter().position(|(m, _)| *m == mote) {
-            Some(i) => vote.voters[i].1 = host_ns,
-            None if vote.voters.len() < MAX_VOTERS_PER_BLOCK => vote.voters.push((mote, host_ns)),
-            None => {}
-        }
-        let agreed = vote.voters.len();
-        if let Some(known) = self.stations.get(&lighthouse) {
-            self.counters.station_info_conflicts += 1;
-            if self.counters.station_info_conflicts.is_power_of_two() {
-                tracing::warn!(
-                    lighthouse,
-                    id = %format_args!("{:08x}", info.info.id),
-                    mote = %mote,
-                    known_id = %format_args!("{:08x}", known.info.info.id),
-                    known_mote = %known.mote,
-                    agreed,
-                    quorum = self.quorum,
-                    "a mote reports a base-station block that differs from the one in use"
-                );
-            }
-        }
-        if agreed < self.quorum {
-            self.counters.station_info_pending += 1;
-            return;
-        }
-        self.votes.remove(&lighthouse);
-        self.counters.station_info_changed += 1;
-        let i = &info.info;
-        tracing::info!(
-            lighthouse,
-            id = %format_args!("{:08x}", i.id),
-            mode = i.mode_current,
-            fw = i.firmware_version(),
-            protocol = i.protocol_version(),
-            mote = %mote,
-            motes = agreed,
-            "base station info"
-        );
-        let pinned = self.pins.get(&lighthouse).copied();
-        let target = if let Some(pin) = pinned {
-            if pin != calibration {
-                tracing::warn!(
-                    lighthouse,
-                    "the motes' block differs from the pinned calibration: the pin stays"
-                );
-            }
-            self.factory_calibration.then_some(pin)
-        } else {
-            self.factory_calibration.then_some(calibration)
-        };
-        let applied = self.stations.get(&lighthouse).and_then(|s| s.applied);
-        if target != applied {
+        if let Some(target) = target {
             let index = usize::from(lighthouse);
             // motes seen from now on get it from the factory, the tracked ones directly
             self.trackers.set_factory_calibration(index, target);
@@ -608,16 +481,6 @@ impl Pipeline {
                 m.tracker.set_factory_calibration(index, target);
             }
         }
-        self.stations.insert(
-            lighthouse,
-            Station {
-                info,
-                mote,
-                gateway,
-                host_ns,
-                applied: target,
-            },
-        );
         if let Some(sample) = self.station_info(lighthouse) {
             sink.station_info(&sample);
         }

@@ -1,4 +1,4 @@
-//! The daemon's JSON Schemas (`crates/daemon/schema/`), compiled, and a validator every
+//! The daemon's JSON Schemas (`crates/api/schema/`), compiled, and a validator every
 //! published sample goes through.
 
 use serde_json::Value;
@@ -18,18 +18,18 @@ impl PoseSchema {
     }
 }
 
-/// A compiled JSON Schema of the daemon's `schema/` directory (any sample kind).
+/// A compiled JSON Schema of `crates/api/schema/` (any sample kind).
 pub struct Schema {
     name: String,
     validator: jsonschema::Validator,
 }
 
 impl Schema {
-    /// Loads and compiles `crates/daemon/schema/<file>`; panics with the reason if it is
+    /// Loads and compiles `crates/api/schema/<file>`; panics with the reason if it is
     /// missing or not a schema.
     pub fn load(file: &str) -> Self {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("schema")
+            .join("../api/schema")
             .join(file);
         let text = std::fs::read_to_string(&path)
             .unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));

@@ -361,23 +361,29 @@ fn pipeline_with_table(tracked: u64) -> Pipeline {
     p
 }
 
-/// New-address cost: 20,000 frames, each from a new spoofed address with one random report
-/// (held as a candidate, never admitted), into a table of 0 or 4,000 tracked motes. Items =
-/// new addresses.
-#[divan::bench(args = [0, 4000], sample_count = 10)]
-fn flood_new_addresses(bencher: divan::Bencher, tracked: u64) {
-    let bytes = flood_bytes(20_000, 0x5000_0000_0000_0000);
+/// Pushes `bytes` into a pipeline with `tracked` motes, `items` counted; `added` motes more
+/// must be in its table after.
+fn bench_arrivals(bencher: divan::Bencher, tracked: u64, bytes: &[u8], items: usize, added: u64) {
     bencher
-        .counter(ItemsCount::new(20_000usize))
+        .counter(ItemsCount::new(items))
         .with_inputs(|| pipeline_with_table(tracked))
         .bench_local_values(|mut p| {
             let mut sink = CountingSink::new(&Config::default());
             for chunk in bytes.chunks(4096) {
                 p.push(0, chunk, 2, &mut sink);
             }
-            assert_eq!(p.mote_count() as u64, tracked);
+            assert_eq!(p.mote_count() as u64, tracked + added);
             p
         });
+}
+
+/// New-address cost: 20,000 frames, each from a new spoofed address with one random report
+/// (held as a candidate, never admitted), into a table of 0 or 4,000 tracked motes. Items =
+/// new addresses.
+#[divan::bench(args = [0, 4000], sample_count = 10)]
+fn flood_new_addresses(bencher: divan::Bencher, tracked: u64) {
+    let bytes = flood_bytes(20_000, 0x5000_0000_0000_0000);
+    bench_arrivals(bencher, tracked, &bytes, 20_000, 0);
 }
 
 /// Admission cost: 1,000 genuine new motes (two rounds each, admitted, tracker built, held
@@ -385,19 +391,8 @@ fn flood_new_addresses(bencher: divan::Bencher, tracked: u64) {
 #[divan::bench(args = [0, 4000], sample_count = 10)]
 fn admit_new_motes(bencher: divan::Bencher, tracked: u64) {
     let bytes = genuine_new_motes(1000, 0x6000_0000_0000_0000);
-    bencher
-        .counter(ItemsCount::new(1000usize))
-        .with_inputs(|| pipeline_with_table(tracked))
-        .bench_local_values(|mut p| {
-            let mut sink = CountingSink::new(&Config::default());
-            for chunk in bytes.chunks(4096) {
-                p.push(0, chunk, 2, &mut sink);
-            }
-            assert_eq!(p.mote_count() as u64, tracked + 1000);
-            p
-        });
+    bench_arrivals(bencher, tracked, &bytes, 1000, 1000);
 }
-
 fn main() {
     bytes_per_mote();
     reports_per_cpu_second();

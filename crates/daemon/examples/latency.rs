@@ -1,7 +1,8 @@
 //! End-to-end latency of lighthoused: from a gateway frame written into a pty to the sample
 //! arriving at a loopback Zenoh subscriber, p50/p99 printed (goal: p99 <= 1 ms).
 //!
-//! `cargo run --release -p lighthoused --example latency [-- FRAMES]`
+//! `cargo run --release -p lighthoused --example latency [-- FRAMES]` (CI runs a short
+//! debug-build run, which fails if no sample matches its frame)
 //!
 //! A simulated mote sends the paper's legacy 9-byte frames (one report each); the frames are
 //! written one at a time into the master end of a pty that the daemon reads through
@@ -222,6 +223,14 @@ summary_interval_s = 0.0
         frames.len() - warmup,
         stats.pipeline.decoded_reports,
         stats.pipeline.fixes
+    );
+    // CI runs this example: a matching that finds nothing (as when the published time
+    // changed and the frames were still matched by their sync tick) is a failure, not a figure.
+    anyhow::ensure!(
+        !angles.is_empty() && !poses.is_empty(),
+        "no sample matched its frame: {} angles, {} poses",
+        angles.len(),
+        poses.len()
     );
     report("angles sample", angles);
     report("pose sample", poses);

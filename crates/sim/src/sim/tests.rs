@@ -2,15 +2,18 @@
 //! -> `lighthouse-proto` decode, against the simulated truth.
 
 use super::*;
+use crate::receiver::Occlusion;
 use crate::scenario::MoteGroup;
 use crate::station::StationConfig;
 use crate::trajectory::TrajectoryConfig;
 use crate::truth::TruthIndex;
+use lighthouse_proto::Axis;
 use lighthouse_proto::gateway::{GatewayFrame, StreamDecoder};
 use lighthouse_proto::mac::Address;
 use lighthouse_proto::pulse::sweep_ticks_to_angle_rad;
 use lighthouse_proto::radio::{FcsMode, RadioFrame};
 use lighthouse_proto::report::{Record, ReportRepr};
+use nalgebra::Point3;
 
 /// One report decoded from the gateway bytes.
 #[derive(Debug, Clone, Copy)]
@@ -784,4 +787,13 @@ fn factory_calibration_round_trips_through_toml_and_is_validated() {
     assert!(bad.validate().is_err());
     bad.stations[1].factory_calibration.as_mut().unwrap().axes[0].tilt = 20.0;
     assert!(bad.validate().is_err());
+}
+
+#[test]
+fn approx_atan_is_close() {
+    for i in -4000..=4000 {
+        let u = i as f64 / 1000.0;
+        let err = mote::approx_image_to_angle(u) - (u.atan() + core::f64::consts::FRAC_PI_2);
+        assert!(err.abs() < 0.004, "{u}: {err}");
+    }
 }

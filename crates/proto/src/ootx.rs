@@ -26,54 +26,14 @@ pub fn crc32(data: &[u8]) -> u32 {
     CRC32.checksum(data)
 }
 
-/// IEEE 754 binary16 bits to `f32` (exact: every half is representable).
+/// IEEE 754 binary16 bits to `f32` (exact: every half is representable; a NaN stays a NaN).
 pub fn f16_to_f32(h: u16) -> f32 {
-    let sign = ((h as u32) & 0x8000) << 16;
-    let exp = ((h >> 10) & 0x1f) as u32;
-    let man = (h & 0x3ff) as u32;
-    let bits = match exp {
-        0 if man == 0 => sign,
-        // subnormal: man * 2^-24, exact in f32
-        0 => sign | (man as f32 * f32::from_bits(0x3380_0000)).to_bits(),
-        0x1f => sign | 0x7f80_0000 | (man << 13),
-        _ => sign | ((exp + 112) << 23) | (man << 13),
-    };
-    f32::from_bits(bits)
+    half::f16::from_bits(h).to_f32()
 }
 
 /// `f32` to IEEE 754 binary16 bits, rounding to nearest even; overflow gives infinity, NaN stays NaN.
 pub fn f32_to_f16(x: f32) -> u16 {
-    let b = x.to_bits();
-    let sign = ((b >> 16) & 0x8000) as u16;
-    let exp = ((b >> 23) & 0xff) as i32;
-    let man = b & 0x7f_ffff;
-    if exp == 0xff {
-        return sign
-            | 0x7c00
-            | if man != 0 {
-                0x200 | (man >> 13) as u16
-            } else {
-                0
-            };
-    }
-    let e = exp - 127 + 15;
-    if e >= 0x1f {
-        return sign | 0x7c00;
-    }
-    let round =
-        |q: u32, rem: u32, half: u32| q + u32::from(rem > half || (rem == half && q & 1 == 1));
-    if e >= 1 {
-        let v = ((e as u32) << 10) | (man >> 13);
-        // a carry out of the mantissa correctly bumps the exponent (up to infinity)
-        return sign | round(v, man & 0x1fff, 0x1000) as u16;
-    }
-    // subnormal half (or zero): value = q * 2^-24, q = M >> (14 - e) with the implicit bit
-    let shift = (14 - e) as u32;
-    if exp == 0 || shift > 24 {
-        return sign;
-    }
-    let full = man | 0x80_0000;
-    sign | round(full >> shift, full & ((1 << shift) - 1), 1 << (shift - 1)) as u16
+    half::f16::from_f32(x).to_bits()
 }
 
 /// A complete, CRC-checked OOTX frame (payload copied out; no allocation).
@@ -421,6 +381,111 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
     use std::vec::Vec;
+
+    /// The hand-written conversion the crate used before `half`, kept as the reference:
+    /// IEEE 754 binary16 bits to `f32` (exact: every half is representable).
+    fn reference_f16_to_f32(h: u16) -> f32 {
+        let sign = ((h as u32) & 0x8000) << 16;
+        let exp = ((h >> 10) & 0x1f) as u32;
+        let man = (h & 0x3ff) as u32;
+        let bits = match exp {
+            0 if man == 0 => sign,
+            // subnormal: man * 2^-24, exact in f32
+            0 => sign | (man as f32 * f32::from_bits(0x3380_0000)).to_bits(),
+            0x1f => sign | 0x7f80_0000 | (man << 13),
+            _ => sign | ((exp + 112) << 23) | (man << 13),
+        };
+        f32::from_bits(bits)
+    }
+
+    /// `f32` to IEEE 754 binary16 bits, rounding to nearest even; overflow gives infinity, NaN stays NaN.
+    fn reference_f32_to_f16(x: f32) -> u16 {
+        let b = x.to_bits();
+        let sign = ((b >> 16) & 0x8000) as u16;
+        let exp = ((b >> 23) & 0xff) as i32;
+        let man = b & 0x7f_ffff;
+        if exp == 0xff {
+            return sign
+                | 0x7c00
+                | if man != 0 {
+                    0x200 | (man >> 13) as u16
+                } else {
+                    0
+                };
+        }
+        let e = exp - 127 + 15;
+        if e >= 0x1f {
+            return sign | 0x7c00;
+        }
+        let round =
+            |q: u32, rem: u32, half: u32| q + u32::from(rem > half || (rem == half && q & 1 == 1));
+        if e >= 1 {
+            let v = ((e as u32) << 10) | (man >> 13);
+            // a carry out of the mantissa correctly bumps the exponent (up to infinity)
+            return sign | round(v, man & 0x1fff, 0x1000) as u16;
+        }
+        // subnormal half (or zero): value = q * 2^-24, q = M >> (14 - e) with the implicit bit
+        let shift = (14 - e) as u32;
+        if exp == 0 || shift > 24 {
+            return sign;
+        }
+        let full = man | 0x80_0000;
+        sign | round(full >> shift, full & ((1 << shift) - 1), 1 << (shift - 1)) as u16
+    }
+
+    #[test]
+    fn f16_matches_the_reference_on_every_pattern() {
+        for h in 0..=u16::MAX {
+            let (got, want) = (f16_to_f32(h), reference_f16_to_f32(h));
+            if want.is_nan() {
+                // A NaN stays a NaN with its sign and payload (`half` also sets the f32 quiet bit).
+                assert!(got.is_nan(), "{h:04x}");
+                assert_eq!(got.to_bits() & !0x0040_0000, want.to_bits() & !0x0040_0000);
+                assert_eq!(f32_to_f16(got), reference_f32_to_f16(want), "{h:04x}");
+            } else {
+                assert_eq!(got.to_bits(), want.to_bits(), "{h:04x}");
+            }
+        }
+        // f32 -> f16 on values around every half (exact, ties, between) and the f32 specials.
+        let mut probes = vec![
+            0.0,
+            -0.0,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            -f32::NAN,
+        ];
+        probes.extend([
+            f32::MAX,
+            f32::MIN_POSITIVE,
+            1e-30,
+            65519.0,
+            65520.0,
+            70000.0,
+        ]);
+        probes.push(f32::from_bits(0x7f80_0001)); // a signalling NaN
+        for h in 0..=u16::MAX {
+            let f = reference_f16_to_f32(h);
+            if !f.is_finite() {
+                continue;
+            }
+            let bits = f.to_bits();
+            probes.extend([
+                f,
+                f32::from_bits(bits + 1),
+                f32::from_bits(bits.wrapping_sub(1)),
+            ]);
+            probes.extend([f32::from_bits(bits + 0x1000), f32::from_bits(bits | 0xfff)]);
+        }
+        for x in probes {
+            assert_eq!(
+                f32_to_f16(x),
+                reference_f32_to_f16(x),
+                "{x:e} ({:08x})",
+                x.to_bits()
+            );
+        }
+    }
 
     fn sample_info() -> BaseStationInfo {
         BaseStationInfo {

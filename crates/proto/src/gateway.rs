@@ -17,7 +17,7 @@
 //! a callback; a frame longer than `N` is reported as [`Error::TooLong`] and skipped.
 
 use crate::radio::{FcsMode, RadioFrame};
-use crate::{Error, Result};
+use crate::{Error, Hex, Result};
 
 /// HDLC flag byte.
 pub const HDLC_FLAG: u8 = 0x7E;
@@ -158,6 +158,44 @@ impl<'a> GatewayFrame<'a> {
             kind => GatewayFrame::Unknown { kind, body },
         })
     }
+}
+
+/// `sniffer ch=C psdu=HEX`, `data HEX`, `status HEX`, `log L TEXT` (the level byte as a
+/// character, the text decoded lossily, trailing whitespace trimmed) or `unknown-frame type=0xKK
+/// HEX`.
+impl core::fmt::Display for GatewayFrame<'_> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match *self {
+            GatewayFrame::Sniffer(s) => write!(f, "sniffer ch={} psdu={}", s.channel, Hex(s.psdu)),
+            GatewayFrame::Data(body) => write!(f, "data {}", Hex(body)),
+            GatewayFrame::Status(body) => write!(f, "status {}", Hex(body)),
+            GatewayFrame::Log { level, text } => {
+                write!(f, "log {} ", char::from(level))?;
+                write_lossy_trimmed(f, text)
+            }
+            GatewayFrame::Unknown { kind, body } => {
+                write!(f, "unknown-frame type=0x{kind:02x} {}", Hex(body))
+            }
+        }
+    }
+}
+
+/// `text` as `String::from_utf8_lossy(text).trim_end()` would give it, without allocating.
+fn write_lossy_trimmed(f: &mut core::fmt::Formatter<'_>, text: &[u8]) -> core::fmt::Result {
+    use core::fmt::Write as _;
+    let mut chunks = text.utf8_chunks().peekable();
+    while let Some(chunk) = chunks.next() {
+        let last = chunks.peek().is_none();
+        if last && chunk.invalid().is_empty() {
+            // only the end of the text can be trimmed: a replacement character is no whitespace
+            return f.write_str(chunk.valid().trim_end());
+        }
+        f.write_str(chunk.valid())?;
+        if !chunk.invalid().is_empty() {
+            f.write_char(char::REPLACEMENT_CHARACTER)?;
+        }
+    }
+    Ok(())
 }
 
 const fn special_table(xonxoff: bool) -> [bool; 256] {

@@ -4,7 +4,10 @@
 //! bytes 1-4 sync time u32 LE, bytes 5-8 laser time u32 LE. The IMU packet: byte 0 = 105,
 //! accel x/y/z and gyro x/y/z as i16 LE, then a u32 LE timestamp. No address, no counter.
 
-use crate::{Axis, Error, Result};
+use core::fmt;
+
+use crate::pulse::sweep_ticks_to_angle_rad;
+use crate::{Axis, Error, FmtFn, LighthouseName, Result};
 
 /// Byte ranges of the legacy packets.
 pub mod field {
@@ -189,6 +192,46 @@ impl LegacyRepr {
     }
 }
 
+impl LegacyRepr {
+    /// Ticks from sync to laser (wrapping).
+    pub const fn sweep_ticks(&self) -> u32 {
+        self.laser_ticks.wrapping_sub(self.sync_ticks)
+    }
+
+    /// The packet as `lighthouse decode` prints it, with the sweep also as an angle (degrees) at
+    /// the mote's tick rate: `lh=B az sync=S laser=L sweep=W angle_deg=A.AAAA`.
+    pub fn display_with_angle(&self, tick_hz: f64) -> impl fmt::Display + '_ {
+        FmtFn(move |f: &mut fmt::Formatter<'_>| self.write(f, Some(tick_hz)))
+    }
+
+    fn write(&self, f: &mut fmt::Formatter<'_>, tick_hz: Option<f64>) -> fmt::Result {
+        let sweep = self.sweep_ticks();
+        write!(
+            f,
+            "lh={} {} sync={} laser={} sweep={sweep}",
+            LighthouseName(self.lighthouse),
+            self.axis,
+            self.sync_ticks,
+            self.laser_ticks,
+        )?;
+        match tick_hz {
+            Some(hz) => write!(
+                f,
+                " angle_deg={:.4}",
+                sweep_ticks_to_angle_rad(sweep, hz).to_degrees()
+            ),
+            None => Ok(()),
+        }
+    }
+}
+
+/// `lh=B az sync=S laser=L sweep=W` (sweep = laser - sync, wrapping).
+impl fmt::Display for LegacyRepr {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        self.write(f, None)
+    }
+}
+
 /// One IMU sample in the later SCuM branch's packet (type 105).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct LegacyImuRepr {
@@ -224,6 +267,17 @@ impl LegacyImuRepr {
         packet.set_kind(IMU_KIND);
         packet.set_imu(self.accel, self.gyro);
         packet.set_imu_ticks(self.ticks);
+    }
+}
+
+/// `accel=[x, y, z] gyro=[x, y, z] ticks=T`.
+impl fmt::Display for LegacyImuRepr {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "accel={:?} gyro={:?} ticks={}",
+            self.accel, self.gyro, self.ticks
+        )
     }
 }
 

@@ -4,6 +4,7 @@
 #![deny(missing_docs)]
 
 pub mod gateway;
+pub mod host;
 pub mod legacy;
 pub mod mac;
 pub mod ootx;
@@ -31,6 +32,48 @@ impl Axis {
     /// The axis bit as a number (0 azimuth, 1 elevation).
     pub const fn index(self) -> usize {
         self as usize
+    }
+}
+
+/// `az` or `el`, as `lighthouse decode` prints an axis.
+impl core::fmt::Display for Axis {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(match self {
+            Axis::Azimuth => "az",
+            Axis::Elevation => "el",
+        })
+    }
+}
+
+/// A lighthouse index shown as its letter (0 = `A` .. 25 = `Z`), or as the number past `Z`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct LighthouseName(pub u8);
+
+impl core::fmt::Display for LighthouseName {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self.0 {
+            i @ 0..26 => write!(f, "{}", char::from(b'A' + i)),
+            i => write!(f, "{i}"),
+        }
+    }
+}
+
+/// Bytes shown as lowercase hex, two digits each, no separator.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Hex<'a>(pub &'a [u8]);
+
+impl core::fmt::Display for Hex<'_> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        self.0.iter().try_for_each(|b| write!(f, "{b:02x}"))
+    }
+}
+
+/// A closure as a `Display` (`core::fmt::from_fn` is newer than the crate's minimum Rust).
+pub(crate) struct FmtFn<F>(pub(crate) F);
+
+impl<F: Fn(&mut core::fmt::Formatter<'_>) -> core::fmt::Result> core::fmt::Display for FmtFn<F> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        (self.0)(f)
     }
 }
 

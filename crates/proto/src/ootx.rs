@@ -258,6 +258,17 @@ pub struct RotorCalibration {
     pub gibmag: f32,
 }
 
+/// `phase:P,tilt:T,curve:C,gibphase:G,gibmag:M` (the float16 values as `f32`s).
+impl core::fmt::Display for RotorCalibration {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(
+            f,
+            "phase:{},tilt:{},curve:{},gibphase:{},gibmag:{}",
+            self.phase, self.tilt, self.curve, self.gibphase, self.gibmag
+        )
+    }
+}
+
 /// The v6 base-station info block (33 bytes, little-endian; float16 calibration values).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct BaseStationInfo {

@@ -336,3 +336,12 @@ proptest! {
         prop_assert_eq!(s.errors(), errs);
     }
 }
+
+proptest! {
+    #[test]
+    fn log_text_displays_as_lossy_trimmed_utf8(text in proptest::collection::vec(prop_oneof![any::<u8>(), Just(b' '), Just(b'\n'), Just(0xC3), Just(0xA9)], 0..24)) {
+        let frame = GatewayFrame::Log { level: kind::INFO, text: &text };
+        let expect = std::format!("log I {}", std::string::String::from_utf8_lossy(&text).trim_end());
+        prop_assert_eq!(std::format!("{frame}"), expect);
+    }
+}

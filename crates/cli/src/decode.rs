@@ -7,10 +7,9 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use lighthouse_proto::gateway::{GatewayFrame, StreamDecoder};
-use lighthouse_proto::radio::{FcsMode, RadioFrame};
-use lighthouse_proto::report::{Record, StationInfoRepr};
-use lighthouse_proto::{Axis, pulse};
+use lighthouse_proto::Hex;
+use lighthouse_proto::host::{self, Event, Sender};
+use lighthouse_proto::radio::FcsMode;
 
 /// Arguments of `lighthouse decode`.
 #[derive(clap::Args, Debug)]
@@ -94,69 +93,28 @@ impl std::fmt::Display for Counters {
 
 /// Gateway bytes in, printed lines and counters out.
 pub struct Decoder {
-    stream: StreamDecoder,
-    fcs: FcsMode,
+    decoder: host::Decoder,
     tick_hz: f64,
     counters: Counters,
 }
 
-fn lighthouse_name(index: u8) -> String {
-    if index < 26 {
-        char::from(b'A' + index).to_string()
-    } else {
-        index.to_string()
+/// `mote=ADDRESS seq=N` (`seq=-` when the frame suppresses its sequence number).
+fn sender_fields(sender: &Sender) -> String {
+    match sender.seq {
+        Some(seq) => format!("mote={} seq={seq}", sender.address),
+        None => format!("mote={} seq=-", sender.address),
     }
-}
-
-fn axis_name(axis: Axis) -> &'static str {
-    match axis {
-        Axis::Azimuth => "az",
-        Axis::Elevation => "el",
-    }
-}
-
-/// One base station's info block on one line: identity, then each rotor's factory calibration
-/// (radians, as OOTX sends them).
-fn station_info_line(mote: &str, seq: &str, s: &StationInfoRepr) -> String {
-    let i = &s.info;
-    let mut line = format!(
-        "station-info mote={mote} seq={seq} lh={} id={:08x} fw={} proto={} hw={} mode={} \
-         faults={} unlock={} accel={},{},{}",
-        lighthouse_name(s.lighthouse),
-        i.id,
-        i.firmware_version(),
-        i.protocol_version(),
-        i.hw_version,
-        lighthouse_name(i.mode_current),
-        i.sys_faults,
-        i.sys_unlock_count,
-        i.accel_dir[0],
-        i.accel_dir[1],
-        i.accel_dir[2],
-    );
-    for (axis, c) in i.fcal.iter().enumerate() {
-        line.push_str(&format!(
-            " fcal{axis}=phase:{},tilt:{},curve:{},gibphase:{},gibmag:{}",
-            c.phase, c.tilt, c.curve, c.gibphase, c.gibmag
-        ));
-    }
-    line
-}
-
-fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 impl Decoder {
     /// A decoder; `check_fcs` checks the 802.15.4 FCS, `tick_hz` converts sweeps to degrees.
     pub fn new(check_fcs: bool, tick_hz: f64) -> Self {
         Decoder {
-            stream: StreamDecoder::new(),
-            fcs: if check_fcs {
+            decoder: host::Decoder::new(if check_fcs {
                 FcsMode::Check
             } else {
                 FcsMode::Ignore
-            },
+            }),
             tick_hz,
             counters: Counters::default(),
         }
@@ -170,129 +128,88 @@ impl Decoder {
     /// Decodes a chunk of bytes (any chunking); each frame, report and error becomes one line
     /// passed to `line`.
     pub fn push(&mut self, bytes: &[u8], mut line: impl FnMut(String)) {
-        self.counters.bytes += bytes.len() as u64;
-        let fcs = self.fcs;
         let tick_hz = self.tick_hz;
-        let mut counters = self.counters;
-        let angle = |sweep: u32| pulse::sweep_ticks_to_angle_rad(sweep, tick_hz).to_degrees();
-        self.stream.push(bytes, |frame| {
-            let frame = match frame {
-                Ok(frame) => frame,
-                Err(err) => {
-                    counters.bad_frames += 1;
-                    line(format!("bad-frame {err}"));
-                    return;
-                }
-            };
-            counters.frames += 1;
-            match frame {
-                GatewayFrame::Sniffer(sniffed) => {
-                    counters.sniffed += 1;
-                    match RadioFrame::parse(sniffed.psdu, fcs) {
-                        Err(err) => {
-                            counters.bad_radio += 1;
-                            line(format!(
-                                "bad-radio ch={} {err} psdu={}",
-                                sniffed.channel,
-                                hex(sniffed.psdu)
-                            ));
-                        }
-                        Ok(RadioFrame::Legacy(r)) => {
-                            counters.legacy += 1;
-                            let sweep = r.laser_ticks.wrapping_sub(r.sync_ticks);
-                            line(format!(
-                                "legacy ch={} lh={} {} sync={} laser={} sweep={} angle_deg={:.4}",
-                                sniffed.channel,
-                                lighthouse_name(r.lighthouse),
-                                axis_name(r.axis),
-                                r.sync_ticks,
-                                r.laser_ticks,
-                                sweep,
-                                angle(sweep)
-                            ));
-                        }
-                        Ok(RadioFrame::LegacyImu(imu)) => {
-                            counters.legacy_imu += 1;
-                            line(format!(
-                                "legacy-imu ch={} accel={:?} gyro={:?} ticks={}",
-                                sniffed.channel, imu.accel, imu.gyro, imu.ticks
-                            ));
-                        }
-                        Ok(RadioFrame::Framed { mac, payload }) => {
-                            counters.framed += 1;
-                            let mote = mac.src_addr.to_string();
-                            let seq = mac
-                                .sequence_number
-                                .map(|s| s.to_string())
-                                .unwrap_or_else(|| "-".into());
-                            for record in payload.records() {
-                                match record {
-                                    Ok(Record::Report(r)) => {
-                                        counters.reports += 1;
-                                        let ootx = match r.ootx_bit {
-                                            Some(true) => " ootx=1",
-                                            Some(false) => " ootx=0",
-                                            None => "",
-                                        };
-                                        line(format!(
-                                            "report mote={mote} seq={seq} lh={} {} sync={} sweep={} angle_deg={:.4}{ootx}",
-                                            lighthouse_name(r.lighthouse),
-                                            axis_name(r.axis),
-                                            r.sync_ticks,
-                                            r.sweep_ticks,
-                                            angle(r.sweep_ticks)
-                                        ));
-                                    }
-                                    Ok(Record::Imu(imu)) => {
-                                        counters.imu += 1;
-                                        line(format!(
-                                            "imu mote={mote} seq={seq} accel={:?} gyro={:?} ticks={}",
-                                            imu.accel, imu.gyro, imu.ticks
-                                        ));
-                                    }
-                                    Ok(Record::StationInfo(info)) => {
-                                        counters.station_info += 1;
-                                        line(station_info_line(&mote, &seq, &info));
-                                    }
-                                    Ok(Record::Unknown { kind }) => {
-                                        counters.bad_records += 1;
-                                        line(format!(
-                                            "unknown-record mote={mote} seq={seq} type={kind}"
-                                        ));
-                                    }
-                                    Err(err) => {
-                                        counters.bad_records += 1;
-                                        line(format!("bad-record mote={mote} seq={seq} {err}"));
-                                        break;
-                                    }
-                                }
-                            }
-                        }
-                    }
-                }
-                GatewayFrame::Status(body) => {
-                    counters.other += 1;
-                    line(format!("status {}", hex(body)));
-                }
-                GatewayFrame::Data(body) => {
-                    counters.other += 1;
-                    line(format!("data {}", hex(body)));
-                }
-                GatewayFrame::Log { level, text } => {
-                    counters.other += 1;
+        let c = &mut self.counters;
+        c.bytes += bytes.len() as u64;
+        // After a bad record the rest of its frame is not shown. A frame's record events come
+        // in the same `push` as the frame's own event.
+        let mut skip_records = false;
+        self.decoder.push(bytes, |event| {
+            if event.is_gateway_frame() {
+                c.frames += 1;
+                skip_records = false;
+            }
+            if event.sniffed().is_some() {
+                c.sniffed += 1;
+            }
+            match event {
+                Event::GatewayCrcError => {
+                    c.bad_frames += 1;
                     line(format!(
-                        "log {} {}",
-                        char::from(level),
-                        String::from_utf8_lossy(text).trim_end()
+                        "bad-frame {}",
+                        lighthouse_proto::Error::BadChecksum
                     ));
                 }
-                GatewayFrame::Unknown { kind, body } => {
-                    counters.other += 1;
-                    line(format!("unknown-frame type=0x{kind:02x} {}", hex(body)));
+                Event::GatewayFramingError(err) => {
+                    c.bad_frames += 1;
+                    line(format!("bad-frame {err}"));
+                }
+                Event::Gateway(frame) => {
+                    c.other += 1;
+                    line(frame.to_string());
+                }
+                Event::RadioError { sniffed, error } => {
+                    c.bad_radio += 1;
+                    line(format!(
+                        "bad-radio ch={} {error} psdu={}",
+                        sniffed.channel,
+                        Hex(sniffed.psdu)
+                    ));
+                }
+                Event::Legacy { sniffed, report } => {
+                    c.legacy += 1;
+                    line(format!(
+                        "legacy ch={} {}",
+                        sniffed.channel,
+                        report.display_with_angle(tick_hz)
+                    ));
+                }
+                Event::LegacyImu { sniffed, imu } => {
+                    c.legacy_imu += 1;
+                    line(format!("legacy-imu ch={} {imu}", sniffed.channel));
+                }
+                Event::Frame { .. } | Event::Unaddressed { .. } => c.framed += 1,
+                _ if skip_records => {}
+                Event::Report { sender, report } => {
+                    c.reports += 1;
+                    line(format!(
+                        "report {} {}",
+                        sender_fields(&sender),
+                        report.display_with_angle(tick_hz)
+                    ));
+                }
+                Event::Imu { sender, imu } => {
+                    c.imu += 1;
+                    line(format!("imu {} {imu}", sender_fields(&sender)));
+                }
+                Event::StationInfo { sender, info } => {
+                    c.station_info += 1;
+                    line(format!("station-info {} {info}", sender_fields(&sender)));
+                }
+                Event::UnknownRecord { sender, kind } => {
+                    c.bad_records += 1;
+                    line(format!(
+                        "unknown-record {} type={kind}",
+                        sender_fields(&sender)
+                    ));
+                }
+                Event::RecordError { sender, error } => {
+                    c.bad_records += 1;
+                    line(format!("bad-record {} {error}", sender_fields(&sender)));
+                    skip_records = true;
                 }
             }
         });
-        self.counters = counters;
     }
 }
 
@@ -369,6 +286,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use lighthouse_proto::report::{Record, StationInfoRepr};
     use lighthouse_sim::{Scenario, Simulation};
 
     fn sim_bytes(seconds: f64) -> Vec<u8> {
@@ -471,5 +389,159 @@ mod tests {
         );
         // At most the flipped frame (and its neighbour if the flip hit a flag) is lost.
         assert!(c.framed + 2 >= good.framed, "{c} vs {good}");
+    }
+
+    /// One stream with a line of every kind.
+    fn every_kind() -> Vec<u8> {
+        use lighthouse_proto::legacy::{LegacyImuRepr, LegacyRepr};
+        use lighthouse_proto::ootx::BaseStationInfo;
+        use lighthouse_proto::report::{ImuRepr, ReportRepr};
+        use lighthouse_proto::{Axis, gateway, mac, radio};
+        let mut wire = vec![0x00, 0x42];
+        let mut buf = [0u8; 600];
+        for (kind, body) in [
+            (gateway::kind::INFO, &b"\x00\x01hello \xff world \n"[..]),
+            (gateway::kind::STATUS, &[1, 2, 3][..]),
+            (gateway::kind::DATA, &[][..]),
+            (b'Z', &[0xAB][..]),
+        ] {
+            let n = gateway::encode_frame(kind, &[body], true, &mut buf).unwrap();
+            wire.extend_from_slice(&buf[..n]);
+        }
+        let n = gateway::encode_frame(gateway::kind::DATA, &[&[9, 9]], true, &mut buf).unwrap();
+        let mut bad = buf[..n].to_vec();
+        bad[2] ^= 1;
+        wire.extend(bad);
+        let mut sniff = |psdu: &[u8], wire: &mut Vec<u8>| {
+            let n = gateway::encode_sniffer(1, psdu, 17, &mut buf).unwrap();
+            wire.extend_from_slice(&buf[..n]);
+        };
+        let mut p = [0u8; 127];
+        let legacy = LegacyRepr {
+            lighthouse: 1,
+            axis: Axis::Elevation,
+            sync_ticks: 100,
+            laser_ticks: 20_100,
+        };
+        let n = radio::emit_legacy(&legacy, &mut p).unwrap();
+        sniff(&p[..n], &mut wire);
+        let imu = LegacyImuRepr {
+            accel: [1, -2, 3],
+            gyro: [0, 5, -6],
+            ticks: 9,
+        };
+        let n = radio::emit_legacy_imu(&imu, &mut p).unwrap();
+        sniff(&p[..n], &mut wire);
+        sniff(&[0x41, 0x88, 0x00, 0x01], &mut wire);
+        let report = |lighthouse, ootx_bit| {
+            Record::Report(ReportRepr {
+                lighthouse,
+                axis: Axis::Azimuth,
+                sync_ticks: 5,
+                sweep_ticks: 30_000,
+                ootx_bit,
+            })
+        };
+        let mut records = Vec::new();
+        for r in [
+            report(0, Some(true)),
+            report(27, Some(false)),
+            report(2, None),
+            Record::Imu(ImuRepr {
+                accel: [4, 5, 6],
+                gyro: [-1, -2, -3],
+                ticks: 77,
+            }),
+            Record::StationInfo(StationInfoRepr {
+                lighthouse: 0,
+                info: BaseStationInfo {
+                    fw_version: 6,
+                    ..BaseStationInfo::default()
+                },
+            }),
+        ] {
+            let mut b = [0u8; 64];
+            let n = r.emit(&mut b).unwrap();
+            records.extend_from_slice(&b[..n]);
+        }
+        records.extend_from_slice(&[0x7F, 0x00, 0x01, 0x01, 0x00]);
+        let mut b = [0u8; 64];
+        let n = report(1, None).emit(&mut b).unwrap();
+        records.extend_from_slice(&b[..n]);
+        for (mac, records) in [
+            (
+                mac::Repr::broadcast_data(0xCAFE, 0x0123_4567_89AB_CDEF, 9),
+                &records[..],
+            ),
+            (
+                mac::Repr {
+                    src_addr: mac::Address::Short(0xBEEF),
+                    sequence_number: None,
+                    ..mac::Repr::broadcast_data(0xCAFE, 0, 0)
+                },
+                &records[..records.len() - 5 - n],
+            ),
+            (
+                mac::Repr {
+                    src_addr: mac::Address::Absent,
+                    ..mac::Repr::broadcast_data(0xCAFE, 0, 3)
+                },
+                &[0x01, 0x01, 0x00][..],
+            ),
+        ] {
+            let h = mac.emit(&mut p).unwrap();
+            let mut psdu = p[..h].to_vec();
+            psdu.push(1);
+            psdu.extend_from_slice(records);
+            psdu.extend_from_slice(&[0, 0]);
+            sniff(&psdu, &mut wire);
+        }
+        wire
+    }
+
+    /// The lines and counters of a stream with every kind of line (`lighthouse decode`'s output
+    /// format, as it was before the decoding moved to `lighthouse_proto::host`).
+    #[test]
+    fn every_kind_of_line() {
+        let (c, lines) = decode(&every_kind(), 7);
+        let mote = "mote=0123456789abcdef seq=9";
+        let short = "mote=beef seq=-";
+        let zero_info = "lh=A id=00000000 fw=0 proto=6 hw=0 mode=A faults=0 unlock=0 accel=0,0,0 \
+                         fcal0=phase:0,tilt:0,curve:0,gibphase:0,gibmag:0 \
+                         fcal1=phase:0,tilt:0,curve:0,gibphase:0,gibmag:0";
+        let reports = [
+            "lh=A az sync=5 sweep=30000 angle_deg=59.8891 ootx=1",
+            "lh=27 az sync=5 sweep=30000 angle_deg=59.8891 ootx=0",
+            "lh=C az sync=5 sweep=30000 angle_deg=59.8891",
+        ];
+        let mut expect = vec![
+            "log I \u{0}\u{1}hello \u{fffd} world".to_string(),
+            "status 010203".into(),
+            "data ".into(),
+            "unknown-frame type=0x5a ab".into(),
+            "bad-frame checksum mismatch".into(),
+            "legacy ch=17 lh=B el sync=100 laser=20100 sweep=20000 angle_deg=39.9261".into(),
+            "legacy-imu ch=17 accel=[1, -2, 3] gyro=[0, 5, -6] ticks=9".into(),
+            "bad-radio ch=17 input truncated psdu=41880001".into(),
+        ];
+        for who in [mote, short] {
+            expect.extend(reports.iter().map(|r| format!("report {who} {r}")));
+            expect.push(format!(
+                "imu {who} accel=[4, 5, 6] gyro=[-1, -2, -3] ticks=77"
+            ));
+            expect.push(format!("station-info {who} {zero_info}"));
+            if who == mote {
+                expect.push(format!("unknown-record {mote} type=127"));
+                // the record after a bad one is not shown
+                expect.push(format!("bad-record {mote} malformed field or length"));
+            }
+        }
+        expect.push("bad-record mote=absent seq=3 malformed field or length".into());
+        assert_eq!(lines, expect);
+        assert_eq!(
+            c.to_string(),
+            "bytes=378 frames=10 bad_frames=1 sniffed=6 bad_radio=1 legacy=1 legacy_imu=1 \
+             framed=3 reports=6 imu=2 station_info=2 bad_records=3 other=4"
+        );
     }
 }

@@ -1,12 +1,12 @@
 //! Gateway bytes -> sweep reports: the proto crate's HDLC stream decoder, then the 802.15.4
 //! frame (framed form with the mote's address, or the paper's legacy 9-byte form mapped to the
-//! gateway's configured mote id), then the reports and base-station info blocks inside. Every
-//! bad piece is counted.
+//! gateway's configured mote id), then the reports and base-station info blocks inside, all by
+//! `lighthouse_proto::host`. Every bad piece is counted here.
 use lighthouse_proto::Axis;
-use lighthouse_proto::gateway::{GatewayFrame, StreamDecoder};
+use lighthouse_proto::host::{self, Event, Sender};
 use lighthouse_proto::mac::Address;
-use lighthouse_proto::radio::{FcsMode, RadioFrame};
-use lighthouse_proto::report::{Record, StationInfoRepr};
+use lighthouse_proto::radio::FcsMode;
+use lighthouse_proto::report::StationInfoRepr;
 
 use crate::MoteId;
 use crate::stats::PipelineCounters;
@@ -48,9 +48,17 @@ pub(crate) enum Decoded {
 
 /// The decoder of one gateway's byte stream.
 pub(crate) struct GatewayDecoder {
-    stream: StreamDecoder,
+    decoder: host::Decoder,
     legacy_mote: MoteId,
-    fcs: FcsMode,
+}
+
+/// The mote of a framed frame's sender (`None` for a frame without a source address).
+fn mote_of(sender: &Sender) -> Option<MoteId> {
+    match sender.address {
+        Address::Extended(a) => Some(MoteId::Extended(a)),
+        Address::Short(a) => Some(MoteId::Short(a)),
+        Address::Absent => None,
+    }
 }
 
 impl GatewayDecoder {
@@ -58,13 +66,12 @@ impl GatewayDecoder {
     /// two trailing MAC bytes are a real FCS (OpenWSN's sniffer leaves them stale).
     pub(crate) fn new(legacy_mote: MoteId, check_fcs: bool) -> Self {
         GatewayDecoder {
-            stream: StreamDecoder::new(),
-            legacy_mote,
-            fcs: if check_fcs {
+            decoder: host::Decoder::new(if check_fcs {
                 FcsMode::Check
             } else {
                 FcsMode::Ignore
-            },
+            }),
+            legacy_mote,
         }
     }
 
@@ -77,90 +84,70 @@ impl GatewayDecoder {
     ) {
         counters.bytes += bytes.len() as u64;
         let legacy_mote = self.legacy_mote;
-        let fcs = self.fcs;
-        self.stream.push(bytes, |frame| match frame {
-            Ok(GatewayFrame::Sniffer(sniffed)) => {
+        self.decoder.push(bytes, |event| {
+            if event.is_gateway_frame() {
                 counters.frames += 1;
-                decode_psdu(sniffed.psdu, fcs, legacy_mote, counters, &mut out);
             }
-            Ok(_) => {
-                counters.frames += 1;
-                counters.unknown_frames += 1;
+            match event {
+                Event::Gateway(_) => counters.unknown_frames += 1,
+                Event::GatewayCrcError => counters.crc_errors += 1,
+                Event::GatewayFramingError(_) => counters.framing_errors += 1,
+                Event::RadioError { .. } | Event::Unaddressed { .. } => counters.radio_errors += 1,
+                Event::Legacy { .. } | Event::LegacyImu { .. } => {
+                    file(legacy_mote, &event, counters, &mut out);
+                }
+                Event::Frame { sender, .. }
+                | Event::Report { sender, .. }
+                | Event::Imu { sender, .. }
+                | Event::StationInfo { sender, .. }
+                | Event::UnknownRecord { sender, .. }
+                | Event::RecordError { sender, .. } => {
+                    // The records of a frame without a source address are not filed: the frame
+                    // counted once, as a radio error.
+                    if let Some(mote) = mote_of(&sender) {
+                        file(mote, &event, counters, &mut out);
+                    }
+                }
             }
-            Err(lighthouse_proto::Error::BadChecksum) => counters.crc_errors += 1,
-            Err(_) => counters.framing_errors += 1,
         });
     }
 }
 
-/// Decodes one sniffed PSDU (MAC bytes including the two FCS slots).
-fn decode_psdu(
-    psdu: &[u8],
-    fcs: FcsMode,
-    legacy_mote: MoteId,
+/// Counts and passes on one item of `mote`.
+fn file(
+    mote: MoteId,
+    event: &Event<'_>,
     counters: &mut PipelineCounters,
     out: &mut impl FnMut(Decoded),
 ) {
-    match RadioFrame::parse(psdu, fcs) {
-        Ok(RadioFrame::Legacy(legacy)) => {
-            counters.decoded_reports += 1;
-            out(Decoded::Report {
-                mote: legacy_mote,
-                lighthouse: legacy.lighthouse,
-                axis: legacy.axis,
-                sync_ticks: legacy.sync_ticks,
-                sweep_ticks: legacy.laser_ticks.wrapping_sub(legacy.sync_ticks),
-            });
-        }
-        Ok(RadioFrame::LegacyImu(_)) => {
+    if let Some(sweep) = event.sweep() {
+        counters.decoded_reports += 1;
+        return out(Decoded::Report {
+            mote,
+            lighthouse: sweep.lighthouse,
+            axis: sweep.axis,
+            sync_ticks: sweep.sync_ticks,
+            sweep_ticks: sweep.sweep_ticks,
+        });
+    }
+    match *event {
+        Event::Frame { sender, .. } => out(Decoded::Frame {
+            mote,
+            seq: sender.seq,
+        }),
+        Event::Imu { .. } | Event::LegacyImu { .. } => {
             counters.imu_records += 1;
             out(Decoded::Imu);
         }
-        Ok(RadioFrame::Framed { mac, payload }) => {
-            let mote = match mac.src_addr {
-                Address::Extended(a) => MoteId::Extended(a),
-                Address::Short(a) => MoteId::Short(a),
-                Address::Absent => {
-                    counters.radio_errors += 1;
-                    return;
-                }
-            };
-            out(Decoded::Frame {
-                mote,
-                seq: mac.sequence_number,
-            });
-            for record in payload.records() {
-                match record {
-                    Ok(Record::Report(report)) => {
-                        counters.decoded_reports += 1;
-                        out(Decoded::Report {
-                            mote,
-                            lighthouse: report.lighthouse,
-                            axis: report.axis,
-                            sync_ticks: report.sync_ticks,
-                            sweep_ticks: report.sweep_ticks,
-                        });
-                    }
-                    Ok(Record::Imu(_)) => {
-                        counters.imu_records += 1;
-                        out(Decoded::Imu);
-                    }
-                    Ok(Record::StationInfo(info)) => {
-                        counters.station_info_received += 1;
-                        out(Decoded::StationInfo { mote, info });
-                    }
-                    Ok(Record::Unknown { .. }) => counters.unknown_records += 1,
-                    Err(lighthouse_proto::Error::Truncated) => {
-                        // A truncated record ends the payload: the rest cannot be framed.
-                        counters.radio_errors += 1;
-                        break;
-                    }
-                    // A record too short for its type, or an info block of another version: the
-                    // records after it are still framed.
-                    Err(_) => counters.radio_errors += 1,
-                }
-            }
+        Event::StationInfo { info, .. } => {
+            counters.station_info_received += 1;
+            out(Decoded::StationInfo { mote, info });
         }
-        Err(_) => counters.radio_errors += 1,
+        Event::UnknownRecord { .. } => counters.unknown_records += 1,
+        // A truncated record ends the payload (nothing of the frame follows it); after a record
+        // too short for its type, or an info block of another version, the frame's other
+        // records still come.
+        Event::RecordError { .. } => counters.radio_errors += 1,
+        _ => {}
     }
 }

@@ -592,128 +592,12 @@ pub fn plot(
 }
 
 /// `eval --sim`: runs a scenario, decodes the virtual gateway's bytes with `lighthouse-proto`
-/// (the same path as real bytes), and scores one mote against the simulator's truth.
+/// (the same path as real bytes), and scores one mote against the simulator's truth
+/// ([`lighthouse_eval::sim`]).
 mod sim_source {
     use super::*;
-    use lighthouse_eval::{EvalMeasurement, TruthSource};
-    use lighthouse_geometry::FactoryCalibration;
-    use lighthouse_proto::gateway::{GatewayFrame, StreamDecoder};
-    use lighthouse_proto::mac::Address;
-    use lighthouse_proto::radio::{FcsMode, RadioFrame};
-    use lighthouse_proto::report::Record;
-    use lighthouse_proto::{Axis, pulse};
-    use lighthouse_sim::{Scenario, Simulation, TruthIndex};
-    use nalgebra::Point3;
-
-    /// The SCuM timer's nominal rate (FACTS.md section 3): where the clock estimate starts.
-    const NOMINAL_TICK_HZ: f64 = 10.0e6;
-
-    /// One decoded report of the scored mote.
-    #[derive(Debug, Clone, Copy)]
-    struct Report {
-        lighthouse: u8,
-        axis: Axis,
-        sync_ticks: u32,
-        sweep_ticks: u32,
-    }
-
-    /// Decodes every report of mote `address` (legacy frames count when `single_mote`), and
-    /// the factory calibration of each lighthouse from the station-info records of any mote
-    /// (the last one decoded).
-    fn decode(
-        bytes: &[u8],
-        address: u64,
-        single_mote: bool,
-    ) -> (Vec<Report>, usize, Vec<Option<FactoryCalibration>>) {
-        let mut reports = Vec::new();
-        let mut stations: Vec<Option<FactoryCalibration>> = Vec::new();
-        let mut bad = 0;
-        let mut decoder: StreamDecoder = StreamDecoder::new();
-        decoder.push(bytes, |frame| {
-            let Ok(GatewayFrame::Sniffer(sniffed)) = frame else {
-                bad += usize::from(frame.is_err());
-                return;
-            };
-            match sniffed.radio_frame(FcsMode::Ignore) {
-                Ok(RadioFrame::Framed { mac, payload }) => {
-                    let scored = mac.src_addr == Address::Extended(address);
-                    for record in payload.records() {
-                        match record {
-                            Ok(Record::StationInfo(si)) => {
-                                let k = usize::from(si.lighthouse);
-                                if stations.len() <= k {
-                                    stations.resize(k + 1, None);
-                                }
-                                stations[k] = Some(FactoryCalibration::from_rotors(&si.info.fcal));
-                            }
-                            _ if !scored => {}
-                            Ok(Record::Report(r)) => reports.push(Report {
-                                lighthouse: r.lighthouse,
-                                axis: r.axis,
-                                sync_ticks: r.sync_ticks,
-                                sweep_ticks: r.sweep_ticks,
-                            }),
-                            Ok(_) => {}
-                            Err(_) => bad += 1,
-                        }
-                    }
-                }
-                Ok(RadioFrame::Legacy(r)) if single_mote => reports.push(Report {
-                    lighthouse: r.lighthouse,
-                    axis: r.axis,
-                    sync_ticks: r.sync_ticks,
-                    sweep_ticks: r.laser_ticks.wrapping_sub(r.sync_ticks),
-                }),
-                Ok(_) => {}
-                Err(_) => bad += 1,
-            }
-        });
-        (reports, bad, stations)
-    }
-
-    /// The simulator's truth, asked in truth time (= simulated time, via the mote-time pairs of
-    /// the decoded reports).
-    struct SimTruth {
-        index: TruthIndex,
-        address: u64,
-        /// (mote time s, simulated time s) of the matched reports, sorted by mote time.
-        clock_map: Vec<(f64, f64)>,
-        /// Mote time minus simulated time used as the evaluation's truth offset.
-        offset_s: f64,
-        /// True angle of each measurement (index = `EvalMeasurement::row`).
-        angle_by_row: Vec<Option<f64>>,
-    }
-
-    impl SimTruth {
-        fn sim_time(&self, mote_time_s: f64) -> Option<f64> {
-            let m = &self.clock_map;
-            let (first, last) = (m.first()?, m.last()?);
-            if mote_time_s < first.0 || mote_time_s > last.0 {
-                return None;
-            }
-            let i = m
-                .partition_point(|p| p.0 <= mote_time_s)
-                .clamp(1, m.len() - 1);
-            let (a, b) = (m[i - 1], m[i]);
-            if b.0 <= a.0 {
-                return Some(a.1);
-            }
-            Some(a.1 + (b.1 - a.1) * (mote_time_s - a.0) / (b.0 - a.0))
-        }
-    }
-
-    impl TruthSource for SimTruth {
-        fn name(&self) -> &str {
-            "sim"
-        }
-        fn position_at(&self, truth_time_s: f64) -> Option<Point3<f64>> {
-            let t = self.sim_time(truth_time_s + self.offset_s)?;
-            self.index.position_at(self.address, t).map(Point3::from)
-        }
-        fn angle_of(&self, m: &EvalMeasurement, _truth_time_s: f64) -> Option<f64> {
-            self.angle_by_row.get(m.row?).copied().flatten()
-        }
-    }
+    use lighthouse_eval::sim::{self, SimRun};
+    use lighthouse_sim::Scenario;
 
     pub(super) fn execute(path: &Path, args: &Args) -> anyhow::Result<Outcome> {
         if !(args.duration.is_finite() && args.duration > 0.0) {
@@ -721,125 +605,26 @@ mod sim_source {
         }
         let scenario =
             Scenario::load(path).with_context(|| format!("loading scenario {}", path.display()))?;
-        let mut sim = Simulation::new(scenario, args.seed).context("building the simulation")?;
-        let motes: Vec<_> = sim.motes().collect();
-        let Some(info) = motes.get(args.mote).copied() else {
-            bail!(
-                "--mote {}: the scenario has {} motes",
-                args.mote,
-                motes.len()
-            );
+        let run = SimRun {
+            seed: args.seed,
+            duration_s: args.duration,
+            mote: args.mote,
         };
-        if let Some(other) = motes
-            .iter()
-            .find(|m| m.index != info.index && m.address == info.address)
-        {
-            bail!(
-                "motes {} and {} of the scenario share the address {:016x}: their reports cannot \
-                 be told apart (give each mote its own address)",
-                info.index,
-                other.index,
-                info.address
-            );
-        }
-        let poses = sim.station_poses().to_vec();
-        let mut out = lighthouse_sim::SimOutput::default();
-        sim.run_until(args.duration, &mut out);
-        let mut index = TruthIndex::new();
-        index.extend(out.truth.iter().copied());
-        let (reports, bad_frames, decoded_calibrations) =
-            decode(&out.gateway_bytes, info.address, motes.len() == 1);
-        // Each station's calibration: from the motes' station-info records (the daemon's path),
-        // else the scenario's (what the station sends, float16-rounded).
-        let mut calibration_sources = Vec::new();
-        let calibrations: Vec<Option<FactoryCalibration>> = (0..poses.len())
-            .map(|k| {
-                let (c, source) = match decoded_calibrations.get(k).copied().flatten() {
-                    Some(c) => (Some(c), "ootx"),
-                    None => (sim.station_calibration(k), "scenario"),
-                };
-                let c = c.filter(|c| !c.is_zero());
-                calibration_sources.push(match c {
-                    None => format!("{}: none", lighthouse_sim::station::station_letter(k)),
-                    Some(_) => format!("{}: {source}", lighthouse_sim::station::station_letter(k)),
-                });
-                c
-            })
-            .collect();
+        let source = sim::run(scenario, &run)?;
         let applied = args.factory_calibration == FactoryCalibrationMode::Apply;
-        if reports.is_empty() {
-            bail!("the simulation produced no report of mote {}", args.mote);
-        }
-
-        // Reports need not leave the gateway in time order: unwrap each laser tick by its
-        // signed 32-bit step from the previous report (good while two consecutive reports are
-        // less than 2^31 ticks, ~3 minutes, apart), then sort by it.
-        let mut unwrapped: Vec<(i64, Report)> = Vec::with_capacity(reports.len());
-        let mut last: Option<(u32, i64)> = None;
-        for r in &reports {
-            let laser = r.sync_ticks.wrapping_add(r.sweep_ticks);
-            let value = match last {
-                None => i64::from(laser),
-                Some((tick, value)) => value + i64::from(laser.wrapping_sub(tick) as i32),
-            };
-            last = Some((laser, value));
-            unwrapped.push((value, *r));
-        }
-        unwrapped.sort_by_key(|(value, _)| *value);
-
-        // The mote's tick rate, estimated from the lighthouse cadence over the whole run (the
-        // daemon's estimator, offline, in time order), converts ticks to angles and seconds.
-        let mut clock = lighthouse_track::clock::ClockEstimator::new(NOMINAL_TICK_HZ);
-        for (_, r) in &unwrapped {
-            clock.observe_sync(usize::from(r.lighthouse), r.sync_ticks);
-        }
-        let rate_hz = clock.rate_hz();
-        let true_hz = info.clock.base_hz();
-
-        let mut measurements = Vec::with_capacity(reports.len());
-        let mut angle_by_row = Vec::with_capacity(reports.len());
-        let mut clock_map = Vec::new();
-        for (row, (ticks, r)) in unwrapped.iter().enumerate() {
-            let mote_time_s = *ticks as f64 / rate_hz;
-            let truth = index.find_report(info.address, r.lighthouse, r.axis, r.sync_ticks, 200);
-            if let Some(t) = truth {
-                clock_map.push((mote_time_s, t.time_s));
-            }
-            angle_by_row.push(truth.map(|t| t.angle_rad));
-            measurements.push(EvalMeasurement {
-                measurement: lighthouse_track::Measurement {
-                    lighthouse: usize::from(r.lighthouse),
-                    axis: r.axis,
-                    angle_rad: pulse::sweep_ticks_to_angle_rad(r.sweep_ticks, rate_hz),
-                    time_s: mote_time_s,
-                },
-                row: Some(row),
-            });
-        }
-        clock_map.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let Some(&(m0, s0)) = clock_map.first() else {
-            bail!("no decoded report matched the simulated truth");
-        };
-        let truth = SimTruth {
-            index,
-            address: info.address,
-            offset_s: m0 - s0,
-            clock_map,
-            angle_by_row,
-        };
         let window = pairs(&args.window, "--window")?.first().copied();
         let time_base = EvalConfig {
-            truth_offset_s: truth.offset_s,
+            truth_offset_s: source.truth.offset_s(),
             ..EvalConfig::default()
         };
         let evaluation = run_tracker(
             args,
-            &measurements,
-            &truth,
-            &poses,
+            &source.measurements,
+            &source.truth,
+            &source.poses,
             &time_base,
             window,
-            if applied { &calibrations } else { &[] },
+            if applied { &source.calibrations } else { &[] },
         )?;
         let note = format!(
             "simulated {} s of {} (seed {}), mote {} ({:016x}): {} reports decoded, {} bad frames; \
@@ -848,17 +633,17 @@ mod sim_source {
             path.display(),
             args.seed,
             args.mote,
-            info.address,
-            reports.len(),
-            bad_frames,
-            rate_hz,
-            true_hz,
-            (rate_hz / true_hz - 1.0) * 1e6,
+            source.address,
+            source.reports,
+            source.bad_frames,
+            source.rate_hz,
+            source.true_hz,
+            (source.rate_hz / source.true_hz - 1.0) * 1e6,
             if applied { "applied" } else { "ignored" },
-            calibration_sources.join(", ")
+            source.calibration_sources.join(", ")
         );
         let truth_track = if args.plot.is_some() {
-            sample_truth(&evaluation, &truth)
+            sample_truth(&evaluation, &source.truth)
         } else {
             Vec::new()
         };

@@ -18,6 +18,9 @@ pub enum EvalError {
     /// The inputs do not fit together (e.g. a truth file for more lighthouses than poses).
     #[error("{0}")]
     Inconsistent(String),
+    /// The simulator refused the scenario.
+    #[error("building the simulation")]
+    Simulation(#[source] lighthouse_sim::SimError),
     /// A configuration value is invalid.
     #[error("invalid eval config: {0}")]
     Config(String),

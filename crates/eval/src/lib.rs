@@ -6,6 +6,8 @@
 //!   triangulated), an OptiTrack take ([`MotiveTruth`]), or any closure ([`TruthFn`], for the
 //!   simulator).
 //! - [`engine`]: [`evaluate`] and the paper's table ([`EvalReport`]).
+//! - [`sim`]: a simulated scenario as the source ([`sim::run`]: one mote's decoded reports and
+//!   the simulator's truth).
 //! - [`timing`]: the truth's time base (offset fit for a mote clock rate, lag over the take).
 //!
 //! Time: the tracker sees the mote clock (`mote_ticks / 10.82e6` for the seed logs). Truth
@@ -16,6 +18,7 @@
 pub mod engine;
 mod error;
 pub mod input;
+pub mod sim;
 pub mod stats;
 pub mod timing;
 pub mod truth;

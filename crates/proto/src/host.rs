@@ -183,7 +183,7 @@ impl<'a> Event<'a> {
                 lighthouse: report.lighthouse,
                 axis: report.axis,
                 sync_ticks: report.sync_ticks,
-                sweep_ticks: report.laser_ticks.wrapping_sub(report.sync_ticks),
+                sweep_ticks: report.sweep_ticks(),
             }),
             _ => None,
         }

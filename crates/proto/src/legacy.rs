@@ -273,11 +273,8 @@ impl LegacyImuRepr {
 /// `accel=[x, y, z] gyro=[x, y, z] ticks=T`.
 impl fmt::Display for LegacyImuRepr {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(
-            f,
-            "accel={:?} gyro={:?} ticks={}",
-            self.accel, self.gyro, self.ticks
-        )
+        let LegacyImuRepr { accel, gyro, ticks } = *self;
+        fmt::Display::fmt(&crate::report::ImuRepr { accel, gyro, ticks }, f)
     }
 }
 

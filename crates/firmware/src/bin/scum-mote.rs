@@ -231,28 +231,29 @@ mod chip {
         }
     }
 
-    /// Optical receiver went high: timestamp first, then swap the level interrupts.
-    extern "C" fn gpio8_active_high() {
+    /// An edge of the optical receiver to `level`: timestamp first, then swap the level
+    /// interrupts (disable this one, clear and enable the other's), then feed the mote. Inlined
+    /// into each handler, so the timestamp is taken as early as before.
+    #[inline(always)]
+    fn on_photodiode_edge(level: bool, this: u32, other: u32) {
         let tick = now();
-        write(reg::NVIC_ICER, irq::GPIO8_HIGH);
-        write(reg::NVIC_ICPR, irq::GPIO9_LOW);
-        write(reg::NVIC_ISER, irq::GPIO9_LOW);
+        write(reg::NVIC_ICER, this);
+        write(reg::NVIC_ICPR, other);
+        write(reg::NVIC_ISER, other);
         with_mote(|mote, radio| {
-            mote.on_edge(tick, true, radio);
+            mote.on_edge(tick, level, radio);
             arm_for_tx(mote);
         });
     }
 
+    /// Optical receiver went high.
+    extern "C" fn gpio8_active_high() {
+        on_photodiode_edge(true, irq::GPIO8_HIGH, irq::GPIO9_LOW);
+    }
+
     /// Optical receiver went low.
     extern "C" fn gpio9_active_low() {
-        let tick = now();
-        write(reg::NVIC_ICER, irq::GPIO9_LOW);
-        write(reg::NVIC_ICPR, irq::GPIO8_HIGH);
-        write(reg::NVIC_ISER, irq::GPIO8_HIGH);
-        with_mote(|mote, radio| {
-            mote.on_edge(tick, false, radio);
-            arm_for_tx(mote);
-        });
+        on_photodiode_edge(false, irq::GPIO9_LOW, irq::GPIO8_HIGH);
     }
 
     /// RF timer compare 0: let time pass in the mote, re-arm.

@@ -151,3 +151,170 @@ fn file(
         _ => {}
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use lighthouse_proto::legacy::{LegacyImuRepr, LegacyRepr};
+    use lighthouse_proto::ootx::BaseStationInfo;
+    use lighthouse_proto::report::{ImuRepr, KIND_IMU, KIND_REPORT, Record, ReportRepr};
+    use lighthouse_proto::{gateway, mac, radio};
+
+    const MOTE: u64 = 0x0123_4567_89AB_CDEF;
+    const LEGACY_MOTE: MoteId = MoteId::Short(0x0042);
+
+    fn sniffed(psdu: &[u8], wire: &mut Vec<u8>) {
+        let mut buf = [0u8; 600];
+        let n = gateway::encode_sniffer(1, psdu, 11, &mut buf).unwrap();
+        wire.extend_from_slice(&buf[..n]);
+    }
+
+    /// A framed PSDU of `mac` whose payload (after the version byte) is `records`; stale FCS.
+    fn framed(mac: &mac::Repr, records: &[u8]) -> Vec<u8> {
+        let mut p = [0u8; 127];
+        let h = mac.emit(&mut p).unwrap();
+        let mut psdu = p[..h].to_vec();
+        psdu.push(lighthouse_proto::report::PAYLOAD_VERSION);
+        psdu.extend_from_slice(records);
+        psdu.extend_from_slice(&[0, 0]);
+        psdu
+    }
+
+    fn record(r: &Record) -> Vec<u8> {
+        let mut b = [0u8; 64];
+        let n = r.emit(&mut b).unwrap();
+        b[..n].to_vec()
+    }
+
+    fn report(lighthouse: u8, sync_ticks: u32) -> ReportRepr {
+        ReportRepr {
+            lighthouse,
+            axis: Axis::Azimuth,
+            sync_ticks,
+            sweep_ticks: 30_000,
+            ootx_bit: None,
+        }
+    }
+
+    /// A stream with one piece of every kind the counters tell apart.
+    fn every_kind() -> Vec<u8> {
+        let mut wire = Vec::new();
+        let mut buf = [0u8; 64];
+        let n = gateway::encode_frame(gateway::kind::INFO, &[b"log"], true, &mut buf).unwrap();
+        wire.extend_from_slice(&buf[..n]);
+        let n = gateway::encode_frame(gateway::kind::DATA, &[&[1, 2, 3]], true, &mut buf).unwrap();
+        let mut bad_crc = buf[..n].to_vec();
+        bad_crc[2] ^= 1;
+        wire.extend(bad_crc);
+        let n = gateway::encode_frame(gateway::kind::SNIFFER, &[&[0, 1]], true, &mut buf).unwrap();
+        wire.extend_from_slice(&buf[..n]);
+        let mut p = [0u8; 32];
+        let legacy = LegacyRepr {
+            lighthouse: 1,
+            axis: Axis::Elevation,
+            sync_ticks: 100,
+            laser_ticks: 20_100,
+        };
+        let n = radio::emit_legacy(&legacy, &mut p).unwrap();
+        sniffed(&p[..n], &mut wire);
+        let imu = LegacyImuRepr {
+            accel: [0; 3],
+            gyro: [0; 3],
+            ticks: 1,
+        };
+        let n = radio::emit_legacy_imu(&imu, &mut p).unwrap();
+        sniffed(&p[..n], &mut wire);
+        sniffed(&[0x41, 0x88, 0x00, 0x01], &mut wire); // no radio frame
+        let mut records = record(&Record::Report(report(0, 10)));
+        records.extend(record(&Record::Imu(ImuRepr {
+            accel: [1, 2, 3],
+            gyro: [4, 5, 6],
+            ticks: 7,
+        })));
+        records.extend(record(&Record::StationInfo(StationInfoRepr {
+            lighthouse: 0,
+            info: BaseStationInfo {
+                fw_version: 6,
+                ..BaseStationInfo::default()
+            },
+        })));
+        records.extend([0x7F, 0x00]); // unknown type
+        records.extend([KIND_REPORT, 0x01, 0x00]); // too short: the next records still count
+        records.extend(record(&Record::Report(report(1, 20))));
+        records.extend([KIND_IMU, 0x10, 0x00]); // runs past the end
+        sniffed(
+            &framed(&mac::Repr::broadcast_data(0xCAFE, MOTE, 9), &records),
+            &mut wire,
+        );
+        let anonymous = mac::Repr {
+            src_addr: Address::Absent,
+            ..mac::Repr::broadcast_data(0xCAFE, 0, 10)
+        };
+        sniffed(
+            &framed(&anonymous, &record(&Record::Report(report(0, 30)))),
+            &mut wire,
+        );
+        wire
+    }
+
+    #[test]
+    fn every_piece_is_counted_once_in_any_chunking() {
+        let wire = every_kind();
+        for chunk in [wire.len(), 1, 7] {
+            let mut decoder = GatewayDecoder::new(LEGACY_MOTE, false);
+            let mut counters = PipelineCounters::default();
+            let mut items = Vec::new();
+            for piece in wire.chunks(chunk) {
+                decoder.push(piece, &mut counters, |d| items.push(d));
+            }
+            let expect = PipelineCounters {
+                bytes: wire.len() as u64,
+                // log, legacy, legacy IMU, the PSDU that is no radio frame, 2 framed
+                frames: 6,
+                crc_errors: 1,
+                framing_errors: 1,
+                unknown_frames: 1,
+                // the PSDU, the short and the truncated record, the frame without a source
+                radio_errors: 4,
+                unknown_records: 1,
+                decoded_reports: 3,
+                imu_records: 2,
+                station_info_received: 1,
+                ..PipelineCounters::default()
+            };
+            assert_eq!(counters, expect, "chunk {chunk}");
+            let mote = MoteId::Extended(MOTE);
+            let kinds: Vec<String> = items
+                .iter()
+                .map(|d| match d {
+                    Decoded::Report {
+                        mote: m,
+                        sync_ticks,
+                        sweep_ticks,
+                        ..
+                    } => {
+                        format!("report {m:?} {sync_ticks} {sweep_ticks}")
+                    }
+                    Decoded::Imu => "imu".into(),
+                    Decoded::Frame { mote: m, seq } => format!("frame {m:?} {seq:?}"),
+                    Decoded::StationInfo { mote: m, info } => {
+                        format!("station-info {m:?} {}", info.lighthouse)
+                    }
+                })
+                .collect();
+            assert_eq!(
+                kinds,
+                [
+                    format!("report {LEGACY_MOTE:?} 100 20000"),
+                    "imu".into(),
+                    format!("frame {mote:?} Some(9)"),
+                    format!("report {mote:?} 10 30000"),
+                    "imu".into(),
+                    format!("station-info {mote:?} 0"),
+                    format!("report {mote:?} 20 30000"),
+                ],
+                "chunk {chunk}"
+            );
+        }
+    }
+}

@@ -1,12 +1,12 @@
 //! Gateway bytes -> sweep reports: the proto crate's HDLC stream decoder, then the 802.15.4
 //! frame (framed form with the mote's address, or the paper's legacy 9-byte form mapped to the
-//! gateway's configured mote id), then the reports and base-station info blocks inside. Every
-//! bad piece is counted.
+//! gateway's configured mote id), then the reports and base-station info blocks inside, all by
+//! `lighthouse_proto::host`. Every bad piece is counted here.
 use lighthouse_proto::Axis;
-use lighthouse_proto::gateway::{GatewayFrame, StreamDecoder};
+use lighthouse_proto::host::{self, Event, Sender};
 use lighthouse_proto::mac::Address;
-use lighthouse_proto::radio::{FcsMode, RadioFrame};
-use lighthouse_proto::report::{Record, StationInfoRepr};
+use lighthouse_proto::radio::FcsMode;
+use lighthouse_proto::report::StationInfoRepr;
 
 use crate::MoteId;
 use crate::stats::PipelineCounters;
@@ -48,9 +48,17 @@ pub(crate) enum Decoded {
 
 /// The decoder of one gateway's byte stream.
 pub(crate) struct GatewayDecoder {
-    stream: StreamDecoder,
+    decoder: host::Decoder,
     legacy_mote: MoteId,
-    fcs: FcsMode,
+}
+
+/// The mote of a framed frame's sender (`None` for a frame without a source address).
+fn mote_of(sender: &Sender) -> Option<MoteId> {
+    match sender.address {
+        Address::Extended(a) => Some(MoteId::Extended(a)),
+        Address::Short(a) => Some(MoteId::Short(a)),
+        Address::Absent => None,
+    }
 }
 
 impl GatewayDecoder {
@@ -58,13 +66,12 @@ impl GatewayDecoder {
     /// two trailing MAC bytes are a real FCS (OpenWSN's sniffer leaves them stale).
     pub(crate) fn new(legacy_mote: MoteId, check_fcs: bool) -> Self {
         GatewayDecoder {
-            stream: StreamDecoder::new(),
-            legacy_mote,
-            fcs: if check_fcs {
+            decoder: host::Decoder::new(if check_fcs {
                 FcsMode::Check
             } else {
                 FcsMode::Ignore
-            },
+            }),
+            legacy_mote,
         }
     }
 
@@ -77,90 +84,237 @@ impl GatewayDecoder {
     ) {
         counters.bytes += bytes.len() as u64;
         let legacy_mote = self.legacy_mote;
-        let fcs = self.fcs;
-        self.stream.push(bytes, |frame| match frame {
-            Ok(GatewayFrame::Sniffer(sniffed)) => {
+        self.decoder.push(bytes, |event| {
+            if event.is_gateway_frame() {
                 counters.frames += 1;
-                decode_psdu(sniffed.psdu, fcs, legacy_mote, counters, &mut out);
             }
-            Ok(_) => {
-                counters.frames += 1;
-                counters.unknown_frames += 1;
+            match event {
+                Event::Gateway(_) => counters.unknown_frames += 1,
+                Event::GatewayCrcError => counters.crc_errors += 1,
+                Event::GatewayFramingError(_) => counters.framing_errors += 1,
+                Event::RadioError { .. } | Event::Unaddressed { .. } => counters.radio_errors += 1,
+                Event::Legacy { .. } | Event::LegacyImu { .. } => {
+                    file(legacy_mote, &event, counters, &mut out);
+                }
+                Event::Frame { sender, .. }
+                | Event::Report { sender, .. }
+                | Event::Imu { sender, .. }
+                | Event::StationInfo { sender, .. }
+                | Event::UnknownRecord { sender, .. }
+                | Event::RecordError { sender, .. } => {
+                    // The records of a frame without a source address are not filed: the frame
+                    // counted once, as a radio error.
+                    if let Some(mote) = mote_of(&sender) {
+                        file(mote, &event, counters, &mut out);
+                    }
+                }
             }
-            Err(lighthouse_proto::Error::BadChecksum) => counters.crc_errors += 1,
-            Err(_) => counters.framing_errors += 1,
         });
     }
 }
 
-/// Decodes one sniffed PSDU (MAC bytes including the two FCS slots).
-fn decode_psdu(
-    psdu: &[u8],
-    fcs: FcsMode,
-    legacy_mote: MoteId,
+/// Counts and passes on one item of `mote`.
+fn file(
+    mote: MoteId,
+    event: &Event<'_>,
     counters: &mut PipelineCounters,
     out: &mut impl FnMut(Decoded),
 ) {
-    match RadioFrame::parse(psdu, fcs) {
-        Ok(RadioFrame::Legacy(legacy)) => {
-            counters.decoded_reports += 1;
-            out(Decoded::Report {
-                mote: legacy_mote,
-                lighthouse: legacy.lighthouse,
-                axis: legacy.axis,
-                sync_ticks: legacy.sync_ticks,
-                sweep_ticks: legacy.laser_ticks.wrapping_sub(legacy.sync_ticks),
-            });
-        }
-        Ok(RadioFrame::LegacyImu(_)) => {
+    if let Some(sweep) = event.sweep() {
+        counters.decoded_reports += 1;
+        return out(Decoded::Report {
+            mote,
+            lighthouse: sweep.lighthouse,
+            axis: sweep.axis,
+            sync_ticks: sweep.sync_ticks,
+            sweep_ticks: sweep.sweep_ticks,
+        });
+    }
+    match *event {
+        Event::Frame { sender, .. } => out(Decoded::Frame {
+            mote,
+            seq: sender.seq,
+        }),
+        Event::Imu { .. } | Event::LegacyImu { .. } => {
             counters.imu_records += 1;
             out(Decoded::Imu);
         }
-        Ok(RadioFrame::Framed { mac, payload }) => {
-            let mote = match mac.src_addr {
-                Address::Extended(a) => MoteId::Extended(a),
-                Address::Short(a) => MoteId::Short(a),
-                Address::Absent => {
-                    counters.radio_errors += 1;
-                    return;
-                }
-            };
-            out(Decoded::Frame {
-                mote,
-                seq: mac.sequence_number,
-            });
-            for record in payload.records() {
-                match record {
-                    Ok(Record::Report(report)) => {
-                        counters.decoded_reports += 1;
-                        out(Decoded::Report {
-                            mote,
-                            lighthouse: report.lighthouse,
-                            axis: report.axis,
-                            sync_ticks: report.sync_ticks,
-                            sweep_ticks: report.sweep_ticks,
-                        });
-                    }
-                    Ok(Record::Imu(_)) => {
-                        counters.imu_records += 1;
-                        out(Decoded::Imu);
-                    }
-                    Ok(Record::StationInfo(info)) => {
-                        counters.station_info_received += 1;
-                        out(Decoded::StationInfo { mote, info });
-                    }
-                    Ok(Record::Unknown { .. }) => counters.unknown_records += 1,
-                    Err(lighthouse_proto::Error::Truncated) => {
-                        // A truncated record ends the payload: the rest cannot be framed.
-                        counters.radio_errors += 1;
-                        break;
-                    }
-                    // A record too short for its type, or an info block of another version: the
-                    // records after it are still framed.
-                    Err(_) => counters.radio_errors += 1,
-                }
-            }
+        Event::StationInfo { info, .. } => {
+            counters.station_info_received += 1;
+            out(Decoded::StationInfo { mote, info });
         }
-        Err(_) => counters.radio_errors += 1,
+        Event::UnknownRecord { .. } => counters.unknown_records += 1,
+        // A truncated record ends the payload (nothing of the frame follows it); after a record
+        // too short for its type, or an info block of another version, the frame's other
+        // records still come.
+        Event::RecordError { .. } => counters.radio_errors += 1,
+        _ => {}
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use lighthouse_proto::legacy::{LegacyImuRepr, LegacyRepr};
+    use lighthouse_proto::ootx::BaseStationInfo;
+    use lighthouse_proto::report::{ImuRepr, KIND_IMU, KIND_REPORT, Record, ReportRepr};
+    use lighthouse_proto::{gateway, mac, radio};
+
+    const MOTE: u64 = 0x0123_4567_89AB_CDEF;
+    const LEGACY_MOTE: MoteId = MoteId::Short(0x0042);
+
+    fn sniffed(psdu: &[u8], wire: &mut Vec<u8>) {
+        let mut buf = [0u8; 600];
+        let n = gateway::encode_sniffer(1, psdu, 11, &mut buf).unwrap();
+        wire.extend_from_slice(&buf[..n]);
+    }
+
+    /// A framed PSDU of `mac` whose payload (after the version byte) is `records`; stale FCS.
+    fn framed(mac: &mac::Repr, records: &[u8]) -> Vec<u8> {
+        let mut p = [0u8; 127];
+        let h = mac.emit(&mut p).unwrap();
+        let mut psdu = p[..h].to_vec();
+        psdu.push(lighthouse_proto::report::PAYLOAD_VERSION);
+        psdu.extend_from_slice(records);
+        psdu.extend_from_slice(&[0, 0]);
+        psdu
+    }
+
+    fn record(r: &Record) -> Vec<u8> {
+        let mut b = [0u8; 64];
+        let n = r.emit(&mut b).unwrap();
+        b[..n].to_vec()
+    }
+
+    fn report(lighthouse: u8, sync_ticks: u32) -> ReportRepr {
+        ReportRepr {
+            lighthouse,
+            axis: Axis::Azimuth,
+            sync_ticks,
+            sweep_ticks: 30_000,
+            ootx_bit: None,
+        }
+    }
+
+    /// A stream with one piece of every kind the counters tell apart.
+    fn every_kind() -> Vec<u8> {
+        let mut wire = Vec::new();
+        let mut buf = [0u8; 64];
+        let n = gateway::encode_frame(gateway::kind::INFO, &[b"log"], true, &mut buf).unwrap();
+        wire.extend_from_slice(&buf[..n]);
+        let n = gateway::encode_frame(gateway::kind::DATA, &[&[1, 2, 3]], true, &mut buf).unwrap();
+        let mut bad_crc = buf[..n].to_vec();
+        bad_crc[2] ^= 1;
+        wire.extend(bad_crc);
+        let n = gateway::encode_frame(gateway::kind::SNIFFER, &[&[0, 1]], true, &mut buf).unwrap();
+        wire.extend_from_slice(&buf[..n]);
+        let mut p = [0u8; 32];
+        let legacy = LegacyRepr {
+            lighthouse: 1,
+            axis: Axis::Elevation,
+            sync_ticks: 100,
+            laser_ticks: 20_100,
+        };
+        let n = radio::emit_legacy(&legacy, &mut p).unwrap();
+        sniffed(&p[..n], &mut wire);
+        let imu = LegacyImuRepr {
+            accel: [0; 3],
+            gyro: [0; 3],
+            ticks: 1,
+        };
+        let n = radio::emit_legacy_imu(&imu, &mut p).unwrap();
+        sniffed(&p[..n], &mut wire);
+        sniffed(&[0x41, 0x88, 0x00, 0x01], &mut wire); // no radio frame
+        let mut records = record(&Record::Report(report(0, 10)));
+        records.extend(record(&Record::Imu(ImuRepr {
+            accel: [1, 2, 3],
+            gyro: [4, 5, 6],
+            ticks: 7,
+        })));
+        records.extend(record(&Record::StationInfo(StationInfoRepr {
+            lighthouse: 0,
+            info: BaseStationInfo {
+                fw_version: 6,
+                ..BaseStationInfo::default()
+            },
+        })));
+        records.extend([0x7F, 0x00]); // unknown type
+        records.extend([KIND_REPORT, 0x01, 0x00]); // too short: the next records still count
+        records.extend(record(&Record::Report(report(1, 20))));
+        records.extend([KIND_IMU, 0x10, 0x00]); // runs past the end
+        sniffed(
+            &framed(&mac::Repr::broadcast_data(0xCAFE, MOTE, 9), &records),
+            &mut wire,
+        );
+        let anonymous = mac::Repr {
+            src_addr: Address::Absent,
+            ..mac::Repr::broadcast_data(0xCAFE, 0, 10)
+        };
+        sniffed(
+            &framed(&anonymous, &record(&Record::Report(report(0, 30)))),
+            &mut wire,
+        );
+        wire
+    }
+
+    #[test]
+    fn every_piece_is_counted_once_in_any_chunking() {
+        let wire = every_kind();
+        for chunk in [wire.len(), 1, 7] {
+            let mut decoder = GatewayDecoder::new(LEGACY_MOTE, false);
+            let mut counters = PipelineCounters::default();
+            let mut items = Vec::new();
+            for piece in wire.chunks(chunk) {
+                decoder.push(piece, &mut counters, |d| items.push(d));
+            }
+            let expect = PipelineCounters {
+                bytes: wire.len() as u64,
+                // log, legacy, legacy IMU, the PSDU that is no radio frame, 2 framed
+                frames: 6,
+                crc_errors: 1,
+                framing_errors: 1,
+                unknown_frames: 1,
+                // the PSDU, the short and the truncated record, the frame without a source
+                radio_errors: 4,
+                unknown_records: 1,
+                decoded_reports: 3,
+                imu_records: 2,
+                station_info_received: 1,
+                ..PipelineCounters::default()
+            };
+            assert_eq!(counters, expect, "chunk {chunk}");
+            let mote = MoteId::Extended(MOTE);
+            let kinds: Vec<String> = items
+                .iter()
+                .map(|d| match d {
+                    Decoded::Report {
+                        mote: m,
+                        sync_ticks,
+                        sweep_ticks,
+                        ..
+                    } => {
+                        format!("report {m:?} {sync_ticks} {sweep_ticks}")
+                    }
+                    Decoded::Imu => "imu".into(),
+                    Decoded::Frame { mote: m, seq } => format!("frame {m:?} {seq:?}"),
+                    Decoded::StationInfo { mote: m, info } => {
+                        format!("station-info {m:?} {}", info.lighthouse)
+                    }
+                })
+                .collect();
+            assert_eq!(
+                kinds,
+                [
+                    format!("report {LEGACY_MOTE:?} 100 20000"),
+                    "imu".into(),
+                    format!("frame {mote:?} Some(9)"),
+                    format!("report {mote:?} 10 30000"),
+                    "imu".into(),
+                    format!("station-info {mote:?} 0"),
+                    format!("report {mote:?} 20 30000"),
+                ],
+                "chunk {chunk}"
+            );
+        }
     }
 }

@@ -490,5 +490,4 @@ fn log_summary(shared: &State, (then, fixes_then): (Instant, u64)) -> (Instant, 
 }
 
 #[cfg(test)]
-#[path = "daemon_tests.rs"]
 mod tests;

@@ -48,6 +48,7 @@ pub mod events;
 mod json;
 mod launch;
 mod mote_clock;
+mod mote_view;
 pub mod pipeline;
 mod publish;
 pub mod settings;

@@ -18,9 +18,8 @@ use crate::admission::{Candidates, HeldReport, Offer};
 use crate::config::ClockMode;
 use crate::decode::{Decoded, GatewayDecoder};
 use crate::events::{AnglesEvent, PoseEvent};
-use crate::sample::{
-    MoteCountersSample, MoteStateName, MoteStatusSample, SampleTime, StationInfoSample,
-};
+use crate::mote_view::StatusContext;
+use crate::sample::{MoteStatusSample, SampleTime, StationInfoSample};
 use crate::settings::PipelineSettings;
 use crate::stations::Stations;
 use crate::stats::{GatewayCounters, PipelineCounters};
@@ -69,9 +68,7 @@ pub trait Sink {
 
 pub use crate::mote_clock::CLOCK_LOCK_STD_PPM;
 
-/// A mote's state is `tracking` when its last fix is at most this old (host time), `coasting`
-/// when only its last report is, and `lost` otherwise, seconds.
-pub const MOTE_RECENT_S: f64 = 1.0;
+pub use crate::mote_view::{LatestAngle, MOTE_RECENT_S, MoteState};
 
 /// One gateway's decoder and name.
 struct Gateway {
@@ -84,6 +81,8 @@ struct Gateway {
 /// The whole host pipeline for one daemon (any number of gateways, one mote table).
 pub struct Pipeline {
     gateways: Vec<Gateway>,
+    /// The gateways' names, by index (what statuses say).
+    gateway_names: Vec<Arc<str>>,
     table: MoteTable,
     counters: PipelineCounters,
     poses: Poses,
@@ -155,6 +154,7 @@ impl Pipeline {
         let v = &config.validation;
         Ok(Pipeline {
             gateways: Vec::new(),
+            gateway_names: Vec::new(),
             table: MoteTable::new(config.motes.max_motes, config.motes.idle_expiry_s),
             counters: PipelineCounters::default(),
             poses,
@@ -186,6 +186,7 @@ impl Pipeline {
     /// (address-less) frames are given `legacy_mote`; `check_fcs` selects whether the trailing
     /// 802.15.4 FCS is checked.
     pub fn add_gateway(&mut self, name: &str, legacy_mote: MoteId, check_fcs: bool) -> usize {
+        self.gateway_names.push(name.into());
         self.gateways.push(Gateway {
             name: name.into(),
             decoder: GatewayDecoder::new(legacy_mote, check_fcs),
@@ -284,7 +285,7 @@ impl Pipeline {
     pub fn expire(&mut self, now_unix_ns: u64, sink: &mut impl Sink) {
         let counters = &mut self.counters;
         let ctx = StatusContext {
-            gateways: &self.gateways,
+            gateways: &self.gateway_names,
             tracker: &self.tracker_name,
             nominal_hz: self.tick_hz,
         };
@@ -314,7 +315,7 @@ impl Pipeline {
     /// What a mote status needs besides the mote (borrowed from the pipeline).
     fn status_context(&self) -> StatusContext<'_> {
         StatusContext {
-            gateways: &self.gateways,
+            gateways: &self.gateway_names,
             tracker: &self.tracker_name,
             nominal_hz: self.tick_hz,
         }
@@ -382,40 +383,10 @@ impl Pipeline {
     /// its counters.
     pub fn mote_state(&self, mote: MoteId) -> Option<MoteState> {
         let m = self.table.get(&mote)?;
-        let mut angles = Vec::new();
-        for (lighthouse, slots) in m.angles.iter().enumerate() {
-            for (a, slot) in slots.iter().enumerate() {
-                if slot.is_set() {
-                    angles.push(LatestAngle {
-                        lighthouse,
-                        axis: if a == 0 {
-                            Axis::Azimuth
-                        } else {
-                            Axis::Elevation
-                        },
-                        angle_rad: f64::from(slot.angle_rad),
-                        mote_ticks: slot.mote_ticks,
-                        mote_s: slot.mote_s,
-                        host_unix_ns: slot.host_ns,
-                    });
-                }
-            }
-        }
-        Some(MoteState {
-            gateway: self
-                .gateways
-                .get(usize::from(m.gateway))
-                .map_or("", |g| &g.name)
-                .to_string(),
-            last_host_unix_ns: m.last_host_ns,
-            angles,
-            reports: m.counters.reports,
-            fixes: m.counters.fixes,
-            refused_stale: m.counters.refused_stale,
-            rejected: m.counters.rejected,
-            last_position_m: m.last_pose.map(|p| p.fix.position_m()),
-            bytes: m.bytes(),
-        })
+        Some(MoteState::of(
+            m,
+            &self.gateway_names[usize::from(m.gateway)],
+        ))
     }
 
     /// The lighthouse indices whose base-station info block is known, ascending.
@@ -530,7 +501,7 @@ impl Pipeline {
     fn admit(&mut self, gateway: u16, host_ns: u64, mote_id: MoteId, sink: &mut impl Sink) {
         let counters = &mut self.counters;
         let ctx = StatusContext {
-            gateways: &self.gateways,
+            gateways: &self.gateway_names,
             tracker: &self.tracker_name,
             nominal_hz: self.tick_hz,
         };
@@ -794,102 +765,6 @@ impl Pipeline {
     }
 }
 
-/// The latest measurement of one lighthouse axis of a mote.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LatestAngle {
-    /// Lighthouse index.
-    pub lighthouse: usize,
-    /// Which sweep.
-    pub axis: Axis,
-    /// The angle, radians.
-    pub angle_rad: f64,
-    /// The mote's raw u32 ticks of its sync pulse, as sent.
-    pub mote_ticks: u32,
-    /// The same on the mote's clock, seconds.
-    pub mote_s: f64,
-    /// Host time the bytes were read, UNIX ns.
-    pub host_unix_ns: u64,
-}
-
-/// What the table holds about one mote (see [`Pipeline::mote_state`]).
-#[derive(Debug, Clone, PartialEq)]
-pub struct MoteState {
-    /// The gateway it was last heard through.
-    pub gateway: String,
-    /// Host time it was last heard, UNIX ns.
-    pub last_host_unix_ns: u64,
-    /// Its latest angle per lighthouse and axis (only those measured since the last reset).
-    pub angles: Vec<LatestAngle>,
-    /// Reports received (wrapping).
-    pub reports: u32,
-    /// Fixes published (wrapping).
-    pub fixes: u32,
-    /// Fixes refused as stale (wrapping).
-    pub refused_stale: u32,
-    /// Reports refused (invalid angle, impossible ticks; wrapping).
-    pub rejected: u32,
-    /// Position of its last published fix.
-    pub last_position_m: Option<[f64; 3]>,
-    /// Bytes its table entry and tracker take (inline sizes).
-    pub bytes: usize,
-}
-
-/// What a mote status needs from the pipeline besides the mote.
-struct StatusContext<'a> {
-    gateways: &'a [Gateway],
-    tracker: &'a str,
-    nominal_hz: f64,
-}
-
-impl StatusContext<'_> {
-    /// The status of `mote` at host time `now_ns`; `removed` gives the final state.
-    fn status(
-        &self,
-        id: MoteId,
-        mote: &Mote,
-        now_ns: u64,
-        removed: Option<Removal>,
-    ) -> MoteStatusSample {
-        let age = |ns: u64| now_ns.saturating_sub(ns) as f64 / 1e9;
-        let heard_age = age(mote.last_host_ns);
-        let fix_age = mote.last_pose.map(|p| age(p.host_ns));
-        let state = match removed {
-            Some(Removal::Expired) => MoteStateName::Expired,
-            Some(Removal::Evicted) => MoteStateName::Evicted,
-            None if fix_age.is_some_and(|a| a <= MOTE_RECENT_S) => MoteStateName::Tracking,
-            None if heard_age <= MOTE_RECENT_S => MoteStateName::Coasting,
-            None => MoteStateName::Lost,
-        };
-        let c = &mote.counters;
-        MoteStatusSample {
-            mote: id,
-            gateway: self
-                .gateways
-                .get(usize::from(mote.gateway))
-                .map_or("", |g| &g.name)
-                .to_string(),
-            state,
-            recent_s: MOTE_RECENT_S,
-            host_unix_ns: now_ns,
-            last_heard_age_s: heard_age,
-            last_fix_age_s: fix_age,
-            last_fix_seq: mote.last_pose.map(|p| p.seq),
-            last_position_m: mote.last_pose.map(|p| p.fix.position_m()),
-            mote_s: mote.last_mote_s.is_finite().then_some(mote.last_mote_s),
-            tracker: self.tracker.to_string(),
-            counters: MoteCountersSample {
-                reports: u64::from(c.reports),
-                rejected: u64::from(c.rejected),
-                refused_stale: u64::from(c.refused_stale),
-                restarts: u64::from(c.restarts),
-                fixes: u64::from(c.fixes),
-                measurements: mote.measurement_seq,
-            },
-            clock: crate::mote_clock::clock_sample(&mote.clock, self.nominal_hz),
-        }
-    }
-}
-
 impl Removal {
     /// `evicted` or `expired`.
     pub fn as_str(self) -> &'static str {
@@ -901,5 +776,4 @@ impl Removal {
 }
 
 #[cfg(test)]
-#[path = "pipeline_tests.rs"]
 pub(crate) mod tests;

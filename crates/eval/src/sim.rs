@@ -205,7 +205,9 @@ pub fn run(scenario: Scenario, run: &SimRun) -> Result<SimSource> {
         let laser = r.sync_ticks.wrapping_add(r.sweep_ticks);
         let value = match last {
             None => i64::from(laser),
-            Some((tick, value)) => value + i64::from(laser.wrapping_sub(tick) as i32),
+            Some((tick, value)) => {
+                value + i64::from(lighthouse_track::clock::signed_step(tick, laser))
+            }
         };
         last = Some((laser, value));
         unwrapped.push((value, *r));

@@ -626,13 +626,13 @@ mod sim_source {
             if applied { &source.calibrations } else { &[] },
         )?;
         let note = format!(
-            "simulated {} s of {} (seed {}), mote {} ({:016x}): {} reports decoded, {} bad frames; \
+            "simulated {} s of {} (seed {}), mote {} ({}): {} reports decoded, {} bad frames; \
              clock estimate {:.1} Hz vs true {:.1} Hz ({:+.1} ppm); factory calibration {} ({})",
             args.duration,
             path.display(),
             args.seed,
             args.mote,
-            source.address,
+            lighthouse_proto::mac::Address::Extended(source.address),
             source.reports,
             source.bad_frames,
             source.rate_hz,

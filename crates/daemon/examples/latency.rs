@@ -14,8 +14,8 @@ use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use lighthouse_proto::gateway::{GatewayFrame, StreamDecoder};
-use lighthouse_proto::radio::{FcsMode, RadioFrame};
+use lighthouse_proto::host::{Decoder, Event};
+use lighthouse_proto::radio::FcsMode;
 use lighthouse_sim::{Scenario, Simulation};
 use tokio::io::AsyncWriteExt;
 
@@ -34,14 +34,10 @@ fn legacy_frames(bytes: &[u8]) -> Vec<(u32, Vec<u8>)> {
         match start {
             Some(s) if i > s + 1 => {
                 let raw = &bytes[s..=i];
-                let mut decoder: StreamDecoder = StreamDecoder::new();
                 let mut tick = None;
-                decoder.push(raw, |frame| {
-                    if let Ok(GatewayFrame::Sniffer(sniffed)) = frame
-                        && let Ok(RadioFrame::Legacy(r)) =
-                            RadioFrame::parse(sniffed.psdu, FcsMode::Ignore)
-                    {
-                        tick = Some(r.laser_ticks);
+                Decoder::new(FcsMode::Ignore).push(raw, |event| {
+                    if let Event::Legacy { report, .. } = event {
+                        tick = Some(report.laser_ticks);
                     }
                 });
                 if let Some(tick) = tick {

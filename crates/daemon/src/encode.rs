@@ -117,45 +117,28 @@ pub fn pose(out: &mut Vec<u8>, event: &PoseEvent<'_>) {
     out.extend_from_slice(b",\"covariance_m2\":");
     match &u.covariance_m2 {
         Some(c) => {
-            // To 1e-12 m^2: a 1 um standard deviation still has six digits. Symmetric: each
-            // off-diagonal entry is formatted once and its text copied to the mirror entry.
-            out.extend_from_slice(b"[[");
-            fixed(out, c[0][0], 12);
-            out.push(b',');
-            let xy = out.len();
-            fixed(out, c[0][1], 12);
-            let xy = xy..out.len();
-            out.push(b',');
-            let xz = out.len();
-            fixed(out, c[0][2], 12);
-            let xz = xz..out.len();
-            out.extend_from_slice(b"],[");
-            if c[1][0] == c[0][1] {
-                out.extend_from_within(xy.clone());
-            } else {
-                fixed(out, c[1][0], 12);
+            // To 1e-12 m^2: a 1 um standard deviation still has six digits. Symmetric: an
+            // entry below the diagonal equal to its mirror copies the mirror's text.
+            let mut text = [[(0usize, 0usize); 3]; 3];
+            out.push(b'[');
+            for (i, row) in c.iter().enumerate() {
+                out.extend_from_slice(if i == 0 { b"[" } else { b",[" });
+                for (j, &v) in row.iter().enumerate() {
+                    if j > 0 {
+                        out.push(b',');
+                    }
+                    let start = out.len();
+                    if j < i && v == c[j][i] {
+                        let (from, to) = text[j][i];
+                        out.extend_from_within(from..to);
+                    } else {
+                        fixed(out, v, 12);
+                    }
+                    text[i][j] = (start, out.len());
+                }
+                out.push(b']');
             }
-            out.push(b',');
-            fixed(out, c[1][1], 12);
-            out.push(b',');
-            let yz = out.len();
-            fixed(out, c[1][2], 12);
-            let yz = yz..out.len();
-            out.extend_from_slice(b"],[");
-            if c[2][0] == c[0][2] {
-                out.extend_from_within(xz);
-            } else {
-                fixed(out, c[2][0], 12);
-            }
-            out.push(b',');
-            if c[2][1] == c[1][2] {
-                out.extend_from_within(yz);
-            } else {
-                fixed(out, c[2][1], 12);
-            }
-            out.push(b',');
-            fixed(out, c[2][2], 12);
-            out.extend_from_slice(b"]]");
+            out.push(b']');
         }
         None => out.extend_from_slice(b"null"),
     }
@@ -263,5 +246,85 @@ fn uncertainty(fix: &Fix, lighthouses: &[u8], poses: &[LighthousePose]) -> Uncer
     Uncertainty {
         std_m: [std; 3],
         covariance_m2: None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::table::{LastPose, StoredFix};
+    use lighthouse_track::{LighthouseSet, Method};
+
+    #[test]
+    fn a_pose_with_a_covariance_is_its_typed_sample() {
+        let fix = Fix {
+            time_s: 12.5,
+            position_m: [0.1, 0.6, 0.9],
+            covariance_m2: Some([
+                [4e-6, 1e-7, -2e-7],
+                [1e-7, 9e-6, 3e-7],
+                [-2e-7, 3e-7, 1.6e-5],
+            ]),
+            method: Method::Ekf,
+            reprojection_rms_deg: Some(0.02),
+            ray_distance_m: None,
+            max_age_s: 0.01,
+            lighthouses: LighthouseSet(0b11),
+        };
+        let last = LastPose {
+            fix: StoredFix::new(&fix),
+            seq: 7,
+            mote_ticks: 135_250_000,
+            host_ns: 1_800_000_000_000_000_000,
+            gateway: 0,
+            ages_s: [
+                [0.0, 0.004],
+                [0.008, f32::NAN],
+                [f32::NAN; 2],
+                [f32::NAN; 2],
+            ],
+            clock_rate_hz: 10.82e6,
+            clock_std_ppm: 2.5,
+        };
+        let poses = lighthouse_data::poses::take5();
+        let event = PoseEvent {
+            mote: MoteId::Short(0xbeef),
+            last: &last,
+            tracker: "ekf",
+            gateway: "gw0",
+            poses: &poses,
+        };
+        let json = pose_json(&event);
+        let text = std::str::from_utf8(&json).unwrap();
+        let sample: crate::PoseSample = serde_json::from_slice(&json).unwrap();
+        assert_eq!(sample.mote, MoteId::Short(0xbeef));
+        assert_eq!(sample.seq, 7);
+        assert_eq!(sample.tracker, "ekf");
+        assert_eq!(sample.gateway, "gw0");
+        assert_eq!(sample.lighthouses, vec![0, 1]);
+        assert_eq!(
+            sample.quality.angle_ages_s,
+            vec![[Some(0.0), Some(0.004)], [Some(0.008), None]]
+        );
+        let c = sample.uncertainty.covariance_m2.unwrap();
+        for i in 0..3 {
+            for j in 0..3 {
+                let want = fix.covariance_m2.unwrap()[i][j];
+                assert!(
+                    (c[i][j] - want).abs() < 1e-12,
+                    "{i}{j}: {} vs {want}\n{text}",
+                    c[i][j]
+                );
+                assert_eq!(c[i][j], c[j][i]);
+            }
+        }
+        // Lower entries copy their mirror's text.
+        assert!(
+            text.contains(
+                "\"covariance_m2\":[[0.000004,0.0000001,-0.0000002],[0.0000001,0.000009,0.0000003],\
+                 [-0.0000002,0.0000003,0.000016]]"
+            ),
+            "{text}"
+        );
     }
 }

@@ -161,9 +161,11 @@ pub fn run(scenario: Scenario, run: &SimRun) -> Result<SimSource> {
         .find(|m| m.index != info.index && m.address == info.address)
     {
         return Err(EvalError::Inconsistent(format!(
-            "motes {} and {} of the scenario share the address {:016x}: their reports cannot \
+            "motes {} and {} of the scenario share the address {}: their reports cannot \
              be told apart (give each mote its own address)",
-            info.index, other.index, info.address
+            info.index,
+            other.index,
+            lighthouse_proto::mac::Address::Extended(info.address)
         )));
     }
     let poses = sim.station_poses().to_vec();

@@ -339,8 +339,8 @@ impl Scenario {
                 for k in 0..g.count as u64 {
                     if !explicit.insert(first.wrapping_add(k)) {
                         return Err(invalid(format!(
-                            "mote group {i}: address {:016x} is used twice",
-                            first.wrapping_add(k)
+                            "mote group {i}: address {} is used twice",
+                            lighthouse_proto::mac::Address::Extended(first.wrapping_add(k))
                         )));
                     }
                 }

@@ -53,10 +53,10 @@ impl TruthSample {
         };
         writeln!(
             out,
-            "{:.9},{},{:016x},{},{},{:.9},{:.6},{:.6},{:.6},{:.3},{},{},{},{},{},{:.4},{:.2}",
+            "{:.9},{},{},{},{},{:.9},{:.6},{:.6},{:.6},{:.3},{},{},{},{},{},{:.4},{:.2}",
             self.time_s,
             self.mote,
-            self.address,
+            lighthouse_proto::mac::Address::Extended(self.address),
             self.lighthouse,
             axis,
             self.angle_rad,

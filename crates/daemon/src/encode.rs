@@ -307,9 +307,9 @@ mod tests {
             vec![[Some(0.0), Some(0.004)], [Some(0.008), None]]
         );
         let c = sample.uncertainty.covariance_m2.unwrap();
-        for i in 0..3 {
-            for j in 0..3 {
-                let want = fix.covariance_m2.unwrap()[i][j];
+        let input = fix.covariance_m2.unwrap();
+        for (i, row) in input.iter().enumerate() {
+            for (j, &want) in row.iter().enumerate() {
                 assert!(
                     (c[i][j] - want).abs() < 1e-12,
                     "{i}{j}: {} vs {want}\n{text}",

@@ -58,6 +58,9 @@ fn the_shipped_config_file_parses() {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/lighthoused.toml");
     let config = Config::load(path).unwrap();
     assert_eq!(config.effective_source(), SourceKind::Simulator);
+    // Its [tracking.ekf] lists the defaults, as it says.
+    assert_eq!(config.tracking.ekf, lighthouse_track::EkfConfig::default());
+    assert_eq!(config.tracking, TrackingConfig::default());
 }
 
 #[test]

@@ -435,6 +435,13 @@ fn a_bad_tracker_name_is_a_startup_error() {
     // The tracker is an enum of the config: a bad name is refused when the file is read.
     let err = Config::from_toml_str("[tracking]\ntracker = \"kalman-ish\"\n").unwrap_err();
     assert!(err.to_string().contains("kalman-ish"), "{err}");
+    // [tracking.ekf] reaches the EKF: a value it refuses is a startup error naming the key.
+    let mut c = config("ekf");
+    c.tracking.ekf.gate_chi2 = -1.0;
+    let err = Pipeline::new(&c.pipeline(), poses()).err().unwrap();
+    assert!(format!("{err:#}").contains("gate_chi2"), "{err:#}");
+    let c: Config = Config::from_toml_str("[tracking.ekf]\nmax_position_std_m = 0.05\n").unwrap();
+    assert_eq!(c.tracking.ekf.max_position_std_m, 0.05);
     let err = Pipeline::new(&config("latest").pipeline(), poses()[..1].to_vec())
         .err()
         .unwrap();

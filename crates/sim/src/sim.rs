@@ -23,12 +23,10 @@ use rand::{Rng, SeedableRng};
 mod mote;
 
 use mote::{Ctx, MoteRt, Outbox, OutboxRadio, StationRt, ctx_end_s, exp_draw, splitmix};
+pub use mote::{MoteInfo, ReceptionStats};
 
 /// Slots per pass of [`Simulation::run_until`].
 const PASS_SLOTS: u64 = 12;
-
-/// Most pulses one mote can see in one slot: 4 syncs, 1 laser or outlier, 1 spurious.
-const MAX_PULSES: usize = 8;
 
 /// How a [`Simulation`] runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -104,44 +102,6 @@ impl SimOutput {
         }
         &mut self.extra_gateway_bytes[k - 1]
     }
-}
-
-/// Reception counters of one mote, per station and axis.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct ReceptionStats {
-    /// Sweeps whose station had the mote in its field of view.
-    pub sweeps_in_view: [[u64; 2]; 4],
-    /// Of those, sweeps whose laser pulse was detected.
-    pub lasers_detected: [[u64; 2]; 4],
-    /// Of those, sweeps whose own sync and laser were both detected.
-    pub sync_and_laser_detected: [[u64; 2]; 4],
-    /// Sync pulses flashed / detected, per station.
-    pub syncs_flashed: [u64; 4],
-    /// Sync pulses detected, per station.
-    pub syncs_detected: [u64; 4],
-    /// Outlier and spurious pulses injected.
-    pub outliers_injected: u64,
-    /// Slots skipped because the mote was out of every station's reach.
-    pub slots_out_of_reach: u64,
-    /// Edges fed to the firmware.
-    pub edges: u64,
-}
-
-/// What the simulation knows about one mote (for tests, `eval` and the CLI).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct MoteInfo {
-    /// Index in the scenario (groups expanded in order).
-    pub index: usize,
-    /// EUI-64.
-    pub address: u64,
-    /// The clock (true rate, drift, offset).
-    pub clock: MoteClock,
-    /// The face normal, unit vector in the world frame.
-    pub normal_world: [f64; 3],
-    /// The 802.15.4 channel it sends on.
-    pub channel: u8,
-    /// Index of the gateway listening to that channel.
-    pub gateway: usize,
 }
 
 /// A running simulation of one scenario.

@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 
 mod tick;
 
-pub use tick::{ClockMode, TickClock, TickStep, TickUnwrap, signed_step};
+pub use tick::{TickStep, TickUnwrap, signed_step};
 
 /// Seconds per lighthouse sweep slot.
 pub const SLOT_S: f64 = 1.0 / 120.0;
@@ -571,6 +571,108 @@ impl ClockEstimator {
     /// The noise model.
     pub fn config(&self) -> &ClockConfig {
         self.config.as_deref().unwrap_or(&DEFAULT_CONFIG)
+    }
+}
+
+/// How a mote's tick rate is known (a config value: `fixed` or `estimate`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ClockMode {
+    /// Every mote ticks at the configured rate.
+    Fixed,
+    /// Estimated per mote from the lighthouses' 120 Hz sync cadence, starting at the configured
+    /// rate.
+    Estimate,
+}
+
+/// A mote's tick rate: the caller's fixed rate, or estimated from the lighthouses' 120 Hz
+/// cadence by a [`ClockEstimator`] (boxed: the fixed mode stays 8 bytes, and a mote table's
+/// thousands of motes in fixed mode carry no estimator). The fixed rate is not stored: every
+/// call that needs it takes it (`fixed_hz`), so the caller keeps one copy for all motes.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TickClock {
+    /// The caller's fixed rate.
+    Fixed,
+    /// Estimated from the sync times.
+    Estimated(Box<ClockEstimator>),
+}
+
+impl TickClock {
+    /// A clock of `mode`; an estimate starts from `nominal_hz`.
+    pub fn new(mode: ClockMode, nominal_hz: f64) -> TickClock {
+        match mode {
+            ClockMode::Fixed => TickClock::Fixed,
+            ClockMode::Estimate => TickClock::Estimated(Box::new(ClockEstimator::new(nominal_hz))),
+        }
+    }
+
+    /// The clock's mode.
+    pub fn mode(&self) -> ClockMode {
+        match self {
+            TickClock::Fixed => ClockMode::Fixed,
+            TickClock::Estimated(_) => ClockMode::Estimate,
+        }
+    }
+
+    /// The estimator (`None` in the fixed mode).
+    pub fn estimator(&self) -> Option<&ClockEstimator> {
+        match self {
+            TickClock::Fixed => None,
+            TickClock::Estimated(e) => Some(e),
+        }
+    }
+
+    /// The rate, Hz (`fixed_hz` in the fixed mode).
+    pub fn rate_hz(&self, fixed_hz: f64) -> f64 {
+        self.estimator().map_or(fixed_hz, |e| e.rate_hz())
+    }
+
+    /// The 1-sigma uncertainty of the rate, ppm (`None` in the fixed mode).
+    pub fn std_ppm(&self) -> Option<f64> {
+        self.estimator().map(|e| e.std_ppm())
+    }
+
+    /// Whether the estimate has converged to `max_std_ppm` or better (never in the fixed mode).
+    pub fn is_locked(&self, max_std_ppm: f64) -> bool {
+        self.estimator().is_some_and(|e| e.is_locked(max_std_ppm))
+    }
+
+    /// The estimator's counters (`None` in the fixed mode).
+    pub fn stats(&self) -> Option<ClockStats> {
+        self.estimator().map(|e| e.stats())
+    }
+
+    /// Takes a sync time (raw, and unwrapped by the caller's [`TickUnwrap`]) of a report of
+    /// `lighthouse`; returns the measurement's mote time in seconds: `unwrapped / fixed_hz` in
+    /// the fixed mode, the estimator's time base
+    /// ([`ClockEstimator::ticks_to_seconds`] after [`ClockEstimator::observe_sync`]) else.
+    pub fn observe_sync(
+        &mut self,
+        lighthouse: usize,
+        raw_ticks: u32,
+        unwrapped: u64,
+        fixed_hz: f64,
+    ) -> f64 {
+        match self {
+            TickClock::Fixed => unwrapped as f64 / fixed_hz,
+            TickClock::Estimated(e) => {
+                e.observe_sync(lighthouse, raw_ticks);
+                e.ticks_to_seconds(raw_ticks)
+            }
+        }
+    }
+
+    /// Starts the estimate again from its nominal rate (the mote restarted); nothing in the
+    /// fixed mode.
+    pub fn reset(&mut self) {
+        if let TickClock::Estimated(e) = self {
+            **e = ClockEstimator::new(e.nominal_hz());
+        }
+    }
+
+    /// Heap bytes besides the inline pointer.
+    pub fn heap_bytes(&self) -> usize {
+        self.estimator().map_or(0, size_of_val)
     }
 }
 

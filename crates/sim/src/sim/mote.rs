@@ -1,8 +1,8 @@
 //! One mote's side of the simulation loop: the pulses a slot throws on its photodiode (occlusion,
 //! hand wobble, outliers), the real firmware fed with the edges, and the outbox its radio fills.
 
-use super::{MAX_PULSES, MoteInfo, ReceptionStats};
 use crate::clock::LocalClock;
+use crate::clock::MoteClock;
 use crate::receiver::{Occlusion, ReceiverConfig};
 use crate::station::{Schedule, SlotPlan};
 use crate::trajectory::Trajectory;
@@ -15,6 +15,47 @@ use nalgebra::{Point3, Vector3};
 use rand::Rng;
 use rand::rngs::SmallRng;
 use rand_distr::Distribution;
+
+/// Most pulses one mote can see in one slot: 4 syncs, 1 laser or outlier, 1 spurious.
+pub(super) const MAX_PULSES: usize = 8;
+
+/// Reception counters of one mote, per station and axis.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ReceptionStats {
+    /// Sweeps whose station had the mote in its field of view.
+    pub sweeps_in_view: [[u64; 2]; 4],
+    /// Of those, sweeps whose laser pulse was detected.
+    pub lasers_detected: [[u64; 2]; 4],
+    /// Of those, sweeps whose own sync and laser were both detected.
+    pub sync_and_laser_detected: [[u64; 2]; 4],
+    /// Sync pulses flashed / detected, per station.
+    pub syncs_flashed: [u64; 4],
+    /// Sync pulses detected, per station.
+    pub syncs_detected: [u64; 4],
+    /// Outlier and spurious pulses injected.
+    pub outliers_injected: u64,
+    /// Slots skipped because the mote was out of every station's reach.
+    pub slots_out_of_reach: u64,
+    /// Edges fed to the firmware.
+    pub edges: u64,
+}
+
+/// What the simulation knows about one mote (for tests, `eval` and the CLI).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MoteInfo {
+    /// Index in the scenario (groups expanded in order).
+    pub index: usize,
+    /// EUI-64.
+    pub address: u64,
+    /// The clock (true rate, drift, offset).
+    pub clock: MoteClock,
+    /// The face normal, unit vector in the world frame.
+    pub normal_world: [f64; 3],
+    /// The 802.15.4 channel it sends on.
+    pub channel: u8,
+    /// Index of the gateway listening to that channel.
+    pub gateway: usize,
+}
 
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Pulse {

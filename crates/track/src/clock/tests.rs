@@ -188,3 +188,59 @@ fn bad_streams_and_order_are_rejected_not_fatal() {
     assert_eq!(clock.rate_hz(), 10e6);
     assert!(!clock.is_locked(100.0));
 }
+
+#[test]
+fn a_fixed_clock_is_the_callers_rate_and_eight_bytes() {
+    assert_eq!(size_of::<TickClock>(), 8);
+    let mut fixed = TickClock::new(ClockMode::Fixed, 10e6);
+    assert_eq!(fixed.mode(), ClockMode::Fixed);
+    assert_eq!(fixed.rate_hz(10.82e6), 10.82e6);
+    assert_eq!(fixed.std_ppm(), None);
+    assert_eq!(fixed.stats(), None);
+    assert!(!fixed.is_locked(1e9));
+    assert_eq!(fixed.heap_bytes(), 0);
+    assert_eq!(
+        fixed.observe_sync(0, 7, (1 << 32) + 7, 2.0),
+        2_147_483_651.5
+    );
+    fixed.reset();
+    assert_eq!(fixed, TickClock::Fixed);
+}
+
+#[test]
+fn an_estimated_clock_is_its_estimator() {
+    let mut clock = TickClock::new(ClockMode::Estimate, 10e6);
+    let mut reference = ClockEstimator::new(10e6);
+    assert_eq!(clock.mode(), ClockMode::Estimate);
+    assert_eq!(clock.heap_bytes(), size_of::<ClockEstimator>());
+    for slot in 0..600u32 {
+        let lighthouse = ((slot % 4) / 2) as usize;
+        let t = f64::from(slot) / 120.0 + if lighthouse == 1 { 417e-6 } else { 0.0 };
+        let raw = (t * 10.82e6) as u32;
+        let time_s = clock.observe_sync(lighthouse, raw, 0, 1.0);
+        reference.observe_sync(lighthouse, raw);
+        assert_eq!(time_s, reference.ticks_to_seconds(raw));
+    }
+    assert_eq!(clock.rate_hz(1.0), reference.rate_hz());
+    assert_eq!(clock.std_ppm(), Some(reference.std_ppm()));
+    assert_eq!(clock.stats(), Some(reference.stats()));
+    assert!(clock.is_locked(20.0) && reference.is_locked(20.0));
+    clock.reset();
+    // Back to the nominal rate, no events (the state holds NaNs: compared by its parts).
+    let fresh = ClockEstimator::new(10e6);
+    assert_eq!(clock.rate_hz(1.0), fresh.rate_hz());
+    assert_eq!(clock.std_ppm(), Some(fresh.std_ppm()));
+    assert_eq!(clock.stats(), Some(fresh.stats()));
+    assert_eq!(
+        format!("{clock:?}"),
+        format!("{:?}", TickClock::Estimated(Box::new(fresh)))
+    );
+}
+
+#[test]
+fn clock_modes_are_kebab_case() {
+    assert_eq!(
+        serde_json::to_string(&[ClockMode::Fixed, ClockMode::Estimate]).unwrap(),
+        r#"["fixed","estimate"]"#
+    );
+}

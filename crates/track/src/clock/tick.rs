@@ -1,8 +1,5 @@
-//! A mote's u32 tick counter unwrapped into a u64 ([`TickUnwrap`]), and its tick rate, fixed
-//! or estimated ([`TickClock`]).
-
-use super::{ClockEstimator, ClockStats};
-use serde::{Deserialize, Serialize};
+//! A mote's u32 tick counter unwrapped into a u64 ([`TickUnwrap`]) by the one signed-step rule
+//! ([`signed_step`]).
 
 /// The signed step from the raw tick value `from` to `to`, read as signed 32-bit: forward
 /// steps of up to 2^31 - 1 ticks are positive, anything further (mod 2^32) negative. The one
@@ -113,108 +110,6 @@ impl TickUnwrap {
     }
 }
 
-/// How a mote's tick rate is known (a config value: `fixed` or `estimate`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum ClockMode {
-    /// Every mote ticks at the configured rate.
-    Fixed,
-    /// Estimated per mote from the lighthouses' 120 Hz sync cadence, starting at the configured
-    /// rate.
-    Estimate,
-}
-
-/// A mote's tick rate: the caller's fixed rate, or estimated from the lighthouses' 120 Hz
-/// cadence by a [`ClockEstimator`] (boxed: the fixed mode stays 8 bytes, and a mote table's
-/// thousands of motes in fixed mode carry no estimator). The fixed rate is not stored: every
-/// call that needs it takes it (`fixed_hz`), so the caller keeps one copy for all motes.
-#[derive(Debug, Clone, PartialEq)]
-pub enum TickClock {
-    /// The caller's fixed rate.
-    Fixed,
-    /// Estimated from the sync times.
-    Estimated(Box<ClockEstimator>),
-}
-
-impl TickClock {
-    /// A clock of `mode`; an estimate starts from `nominal_hz`.
-    pub fn new(mode: ClockMode, nominal_hz: f64) -> TickClock {
-        match mode {
-            ClockMode::Fixed => TickClock::Fixed,
-            ClockMode::Estimate => TickClock::Estimated(Box::new(ClockEstimator::new(nominal_hz))),
-        }
-    }
-
-    /// The clock's mode.
-    pub fn mode(&self) -> ClockMode {
-        match self {
-            TickClock::Fixed => ClockMode::Fixed,
-            TickClock::Estimated(_) => ClockMode::Estimate,
-        }
-    }
-
-    /// The estimator (`None` in the fixed mode).
-    pub fn estimator(&self) -> Option<&ClockEstimator> {
-        match self {
-            TickClock::Fixed => None,
-            TickClock::Estimated(e) => Some(e),
-        }
-    }
-
-    /// The rate, Hz (`fixed_hz` in the fixed mode).
-    pub fn rate_hz(&self, fixed_hz: f64) -> f64 {
-        self.estimator().map_or(fixed_hz, |e| e.rate_hz())
-    }
-
-    /// The 1-sigma uncertainty of the rate, ppm (`None` in the fixed mode).
-    pub fn std_ppm(&self) -> Option<f64> {
-        self.estimator().map(|e| e.std_ppm())
-    }
-
-    /// Whether the estimate has converged to `max_std_ppm` or better (never in the fixed mode).
-    pub fn is_locked(&self, max_std_ppm: f64) -> bool {
-        self.estimator().is_some_and(|e| e.is_locked(max_std_ppm))
-    }
-
-    /// The estimator's counters (`None` in the fixed mode).
-    pub fn stats(&self) -> Option<ClockStats> {
-        self.estimator().map(|e| e.stats())
-    }
-
-    /// Takes a sync time (raw, and unwrapped by the caller's [`TickUnwrap`]) of a report of
-    /// `lighthouse`; returns the measurement's mote time in seconds: `unwrapped / fixed_hz` in
-    /// the fixed mode, the estimator's time base
-    /// ([`ClockEstimator::ticks_to_seconds`] after [`ClockEstimator::observe_sync`]) else.
-    pub fn observe_sync(
-        &mut self,
-        lighthouse: usize,
-        raw_ticks: u32,
-        unwrapped: u64,
-        fixed_hz: f64,
-    ) -> f64 {
-        match self {
-            TickClock::Fixed => unwrapped as f64 / fixed_hz,
-            TickClock::Estimated(e) => {
-                e.observe_sync(lighthouse, raw_ticks);
-                e.ticks_to_seconds(raw_ticks)
-            }
-        }
-    }
-
-    /// Starts the estimate again from its nominal rate (the mote restarted); nothing in the
-    /// fixed mode.
-    pub fn reset(&mut self) {
-        if let TickClock::Estimated(e) = self {
-            **e = ClockEstimator::new(e.nominal_hz());
-        }
-    }
-
-    /// Heap bytes besides the inline pointer.
-    pub fn heap_bytes(&self) -> usize {
-        self.estimator().map_or(0, size_of_val)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -297,61 +192,5 @@ mod tests {
         assert_eq!(signed_step(4, u32::MAX), -5);
         assert_eq!(signed_step(0, 1 << 31), i32::MIN);
         assert_eq!(signed_step(0, (1 << 31) - 1), i32::MAX);
-    }
-
-    #[test]
-    fn a_fixed_clock_is_the_callers_rate_and_eight_bytes() {
-        assert_eq!(size_of::<TickClock>(), 8);
-        let mut fixed = TickClock::new(ClockMode::Fixed, 10e6);
-        assert_eq!(fixed.mode(), ClockMode::Fixed);
-        assert_eq!(fixed.rate_hz(10.82e6), 10.82e6);
-        assert_eq!(fixed.std_ppm(), None);
-        assert_eq!(fixed.stats(), None);
-        assert!(!fixed.is_locked(1e9));
-        assert_eq!(fixed.heap_bytes(), 0);
-        assert_eq!(
-            fixed.observe_sync(0, 7, (1 << 32) + 7, 2.0),
-            2_147_483_651.5
-        );
-        fixed.reset();
-        assert_eq!(fixed, TickClock::Fixed);
-    }
-
-    #[test]
-    fn an_estimated_clock_is_its_estimator() {
-        let mut clock = TickClock::new(ClockMode::Estimate, 10e6);
-        let mut reference = ClockEstimator::new(10e6);
-        assert_eq!(clock.mode(), ClockMode::Estimate);
-        assert_eq!(clock.heap_bytes(), size_of::<ClockEstimator>());
-        for slot in 0..600u32 {
-            let lighthouse = ((slot % 4) / 2) as usize;
-            let t = f64::from(slot) / 120.0 + if lighthouse == 1 { 417e-6 } else { 0.0 };
-            let raw = (t * 10.82e6) as u32;
-            let time_s = clock.observe_sync(lighthouse, raw, 0, 1.0);
-            reference.observe_sync(lighthouse, raw);
-            assert_eq!(time_s, reference.ticks_to_seconds(raw));
-        }
-        assert_eq!(clock.rate_hz(1.0), reference.rate_hz());
-        assert_eq!(clock.std_ppm(), Some(reference.std_ppm()));
-        assert_eq!(clock.stats(), Some(reference.stats()));
-        assert!(clock.is_locked(20.0) && reference.is_locked(20.0));
-        clock.reset();
-        // Back to the nominal rate, no events (the state holds NaNs: compared by its parts).
-        let fresh = ClockEstimator::new(10e6);
-        assert_eq!(clock.rate_hz(1.0), fresh.rate_hz());
-        assert_eq!(clock.std_ppm(), Some(fresh.std_ppm()));
-        assert_eq!(clock.stats(), Some(fresh.stats()));
-        assert_eq!(
-            format!("{clock:?}"),
-            format!("{:?}", TickClock::Estimated(Box::new(fresh)))
-        );
-    }
-
-    #[test]
-    fn clock_modes_are_kebab_case() {
-        assert_eq!(
-            serde_json::to_string(&[ClockMode::Fixed, ClockMode::Estimate]).unwrap(),
-            r#"["fixed","estimate"]"#
-        );
     }
 }

@@ -1,7 +1,7 @@
 //! DLT trackers: `latest` (the paper's method: the most recent angle of every stream, however
 //! old) and `fresh-dlt` (only angles younger than a maximum age).
 
-use super::{Poses, check};
+use super::poses::{Poses, check};
 use crate::angles::{LatestAngles, Selection, is_usable};
 use crate::calibration::{self, Calibrations, NO_CALIBRATIONS};
 use crate::model::position_crb;

@@ -22,7 +22,7 @@
 //! is at most `max_position_std_m`.
 
 use super::dlt::{dlt_fix, noise_rad};
-use super::{Poses, check};
+use super::poses::{Poses, check};
 use crate::angles::{LatestAngles, is_usable};
 use crate::calibration::{self, Calibrations, NO_CALIBRATIONS};
 use crate::model::{predict_angle, predict_distorted_angle};

@@ -3,21 +3,18 @@
 
 mod dlt;
 mod ekf;
+mod poses;
 mod smoother;
 
 pub use dlt::{FreshDltTracker, LatestTracker};
 pub use ekf::{EkfState, EkfStats, EkfTracker, ProcessModel};
+pub use poses::Poses;
 pub use smoother::SmoothedEkfTracker;
 
-use crate::{MAX_LIGHTHOUSES, TrackError, Tracker, TrackerConfig};
+use crate::{TrackError, Tracker, TrackerConfig};
 use core::fmt;
 use core::str::FromStr;
-use lighthouse_geometry::LighthousePose;
 use serde::{Deserialize, Serialize};
-use std::sync::Arc;
-
-/// The lighthouse poses a tracker uses, shared between the trackers of many motes.
-pub type Poses = Arc<[LighthousePose]>;
 
 /// The selectable trackers. In config files and on the command line each is its kebab-case
 /// name (`ekf`, `fresh-dlt`, `latest`, `ekf-smooth`): serde, [`FromStr`] (so clap can parse it
@@ -198,17 +195,6 @@ impl TrackerFactory {
             Template::EkfSmooth(t) => Box::new((**t).clone()),
         }
     }
-}
-
-/// Checks the pose count and the config, shared by every constructor.
-fn check(poses: &Poses, config: &TrackerConfig) -> Result<(), TrackError> {
-    if poses.len() < 2 || poses.len() > MAX_LIGHTHOUSES {
-        return Err(TrackError::BadPoseCount {
-            got: poses.len(),
-            max: MAX_LIGHTHOUSES,
-        });
-    }
-    config.validate()
 }
 
 #[cfg(test)]

@@ -7,8 +7,8 @@
 //! `P(k|n) = P(k|k) + C (P(k+1|n) - P(k+1|k)) C^T`, and the fix of the state `lag` measurements
 //! back is published, with its own time. A re-initialisation of the filter starts a new window.
 
-use super::Poses;
 use super::ekf::{EkfState, EkfTracker};
+use super::poses::Poses;
 use crate::{Fix, Measurement, Method, TrackError, Tracker, TrackerConfig};
 use lighthouse_geometry::FactoryCalibration;
 use nalgebra::Matrix6;

@@ -114,6 +114,7 @@ impl GatewayDecoder {
 }
 
 /// Counts and passes on one item of `mote`.
+#[inline]
 fn file(
     mote: MoteId,
     event: &Event<'_>,

@@ -11,7 +11,7 @@ use lighthouse_track::{Fix, MAX_LIGHTHOUSES};
 
 use crate::MoteId;
 use crate::events::{AnglesEvent, PoseEvent};
-use crate::json::{fixed, fixed3, opt_fixed, string_literal_into as string_literal, uint};
+use crate::json::{fixed, fixed3, opt_fixed, uint};
 use crate::sample::{SampleTime, Uncertainty};
 
 /// `event` as its JSON sample.
@@ -28,10 +28,9 @@ pub fn angles_json(event: &AnglesEvent<'_>) -> Vec<u8> {
     out
 }
 
-/// The mote id's text (`MoteId`'s `Display`, the one formatting of ids).
+/// The mote id's text (`Address::text`, the one formatting of ids).
 fn mote_id(out: &mut Vec<u8>, mote: MoteId) {
-    use std::io::Write as _;
-    let _ = write!(out, "{mote}");
+    out.extend_from_slice(lighthouse_proto::mac::Address::from(mote).text().as_bytes());
 }
 
 /// Appends `event` as an [`crate::AnglesSample`] to `out`.
@@ -64,7 +63,7 @@ pub fn angles(out: &mut Vec<u8>, event: &AnglesEvent<'_>) {
     out.extend_from_slice(b",\"sweep_ticks\":");
     uint(out, u64::from(sweep_ticks));
     out.extend_from_slice(b",\"gateway\":");
-    string_literal(out, gateway);
+    out.extend_from_slice(gateway.json());
     out.push(b'}');
 }
 
@@ -148,7 +147,7 @@ pub fn pose(out: &mut Vec<u8>, event: &PoseEvent<'_>) {
         lighthouse_track::Method::Ekf => b"\"ekf\"".as_slice(),
     });
     out.extend_from_slice(b",\"tracker\":");
-    string_literal(out, tracker);
+    out.extend_from_slice(tracker.json());
     out.extend_from_slice(b",\"quality\":{\"reprojection_rms_deg\":");
     opt_fixed(
         out,
@@ -197,7 +196,7 @@ pub fn pose(out: &mut Vec<u8>, event: &PoseEvent<'_>) {
         uint(out, u64::from(l));
     }
     out.extend_from_slice(b"],\"gateway\":");
-    string_literal(out, gateway);
+    out.extend_from_slice(gateway.json());
     // The rate to the mHz (1e-10 relative), its std to 1e-4 ppm.
     out.extend_from_slice(b",\"clock\":{\"rate_hz\":");
     fixed(out, last.clock_rate_hz, 3);
@@ -287,11 +286,15 @@ mod tests {
             clock_std_ppm: 2.5,
         };
         let poses = lighthouse_data::poses::take5();
+        let (tracker, gateway) = (
+            crate::events::Name::new("ekf"),
+            crate::events::Name::new("gw0"),
+        );
         let event = PoseEvent {
             mote: MoteId::Short(0xbeef),
             last: &last,
-            tracker: "ekf",
-            gateway: "gw0",
+            tracker: &tracker,
+            gateway: &gateway,
             poses: &poses,
         };
         let json = pose_json(&event);

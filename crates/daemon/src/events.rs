@@ -8,6 +8,36 @@ use crate::MoteId;
 use crate::sample::SampleTime;
 use crate::table::LastPose;
 
+/// A name the samples carry (a tracker's, a gateway's), with its JSON string literal made
+/// once (the encoder copies it into every sample).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Name {
+    text: Box<str>,
+    json: Box<[u8]>,
+}
+
+impl Name {
+    /// The name `text`.
+    pub fn new(text: &str) -> Name {
+        Name {
+            text: text.into(),
+            json: serde_json::to_vec(text)
+                .unwrap_or_else(|_| b"\"\"".to_vec())
+                .into_boxed_slice(),
+        }
+    }
+
+    /// The text.
+    pub fn as_str(&self) -> &str {
+        &self.text
+    }
+
+    /// The JSON string literal, quotes included.
+    pub fn json(&self) -> &[u8] {
+        &self.json
+    }
+}
+
 /// A fix of one mote (the content of a [`crate::PoseSample`]).
 #[derive(Clone, Copy)]
 pub struct PoseEvent<'a> {
@@ -15,9 +45,9 @@ pub struct PoseEvent<'a> {
     pub mote: MoteId,
     pub(crate) last: &'a LastPose,
     /// The tracker that produced it.
-    pub tracker: &'a str,
+    pub tracker: &'a Name,
     /// The gateway (or source) the measurement came through.
-    pub gateway: &'a str,
+    pub gateway: &'a Name,
     pub(crate) poses: &'a [LighthousePose],
 }
 
@@ -63,5 +93,5 @@ pub struct AnglesEvent<'a> {
     /// Ticks from sync to laser.
     pub sweep_ticks: u32,
     /// The gateway (or source) it came through.
-    pub gateway: &'a str,
+    pub gateway: &'a Name,
 }

@@ -174,34 +174,9 @@ pub(crate) fn fixed3(out: &mut Vec<u8>, v: [f64; 3], decimals: usize) {
     out.push(b']');
 }
 
-/// A string as a JSON literal (with quotes, escaped), computed once for reuse.
-/// Appends `s` as a JSON string literal: copied between quotes when it needs no escape
-/// (names and tracker kinds are plain ASCII), else through serde_json.
-pub(crate) fn string_literal_into(out: &mut Vec<u8>, s: &str) {
-    if s.bytes()
-        .all(|b| (0x20..0x7f).contains(&b) && b != b'"' && b != b'\\')
-    {
-        out.push(b'"');
-        out.extend_from_slice(s.as_bytes());
-        out.push(b'"');
-    } else if serde_json::to_writer(&mut *out, s).is_err() {
-        out.extend_from_slice(b"\"\"");
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn string_literals_are_json_strings() {
-        for s in ["gw0", "", "a\"b", "back\\slash", "tab\t", "é", "\u{1}"] {
-            let mut out = Vec::new();
-            string_literal_into(&mut out, s);
-            let back: String = serde_json::from_slice(&out).unwrap();
-            assert_eq!(back, s);
-        }
-    }
 
     fn f(v: f64, d: usize) -> String {
         let mut out = Vec::new();

@@ -60,7 +60,7 @@ mod table;
 
 pub use config::{Config, ConfigError};
 pub use daemon::{Daemon, run};
-pub use events::{AnglesEvent, PoseEvent};
+pub use events::{AnglesEvent, Name, PoseEvent};
 pub use lighthouse_api::{AnglesSample, MoteStatusSample, PoseSample, StationInfoSample};
 pub use lighthouse_api::{MoteId, keys, sample};
 pub use pipeline::{Pipeline, PipelineError, Sink};

@@ -17,7 +17,7 @@ use crate::MoteId;
 use crate::admission::{Candidates, HeldReport, Offer};
 use crate::config::ClockMode;
 use crate::decode::{Decoded, GatewayDecoder};
-use crate::events::{AnglesEvent, PoseEvent};
+use crate::events::{AnglesEvent, Name, PoseEvent};
 use crate::mote_view::StatusContext;
 use crate::sample::{MoteStatusSample, SampleTime, StationInfoSample};
 use crate::settings::PipelineSettings;
@@ -73,6 +73,8 @@ pub use crate::mote_view::{LatestAngle, MOTE_RECENT_S, MoteState};
 /// One gateway's decoder and name.
 struct Gateway {
     name: Arc<str>,
+    /// The name as the samples carry it.
+    label: Name,
     decoder: GatewayDecoder,
     /// The decode counters of this gateway's bytes.
     counters: GatewayCounters,
@@ -88,6 +90,11 @@ pub struct Pipeline {
     poses: Poses,
     trackers: lighthouse_track::TrackerFactory,
     tracker_name: Box<str>,
+    /// The tracker's name as the samples carry it.
+    tracker: Name,
+    /// What a sample of a gateway slot that does not exist says (none does: slots are never
+    /// removed).
+    unknown_gateway: Name,
     tick_hz: f64,
     clock_mode: ClockMode,
     max_age_s: Option<f64>,
@@ -160,6 +167,8 @@ impl Pipeline {
             poses,
             trackers,
             tracker_name: tracking.tracker.name().into(),
+            tracker: Name::new(tracking.tracker.name()),
+            unknown_gateway: Name::new(""),
             tick_hz: tracking.tick_hz,
             clock_mode: tracking.clock,
             max_age_s,
@@ -189,6 +198,7 @@ impl Pipeline {
         self.gateway_names.push(name.into());
         self.gateways.push(Gateway {
             name: name.into(),
+            label: Name::new(name),
             decoder: GatewayDecoder::new(legacy_mote, check_fcs),
             counters: GatewayCounters::default(),
         });
@@ -370,11 +380,11 @@ impl Pipeline {
         PoseEvent {
             mote,
             last,
-            tracker: &self.tracker_name,
+            tracker: &self.tracker,
             gateway: self
                 .gateways
                 .get(usize::from(last.gateway))
-                .map_or("", |g| &g.name),
+                .map_or(&self.unknown_gateway, |g| &g.label),
             poses: &self.poses,
         }
     }
@@ -694,10 +704,10 @@ impl Pipeline {
             host_ns,
         };
         self.counters.measurements += 1;
-        let gateway_name: &str = self
+        let gateway_name = self
             .gateways
             .get(usize::from(gateway))
-            .map_or("", |g| &g.name);
+            .map_or(&self.unknown_gateway, |g| &g.label);
         // The measurement's tick: the laser hit (the unwrapped sync plus the sweep).
         let hit_ticks = ticks + u64::from(sweep_ticks);
         sink.angles(&AnglesEvent {
@@ -758,7 +768,7 @@ impl Pipeline {
         sink.pose(&PoseEvent {
             mote: mote_id,
             last: &last,
-            tracker: &self.tracker_name,
+            tracker: &self.tracker,
             gateway: gateway_name,
             poses: &self.poses,
         });

@@ -214,15 +214,60 @@ impl Address {
     }
 }
 
-/// Lower-case hex: 16 digits for an extended address, 4 for a short one, `absent` otherwise.
-/// This is the `<mote-id>` of the Zenoh keys.
+/// An address's text (see [`Address::text`]), on the stack.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct AddressText {
+    bytes: [u8; 16],
+    len: u8,
+}
+
+impl AddressText {
+    /// The text's bytes (ASCII).
+    #[inline]
+    pub fn as_bytes(&self) -> &[u8] {
+        &self.bytes[..usize::from(self.len)]
+    }
+
+    /// The text.
+    pub fn as_str(&self) -> &str {
+        // only ASCII hex digits or `absent` are ever written
+        core::str::from_utf8(&self.bytes[..usize::from(self.len)]).unwrap_or("")
+    }
+}
+
+impl Address {
+    /// Lower-case hex: 16 digits for an extended address, 4 for a short one, `absent`
+    /// otherwise. This is the `<mote-id>` of the Zenoh keys and the one formatting of mote
+    /// ids (its [`Display`](fmt::Display) writes it); a table lookup per digit, no formatting
+    /// machinery, since the daemon writes it into every sample.
+    #[inline]
+    pub fn text(&self) -> AddressText {
+        const HEX: &[u8; 16] = b"0123456789abcdef";
+        let mut text = AddressText {
+            bytes: [0; 16],
+            len: 0,
+        };
+        let (value, digits) = match *self {
+            Address::Absent => {
+                text.bytes[..6].copy_from_slice(b"absent");
+                text.len = 6;
+                return text;
+            }
+            Address::Short(a) => (u64::from(a), 4),
+            Address::Extended(a) => (a, 16),
+        };
+        for i in 0..digits {
+            text.bytes[digits - 1 - i] = HEX[((value >> (4 * i)) & 0xf) as usize];
+        }
+        text.len = digits as u8;
+        text
+    }
+}
+
+/// [`Address::text`].
 impl fmt::Display for Address {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Address::Absent => f.write_str("absent"),
-            Address::Short(a) => write!(f, "{a:04x}"),
-            Address::Extended(a) => write!(f, "{a:016x}"),
-        }
+        f.write_str(self.text().as_str())
     }
 }
 

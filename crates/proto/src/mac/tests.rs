@@ -224,3 +224,20 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn address_text_is_lower_case_hex_of_the_address_width() {
+    extern crate std;
+    use std::string::ToString;
+    assert_eq!(
+        Address::Extended(0x0012_4b00_0a1b_2c3d).to_string(),
+        "00124b000a1b2c3d"
+    );
+    assert_eq!(Address::Extended(1).text().as_str(), "0000000000000001");
+    assert_eq!(Address::Short(0xab).to_string(), "00ab");
+    assert_eq!(Address::Short(0xbeef).text().as_str(), "beef");
+    assert_eq!(Address::Absent.to_string(), "absent");
+    for a in [0u64, u64::MAX, 0x0123_4567_89ab_cdef] {
+        assert_eq!(Address::Extended(a).to_string(), std::format!("{a:016x}"));
+    }
+}

@@ -1,7 +1,7 @@
 //! The JSON encoder of the daemon's hot-path samples: the pipeline's [`PoseEvent`] and
 //! [`AnglesEvent`] written as the `lighthouse-api` [`crate::PoseSample`] and
 //! [`crate::AnglesSample`] (same fields, same order), with the fixed-decimal number writer of
-//! [`crate::json`] (several times faster than serde's shortest float form; measured by the
+//! `json.rs` (several times faster than serde's shortest float form; measured by the
 //! `pipeline` bench). The other samples (status, station info) go through serde.
 use std::f64::consts::PI;
 

@@ -29,7 +29,7 @@ pub struct LatestAngle {
     pub host_unix_ns: u64,
 }
 
-/// What the table holds about one mote (see [`Pipeline::mote_state`]).
+/// What the table holds about one mote (see [`crate::Pipeline::mote_state`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct MoteState {
     /// The gateway it was last heard through.

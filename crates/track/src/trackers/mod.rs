@@ -55,7 +55,7 @@ impl TrackerKind {
 
     /// Builds a tracker of this kind for one mote.
     ///
-    /// `poses` (2 to [`MAX_LIGHTHOUSES`] of them) may be a `Vec`, a slice or an already shared
+    /// `poses` (2 to [`MAX_LIGHTHOUSES`](crate::MAX_LIGHTHOUSES) of them) may be a `Vec`, a slice or an already shared
     /// [`Poses`] (cheap to clone for many motes). The config is validated first.
     pub fn build(
         self,

@@ -148,22 +148,12 @@ pub fn pose(out: &mut Vec<u8>, event: &PoseEvent<'_>) {
     });
     out.extend_from_slice(b",\"tracker\":");
     out.extend_from_slice(tracker.json());
+    // A figure that is not finite is written as null, a negative one as 0.
+    let figure = |v: Option<f64>| v.filter(|v| v.is_finite()).map(|v| v.max(0.0));
     out.extend_from_slice(b",\"quality\":{\"reprojection_rms_deg\":");
-    opt_fixed(
-        out,
-        fix.reprojection_rms_deg
-            .filter(|v| v.is_finite())
-            .map(|v| v.max(0.0)),
-        6,
-    );
+    opt_fixed(out, figure(fix.reprojection_rms_deg), 6);
     out.extend_from_slice(b",\"ray_distance_m\":");
-    opt_fixed(
-        out,
-        fix.ray_distance_m
-            .filter(|v| v.is_finite())
-            .map(|v| v.max(0.0)),
-        6,
-    );
+    opt_fixed(out, figure(fix.ray_distance_m), 6);
     out.extend_from_slice(b",\"max_angle_age_s\":");
     fixed(
         out,

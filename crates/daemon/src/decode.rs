@@ -85,6 +85,20 @@ impl GatewayDecoder {
         counters.bytes += bytes.len() as u64;
         let legacy_mote = self.legacy_mote;
         self.decoder.push(bytes, |event| {
+            // The hot case first: a sweep report of a framed frame (counted as `file` would).
+            if let Event::Report { sender, report } = event {
+                if let Some(mote) = mote_of(&sender) {
+                    counters.decoded_reports += 1;
+                    out(Decoded::Report {
+                        mote,
+                        lighthouse: report.lighthouse,
+                        axis: report.axis,
+                        sync_ticks: report.sync_ticks,
+                        sweep_ticks: report.sweep_ticks,
+                    });
+                }
+                return;
+            }
             if event.is_gateway_frame() {
                 counters.frames += 1;
             }

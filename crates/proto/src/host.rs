@@ -221,6 +221,7 @@ impl Decoder {
 }
 
 /// The events of one sniffed PSDU.
+#[inline]
 fn sniffed_events<'a>(sniffed: SnifferFrame<'a>, fcs: FcsMode, sink: &mut impl FnMut(Event<'a>)) {
     let (mac, payload) = match RadioFrame::parse(sniffed.psdu, fcs) {
         Err(error) => return sink(Event::RadioError { sniffed, error }),

@@ -435,6 +435,15 @@ pub struct ZenohConfig {
     pub congestion: Congestion,
 }
 
+impl From<checks::OutOfRange> for ConfigError {
+    fn from(e: checks::OutOfRange) -> ConfigError {
+        ConfigError::Value {
+            key: e.key,
+            message: e.message,
+        }
+    }
+}
+
 impl ZenohConfig {
     /// The session options of this section (the one Zenoh config builder is
     /// [`lighthouse_api::SessionOptions::zenoh_config`]).
@@ -774,41 +783,13 @@ impl Config {
     }
 }
 
-/// `Ok` when `v` is finite and in `[lo, hi]`; else an error naming `key`.
-// `!(..)` on purpose: NaN must fail the range check.
-#[allow(clippy::neg_cmp_op_on_partial_ord)]
-fn range_f(key: &'static str, v: f64, lo: f64, hi: f64) -> Result<(), ConfigError> {
-    if v.is_finite() && v >= lo && v <= hi {
-        Ok(())
-    } else {
-        Err(ConfigError::Value {
-            key,
-            message: format!("{v} is not a finite number in [{lo}, {hi}]"),
-        })
-    }
-}
-
-/// `Ok` when `v` is in `[lo, hi]`; else an error naming `key`.
-fn range_u(key: &'static str, v: u64, lo: u64, hi: u64) -> Result<(), ConfigError> {
-    if (lo..=hi).contains(&v) {
-        Ok(())
-    } else {
-        Err(ConfigError::Value {
-            key,
-            message: format!("{v} is not in [{lo}, {hi}]"),
-        })
-    }
-}
-
-/// Whether `s` can be one chunk of a Zenoh key (non-empty, no separators or wildcards).
-fn is_key_chunk(s: &str) -> bool {
-    !s.is_empty() && !s.contains(['/', '*', '$', '?', '#', ' '])
-}
-
 /// A TCP endpoint as Zenoh writes it (`tcp/host:port`).
 pub fn tcp_endpoint(addr: SocketAddr) -> String {
     format!("tcp/{addr}")
 }
+
+mod checks;
+use checks::{is_key_chunk, range_f, range_u};
 
 #[cfg(test)]
 mod tests;

@@ -131,6 +131,19 @@ pub enum MoteStateName {
     Evicted,
 }
 
+impl MoteStateName {
+    /// The name as written in JSON.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            MoteStateName::Tracking => "tracking",
+            MoteStateName::Coasting => "coasting",
+            MoteStateName::Lost => "lost",
+            MoteStateName::Expired => "expired",
+            MoteStateName::Evicted => "evicted",
+        }
+    }
+}
+
 /// Per-mote counters since the mote entered the table (each wraps at 2^32).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct MoteCountersSample {
@@ -167,6 +180,16 @@ pub enum ClockModeName {
     Estimate,
     /// The fixed `tracking.tick_hz`.
     Fixed,
+}
+
+impl ClockModeName {
+    /// The name as written in JSON.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ClockModeName::Estimate => "estimate",
+            ClockModeName::Fixed => "fixed",
+        }
+    }
 }
 
 /// A mote's tick rate as the daemon knows it.

@@ -277,3 +277,23 @@ fn older_status_samples_without_later_counters_still_parse() {
     let (_, validator) = validator(DAEMON_STATUS_SCHEMA);
     assert!(validator.is_valid(&serde_json::from_str::<Value>(old).unwrap()));
 }
+
+#[test]
+fn names_are_what_serde_writes() {
+    use crate::sample::{ClockModeName, MoteStateName};
+    for state in [
+        MoteStateName::Tracking,
+        MoteStateName::Coasting,
+        MoteStateName::Lost,
+        MoteStateName::Expired,
+        MoteStateName::Evicted,
+    ] {
+        assert_eq!(serde_json::to_value(state).unwrap(), state.as_str());
+    }
+    for mode in [ClockModeName::Estimate, ClockModeName::Fixed] {
+        assert_eq!(serde_json::to_value(mode).unwrap(), mode.as_str());
+    }
+    for method in [Method::Dlt, Method::Ekf] {
+        assert_eq!(serde_json::to_value(method).unwrap(), method.as_str());
+    }
+}

@@ -83,7 +83,7 @@ impl Daemon {
         }
         let shared = Arc::new(State::new(pipeline, gateways));
 
-        let session = crate::publish::open(&settings.zenoh).await?;
+        let session = settings.zenoh.session().open().await?;
         let gateway_names: Vec<String> = shared.gateways().iter().map(|g| g.name.clone()).collect();
         let outlets = Outlets::declare(
             session,

@@ -162,18 +162,18 @@ impl Prepared {
     pub(crate) fn spawn(
         self,
         slots: &[GatewaySlot],
-        mut senders: Vec<mpsc::Sender<Chunk>>,
+        senders: Vec<mpsc::Sender<Chunk>>,
         stop: &watch::Receiver<bool>,
     ) -> anyhow::Result<Running> {
         let mut running = Running {
             tasks: Vec::new(),
             thread: None,
         };
-        let mut next = || -> anyhow::Result<mpsc::Sender<Chunk>> {
-            if senders.is_empty() {
-                return Err(anyhow!("a source has more tasks than gateway slots"));
-            }
-            Ok(senders.remove(0))
+        let mut senders = senders.into_iter();
+        let mut next = || {
+            senders
+                .next()
+                .ok_or_else(|| anyhow!("a source has more tasks than gateway slots"))
         };
         match self {
             Prepared::Serial(gateways) => {

@@ -47,7 +47,6 @@ pub mod encode;
 pub mod events;
 mod json;
 mod launch;
-mod mote_clock;
 mod mote_view;
 pub mod pipeline;
 mod publish;

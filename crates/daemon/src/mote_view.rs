@@ -1,11 +1,16 @@
 //! What the pipeline tells about one mote of its table: its status sample (state, counters,
-//! clock) and, for tests and tools, its state (latest angle of every stream, counters).
-use std::sync::Arc;
-
+//! clock: the track crate's `TickClock`, fixed or estimated) and, for tests and tools, its
+//! state (latest angle of every stream, counters).
 use lighthouse_proto::Axis;
 
 use crate::MoteId;
-use crate::sample::{MoteCountersSample, MoteStateName, MoteStatusSample};
+use crate::events::Name;
+use lighthouse_track::clock::{ClockMode, TickClock};
+
+use crate::sample::{
+    ClockEventsSample, ClockModeName, MoteClockSample, MoteCountersSample, MoteStateName,
+    MoteStatusSample,
+};
 use crate::table::{Mote, Removal};
 
 /// A mote's state is `tracking` when its last fix is at most this old (host time), `coasting`
@@ -55,7 +60,7 @@ pub struct MoteState {
 /// What a mote status needs from the pipeline besides the mote.
 pub(crate) struct StatusContext<'a> {
     /// The gateways' names, by index.
-    pub gateways: &'a [Arc<str>],
+    pub gateways: &'a [Name],
     /// The tracker's name.
     pub tracker: &'a str,
     /// `tracking.tick_hz`.
@@ -87,7 +92,7 @@ impl StatusContext<'_> {
             gateway: self
                 .gateways
                 .get(usize::from(mote.gateway))
-                .map_or("", |g| g)
+                .map_or("", Name::as_str)
                 .to_string(),
             state,
             recent_s: MOTE_RECENT_S,
@@ -106,7 +111,7 @@ impl StatusContext<'_> {
                 fixes: u64::from(c.fixes),
                 measurements: mote.measurement_seq,
             },
-            clock: crate::mote_clock::clock_sample(&mote.clock, self.nominal_hz),
+            clock: clock_sample(&mote.clock, self.nominal_hz),
         }
     }
 }
@@ -144,5 +149,33 @@ impl MoteState {
             last_position_m: m.last_pose.map(|p| p.fix.position_m()),
             bytes: m.bytes(),
         }
+    }
+}
+
+/// A mote's clock estimate is `locked` once its standard deviation is at most this, ppm.
+/// (The estimator reaches a few ppm within seconds of two lighthouses' syncs; 20 ppm is 20 um
+/// of sweep angle at 1 m, well below the angle noise.)
+pub const CLOCK_LOCK_STD_PPM: f64 = 20.0;
+
+/// The clock part of a mote status; `nominal_hz` is `tracking.tick_hz`.
+pub(crate) fn clock_sample(clock: &TickClock, nominal_hz: f64) -> MoteClockSample {
+    let rate_hz = clock.rate_hz(nominal_hz);
+    let finite = |v: f64| v.is_finite().then_some(v);
+    MoteClockSample {
+        mode: match clock.mode() {
+            ClockMode::Estimate => ClockModeName::Estimate,
+            ClockMode::Fixed => ClockModeName::Fixed,
+        },
+        nominal_hz,
+        rate_hz,
+        std_ppm: clock.std_ppm().and_then(finite),
+        ppm_from_nominal: (rate_hz / nominal_hz - 1.0) * 1e6,
+        locked: clock.is_locked(CLOCK_LOCK_STD_PPM),
+        lock_std_ppm: CLOCK_LOCK_STD_PPM,
+        events: clock.stats().map(|s| ClockEventsSample {
+            accepted: s.accepted,
+            anchored: s.anchored,
+            rejected: s.rejected,
+        }),
     }
 }

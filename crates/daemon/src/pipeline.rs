@@ -5,7 +5,6 @@
 //! table -> info JSON and the trackers' factory calibration.
 //! The daemon's engine task and the `pipeline` bench drive the same code.
 use std::collections::BTreeMap;
-use std::sync::Arc;
 
 use lighthouse_geometry::{FactoryCalibration, LighthousePose};
 use lighthouse_proto::Axis;
@@ -66,15 +65,12 @@ pub trait Sink {
     fn mote_status(&mut self, _status: &MoteStatusSample) {}
 }
 
-pub use crate::mote_clock::CLOCK_LOCK_STD_PPM;
+pub use crate::mote_view::CLOCK_LOCK_STD_PPM;
 
 pub use crate::mote_view::{LatestAngle, MOTE_RECENT_S, MoteState};
 
-/// One gateway's decoder and name.
+/// One gateway's decoder (its name is `Pipeline::gateway_names` at the same index).
 struct Gateway {
-    name: Arc<str>,
-    /// The name as the samples carry it.
-    label: Name,
     decoder: GatewayDecoder,
     /// The decode counters of this gateway's bytes.
     counters: GatewayCounters,
@@ -83,13 +79,12 @@ struct Gateway {
 /// The whole host pipeline for one daemon (any number of gateways, one mote table).
 pub struct Pipeline {
     gateways: Vec<Gateway>,
-    /// The gateways' names, by index (what statuses say).
-    gateway_names: Vec<Arc<str>>,
+    /// The gateways' names, by index (what samples and statuses say).
+    gateway_names: Vec<Name>,
     table: MoteTable,
     counters: PipelineCounters,
     poses: Poses,
     trackers: lighthouse_track::TrackerFactory,
-    tracker_name: Box<str>,
     /// The tracker's name as the samples carry it.
     tracker: Name,
     /// What a sample of a gateway slot that does not exist says (none does: slots are never
@@ -166,7 +161,6 @@ impl Pipeline {
             counters: PipelineCounters::default(),
             poses,
             trackers,
-            tracker_name: tracking.tracker.name().into(),
             tracker: Name::new(tracking.tracker.name()),
             unknown_gateway: Name::new(""),
             tick_hz: tracking.tick_hz,
@@ -195,10 +189,8 @@ impl Pipeline {
     /// (address-less) frames are given `legacy_mote`; `check_fcs` selects whether the trailing
     /// 802.15.4 FCS is checked.
     pub fn add_gateway(&mut self, name: &str, legacy_mote: MoteId, check_fcs: bool) -> usize {
-        self.gateway_names.push(name.into());
+        self.gateway_names.push(Name::new(name));
         self.gateways.push(Gateway {
-            name: name.into(),
-            label: Name::new(name),
             decoder: GatewayDecoder::new(legacy_mote, check_fcs),
             counters: GatewayCounters::default(),
         });
@@ -207,7 +199,7 @@ impl Pipeline {
 
     /// Names of the gateways, by index.
     pub fn gateway_names(&self) -> impl Iterator<Item = &str> {
-        self.gateways.iter().map(|g| &*g.name)
+        self.gateway_names.iter().map(Name::as_str)
     }
 
     /// Feeds bytes read from gateway `gateway` at host time `host_unix_ns` (any chunking).
@@ -296,7 +288,7 @@ impl Pipeline {
         let counters = &mut self.counters;
         let ctx = StatusContext {
             gateways: &self.gateway_names,
-            tracker: &self.tracker_name,
+            tracker: self.tracker.as_str(),
             nominal_hz: self.tick_hz,
         };
         self.table.expire(now_unix_ns, |id, mote, why| {
@@ -326,14 +318,14 @@ impl Pipeline {
     fn status_context(&self) -> StatusContext<'_> {
         StatusContext {
             gateways: &self.gateway_names,
-            tracker: &self.tracker_name,
+            tracker: self.tracker.as_str(),
             nominal_hz: self.tick_hz,
         }
     }
 
     /// The configured tracker's name (`tracking.tracker`).
     pub fn tracker_name(&self) -> &str {
-        &self.tracker_name
+        self.tracker.as_str()
     }
 
     /// The decode counters of gateway `gateway`'s bytes (`None`: no such gateway).
@@ -381,22 +373,23 @@ impl Pipeline {
             mote,
             last,
             tracker: &self.tracker,
-            gateway: self
-                .gateways
-                .get(usize::from(last.gateway))
-                .map_or(&self.unknown_gateway, |g| &g.label),
+            gateway: self.gateway_name(last.gateway),
             poses: &self.poses,
         }
+    }
+
+    /// The name of gateway slot `gateway`.
+    fn gateway_name(&self, gateway: u16) -> &Name {
+        self.gateway_names
+            .get(usize::from(gateway))
+            .unwrap_or(&self.unknown_gateway)
     }
 
     /// The state of one mote: its latest angle per lighthouse and axis with their times, and
     /// its counters.
     pub fn mote_state(&self, mote: MoteId) -> Option<MoteState> {
         let m = self.table.get(&mote)?;
-        Some(MoteState::of(
-            m,
-            &self.gateway_names[usize::from(m.gateway)],
-        ))
+        Some(MoteState::of(m, self.gateway_name(m.gateway).as_str()))
     }
 
     /// The lighthouse indices whose base-station info block is known, ascending.
@@ -407,10 +400,7 @@ impl Pipeline {
     /// The latest info block of base station `lighthouse` (whichever mote reported it last).
     pub fn station_info(&self, lighthouse: u8) -> Option<StationInfoSample> {
         let s = self.stations.get(lighthouse)?;
-        let gateway = self
-            .gateways
-            .get(usize::from(s.gateway))
-            .map_or("", |g| &g.name);
+        let gateway = self.gateway_name(s.gateway).as_str();
         Some(StationInfoSample::new(&s.info, s.mote, gateway, s.host_ns))
     }
 
@@ -512,7 +502,7 @@ impl Pipeline {
         let counters = &mut self.counters;
         let ctx = StatusContext {
             gateways: &self.gateway_names,
-            tracker: &self.tracker_name,
+            tracker: self.tracker.as_str(),
             nominal_hz: self.tick_hz,
         };
         self.table.make_room(|id, mote, why| {
@@ -705,9 +695,9 @@ impl Pipeline {
         };
         self.counters.measurements += 1;
         let gateway_name = self
-            .gateways
+            .gateway_names
             .get(usize::from(gateway))
-            .map_or(&self.unknown_gateway, |g| &g.label);
+            .unwrap_or(&self.unknown_gateway);
         // The measurement's tick: the laser hit (the unwrapped sync plus the sweep).
         let hit_ticks = ticks + u64::from(sweep_ticks);
         sink.angles(&AnglesEvent {

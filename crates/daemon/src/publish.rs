@@ -22,11 +22,6 @@ use crate::config::ZenohConfig;
 use crate::state::State;
 use crate::{MoteId, keys};
 
-/// Opens the session.
-pub(crate) async fn open(config: &ZenohConfig) -> anyhow::Result<zenoh::Session> {
-    Ok(config.session().open().await?)
-}
-
 /// What the engine and the housekeeping task publish with (shared behind an `Arc`).
 ///
 /// Per-mote samples are keyed puts on two key expressions declared once at start
@@ -216,15 +211,15 @@ impl Outlets {
         self.put(&self.motes_ke, format_args!("{mote}/status"), json)
     }
 
-    /// Puts an angles sample (when angle publishing is on); false when the put failed.
     /// Whether measurements are published (`zenoh.publish_angles`).
     pub(crate) fn publishes_angles(&self) -> bool {
         self.publish_angles
     }
 
-    /// Puts a measurement (when measurements are published).
+    /// Puts a measurement (the engine's sink encodes one only when [`Self::publishes_angles`]);
+    /// false when the put failed.
     pub(crate) fn angles(&self, mote: MoteId, json: &[u8]) -> bool {
-        self.publish_angles && self.put(&self.motes_ke, format_args!("{mote}/angles"), json)
+        self.put(&self.motes_ke, format_args!("{mote}/angles"), json)
     }
 
     /// Puts a base station's info sample; false when the put failed.

@@ -151,15 +151,8 @@ pub fn parse_mote_status(mote: MoteId, payload: &[u8]) -> Result<MoteStatusObs, 
     if !(s.clock.rate_hz.is_finite() && s.clock.rate_hz > 0.0) {
         return Err(format!("clock.rate_hz {} is not positive", s.clock.rate_hz));
     }
-    let state = serde_json::to_value(s.state)
-        .ok()
-        .and_then(|v| v.as_str().map(str::to_owned))
-        .unwrap_or_default();
-    let mode = serde_json::to_value(s.clock.mode)
-        .ok()
-        .and_then(|v| v.as_str().map(str::to_owned));
     Ok(MoteStatusObs {
-        state,
+        state: s.state.as_str().to_owned(),
         host_unix_ns: s.host_unix_ns,
         tracker: Some(s.tracker),
         restarts: Some(s.counters.restarts),
@@ -167,7 +160,7 @@ pub fn parse_mote_status(mote: MoteId, payload: &[u8]) -> Result<MoteStatusObs, 
         clock: PublishedClock {
             rate_hz: s.clock.rate_hz,
             std_ppm: s.clock.std_ppm.filter(|x| x.is_finite()),
-            mode,
+            mode: Some(s.clock.mode.as_str().to_owned()),
             locked: Some(s.clock.locked),
             lock_std_ppm: Some(s.clock.lock_std_ppm).filter(|x| x.is_finite()),
         },

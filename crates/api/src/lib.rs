@@ -25,7 +25,7 @@ pub mod status;
 pub use keys::{Key, MoteLeaf};
 pub use mote_id::{AbsentAddress, MoteId, ParseMoteIdError};
 pub use sample::{
-    AnglesSample, AxisName, Method, MoteStatusSample, PoseSample, StationInfoSample,
+    AnglesSample, AxisName, Method, MoteStatusSample, PoseSample, QualityClass, StationInfoSample,
     StationPoseSample,
 };
 pub use session::{Mode, SessionConfigError, SessionOptions};

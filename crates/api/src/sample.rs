@@ -57,6 +57,34 @@ pub struct Quality {
     /// For each entry of [`PoseSample::lighthouses`], the ages `[azimuth, elevation]` of that
     /// lighthouse's latest angles at the fix, seconds (null: never measured).
     pub angle_ages_s: Vec<[Option<f64>; 2]>,
+    /// The fix's class. Always written by this daemon; optional for older publishers.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub class: Option<QualityClass>,
+}
+
+/// How far a fix can be trusted (the tracker's `Quality`): subscribers that need only precise
+/// positions keep `good`; a display can show the others with their ellipsoid.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum QualityClass {
+    /// Two or more lighthouses fresh, 1-sigma (sqrt of the covariance trace) at most the
+    /// tracker's `good_position_std_m` (default 3 cm).
+    Good,
+    /// Observable, but a larger 1-sigma.
+    Coarse,
+    /// Only one lighthouse fresh: the range along its ray comes from the motion model.
+    UnobservableRange,
+}
+
+impl QualityClass {
+    /// The name as written in JSON.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            QualityClass::Good => "good",
+            QualityClass::Coarse => "coarse",
+            QualityClass::UnobservableRange => "unobservable-range",
+        }
+    }
 }
 
 /// One fix of one mote: the payload of `lighthouse/mote/<mote-id>/pose`.

@@ -120,6 +120,7 @@ fn pose_sample_matches_its_schema() {
                 ray_distance_m: None,
                 max_angle_age_s: 0.008,
                 angle_ages_s: vec![[Some(0.0), Some(0.004)], [None, Some(0.008)]],
+                class: Some(crate::QualityClass::Good),
             },
             lighthouses: vec![0, 1],
             gateway: "gw0".into(),

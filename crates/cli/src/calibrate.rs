@@ -197,10 +197,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if let Some(held) = pairing.held_out.get(index).filter(|h| !h.is_empty()) {
             report_held_out(held, &result);
         }
+        let noise = angle_noise(corr, &result);
+        if let Some(n) = &noise {
+            println!(
+                "  angle noise (calibration residuals, 1.4826 x MAD): az {:.3} deg, el {:.3} deg; sample-to-sample az {:.3}, el {:.3} deg ({} + {} residuals)",
+                n.residual_std_deg[0],
+                n.residual_std_deg[1],
+                n.jitter_std_deg[0],
+                n.jitter_std_deg[1],
+                n.samples[0],
+                n.samples[1]
+            );
+        }
         poses.push(NamedPose {
             name,
             rotation_world_to_lighthouse: *result.pose.rotation_world_to_lighthouse(),
             center_world_m: *result.pose.center_world_m(),
+            angle_noise: noise,
         });
     }
     let mut file = lighthouse_data::PosesFile {
@@ -223,6 +236,58 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     lighthouse_data::write_poses_file(&args.output, &file)?;
     println!("wrote {}", args.output.display());
     Ok(())
+}
+
+/// 1.4826 x the median absolute deviation from the median: a standard deviation that a tenth of
+/// gross outliers does not move (Gaussian-consistent).
+fn robust_std(values: &[f64]) -> Option<f64> {
+    let median = |v: &mut Vec<f64>| -> Option<f64> {
+        if v.is_empty() {
+            return None;
+        }
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        Some(if n % 2 == 1 {
+            v[n / 2]
+        } else {
+            0.5 * (v[n / 2 - 1] + v[n / 2])
+        })
+    };
+    let m = median(&mut values.to_vec())?;
+    let mut deviations: Vec<f64> = values.iter().map(|v| (v - m).abs()).collect();
+    median(&mut deviations).map(|mad| 1.4826 * mad)
+}
+
+/// The calibration residuals' statistics per axis (the poses file's `angle_noise`): the robust
+/// standard deviation of measured minus predicted angle, and of successive residuals'
+/// differences / sqrt 2 (the white part). `None` when an axis has fewer than 10 residuals or a
+/// figure is zero.
+pub fn angle_noise(corr: &[Correspondence], r: &PnpResult) -> Option<lighthouse_data::AngleNoise> {
+    let residuals = reprojection_errors(&r.pose, &r.corrections, corr);
+    let mut per_axis: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
+    for (c, e) in corr.iter().zip(residuals) {
+        if let Some(e) = e {
+            per_axis[c.axis.index()].push(e.to_degrees());
+        }
+    }
+    let mut residual_std_deg = [0.0; 2];
+    let mut jitter_std_deg = [0.0; 2];
+    let mut samples = [0; 2];
+    for (axis, values) in per_axis.iter().enumerate() {
+        if values.len() < 10 {
+            return None;
+        }
+        let differences: Vec<f64> = values.windows(2).map(|w| w[1] - w[0]).collect();
+        residual_std_deg[axis] = robust_std(values)?;
+        jitter_std_deg[axis] = robust_std(&differences)? / std::f64::consts::SQRT_2;
+        samples[axis] = values.len();
+    }
+    let noise = lighthouse_data::AngleNoise {
+        residual_std_deg,
+        jitter_std_deg,
+        samples,
+    };
+    noise.is_valid().then_some(noise)
 }
 
 /// Calibrates one lighthouse, with a progress bar that appears once it has taken a second.

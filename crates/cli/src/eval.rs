@@ -292,7 +292,9 @@ pub fn execute(args: &Args) -> anyhow::Result<Outcome> {
     let (Some(angles_path), Some(poses_path)) = (&args.angles, &args.poses) else {
         bail!("give --angles FILE and --poses FILE (or --sim SCENARIO)");
     };
-    let named = lighthouse_data::read_poses(poses_path)?;
+    let poses_file = lighthouse_data::read_poses_file(poses_path)?;
+    let file_noise = poses_file.angle_noise_deg();
+    let named = poses_file.lighthouses;
     let poses = to_geometry_poses(&named)?;
     let rows = lighthouse_data::read_angle_log(angles_path)?;
     let log = AngleLogSummary::of(&rows);
@@ -344,6 +346,7 @@ pub fn execute(args: &Args) -> anyhow::Result<Outcome> {
         &time_base,
         window,
         &[],
+        &file_noise,
     )?;
     let truth_track = if args.plot.is_some() {
         sample_truth(&evaluation, truth.as_ref())
@@ -428,6 +431,7 @@ fn truth_time_base(
 }
 
 /// Builds the tracker of `--tracker` (with `--tracker-config`) and evaluates it.
+#[allow(clippy::too_many_arguments)]
 fn run_tracker(
     args: &Args,
     measurements: &[lighthouse_eval::EvalMeasurement],
@@ -436,8 +440,9 @@ fn run_tracker(
     time_base: &EvalConfig,
     window: Option<(f64, f64)>,
     calibrations: &[Option<lighthouse_geometry::FactoryCalibration>],
+    file_noise: &[Option<[f64; 2]>],
 ) -> anyhow::Result<Evaluation> {
-    let tracker_config = match &args.tracker_config {
+    let mut tracker_config = match &args.tracker_config {
         Some(path) => {
             let text = std::fs::read_to_string(path)
                 .with_context(|| format!("reading {}", path.display()))?;
@@ -446,6 +451,24 @@ fn run_tracker(
         }
         None => lighthouse_track::TrackerConfig::default(),
     };
+    let source = tracker_config.apply_file_noise(file_noise);
+    eprintln!(
+        "starting angle noise ({}): {}",
+        match source {
+            lighthouse_track::NoiseSource::Config => "from --tracker-config",
+            lighthouse_track::NoiseSource::PosesFile => "from the poses file's angle_noise",
+            lighthouse_track::NoiseSource::PosesFileAndPrior =>
+                "from the poses file where it has one, else the prior",
+            lighthouse_track::NoiseSource::Prior => "the prior, no angle_noise in the poses file",
+        },
+        tracker_config
+            .angle_std_deg()
+            .iter()
+            .take(poses.len())
+            .map(|[az, el]| format!("[{az:.3}, {el:.3}] deg"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    );
     let mut tracker = args.tracker.build(poses.to_vec(), &tracker_config)?;
     for (lighthouse, calibration) in calibrations.iter().enumerate() {
         tracker.set_factory_calibration(lighthouse, *calibration);
@@ -726,6 +749,7 @@ mod sim_source {
             &time_base,
             window,
             if applied { &source.calibrations } else { &[] },
+            &[],
         )?;
         let note = format!(
             "simulated {} s of {} (seed {}), mote {} ({}): {} reports decoded, {} bad frames; \

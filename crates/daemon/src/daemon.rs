@@ -44,10 +44,16 @@ impl Drop for Daemon {
     }
 }
 
+/// The poses of a pose file, its stations' names and world frame, and each station's calibrated
+/// angle noise (`angle_noise`, `[az, el]` degrees) where it has one.
+type LoadedPoses = (
+    Vec<LighthousePose>,
+    crate::StationDescriptions,
+    Vec<Option<[f64; 2]>>,
+);
+
 /// Loads the lighthouse poses of a pose file, with the stations' names and its world frame.
-fn load_poses(
-    path: &std::path::Path,
-) -> anyhow::Result<(Vec<LighthousePose>, crate::StationDescriptions)> {
+fn load_poses(path: &std::path::Path) -> anyhow::Result<LoadedPoses> {
     let file = lighthouse_data::read_poses_file(path)
         .map_err(|e| anyhow!("cannot load the lighthouse poses file: {e}"))?;
     let poses = file
@@ -58,7 +64,11 @@ fn load_poses(
                 .map_err(|e| anyhow!("poses file {}: lighthouse {}: {e}", path.display(), p.name))
         })
         .collect::<anyhow::Result<_>>()?;
-    Ok((poses, crate::StationDescriptions::of_file(&file)))
+    Ok((
+        poses,
+        crate::StationDescriptions::of_file(&file),
+        file.angle_noise_deg(),
+    ))
 }
 
 impl Daemon {
@@ -66,15 +76,28 @@ impl Daemon {
     /// status publishers, and starts the sources and the engine. Every startup problem (missing
     /// poses file, bad port list, zenoh endpoint in use...) is an error naming it.
     pub async fn start(config: Config) -> anyhow::Result<Daemon> {
-        let settings = Settings::resolve(config)?;
+        let mut settings = Settings::resolve(config)?;
         // What can fail before anything runs (the simulator is built first: without a poses
         // file its stations' poses are used).
         let prepared = Prepared::new(&settings.source)?;
-        let (poses, descriptions) = match (&settings.poses, prepared.station_poses()) {
+        let (poses, descriptions, file_noise) = match (&settings.poses, prepared.station_poses()) {
             (Some(path), _) => load_poses(path)?,
-            (None, Some(stations)) => (stations.to_vec(), Default::default()),
+            (None, Some(stations)) => (stations.to_vec(), Default::default(), Vec::new()),
             (None, None) => bail!("no lighthouse poses: set `poses` in the config"),
         };
+        // The trackers start from the calibration's measured angle noise unless the config
+        // sets one; the EKF adapts from there.
+        let mut noise_config = lighthouse_track::TrackerConfig {
+            ekf: settings.pipeline.tracking.ekf.clone(),
+            ..Default::default()
+        };
+        let noise_source = noise_config.apply_file_noise(&file_noise);
+        settings.pipeline.tracking.ekf = noise_config.ekf.clone();
+        tracing::info!(
+            source = ?noise_source,
+            angle_std_deg = ?&noise_config.angle_std_deg()[..poses.len().min(lighthouse_track::MAX_LIGHTHOUSES)],
+            "starting angle noise"
+        );
         let mut pipeline = Pipeline::new(&settings.pipeline, poses)?;
         pipeline.describe_stations(&descriptions);
         let mut gateways = Vec::new();

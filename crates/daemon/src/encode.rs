@@ -177,7 +177,9 @@ pub fn pose(out: &mut Vec<u8>, event: &PoseEvent<'_>) {
         opt_fixed(out, (!ages[1].is_nan()).then_some(f64::from(ages[1])), 6);
         out.push(b']');
     }
-    out.extend_from_slice(b"]},\"lighthouses\":");
+    out.extend_from_slice(b"],\"class\":\"");
+    out.extend_from_slice(fix.quality.name().as_bytes());
+    out.extend_from_slice(b"\"},\"lighthouses\":");
     out.push(b'[');
     for (i, &l) in lighthouses.iter().enumerate() {
         if i > 0 {
@@ -286,6 +288,7 @@ mod tests {
             ray_distance_m: None,
             max_age_s: 0.01,
             lighthouses: LighthouseSet(0b11),
+            quality: lighthouse_track::Quality::Good,
         };
         let last = LastPose {
             fix: StoredFix::new(&fix),
@@ -368,6 +371,7 @@ mod tests {
                 ray_distance_m: Some(0.001),
                 max_age_s: 0.01,
                 lighthouses: LighthouseSet(0b11),
+                quality: lighthouse_track::Quality::Coarse,
             };
             let last = LastPose {
                 fix: StoredFix::new(&fix),

@@ -57,6 +57,7 @@ pub(crate) struct StoredFix {
     max_age_s: f32,
     method: lighthouse_track::Method,
     lighthouses: lighthouse_track::LighthouseSet,
+    quality: lighthouse_track::Quality,
 }
 
 impl StoredFix {
@@ -73,6 +74,7 @@ impl StoredFix {
             max_age_s: fix.max_age_s as f32,
             method: fix.method,
             lighthouses: fix.lighthouses,
+            quality: fix.quality,
         }
     }
 
@@ -90,6 +92,7 @@ impl StoredFix {
             ray_distance_m: opt(self.ray_distance_m),
             max_age_s: f64::from(self.max_age_s),
             lighthouses: self.lighthouses,
+            quality: self.quality,
         }
     }
 

@@ -18,8 +18,8 @@ pub use angles::{AngleLogSummary, AngleRow, AngleValue, RowStatus, read_angle_lo
 pub use error::{DataError, Result};
 pub use optitrack::{MotiveFrame, MotiveTake, read_motive_csv};
 pub use poses::{
-    FrameChange, FrameMethod, FramePoints, FrameTransform, NamedPose, PosesFile, WorldFrame,
-    read_poses, read_poses_file, write_poses, write_poses_file,
+    AngleNoise, FrameChange, FrameMethod, FramePoints, FrameTransform, NamedPose, PosesFile,
+    WorldFrame, read_poses, read_poses_file, write_poses, write_poses_file,
 };
 pub use replay::{EncodedRow, TickPacer, encode_angle_log, pace_by_ticks};
 pub use stream::AngleStream;

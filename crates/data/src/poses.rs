@@ -28,6 +28,34 @@ pub struct NamedPose {
     pub rotation_world_to_lighthouse: Matrix3<f64>,
     /// Centre of the lighthouse in the world frame, metres.
     pub center_world_m: Point3<f64>,
+    /// The angle noise its calibration measured (`angle_noise` in the file, written by
+    /// `lighthouse calibrate`); `None` in files without it.
+    pub angle_noise: Option<AngleNoise>,
+}
+
+/// Per-axis statistics of a lighthouse's calibration residuals (measured minus predicted angle
+/// at the calibrated pose and the reference positions), from which the trackers take their
+/// starting angle noise.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct AngleNoise {
+    /// Robust standard deviation of the residuals (1.4826 x median absolute deviation from
+    /// the median), degrees, `[azimuth, elevation]`: what the trackers use.
+    pub residual_std_deg: [f64; 2],
+    /// The sample-to-sample part: 1.4826 x MAD of successive residual differences / sqrt 2,
+    /// degrees (the rest of `residual_std_deg` varies slowly: calibration and reference error).
+    pub jitter_std_deg: [f64; 2],
+    /// Residuals per axis.
+    pub samples: [usize; 2],
+}
+
+impl AngleNoise {
+    /// Checks every figure is finite and positive.
+    pub fn is_valid(&self) -> bool {
+        self.residual_std_deg
+            .iter()
+            .chain(&self.jitter_std_deg)
+            .all(|v| v.is_finite() && *v > 0.0)
+    }
 }
 
 impl NamedPose {
@@ -40,6 +68,7 @@ impl NamedPose {
             name: name.into(),
             rotation_world_to_lighthouse: *pose.rotation_world_to_lighthouse(),
             center_world_m: *pose.center_world_m(),
+            angle_noise: None,
         }
     }
 
@@ -52,6 +81,17 @@ impl NamedPose {
             self.rotation_world_to_lighthouse,
             self.center_world_m,
         )
+    }
+}
+
+impl PosesFile {
+    /// Each lighthouse's calibrated `[az, el]` noise (`residual_std_deg`), in file order, for
+    /// `lighthouse_track::TrackerConfig::apply_file_noise`.
+    pub fn angle_noise_deg(&self) -> Vec<Option<[f64; 2]>> {
+        self.lighthouses
+            .iter()
+            .map(|p| p.angle_noise.map(|n| n.residual_std_deg))
+            .collect()
     }
 }
 
@@ -180,7 +220,11 @@ impl PosesFile {
             .iter()
             .map(|p| {
                 let moved = transform.apply_to_pose(&p.to_geometry()?);
-                Ok(NamedPose::from_geometry(p.name.clone(), &moved))
+                // Angles do not change with the world frame: the noise stays.
+                Ok(NamedPose {
+                    angle_noise: p.angle_noise,
+                    ..NamedPose::from_geometry(p.name.clone(), &moved)
+                })
             })
             .collect::<std::result::Result<Vec<_>, lighthouse_geometry::GeometryError>>()?;
         let original = self
@@ -223,6 +267,8 @@ struct RawPose {
     name: String,
     rotation_world_to_lighthouse: [[f64; 3]; 3],
     center_world_m: [f64; 3],
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    angle_noise: Option<AngleNoise>,
 }
 
 /// The pose file of take 5 of the seed data (`shared/data/take5/lighthouses.json`, copied to
@@ -302,10 +348,22 @@ pub fn parse_poses(text: &str, path: &Path) -> Result<PosesFile> {
                 format!("not a rotation (max |R Rt - I| = {off:.2e}, det = {det:.6})"),
             ));
         }
+        if let Some(noise) = &p.angle_noise
+            && !noise.is_valid()
+        {
+            return Err(DataError::field(
+                path,
+                line_of_nth(text, "\"angle_noise\"", 0),
+                field("angle_noise"),
+                &format!("{noise:?}"),
+                "every standard deviation must be finite and > 0",
+            ));
+        }
         out.push(NamedPose {
             name: p.name,
             rotation_world_to_lighthouse: r,
             center_world_m: c,
+            angle_noise: p.angle_noise,
         });
     }
     Ok(PosesFile {
@@ -348,6 +406,7 @@ pub fn poses_file_to_json(file: &PosesFile) -> String {
                     std::array::from_fn(|col| p.rotation_world_to_lighthouse[(row, col)])
                 }),
                 center_world_m: [p.center_world_m.x, p.center_world_m.y, p.center_world_m.z],
+                angle_noise: p.angle_noise,
             })
             .collect(),
     };

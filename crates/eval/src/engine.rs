@@ -2,8 +2,9 @@
 //! the truth at the fix's time, and computes the paper's table.
 use lighthouse_data::AngleStream;
 use lighthouse_geometry::{LighthousePose, project};
-use lighthouse_track::{Fix, Tracker};
+use lighthouse_track::{Fix, Quality, Tracker};
 use serde::Serialize;
+use std::collections::BTreeMap;
 
 use crate::error::{EvalError, Result};
 use crate::input::EvalMeasurement;
@@ -80,6 +81,31 @@ pub struct AngleRecord {
     pub truth_rad: Option<f64>,
     /// Whether the tracker returned a fix for this measurement.
     pub got_fix: bool,
+    /// That fix's quality class.
+    pub fix_quality: Option<Quality>,
+}
+
+/// The figures of the fixes of one quality class ([`EvalReport::classes`]).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ClassStats {
+    /// Scored fixes of the class.
+    pub fixes: usize,
+    /// Mean absolute error per axis, metres.
+    pub mae_m: [f64; 3],
+    /// Median of the 3D error, metres.
+    pub p50_3d_m: Option<f64>,
+    /// 99th percentile of the 3D error, metres.
+    pub p99_3d_m: Option<f64>,
+    /// Valid measurements in the scored time whose fix is of this class, over all of them.
+    pub fraction_measurements: Option<f64>,
+    /// NEES figures of the class's fixes.
+    pub nees: Option<NeesStats>,
+    /// [`NeesStats::mean`].
+    pub nees_mean: Option<f64>,
+    /// [`NeesStats::in_95`].
+    pub nees_in_95: Option<f64>,
+    /// [`NeesStats::in_68`].
+    pub nees_in_68: Option<f64>,
 }
 
 /// Angle-error statistics of one stream (measured minus true angle).
@@ -141,6 +167,9 @@ pub struct EvalReport {
     pub nees_in_95: Option<f64>,
     /// [`NeesStats::in_68`]: fraction inside the 68% ellipsoid.
     pub nees_in_68: Option<f64>,
+    /// The same figures per quality class of the fixes (`good`, `coarse`,
+    /// `unobservable-range`; classes without a fix are left out).
+    pub classes: BTreeMap<String, ClassStats>,
     /// Angle errors per stream.
     pub angle_streams: Vec<StreamStats>,
     /// Valid measurements in the scored time.
@@ -249,6 +278,7 @@ pub fn evaluate(
                 measurement: *m,
                 truth_rad,
                 got_fix: fix.is_some(),
+                fix_quality: fix.map(|f| f.quality),
             });
         }
         let Some(fix) = fix else { continue };
@@ -354,6 +384,47 @@ fn summarise(
 
     let measurements = angles.len();
     let measurements_with_fix = angles.iter().filter(|a| a.got_fix).count();
+    let classes = Quality::ALL
+        .iter()
+        .filter_map(|&class| {
+            let of_class: Vec<&FixRecord> =
+                fixes.iter().filter(|f| f.fix.quality == class).collect();
+            if of_class.is_empty() {
+                return None;
+            }
+            let e3: Vec<f64> = of_class.iter().map(|f| f.error_3d_m).collect();
+            let nees = NeesStats::of(
+                of_class
+                    .iter()
+                    .filter_map(|f| f.fix.covariance_m2.as_ref().map(|c| (&f.error_m, c))),
+            );
+            let with_class = angles
+                .iter()
+                .filter(|a| a.fix_quality == Some(class))
+                .count();
+            let stats = ClassStats {
+                fixes: of_class.len(),
+                mae_m: std::array::from_fn(|k| {
+                    mean(
+                        &of_class
+                            .iter()
+                            .map(|f| f.error_m[k].abs())
+                            .collect::<Vec<_>>(),
+                    )
+                    .unwrap_or(f64::NAN)
+                }),
+                p50_3d_m: percentile(&e3, 50.0),
+                p99_3d_m: percentile(&e3, 99.0),
+                fraction_measurements: (measurements > 0)
+                    .then(|| with_class as f64 / measurements as f64),
+                nees,
+                nees_mean: nees.map(|n| n.mean),
+                nees_in_95: nees.map(|n| n.in_95),
+                nees_in_68: nees.map(|n| n.in_68),
+            };
+            Some((class.name().to_string(), stats))
+        })
+        .collect();
     let scored_time_s: f64 = scored.iter().map(|(a, b)| b - a).sum();
     let covered = overlap_length(scored, &merge_sorted(hold.iter().copied()));
     EvalReport {
@@ -378,6 +449,7 @@ fn summarise(
         nees_mean: nees.map(|n| n.mean),
         nees_in_95: nees.map(|n| n.in_95),
         nees_in_68: nees.map(|n| n.in_68),
+        classes,
         angle_streams,
         measurements,
         measurements_with_fix,
@@ -454,6 +526,26 @@ impl EvalReport {
                 n.p99,
                 n.in_95 * 100.0,
                 n.in_68 * 100.0
+            );
+        }
+        for (name, c) in &self.classes {
+            let _ = writeln!(
+                s,
+                "class {:<18} {:>6} fixes ({}) MAE {:.2} / {:.2} / {:.2} cm  p50 {}  p99 {}  NEES {}  in 95% {}",
+                name,
+                c.fixes,
+                c.fraction_measurements.map_or("-".to_string(), |f| format!(
+                    "{:.1}% of measurements",
+                    f * 100.0
+                )),
+                cm(c.mae_m[0]),
+                cm(c.mae_m[1]),
+                cm(c.mae_m[2]),
+                opt_cm(c.p50_3d_m),
+                opt_cm(c.p99_3d_m),
+                opt(c.nees_mean, 2),
+                c.nees_in_95
+                    .map_or("-".to_string(), |f| format!("{:.1}%", f * 100.0)),
             );
         }
         let _ = writeln!(

@@ -27,7 +27,7 @@ pub mod timing;
 pub mod truth;
 
 pub use engine::{
-    AngleRecord, EvalConfig, EvalReport, Evaluation, FixRecord, StreamStats, evaluate,
+    AngleRecord, ClassStats, EvalConfig, EvalReport, Evaluation, FixRecord, StreamStats, evaluate,
 };
 pub use error::{EvalError, Result};
 pub use input::{EvalMeasurement, measurements_from_log};

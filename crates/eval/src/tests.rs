@@ -48,6 +48,7 @@ impl Tracker for TestLatest {
             ray_distance_m: t.ray_distance_m,
             max_age_s: a.iter().map(|x| m.time_s - x.1).fold(0.0, f64::max),
             lighthouses,
+            quality: lighthouse_track::Quality::Coarse,
         })
     }
     fn reset(&mut self) {
@@ -419,6 +420,7 @@ impl Tracker for NumpyLatest {
             ray_distance_m: None,
             max_age_s: 0.0,
             lighthouses: LighthouseSet(0b11),
+            quality: lighthouse_track::Quality::Coarse,
         })
     }
     fn reset(&mut self) {

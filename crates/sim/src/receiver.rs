@@ -38,6 +38,10 @@ pub struct ReceiverConfig {
     pub jitter_max_us: f64,
     /// Standard deviation of the extra falling-edge jitter, microseconds (bounded at 3 sigma).
     pub width_jitter_std_us: f64,
+    /// Extra angle noise of the laser hits only (not the sync flashes), 1 sigma in degrees,
+    /// bounded at 3 sigma: a receiver whose hit timing is worse than `jitter_max_us` allows
+    /// for every pulse (a slow photodiode front end, a diffuser). Default 0.
+    pub hit_noise_deg: f64,
     /// Half of the lighthouse's field of view, per axis, degrees (v1: ~120 deg in total).
     pub fov_half_deg: f64,
     /// Laser line thickness at the rotor, metres (pulse width model, see [`ReceiverConfig::laser_width_s`]).
@@ -68,6 +72,7 @@ impl Default for ReceiverConfig {
             jitter_std_us: 2.0,
             jitter_max_us: 5.0,
             width_jitter_std_us: 0.3,
+            hit_noise_deg: 0.0,
             fov_half_deg: 60.0,
             beam_width_m: 0.002,
             beam_divergence_rad: 0.0025,
@@ -120,6 +125,13 @@ impl ReceiverConfig {
             return Err(
                 "receiver.fov_half_deg must be below 80 (sweeps must clear the sync pulses)".into(),
             );
+        }
+        if !(self.hit_noise_deg.is_finite() && (0.0..=5.0).contains(&self.hit_noise_deg)) {
+            return Err(format!(
+                "receiver.hit_noise_deg must be in 0..=5 (3 sigma must keep the hits clear of the \
+                 sync pulses), is {}",
+                self.hit_noise_deg
+            ));
         }
         if self.jitter_max_us > 20.0 {
             return Err("receiver.jitter_max_us above 20 us would reorder pulses".into());
@@ -178,6 +190,17 @@ impl ReceiverConfig {
             }
         }
         0.0
+    }
+
+    /// Draws the extra hit noise of a laser pulse ([`ReceiverConfig::hit_noise_deg`]) as a time,
+    /// seconds (the rotor turns 360 deg in 1/60 s); no draw when it is 0.
+    #[inline]
+    pub fn draw_hit_noise_s(&self, rng: &mut impl Rng) -> f64 {
+        if self.hit_noise_deg <= 0.0 {
+            return 0.0;
+        }
+        let z: f64 = StandardNormal.sample(rng);
+        z.clamp(-3.0, 3.0) * self.hit_noise_deg / (360.0 * 60.0)
     }
 
     /// Draws the extra falling-edge jitter, seconds.

@@ -1,4 +1,5 @@
-//! Where a mote is over time: static, back-and-forth lines, circles, and a hand-held random walk.
+//! Where a mote is over time: static, back-and-forth lines, circles, a drone's lawn-mower
+//! passes, and a hand-held random walk.
 //!
 //! The random walk imitates a hand moving a mote from one place to the next: it heads for a
 //! waypoint drawn uniformly in the ball of `radius_m` around the centre at a leg speed of
@@ -42,6 +43,22 @@ pub enum TrajectoryConfig {
         #[serde(default = "default_circle_axis")]
         axis: [f64; 3],
     },
+    /// A drone's lawn-mower survey at constant speed: `rows` parallel passes along `row_m`,
+    /// `step_m` apart, joined by half-circle turns (diameter = the row spacing, so the
+    /// centripetal acceleration is `2 v^2 / |step|`), and a straight leg back to the start along
+    /// the first end (quarter turns of the same radius): a closed loop with continuous velocity.
+    LawnMower {
+        /// Start of the first pass, metres.
+        corner_m: [f64; 3],
+        /// One pass: its direction and length, metres.
+        row_m: [f64; 3],
+        /// From one pass to the next, metres (its part along `row_m` is ignored).
+        step_m: [f64; 3],
+        /// Passes (an even number; an odd one is rounded up).
+        rows: u32,
+        /// Speed, m/s.
+        speed_m_s: f64,
+    },
     /// A hand-held random walk around a centre.
     RandomWalk {
         /// Centre of the region the walk stays near, metres.
@@ -78,6 +95,7 @@ impl TrajectoryConfig {
                 [p.x, p.y, p.z]
             }
             TrajectoryConfig::RandomWalk { center_m, .. } => *center_m,
+            TrajectoryConfig::LawnMower { corner_m, .. } => *corner_m,
         }
     }
 
@@ -123,10 +141,153 @@ impl TrajectoryConfig {
             {
                 Ok(())
             }
+            TrajectoryConfig::LawnMower {
+                corner_m,
+                row_m,
+                step_m,
+                rows,
+                speed_m_s,
+            } if finite(corner_m)
+                && finite(row_m)
+                && finite(step_m)
+                && Vector3::from(*row_m).norm() > 1e-6
+                && lawn_mower_step(row_m, step_m).norm() > 1e-6
+                && *rows >= 1
+                && *rows <= 10_000
+                && speed_m_s.is_finite()
+                && *speed_m_s >= 0.0 =>
+            {
+                Ok(())
+            }
             other => Err(format!(
                 "trajectory has non-finite or out-of-range numbers: {other:?}"
             )),
         }
+    }
+}
+
+/// The part of `step` perpendicular to `row`.
+fn lawn_mower_step(row: &[f64; 3], step: &[f64; 3]) -> Vector3<f64> {
+    let r = Vector3::from(*row);
+    let s = Vector3::from(*step);
+    let n2 = r.norm_squared();
+    if n2 > 0.0 {
+        s - r * (s.dot(&r) / n2)
+    } else {
+        s
+    }
+}
+
+/// One piece of a planar path (coordinates along the row and along the step, metres).
+#[derive(Debug, Clone, Copy)]
+enum Piece {
+    /// From `start` in unit direction `dir`.
+    Line { start: [f64; 2], dir: [f64; 2] },
+    /// Around `center` with `radius`, from angle `from` (rad), turning by `sign` (+1 / -1).
+    Arc {
+        center: [f64; 2],
+        radius: f64,
+        from: f64,
+        sign: f64,
+    },
+}
+
+/// A closed planar path of pieces with their lengths.
+#[derive(Debug, Clone)]
+struct PlanarPath {
+    pieces: Vec<(Piece, f64)>,
+    total: f64,
+}
+
+impl PlanarPath {
+    /// The lawn-mower loop: `rows` (even) passes of `length`, `spacing` apart.
+    fn lawn_mower(length: f64, spacing: f64, rows: u32) -> PlanarPath {
+        use core::f64::consts::{FRAC_PI_2, PI};
+        let r = spacing / 2.0;
+        let rows = rows.max(2).next_multiple_of(2);
+        let mut pieces = Vec::new();
+        for row in 0..rows {
+            let y = f64::from(row) * spacing;
+            let forward = row % 2 == 0;
+            let (x0, dir) = if forward { (0.0, 1.0) } else { (length, -1.0) };
+            pieces.push((
+                Piece::Line {
+                    start: [x0, y],
+                    dir: [dir, 0.0],
+                },
+                length,
+            ));
+            if row + 1 < rows {
+                // Half turn at the far (forward) or near end, towards +y.
+                let (cx, from, sign) = if forward {
+                    (length, -FRAC_PI_2, 1.0)
+                } else {
+                    (0.0, -FRAC_PI_2, -1.0)
+                };
+                pieces.push((
+                    Piece::Arc {
+                        center: [cx, y + r],
+                        radius: r,
+                        from: if forward { from } else { PI - from },
+                        sign,
+                    },
+                    PI * r,
+                ));
+            }
+        }
+        // The last pass ends at x = 0 heading -x: quarter turn to -y, back down, quarter turn
+        // to +x at the start.
+        let top = f64::from(rows - 1) * spacing;
+        pieces.push((
+            Piece::Arc {
+                center: [0.0, top - r],
+                radius: r,
+                from: FRAC_PI_2,
+                sign: 1.0,
+            },
+            FRAC_PI_2 * r,
+        ));
+        pieces.push((
+            Piece::Line {
+                start: [-r, top - r],
+                dir: [0.0, -1.0],
+            },
+            (top - 2.0 * r).max(0.0),
+        ));
+        pieces.push((
+            Piece::Arc {
+                center: [0.0, r],
+                radius: r,
+                from: PI,
+                sign: 1.0,
+            },
+            FRAC_PI_2 * r,
+        ));
+        let total = pieces.iter().map(|(_, l)| l).sum();
+        PlanarPath { pieces, total }
+    }
+
+    /// The point at arc length `s` (taken modulo the loop's length).
+    fn at(&self, s: f64) -> [f64; 2] {
+        let mut s = s.rem_euclid(self.total.max(f64::MIN_POSITIVE));
+        for (piece, length) in &self.pieces {
+            if s <= *length {
+                return match *piece {
+                    Piece::Line { start, dir } => [start[0] + dir[0] * s, start[1] + dir[1] * s],
+                    Piece::Arc {
+                        center,
+                        radius,
+                        from,
+                        sign,
+                    } => {
+                        let a = from + sign * s / radius;
+                        [center[0] + radius * a.cos(), center[1] + radius * a.sin()]
+                    }
+                };
+            }
+            s -= length;
+        }
+        [0.0, 0.0]
     }
 }
 
@@ -255,6 +416,13 @@ enum Kind {
         omega: f64,
     },
     Walk(Box<Walk>),
+    LawnMower {
+        corner: Vector3<f64>,
+        u: Vector3<f64>,
+        w: Vector3<f64>,
+        path: PlanarPath,
+        speed: f64,
+    },
 }
 
 impl Trajectory {
@@ -304,6 +472,23 @@ impl Trajectory {
                     v,
                     radius: *radius_m,
                     omega: core::f64::consts::TAU / period_s,
+                }
+            }
+            TrajectoryConfig::LawnMower {
+                corner_m,
+                row_m,
+                step_m,
+                rows,
+                speed_m_s,
+            } => {
+                let row = Vector3::from(*row_m);
+                let step = lawn_mower_step(row_m, step_m);
+                Kind::LawnMower {
+                    corner: Vector3::from(*corner_m),
+                    u: row.normalize(),
+                    w: step.normalize(),
+                    path: PlanarPath::lawn_mower(row.norm(), step.norm(), *rows),
+                    speed: *speed_m_s,
                 }
             }
             TrajectoryConfig::RandomWalk {
@@ -367,6 +552,16 @@ impl Trajectory {
                 *center + (*u * c + *v * s) * *radius
             }
             Kind::Walk(walk) => walk.position(t_s),
+            Kind::LawnMower {
+                corner,
+                u,
+                w,
+                path,
+                speed,
+            } => {
+                let [x, y] = path.at(*speed * t_s.max(0.0));
+                *corner + *u * x + *w * y
+            }
         };
         Point3::from(p + self.offset)
     }
@@ -388,6 +583,53 @@ mod tests {
         assert!((t.position(2.0).x - 1.0).abs() < 1e-12);
         assert!((t.position(3.0).x - 0.5).abs() < 1e-12);
         assert!((t.position(4.0).x - 0.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn lawn_mower_is_a_closed_loop_at_constant_speed_with_bounded_turns() {
+        let cfg = TrajectoryConfig::LawnMower {
+            corner_m: [-0.2, 0.4, 0.8],
+            row_m: [0.4, 0.0, 0.0],
+            step_m: [0.0, 0.0, 0.1],
+            rows: 4,
+            speed_m_s: 0.5,
+        };
+        cfg.validate().unwrap();
+        let mut t = Trajectory::new(&cfg, Vector3::zeros(), 0);
+        let p0 = t.position(0.0);
+        assert!((p0 - Point3::new(-0.2, 0.4, 0.8)).norm() < 1e-12);
+        // Loop: 4 rows of 0.4 m, 3 half turns of radius 0.05, two quarter turns, and the
+        // straight leg back of 0.3 - 0.1 m.
+        let r: f64 = 0.05;
+        let pi = core::f64::consts::PI;
+        let length = 4.0 * 0.4 + 3.0 * pi * r + pi * r + 0.2;
+        let period = length / 0.5;
+        assert!((t.position(period) - p0).norm() < 1e-9);
+        // Speed constant, acceleration at most 2 v^2 / spacing = 5 m/s^2 (finite differences).
+        let dt = 1e-3;
+        let mut max_accel: f64 = 0.0;
+        let mut prev = t.position(0.0);
+        let mut prev_v: Option<Vector3<f64>> = None;
+        let mut i = 1;
+        while f64::from(i) * dt < 2.0 * period {
+            let p = t.position(f64::from(i) * dt);
+            let v = (p - prev) / dt;
+            assert!((v.norm() - 0.5).abs() < 0.01, "speed {} at {i}", v.norm());
+            if let Some(pv) = prev_v {
+                max_accel = max_accel.max((v - pv).norm() / dt);
+            }
+            prev_v = Some(v);
+            prev = p;
+            i += 1;
+        }
+        assert!(max_accel < 5.3 && max_accel > 4.5, "{max_accel}");
+        // The passes stay in the plane of row and step, between the corner and the far end.
+        for i in 0..200 {
+            let p = t.position(f64::from(i) * 0.05);
+            assert!((p.y - 0.4).abs() < 1e-12);
+            assert!(p.x >= -0.2 - r - 1e-9 && p.x <= 0.2 + r + 1e-9, "{p}");
+            assert!(p.z >= 0.8 - 1e-9 && p.z <= 1.1 + 1e-9, "{p}");
+        }
     }
 
     #[test]

@@ -103,7 +103,7 @@ fn bench_tracker(bencher: Bencher, mut tracker: impl Tracker, calibrated: bool) 
 /// The default config with the angle noise set to the stream's 0.1 deg.
 fn config() -> TrackerConfig {
     let mut config = TrackerConfig::default();
-    config.ekf.angle_std_deg = [[0.1; 2]; lighthouse_track::MAX_LIGHTHOUSES];
+    config.ekf.angle_std_deg = Some([[0.1; 2]; lighthouse_track::MAX_LIGHTHOUSES]);
     config
 }
 

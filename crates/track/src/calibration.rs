@@ -113,7 +113,7 @@ mod tests {
 
     fn config() -> TrackerConfig {
         let mut config = TrackerConfig::default();
-        config.ekf.angle_std_deg = [[0.1; 2]; MAX_LIGHTHOUSES];
+        config.ekf.angle_std_deg = Some([[0.1; 2]; MAX_LIGHTHOUSES]);
         config
     }
 

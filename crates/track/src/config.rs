@@ -1,5 +1,6 @@
-//! Tracker configuration: the fresh-angle age limit and the EKF's noise model, gate and
-//! recovery rule, with documented, physically motivated defaults.
+//! Tracker configuration: the fresh-angle age limit and the EKF's noise model (where its angle
+//! noise starts and how it adapts), motion models, gate, recovery rule and quality classes, with
+//! documented defaults: none of them is fitted to a truth file.
 
 use crate::{MAX_LIGHTHOUSES, TrackError};
 use serde::{Deserialize, Serialize};
@@ -32,47 +33,98 @@ impl Default for TrackerConfig {
     }
 }
 
-/// Default angle noise (1 sigma) per lighthouse and axis, degrees: `[az, el]` per lighthouse.
+/// The prior angle noise (1 sigma) of every stream, degrees, used where neither the config nor
+/// the poses file (`angle_noise`, written by `lighthouse calibrate`) gives one; the EKF adapts
+/// from it online (`adapt_noise`).
 ///
-/// Lighthouses 0 and 1 are fitted to take 5 of the seed data (the only fit to its truth
-/// file): the robust standard deviation (1.4826 x median absolute deviation) of measured minus
-/// true angle in `shared/data/take5/truth_angles.csv`, outliers over 10 deg excluded:
-/// A az 0.36, A el 0.27, B az 0.43, B el 0.93 deg. (The sample-to-sample jitter is much smaller,
-/// 0.03-0.06 deg; the rest varies slowly with position: calibration and sweep-model error, which
-/// the filter cannot average away, so it is weighted as noise.) Further lighthouses: 0.5 deg.
-pub const DEFAULT_ANGLE_STD_DEG: [[f64; 2]; MAX_LIGHTHOUSES] =
-    [[0.36, 0.27], [0.43, 0.93], [0.5, 0.5], [0.5, 0.5]];
+/// Chosen before looking at any evaluation truth: the order of magnitude of calibration
+/// residuals of a v1 station with the seed mote's receiver (take 3's calibration window, 0-25 s,
+/// 0.37-0.47 deg per stream, from `lighthouse calibrate`; the window no evaluation scores),
+/// rounded up to 0.5 deg, so a better receiver is first under-trusted rather than over-trusted.
+pub const PRIOR_ANGLE_STD_DEG: f64 = 0.5;
+
+/// Bounds of the EKF's online angle noise estimate, degrees (1 sigma): 0.01 deg is about 0.5 us
+/// of sweep timing (the photodiode front end's edge jitter; the mote's 10 MHz tick is 0.002 deg),
+/// 3 deg is beyond any receiver that still tracks (the gate of a fix's reprojection is 2 deg).
+pub const NOISE_BOUNDS_DEG: [f64; 2] = [0.01, 3.0];
+
+/// Default upper bound of the 1-sigma of a fix of class [`crate::Quality::Good`], metres: the
+/// project's 3 cm accuracy goal (the paper's sub-centimetre median with its tail).
+pub const DEFAULT_GOOD_POSITION_STD_M: f64 = 0.03;
+
+/// Where a tracker's starting angle noise came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NoiseSource {
+    /// `[tracking.ekf] angle_std_deg` in the config.
+    Config,
+    /// The poses file's `angle_noise` (calibration residuals) for every lighthouse.
+    PosesFile,
+    /// The file for some lighthouses, the prior for the others.
+    PosesFileAndPrior,
+    /// [`PRIOR_ANGLE_STD_DEG`] for every stream.
+    Prior,
+}
 
 /// Configuration of the EKF tracker (constant-velocity model on single angles).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EkfConfig {
     /// Power spectral density of the white-noise acceleration driving the constant-velocity
-    /// model, m^2/s^3 (per world axis). Over a time step dt the velocity random-walks by
-    /// `sqrt(q dt)`. Default 0.3: a hand-moved mote, accelerations of ~0.8 m/s^2 RMS with a
-    /// correlation time of ~0.4 s (`q ~ sigma_a^2 tau`); 0.1 m/s of velocity change per 33 ms.
+    /// model, m^2/s^3 (per world axis), of the filter's *agile* motion model. Over a time step
+    /// dt the velocity random-walks by `sqrt(q dt)`. Default 0.3: a hand-moved mote,
+    /// accelerations of ~0.8 m/s^2 RMS with a correlation time of ~0.4 s (`q ~ sigma_a^2 tau`).
+    /// With `interacting_models` (the default) this value is not used: the filter runs a
+    /// *steady* model ([`crate::trackers::STEADY_ACCEL_PSD_M2_S3`]) and an *agile* one
+    /// ([`crate::trackers::AGILE_ACCEL_PSD_M2_S3`]) and mixes them by how well each explains the
+    /// angles.
     pub accel_psd_m2_s3: f64,
+    /// Run the two motion models as an interacting multiple model (Blom & Bar-Shalom 1988):
+    /// the process noise adapts to the motion (static, hand-held, drone) without a config change.
+    /// Default true; false = one constant-velocity model at `accel_psd_m2_s3`.
+    pub interacting_models: bool,
+    /// Mean time the motion stays in one model, seconds (sets the IMM's switching
+    /// probabilities per update: `dt / dwell`). Default 1 s: a hand starts or stops moving
+    /// about once a second.
+    pub model_dwell_s: f64,
     /// Velocity correlation time, seconds: between measurements the velocity decays as
     /// `exp(-dt / tau)` (an Ornstein-Uhlenbeck velocity; 0 = pure constant velocity). Default
     /// 0.5: a hand-moved mote reverses within about a second, and when only one lighthouse is
     /// seen (its range unobservable) the estimate then stops instead of coasting away.
     pub velocity_decay_s: f64,
-    /// A fix is published only while the position standard deviation (sqrt of the covariance
-    /// trace) is at most this, metres. Default 0.03, the project's 3 cm accuracy goal: with a
-    /// lighthouse hidden the range becomes unobservable and its uncertainty grows; a guess
-    /// whose 1-sigma uncertainty exceeds the goal is not published (the filter keeps running).
-    pub max_position_std_m: f64,
-    /// Angle measurement noise (1 sigma) per lighthouse and axis `[az, el]`, degrees.
-    /// Default [`DEFAULT_ANGLE_STD_DEG`].
-    pub angle_std_deg: [[f64; 2]; MAX_LIGHTHOUSES],
+    /// Optional filter: when set, a fix is published only while the position standard deviation
+    /// (sqrt of the covariance trace) is at most this, metres. Default none: every fix is
+    /// published with its covariance and [`crate::Quality`], and subscribers choose.
+    pub max_position_std_m: Option<f64>,
+    /// Largest 1-sigma (sqrt of the covariance trace) of a [`crate::Quality::Good`] fix, metres.
+    /// Default [`DEFAULT_GOOD_POSITION_STD_M`].
+    pub good_position_std_m: f64,
+    /// Angle measurement noise (1 sigma) per lighthouse and axis `[az, el]`, degrees, at the
+    /// start. Default none: the poses file's `angle_noise` (calibration residuals) where it has
+    /// one, else [`PRIOR_ANGLE_STD_DEG`].
+    pub angle_std_deg: Option<[[f64; 2]; MAX_LIGHTHOUSES]>,
+    /// Adapt each stream's angle noise online from its innovations (robust covariance
+    /// matching, bounded by `noise_bounds_deg`). Default true.
+    pub adapt_noise: bool,
+    /// Bounds of the adapted angle noise, degrees. Default [`NOISE_BOUNDS_DEG`].
+    pub noise_bounds_deg: [f64; 2],
+    /// Per lighthouse and axis, a floor under the adapted noise, degrees. Default none; set by
+    /// [`TrackerConfig::apply_file_noise`] to the calibration residuals: they include the slowly
+    /// varying part of the error (calibration and reference error), which the filter absorbs into
+    /// its state and so cannot see in its innovations, and which does not average away.
+    pub noise_floor_deg: Option<[[f64; 2]; MAX_LIGHTHOUSES]>,
+    /// Memory of the adapted noise, in measurements of one stream (the exponential average's
+    /// time constant). Default 64: ~2 s at a stream's 30 Hz; long enough that the noise estimate
+    /// of one stream varies by ~18% (1/sqrt(32)), short enough to follow a change of receiver
+    /// distance or occlusion.
+    pub noise_memory: f64,
     /// Mahalanobis gate on one angle's innovation: a measurement with `nu^2 / S` above this is
     /// rejected. Default 16 (4 sigma; the chi-square(1) tail beyond it is 6e-5, so almost no
     /// good measurement is lost while the seed data's heavy error tail is).
     pub gate_chi2: f64,
     /// Innovations beyond this many sigmas (and inside the gate) update the filter with the
     /// weight of one at this distance (Huber's robust weighting). Default 1.345, Huber's
-    /// constant of 95% efficiency at Gaussian noise (Huber, *Robust Statistics*, 1981); the
-    /// seed data's angle errors are heavy-tailed (30% of B's elevations are over 1 deg off).
+    /// constant of 95% efficiency at Gaussian noise (Huber, *Robust Statistics*, 1981).
     pub huber_sigma: f64,
     /// Recovery rule: after this many consecutive rejected measurements the filter is
     /// re-initialised from a fresh DLT fix (default 8, two rounds of the four streams: a mote
@@ -96,9 +148,16 @@ impl Default for EkfConfig {
     fn default() -> Self {
         EkfConfig {
             accel_psd_m2_s3: 0.3,
+            interacting_models: true,
+            model_dwell_s: 1.0,
             velocity_decay_s: 0.5,
-            max_position_std_m: 0.03,
-            angle_std_deg: DEFAULT_ANGLE_STD_DEG,
+            max_position_std_m: None,
+            good_position_std_m: DEFAULT_GOOD_POSITION_STD_M,
+            angle_std_deg: None,
+            adapt_noise: true,
+            noise_bounds_deg: NOISE_BOUNDS_DEG,
+            noise_floor_deg: None,
+            noise_memory: 64.0,
             gate_chi2: 16.0,
             huber_sigma: 1.345,
             max_consecutive_rejections: 8,
@@ -106,6 +165,50 @@ impl Default for EkfConfig {
             initial_velocity_std_m_s: 0.5,
             init_max_reprojection_deg: 2.0,
             smoother_lag: 8,
+        }
+    }
+}
+
+impl TrackerConfig {
+    /// The starting angle noise per lighthouse and axis, degrees: the config's, else `file`'s
+    /// (per lighthouse, e.g. a poses file's `angle_noise`), else [`PRIOR_ANGLE_STD_DEG`].
+    pub fn angle_std_deg(&self) -> [[f64; 2]; MAX_LIGHTHOUSES] {
+        self.ekf
+            .angle_std_deg
+            .unwrap_or([[PRIOR_ANGLE_STD_DEG; 2]; MAX_LIGHTHOUSES])
+    }
+
+    /// Takes the starting angle noise from a poses file's per-lighthouse `angle_noise` (`file[i]`
+    /// = `[az, el]` degrees of lighthouse i) unless the config sets `angle_std_deg`; returns
+    /// where the noise now comes from.
+    pub fn apply_file_noise(&mut self, file: &[Option<[f64; 2]>]) -> NoiseSource {
+        if self.ekf.angle_std_deg.is_some() {
+            return NoiseSource::Config;
+        }
+        let known = file
+            .iter()
+            .take(MAX_LIGHTHOUSES)
+            .filter(|n| n.is_some())
+            .count();
+        if known == 0 {
+            return NoiseSource::Prior;
+        }
+        let mut noise = [[PRIOR_ANGLE_STD_DEG; 2]; MAX_LIGHTHOUSES];
+        let mut floor = [[0.0; 2]; MAX_LIGHTHOUSES];
+        for ((slot, low), n) in noise.iter_mut().zip(floor.iter_mut()).zip(file) {
+            if let Some(n) = n {
+                *slot = *n;
+                *low = *n;
+            }
+        }
+        self.ekf.angle_std_deg = Some(noise);
+        if self.ekf.noise_floor_deg.is_none() {
+            self.ekf.noise_floor_deg = Some(floor);
+        }
+        if known >= file.len().min(MAX_LIGHTHOUSES) {
+            NoiseSource::PosesFile
+        } else {
+            NoiseSource::PosesFileAndPrior
         }
     }
 }
@@ -134,14 +237,45 @@ impl EkfConfig {
     /// Checks every value is in range.
     pub fn validate(&self) -> Result<(), TrackError> {
         positive("ekf.accel_psd_m2_s3", self.accel_psd_m2_s3)?;
-        for lighthouse in &self.angle_std_deg {
+        positive("ekf.model_dwell_s", self.model_dwell_s)?;
+        for lighthouse in self.angle_std_deg.iter().flatten() {
             for &std in lighthouse {
                 positive("ekf.angle_std_deg", std)?;
             }
         }
+        for lighthouse in self.noise_floor_deg.iter().flatten() {
+            for &std in lighthouse {
+                if !(std.is_finite() && std >= 0.0) {
+                    return Err(TrackError::InvalidConfig {
+                        field: "ekf.noise_floor_deg",
+                        value: std,
+                        reason: "must be finite and >= 0",
+                    });
+                }
+            }
+        }
+        let [low, high] = self.noise_bounds_deg;
+        positive("ekf.noise_bounds_deg", low)?;
+        if !(high.is_finite() && high >= low) {
+            return Err(TrackError::InvalidConfig {
+                field: "ekf.noise_bounds_deg",
+                value: high,
+                reason: "the upper bound must be finite and >= the lower",
+            });
+        }
+        if !(self.noise_memory.is_finite() && self.noise_memory >= 1.0) {
+            return Err(TrackError::InvalidConfig {
+                field: "ekf.noise_memory",
+                value: self.noise_memory,
+                reason: "must be finite and >= 1",
+            });
+        }
         positive("ekf.gate_chi2", self.gate_chi2)?;
         positive("ekf.huber_sigma", self.huber_sigma)?;
-        positive("ekf.max_position_std_m", self.max_position_std_m)?;
+        if let Some(max) = self.max_position_std_m {
+            positive("ekf.max_position_std_m", max)?;
+        }
+        positive("ekf.good_position_std_m", self.good_position_std_m)?;
         if !(self.velocity_decay_s.is_finite() && self.velocity_decay_s >= 0.0) {
             return Err(TrackError::InvalidConfig {
                 field: "ekf.velocity_decay_s",
@@ -188,7 +322,8 @@ mod tests {
             })
         ));
         c.max_age_s = 0.1;
-        c.ekf.angle_std_deg[1][1] = f64::NAN;
+        c.ekf.angle_std_deg = Some([[0.5; 2]; MAX_LIGHTHOUSES]);
+        c.ekf.angle_std_deg.as_mut().unwrap()[1][1] = f64::NAN;
         assert!(matches!(
             c.validate(),
             Err(TrackError::InvalidConfig {
@@ -240,7 +375,7 @@ mod tests {
         let c = file.tracking.config;
         assert_eq!(c.max_age_s, 0.05);
         assert_eq!(c.ekf.gate_chi2, 9.0);
-        assert_eq!(c.ekf.angle_std_deg[1], [3.0, 4.0]);
+        assert_eq!(c.ekf.angle_std_deg.unwrap()[1], [3.0, 4.0]);
         assert_eq!(c.ekf.huber_sigma, EkfConfig::default().huber_sigma);
         c.validate().unwrap();
         // A misspelt setting is an error, not silently the default.

@@ -22,7 +22,10 @@ mod error;
 pub mod model;
 pub mod trackers;
 
-pub use config::{DEFAULT_ANGLE_STD_DEG, DEFAULT_MAX_AGE_S, EkfConfig, TrackerConfig};
+pub use config::{
+    DEFAULT_GOOD_POSITION_STD_M, DEFAULT_MAX_AGE_S, EkfConfig, NOISE_BOUNDS_DEG, NoiseSource,
+    PRIOR_ANGLE_STD_DEG, TrackerConfig,
+};
 pub use error::TrackError;
 pub use lighthouse_geometry::FactoryCalibration;
 pub use lighthouse_proto::Axis;
@@ -88,6 +91,65 @@ impl LighthouseSet {
     }
 }
 
+/// How far a fix can be trusted, from its covariance and which lighthouses it used (see
+/// [`Quality::classify`]). Published with every pose; `lighthouse eval` reports per class.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum Quality {
+    /// Angles of at least two lighthouses are fresh and the position's 1-sigma (sqrt of the
+    /// covariance trace) is at most `good_position_std_m` (default 3 cm, the project's goal).
+    Good,
+    /// Observable (two lighthouses) but the claimed 1-sigma exceeds `good_position_std_m`.
+    Coarse,
+    /// Only one lighthouse's angles are fresh: the range along its ray comes from the motion
+    /// model alone (or there is no covariance to judge by).
+    UnobservableRange,
+}
+
+impl Quality {
+    /// Every class, in order of trust.
+    pub const ALL: [Quality; 3] = [Quality::Good, Quality::Coarse, Quality::UnobservableRange];
+
+    /// The class of a fix that used `lighthouses` (fresh ones) and claims `covariance_m2`.
+    pub fn classify(
+        lighthouses: LighthouseSet,
+        covariance_m2: Option<&[[f64; 3]; 3]>,
+        good_position_std_m: f64,
+    ) -> Quality {
+        if lighthouses.len() < 2 {
+            return Quality::UnobservableRange;
+        }
+        match covariance_m2 {
+            Some(c) => {
+                let std = (c[0][0] + c[1][1] + c[2][2]).sqrt();
+                if std <= good_position_std_m {
+                    Quality::Good
+                } else {
+                    Quality::Coarse
+                }
+            }
+            None => Quality::Coarse,
+        }
+    }
+
+    /// The name as published (`good`, `coarse`, `unobservable-range`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Quality::Good => "good",
+            Quality::Coarse => "coarse",
+            Quality::UnobservableRange => "unobservable-range",
+        }
+    }
+}
+
+impl std::fmt::Display for Quality {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// A position estimate of one mote.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Fix {
@@ -107,6 +169,8 @@ pub struct Fix {
     pub max_age_s: f64,
     /// Lighthouses whose angles went into the fix.
     pub lighthouses: LighthouseSet,
+    /// How far it can be trusted.
+    pub quality: Quality,
 }
 
 /// Turns a time-ordered stream of one mote's angle measurements into fixes.

@@ -485,7 +485,8 @@ impl MoteRt {
                 self.stats.outliers_injected += 1;
             }
             if laser_seen {
-                laser_start = t_laser + rx.draw_jitter_s(&mut self.rng);
+                laser_start =
+                    t_laser + rx.draw_jitter_s(&mut self.rng) + rx.draw_hit_noise_s(&mut self.rng);
                 let end = laser_start + rx.laser_width_s(d) + rx.draw_width_jitter_s(&mut self.rng);
                 pulses[count] = Pulse {
                     start: laser_start,

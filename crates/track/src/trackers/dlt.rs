@@ -5,7 +5,7 @@ use super::poses::{Poses, check};
 use crate::angles::{LatestAngles, Selection, is_usable};
 use crate::calibration::{self, Calibrations, NO_CALIBRATIONS};
 use crate::model::position_crb;
-use crate::{Fix, MAX_LIGHTHOUSES, Measurement, Method, Tracker, TrackerConfig};
+use crate::{Fix, MAX_LIGHTHOUSES, Measurement, Method, Quality, Tracker, TrackerConfig};
 use lighthouse_geometry::{FactoryCalibration, LighthousePose, triangulate, triangulate2};
 use std::sync::Arc;
 
@@ -18,6 +18,7 @@ pub(crate) struct DltParams {
     poses: Poses,
     max_age_s: f64,
     noise_rad: [[f64; 2]; MAX_LIGHTHOUSES],
+    good_position_std_m: f64,
     calibration: Calibrations,
 }
 
@@ -32,6 +33,7 @@ impl DltParams {
             poses,
             max_age_s: config.max_age_s,
             noise_rad: noise_rad(config),
+            good_position_std_m: config.ekf.good_position_std_m,
             calibration: NO_CALIBRATIONS,
         }))
     }
@@ -55,7 +57,7 @@ pub(crate) fn set_params_calibration(
 
 /// Angle noise per lighthouse and axis in radians, from the config's degrees.
 pub(crate) fn noise_rad(config: &TrackerConfig) -> [[f64; 2]; MAX_LIGHTHOUSES] {
-    config.ekf.angle_std_deg.map(|l| l.map(f64::to_radians))
+    config.angle_std_deg().map(|l| l.map(f64::to_radians))
 }
 
 /// A DLT fix (geometry's `triangulate`, one row per angle) from a selection of angles at time
@@ -70,6 +72,7 @@ pub(crate) fn dlt_fix(
     noise_rad: &[[f64; 2]; MAX_LIGHTHOUSES],
     calibrations: &Calibrations,
     latest: &LatestAngles,
+    good_position_std_m: f64,
 ) -> Option<Fix> {
     let mut corrected;
     let selection = if calibrations.iter().any(Option::is_some) {
@@ -103,6 +106,11 @@ pub(crate) fn dlt_fix(
     )
     .filter(|c| c.iter().all(|v| v.is_finite()))
     .map(|c| c.into());
+    let quality = Quality::classify(
+        selection.lighthouses,
+        covariance.as_ref(),
+        good_position_std_m,
+    );
     Some(Fix {
         time_s: now_s,
         position_m: [p.x, p.y, p.z],
@@ -112,6 +120,7 @@ pub(crate) fn dlt_fix(
         ray_distance_m: triangulation.ray_distance_m,
         max_age_s: (now_s - selection.oldest_time_s).max(0.0),
         lighthouses: selection.lighthouses,
+        quality,
     })
 }
 
@@ -156,6 +165,7 @@ impl DltCore {
             &self.params.noise_rad,
             &self.params.calibration,
             &self.angles,
+            self.params.good_position_std_m,
         )
     }
 

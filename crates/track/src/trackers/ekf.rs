@@ -18,8 +18,20 @@
 //! rejected measurements in a row, half of the last 16 rejected, `max_coast_s` without an
 //! accepted one, or (the wrong-basin check) one stream rejected 4 times in a row while a
 //! self-consistent fresh DLT fix lies outside the filter's uncertainty: a mote that really jumped
-//! is re-acquired rather than lost. A fix is published while the position's standard deviation
-//! is at most `max_position_std_m`.
+//! is re-acquired rather than lost.
+//!
+//! Issue 14 made it adapt to its receiver and motion:
+//! - **Angle noise**: each stream starts from the config's `angle_std_deg`, else the poses file's
+//!   `angle_noise` (calibration residuals), else [`crate::PRIOR_ANGLE_STD_DEG`], and adapts online
+//!   by residual-based covariance matching (Mohamed & Schwarz, *J. Geodesy* 73, 1999), innovations
+//!   clipped at 3 sigma, bounded by `noise_bounds_deg`, memory `noise_memory` measurements.
+//! - **Motion**: with `interacting_models` (default) two constant-velocity models, steady
+//!   ([`STEADY_ACCEL_PSD_M2_S3`]) and agile ([`AGILE_ACCEL_PSD_M2_S3`]), run as an interacting
+//!   multiple model (Blom & Bar-Shalom, *IEEE TAC* 33(8), 1988): mixing with switching
+//!   probability `dt / model_dwell_s`, per-model updates, model probabilities from Huber-tailed
+//!   likelihoods, the published state their moment-matched mixture.
+//! - **Every fix, with its quality**: once initialised, every measurement gives a fix with its
+//!   covariance and [`crate::Quality`]; `max_position_std_m` is an optional filter.
 
 use super::dlt::{dlt_fix, noise_rad};
 use super::poses::{Poses, check};
@@ -27,8 +39,8 @@ use crate::angles::{LatestAngles, is_usable};
 use crate::calibration::{self, Calibrations, NO_CALIBRATIONS};
 use crate::model::{predict_angle, predict_distorted_angle};
 use crate::{
-    EkfConfig, Fix, LighthouseSet, MAX_LIGHTHOUSES, Measurement, Method, TrackError, Tracker,
-    TrackerConfig,
+    EkfConfig, Fix, LighthouseSet, MAX_LIGHTHOUSES, Measurement, Method, Quality, TrackError,
+    Tracker, TrackerConfig,
 };
 use lighthouse_geometry::FactoryCalibration;
 use nalgebra::{Matrix3, Matrix6, Point3, Vector3, Vector6};
@@ -218,10 +230,19 @@ pub struct EkfStats {
 pub(crate) struct EkfParams {
     poses: Poses,
     max_age_s: f64,
-    process: ProcessModel,
-    max_position_std_m: f64,
+    /// The motion models: one, or the IMM's steady and agile ones.
+    models: [ProcessModel; MAX_MODELS],
+    model_count: usize,
+    model_dwell_s: f64,
+    max_position_std_m: Option<f64>,
+    good_position_std_m: f64,
+    /// Starting angle variance per stream, rad^2.
     variance_rad2: [[f64; 2]; MAX_LIGHTHOUSES],
-    noise_rad: [[f64; 2]; MAX_LIGHTHOUSES],
+    adapt_noise: bool,
+    variance_bounds_rad2: [f64; 2],
+    /// Per stream, the lower bound of the adapted variance, rad^2.
+    variance_floor_rad2: [[f64; 2]; MAX_LIGHTHOUSES],
+    noise_memory: f64,
     gate_chi2: f64,
     huber_sigma: f64,
     max_consecutive_rejections: u32,
@@ -231,14 +252,42 @@ pub(crate) struct EkfParams {
     calibration: Calibrations,
 }
 
+/// The most motion models the filter mixes.
+pub(crate) const MAX_MODELS: usize = 2;
+
+/// Steady model of the IMM: white acceleration of this spectral density, m^2/s^3 (a mote at
+/// rest, or carried slowly and smoothly: `sqrt(q x 1 s)` = 0.3 m/s of velocity change per
+/// second, with the velocity decaying over `velocity_decay_s`).
+pub const STEADY_ACCEL_PSD_M2_S3: f64 = 0.1;
+/// Agile model of the IMM, m^2/s^3: ~5 m/s^2 for ~0.1 s at a time (a flick of the hand, a
+/// drone's turn at the end of a pass), `sigma_a^2 tau` = 2.5, rounded to 3.
+pub const AGILE_ACCEL_PSD_M2_S3: f64 = 3.0;
+
+/// Smallest model probability kept (so a model can take over again within a few updates).
+const MIN_MODEL_PROBABILITY: f64 = 1e-3;
+
+/// Innovations are clipped at this many sigmas before they enter the noise estimate (robust
+/// covariance matching; `E[min(chi2_1, 9)] = 0.995`, so Gaussian noise is not biased).
+const NOISE_CLIP_SIGMA: f64 = 3.0;
+
+/// Prior weight of the starting noise in the online estimate, in measurements of the stream.
+const NOISE_PRIOR_WEIGHT: f64 = 8.0;
+
 impl EkfParams {
     /// Checks the poses and the config.
     pub(crate) fn new(poses: Poses, config: &TrackerConfig) -> Result<Arc<EkfParams>, TrackError> {
         check(&poses, config)?;
         let EkfConfig {
             accel_psd_m2_s3,
+            interacting_models,
+            model_dwell_s,
             velocity_decay_s,
             max_position_std_m,
+            good_position_std_m,
+            adapt_noise,
+            noise_bounds_deg,
+            noise_floor_deg,
+            noise_memory,
             gate_chi2,
             huber_sigma,
             max_consecutive_rejections,
@@ -248,16 +297,34 @@ impl EkfParams {
             ..
         } = config.ekf;
         let noise = noise_rad(config);
+        let model = |q| ProcessModel {
+            accel_psd_m2_s3: q,
+            velocity_decay_s,
+        };
+        let (models, model_count) = if interacting_models {
+            (
+                [model(STEADY_ACCEL_PSD_M2_S3), model(AGILE_ACCEL_PSD_M2_S3)],
+                2,
+            )
+        } else {
+            ([model(accel_psd_m2_s3); MAX_MODELS], 1)
+        };
+        let bounds = noise_bounds_deg.map(|d: f64| d.to_radians().powi(2));
         Ok(Arc::new(EkfParams {
             poses,
             max_age_s: config.max_age_s,
-            process: ProcessModel {
-                accel_psd_m2_s3,
-                velocity_decay_s,
-            },
+            models,
+            model_count,
+            model_dwell_s,
             max_position_std_m,
-            variance_rad2: noise.map(|l| l.map(|s| s * s)),
-            noise_rad: noise,
+            good_position_std_m,
+            variance_rad2: noise.map(|l| l.map(|s| (s * s).clamp(bounds[0], bounds[1]))),
+            adapt_noise,
+            variance_bounds_rad2: bounds,
+            variance_floor_rad2: noise_floor_deg
+                .unwrap_or([[0.0; 2]; MAX_LIGHTHOUSES])
+                .map(|l| l.map(|d: f64| d.to_radians().powi(2).clamp(bounds[0], bounds[1]))),
+            noise_memory,
             gate_chi2,
             huber_sigma,
             max_consecutive_rejections,
@@ -325,13 +392,20 @@ impl PackedState {
     }
 }
 
-/// The EKF tracker of one mote (see the module docs). About 0.4 KiB (the configuration is
-/// shared, the covariance stored as its upper triangle), no heap per update.
+/// The EKF tracker of one mote (see the module docs). Under 1 KiB (the configuration is
+/// shared, each model's covariance stored as its upper triangle), no heap per update.
 #[derive(Debug, Clone)]
 pub struct EkfTracker {
     params: Arc<EkfParams>,
     angles: LatestAngles,
-    state: PackedState,
+    /// One state per motion model (all NONE before initialisation).
+    states: [PackedState; MAX_MODELS],
+    /// Model probabilities.
+    probabilities: [f64; MAX_MODELS],
+    /// The online angle noise variance per stream, rad^2.
+    variance_rad2: [[f32; 2]; MAX_LIGHTHOUSES],
+    /// Measurements of each stream in the noise estimate (saturating).
+    noise_samples: [[u16; 2]; MAX_LIGHTHOUSES],
     consecutive_rejections: u32,
     /// The last 16 gate decisions, bit set = rejected (newest in bit 0).
     recent_rejections: u16,
@@ -340,6 +414,18 @@ pub struct EkfTracker {
     last_accepted_s: f64,
     last_accepted_by_lighthouse: [f64; MAX_LIGHTHOUSES],
     stats: EkfStats,
+}
+
+/// The weight of innovation `d` sigmas away under Huber's density (Gaussian core, Laplace tails
+/// beyond `k`), for the model likelihoods: one outlier cannot flip the models.
+fn huber_log_likelihood(d2: f64, s: f64, k: f64) -> f64 {
+    let d = d2.sqrt();
+    let rho = if d <= k {
+        0.5 * d2
+    } else {
+        k * d - 0.5 * k * k
+    };
+    -rho - 0.5 * s.ln()
 }
 
 impl EkfTracker {
@@ -351,10 +437,15 @@ impl EkfTracker {
 
     /// A tracker on already checked, shared parameters.
     pub(crate) fn with_params(params: Arc<EkfParams>) -> Self {
+        let variance_rad2 = params.variance_rad2.map(|l| l.map(|v| v as f32));
+        let n = params.model_count;
         EkfTracker {
             params,
             angles: LatestAngles::new(),
-            state: PackedState::NONE,
+            states: [PackedState::NONE; MAX_MODELS],
+            probabilities: std::array::from_fn(|i| if i < n { 1.0 / n as f64 } else { 0.0 }),
+            variance_rad2,
+            noise_samples: [[0; 2]; MAX_LIGHTHOUSES],
             consecutive_rejections: 0,
             recent_rejections: 0,
             stream_rejections: [[0; 2]; MAX_LIGHTHOUSES],
@@ -364,9 +455,28 @@ impl EkfTracker {
         }
     }
 
-    /// The filter state, once initialised.
+    /// The filter state (the models' mixture), once initialised.
     pub fn state(&self) -> Option<EkfState> {
-        self.state.get()
+        let first = self.states[0].get()?;
+        if self.params.model_count == 1 {
+            return Some(first);
+        }
+        let states: [EkfState; MAX_MODELS] =
+            std::array::from_fn(|i| self.states[i].get().unwrap_or(first));
+        Some(combine(&states, &self.probabilities))
+    }
+
+    /// The probability of each motion model (`[steady, agile]` with `interacting_models`, else
+    /// `[1, 0]`).
+    pub fn model_probabilities(&self) -> [f64; MAX_MODELS] {
+        self.probabilities
+    }
+
+    /// The current angle noise (1 sigma) per lighthouse and axis, degrees: the starting value,
+    /// adapted online from the innovations when `adapt_noise` is on.
+    pub fn angle_std_deg(&self) -> [[f64; 2]; MAX_LIGHTHOUSES] {
+        self.variance_rad2
+            .map(|l| l.map(|v| f64::from(v).sqrt().to_degrees()))
     }
 
     /// The tracker's counters.
@@ -374,14 +484,34 @@ impl EkfTracker {
         self.stats
     }
 
-    /// The motion model of the prediction.
+    /// The motion model of the prediction: the model-probability-weighted spectral density
+    /// (for the smoother, which runs one model).
     pub fn process(&self) -> ProcessModel {
-        self.params.process
+        let models = &self.params.models[..self.params.model_count];
+        let q = models
+            .iter()
+            .zip(&self.probabilities)
+            .map(|(m, p)| m.accel_psd_m2_s3 * p)
+            .sum();
+        ProcessModel {
+            accel_psd_m2_s3: q,
+            velocity_decay_s: models[0].velocity_decay_s,
+        }
     }
 
-    /// The largest position standard deviation (sqrt of the covariance trace) published, m.
-    pub fn max_position_std_m(&self) -> f64 {
+    /// The optional publication limit on the position standard deviation, m.
+    pub fn max_position_std_m(&self) -> Option<f64> {
         self.params.max_position_std_m
+    }
+
+    /// The limit of the `good` class on the position standard deviation, m.
+    pub fn good_position_std_m(&self) -> f64 {
+        self.params.good_position_std_m
+    }
+
+    /// The current noise of every stream, radians (for DLT fixes).
+    fn noise_rad(&self) -> [[f64; 2]; MAX_LIGHTHOUSES] {
+        self.variance_rad2.map(|l| l.map(|v| f64::from(v).sqrt()))
     }
 
     /// A DLT fix of fresh angles at `now_s` whose angles agree with each other, with its
@@ -394,13 +524,14 @@ impl EkfTracker {
         if selection.complete.len() < 2 {
             return None;
         }
-        let fix = dlt_fix(
+        let mut fix = dlt_fix(
             &self.params.poses,
             &selection,
             now_s,
-            &self.params.noise_rad,
+            &self.noise_rad(),
             &self.params.calibration,
             &self.angles,
+            self.params.good_position_std_m,
         )?;
         if fix
             .reprojection_rms_deg
@@ -410,17 +541,28 @@ impl EkfTracker {
         }
         let moved = self.params.initial_velocity_std * fix.max_age_s;
         let cov = Matrix3::from(fix.covariance_m2?) + Matrix3::identity() * (moved * moved);
+        fix.covariance_m2 = Some(cov.into());
+        fix.quality = Quality::classify(
+            fix.lighthouses,
+            fix.covariance_m2.as_ref(),
+            self.params.good_position_std_m,
+        );
         Some((fix, cov))
     }
 
     /// Restarts the filter at rest at a DLT fix; returns the fix.
     fn initialise_from(&mut self, fix: Fix, position_cov: Matrix3<f64>) -> Fix {
-        self.state = PackedState::pack(&EkfState::at_rest(
+        let state = PackedState::pack(&EkfState::at_rest(
             Point3::from(fix.position_m),
             position_cov,
             self.params.initial_velocity_std,
             fix.time_s,
         ));
+        let n = self.params.model_count;
+        for i in 0..n {
+            self.states[i] = state;
+            self.probabilities[i] = 1.0 / n as f64;
+        }
         self.stats.initialisations = self.stats.initialisations.wrapping_add(1);
         self.consecutive_rejections = 0;
         self.recent_rejections = 0;
@@ -455,29 +597,112 @@ impl EkfTracker {
         }
     }
 
-    /// The fix of a state, `None` while its position is too uncertain to publish.
+    /// The fix of a (combined) state, `None` while its position is beyond the optional
+    /// publication limit.
     fn fix(&self, state: &EkfState, innovation_rad: Option<f64>) -> Option<Fix> {
         let position_cov = state.position_covariance();
         let std = position_cov.trace().sqrt();
-        if std.is_nan() || std > self.params.max_position_std_m {
+        if std.is_nan() || self.params.max_position_std_m.is_some_and(|max| std > max) {
             return None;
         }
+        // Fresh (within max_age_s) lighthouses decide whether the range is observed; the fix
+        // reports every lighthouse still informing it (accepted within the coast limit).
+        let mut fresh = LighthouseSet::default();
         let mut lighthouses = LighthouseSet::default();
         for (index, &t) in self.last_accepted_by_lighthouse.iter().enumerate() {
             if state.time_s - t <= self.params.max_age_s {
+                fresh.insert(index);
+            }
+            if state.time_s - t <= self.params.max_coast_s {
                 lighthouses.insert(index);
             }
         }
+        let covariance_m2: [[f64; 3]; 3] = position_cov.into();
         Some(Fix {
             time_s: state.time_s,
             position_m: [state.mean[0], state.mean[1], state.mean[2]],
-            covariance_m2: Some(position_cov.into()),
+            covariance_m2: Some(covariance_m2),
             method: Method::Ekf,
             reprojection_rms_deg: innovation_rad.map(|r| r.abs().to_degrees()),
             ray_distance_m: None,
             max_age_s: 0.0,
             lighthouses,
+            quality: Quality::classify(
+                fresh,
+                Some(&covariance_m2),
+                self.params.good_position_std_m,
+            ),
         })
+    }
+
+    /// The IMM's mixing step before a prediction over `dt`: each model starts from the mixture
+    /// of all, weighted by the probability that the motion switched (Blom & Bar-Shalom 1988).
+    /// Returns the predicted model probabilities `c_j`.
+    fn mix(&self, states: &mut [EkfState; MAX_MODELS], dt: f64) -> [f64; MAX_MODELS] {
+        let n = self.params.model_count;
+        if n == 1 {
+            return [1.0, 0.0];
+        }
+        let switch = (dt.max(0.0) / self.params.model_dwell_s).min(0.5);
+        let mu = self.probabilities;
+        // c_j = sum_i pi_ij mu_i, with pi_ii = 1 - switch, pi_ij = switch (two models).
+        let c = [
+            (1.0 - switch) * mu[0] + switch * mu[1],
+            switch * mu[0] + (1.0 - switch) * mu[1],
+        ];
+        let originals = *states;
+        for j in 0..n {
+            let weights: [f64; MAX_MODELS] = std::array::from_fn(|i| {
+                let pi = if i == j { 1.0 - switch } else { switch };
+                pi * mu[i] / c[j]
+            });
+            states[j] = combine(&originals, &weights);
+        }
+        c
+    }
+
+    /// Feeds one innovation into the stream's noise estimate: residual-based covariance
+    /// matching (Mohamed & Schwarz 1999), `R = E[eps^2] + H P+ H^T` with the post-update residual
+    /// `eps = nu R / S` and `H P+ H^T = H P H^T R / S`, exponentially averaged and bounded. Unlike
+    /// `nu^2 - H P H^T` it is never negative, and while the state is uncertain (`H P H^T >> R`)
+    /// it barely moves `R`: an innovation then says little about the sensor. `nu^2` is clipped
+    /// at 3 sigma (9 S) so outliers do not inflate it. The estimate stays above the
+    /// calibration's residuals when the poses file gave them (`noise_floor_deg`): the slowly
+    /// varying part of the error never shows in the innovations.
+    fn adapt_noise(&mut self, lighthouse: usize, axis: usize, nu: f64, s: f64, hpht: f64) {
+        if !self.params.adapt_noise || s.is_nan() || s <= 0.0 {
+            return;
+        }
+        let variance = &mut self.variance_rad2[lighthouse][axis];
+        let r = f64::from(*variance);
+        let nu2 = (nu * nu).min(NOISE_CLIP_SIGMA * NOISE_CLIP_SIGMA * s);
+        let k = r / s;
+        let observed = nu2 * k * k + hpht.max(0.0) * k;
+        let samples = &mut self.noise_samples[lighthouse][axis];
+        *samples = samples.saturating_add(1);
+        let alpha = 1.0 / (NOISE_PRIOR_WEIGHT + f64::from(*samples)).min(self.params.noise_memory);
+        let [low, high] = self.params.variance_bounds_rad2;
+        let low = low.max(self.params.variance_floor_rad2[lighthouse][axis]);
+        *variance = (r + alpha * (observed - r)).clamp(low, high) as f32;
+    }
+}
+
+/// The Gaussian mixture of `states` with `weights` collapsed to one: the weighted mean and the
+/// weighted covariances plus the spread of the means.
+fn combine(states: &[EkfState; MAX_MODELS], weights: &[f64; MAX_MODELS]) -> EkfState {
+    let mut mean = Vector6::zeros();
+    for (s, w) in states.iter().zip(weights) {
+        mean += s.mean * *w;
+    }
+    let mut covariance = Matrix6::zeros();
+    for (s, w) in states.iter().zip(weights) {
+        let d = s.mean - mean;
+        covariance += (s.covariance + d * d.transpose()) * *w;
+    }
+    EkfState {
+        mean,
+        covariance,
+        time_s: states[0].time_s,
     }
 }
 
@@ -492,85 +717,101 @@ impl Tracker for EkfTracker {
         }
         self.angles.insert(measurement);
         let now = measurement.time_s;
-        let Some(mut state) = self.state.get() else {
+        let Some(first) = self.states[0].get() else {
             return self.initialise(now);
         };
         if now - self.last_accepted_s > self.params.max_coast_s {
             // Too long without an accepted angle: the prediction is no longer trusted.
-            self.state = PackedState::NONE;
+            self.states = [PackedState::NONE; MAX_MODELS];
             return self.initialise(now);
         }
-        state.predict(now, &self.params.process, None);
+        let n = self.params.model_count;
+        let mut states: [EkfState; MAX_MODELS] =
+            std::array::from_fn(|i| self.states[i].get().unwrap_or(first));
+        let c = self.mix(&mut states, now - first.time_s);
+        for (state, model) in states.iter_mut().zip(&self.params.models).take(n) {
+            state.predict(now, model, None);
+        }
         let lighthouse = measurement.lighthouse;
         let axis = measurement.axis;
-        // h(x): the ideal angle, distorted by the lighthouse's factory calibration if it has one
-        // (the Jacobian chained through the distortion's).
+        let variance = f64::from(self.variance_rad2[lighthouse][axis.index()]);
         let pose = &self.params.poses[lighthouse];
-        let prediction = match &self.params.calibration[lighthouse] {
-            None => predict_angle(pose, &state.position(), axis),
-            Some(c) => predict_distorted_angle(pose, &state.position(), axis, c),
-        };
-        let accepted = prediction.map(|prediction| {
-            let variance = self.params.variance_rad2[lighthouse][axis.index()];
-            let (nu, s, pht) = state.innovation(
+        let calibration = &self.params.calibration[lighthouse];
+        // Per model: h(x), the ideal angle, distorted by the lighthouse's factory calibration if
+        // it has one (the Jacobian chained through the distortion's), and the innovation.
+        let mut innovations = [(0.0, 0.0, Vector6::zeros()); MAX_MODELS];
+        for j in 0..n {
+            let prediction = match calibration {
+                None => predict_angle(pose, &states[j].position(), axis),
+                Some(cal) => predict_distorted_angle(pose, &states[j].position(), axis, cal),
+            };
+            let Some(prediction) = prediction else {
+                // Behind the lighthouse: no usable prediction; keep the predicted states.
+                return self.reject(&states, c, None, lighthouse, axis.index());
+            };
+            innovations[j] = states[j].innovation(
                 measurement.angle_rad,
                 prediction.angle_rad,
                 &prediction.gradient,
                 variance,
             );
-            (nu, s, pht, nu * nu <= self.params.gate_chi2 * s)
-        });
-        match accepted {
-            Some((nu, s, pht, true)) => {
-                // Huber weighting: beyond `huber_sigma` the innovation's influence stays that of
-                // a `huber_sigma` one (the seed data's errors are heavy-tailed), so one bad
-                // angle that passes the gate cannot throw the filter into a wrong basin.
-                let d = nu.abs() / s.sqrt();
-                let s_eff = if d > self.params.huber_sigma {
-                    s * d / self.params.huber_sigma
-                } else {
-                    s
-                };
-                state.correct(nu, s_eff, &pht);
-                self.state = PackedState::pack(&state);
-                self.stats.accepted = self.stats.accepted.wrapping_add(1);
-                self.consecutive_rejections = 0;
-                self.recent_rejections <<= 1;
-                self.stream_rejections[lighthouse][axis.index()] = 0;
-                self.last_accepted_s = now;
-                self.last_accepted_by_lighthouse[lighthouse] = now;
-                self.fix(&state, Some(nu))
+        }
+        // The mixture's innovation and its variance, for the gate and the noise estimate.
+        let nu_bar: f64 = (0..n).map(|j| c[j] * innovations[j].0).sum();
+        let s_bar: f64 = (0..n)
+            .map(|j| c[j] * (innovations[j].1 + (innovations[j].0 - nu_bar).powi(2)))
+            .sum();
+        self.adapt_noise(lighthouse, axis.index(), nu_bar, s_bar, s_bar - variance);
+        if nu_bar * nu_bar > self.params.gate_chi2 * s_bar {
+            return self.reject(&states, c, Some(nu_bar), lighthouse, axis.index());
+        }
+        // Huber weighting: beyond `huber_sigma` the innovation's influence stays that of a
+        // `huber_sigma` one (the seed data's errors are heavy-tailed), so one bad angle that
+        // passes the gate cannot throw the filter into a wrong basin.
+        let mut log_likelihood = [0.0; MAX_MODELS];
+        for j in 0..n {
+            let (nu, s, pht) = innovations[j];
+            let d2 = nu * nu / s;
+            let d = d2.sqrt();
+            let s_eff = if d > self.params.huber_sigma {
+                s * d / self.params.huber_sigma
+            } else {
+                s
+            };
+            states[j].correct(nu, s_eff, &pht);
+            log_likelihood[j] = huber_log_likelihood(d2, s, self.params.huber_sigma);
+        }
+        if n > 1 {
+            let best = log_likelihood[..n].iter().copied().fold(f64::MIN, f64::max);
+            let mut total = 0.0;
+            for j in 0..n {
+                self.probabilities[j] = c[j] * (log_likelihood[j] - best).exp();
+                total += self.probabilities[j];
             }
-            rejected => {
-                self.stats.rejected = self.stats.rejected.wrapping_add(1);
-                self.consecutive_rejections += 1;
-                self.recent_rejections = (self.recent_rejections << 1) | 1;
-                let stream = &mut self.stream_rejections[lighthouse][axis.index()];
-                *stream = stream.saturating_add(1);
-                let stream_rejections = *stream;
-                self.state = PackedState::pack(&state);
-                if self.consecutive_rejections >= self.params.max_consecutive_rejections
-                    || self.recent_rejections.count_ones() >= RECENT_REJECTIONS_LOST
-                {
-                    // Many rejections in a row, or most of the recent ones: the mote has
-                    // likely jumped or the filter is lost; restart from the fresh angles if
-                    // they agree with each other, else keep coasting.
-                    if let Some(fix) = self.initialise(now) {
-                        return Some(fix);
-                    }
-                } else if stream_rejections >= STREAM_REJECTIONS_CHECK
-                    && let Some(fix) = self.cross_check(&state)
-                {
-                    return Some(fix);
-                }
-                self.fix(&state, rejected.map(|r| r.0))
+            for j in 0..n {
+                self.probabilities[j] = (self.probabilities[j] / total).max(MIN_MODEL_PROBABILITY);
+            }
+            let total: f64 = self.probabilities[..n].iter().sum();
+            for p in &mut self.probabilities[..n] {
+                *p /= total;
             }
         }
+        for (stored, state) in self.states.iter_mut().zip(states.iter()).take(n) {
+            *stored = PackedState::pack(state);
+        }
+        self.stats.accepted = self.stats.accepted.wrapping_add(1);
+        self.consecutive_rejections = 0;
+        self.recent_rejections <<= 1;
+        self.stream_rejections[lighthouse][axis.index()] = 0;
+        self.last_accepted_s = now;
+        self.last_accepted_by_lighthouse[lighthouse] = now;
+        let combined = self.state()?;
+        self.fix(&combined, Some(nu_bar))
     }
 
     fn reset(&mut self) {
         self.angles.clear();
-        self.state = PackedState::NONE;
+        self.states = [PackedState::NONE; MAX_MODELS];
         self.consecutive_rejections = 0;
         self.recent_rejections = 0;
         self.stream_rejections = [[0; 2]; MAX_LIGHTHOUSES];
@@ -592,8 +833,49 @@ impl Tracker for EkfTracker {
             // The state was estimated under the old measurement model (a change moves the
             // predicted angles by up to a few degrees): restart from the next fresh DLT fix,
             // which uses the new calibration. The stored angles are raw, so they stay valid.
-            self.state = PackedState::NONE;
+            self.states = [PackedState::NONE; MAX_MODELS];
         }
+    }
+}
+
+impl EkfTracker {
+    /// A measurement the gate rejected (or that had no prediction): the predicted states are
+    /// kept, the recovery rules run, and the predicted fix is returned.
+    fn reject(
+        &mut self,
+        states: &[EkfState; MAX_MODELS],
+        c: [f64; MAX_MODELS],
+        innovation_rad: Option<f64>,
+        lighthouse: usize,
+        axis: usize,
+    ) -> Option<Fix> {
+        let n = self.params.model_count;
+        for (stored, state) in self.states.iter_mut().zip(states.iter()).take(n) {
+            *stored = PackedState::pack(state);
+        }
+        self.probabilities = c;
+        self.stats.rejected = self.stats.rejected.wrapping_add(1);
+        self.consecutive_rejections += 1;
+        self.recent_rejections = (self.recent_rejections << 1) | 1;
+        let stream = &mut self.stream_rejections[lighthouse][axis];
+        *stream = stream.saturating_add(1);
+        let stream_rejections = *stream;
+        let combined = self.state()?;
+        if self.consecutive_rejections >= self.params.max_consecutive_rejections
+            || self.recent_rejections.count_ones() >= RECENT_REJECTIONS_LOST
+        {
+            // Many rejections in a row, or most of the recent ones: the mote has likely jumped
+            // or the filter is lost; restart from the fresh angles if they agree with each
+            // other, else keep coasting.
+            if let Some(fix) = self.initialise(combined.time_s) {
+                return Some(fix);
+            }
+        } else if stream_rejections >= STREAM_REJECTIONS_CHECK
+            && let Some(fix) = self.cross_check(&combined)
+        {
+            return Some(fix);
+        }
+        self.fix(&combined, innovation_rad)
     }
 }
 

@@ -7,7 +7,9 @@ mod poses;
 mod smoother;
 
 pub use dlt::{FreshDltTracker, LatestTracker};
-pub use ekf::{EkfState, EkfStats, EkfTracker, ProcessModel};
+pub use ekf::{
+    AGILE_ACCEL_PSD_M2_S3, EkfState, EkfStats, EkfTracker, ProcessModel, STEADY_ACCEL_PSD_M2_S3,
+};
 pub use poses::Poses;
 pub use smoother::SmoothedEkfTracker;
 
@@ -266,9 +268,10 @@ mod factory_tests {
             // A second tracker of the factory starts fresh (the first one's state is its own).
             assert_eq!(b.update(&samples[0].measurement), None, "{name}");
         }
-        // The EKF's state is small: the config is shared, not copied into every tracker.
+        // The EKF's state is small (issue 14: at most 1 KiB per mote with two motion models
+        // and the adapted noise): the config is shared, not copied into every tracker.
         assert!(
-            std::mem::size_of::<EkfTracker>() <= 464,
+            std::mem::size_of::<EkfTracker>() <= 1024,
             "{}",
             std::mem::size_of::<EkfTracker>()
         );

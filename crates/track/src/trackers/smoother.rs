@@ -6,10 +6,12 @@
 //! `C = P(k|k) F^T P(k+1|k)^-1`, `x(k|n) = x(k|k) + C (x(k+1|n) - x(k+1|k))`,
 //! `P(k|n) = P(k|k) + C (P(k+1|n) - P(k+1|k)) C^T`, and the fix of the state `lag` measurements
 //! back is published, with its own time. A re-initialisation of the filter starts a new window.
+//! With the EKF's interacting models, the smoother runs on their mixture with the
+//! probability-weighted process noise (an approximation of IMM smoothing; for eval only).
 
 use super::ekf::{EkfState, EkfTracker};
 use super::poses::Poses;
-use crate::{Fix, Measurement, Method, TrackError, Tracker, TrackerConfig};
+use crate::{Fix, Measurement, Method, Quality, TrackError, Tracker, TrackerConfig};
 use lighthouse_geometry::FactoryCalibration;
 use nalgebra::Matrix6;
 use std::collections::VecDeque;
@@ -102,22 +104,29 @@ impl Tracker for SmoothedEkfTracker {
         let smoothed = self.smooth_oldest()?;
         let position_cov = smoothed.position_covariance();
         let std = position_cov.trace().sqrt();
-        if std.is_nan() || std > self.ekf.max_position_std_m() {
+        if std.is_nan() || self.ekf.max_position_std_m().is_some_and(|max| std > max) {
             return None;
         }
+        let lighthouses = self
+            .window
+            .front()
+            .map(|s| s.lighthouses)
+            .unwrap_or_default();
+        let covariance_m2: [[f64; 3]; 3] = position_cov.into();
         Some(Fix {
             time_s: smoothed.time_s,
             position_m: [smoothed.mean[0], smoothed.mean[1], smoothed.mean[2]],
-            covariance_m2: Some(position_cov.into()),
+            covariance_m2: Some(covariance_m2),
             method: Method::Ekf,
             reprojection_rms_deg: None,
             ray_distance_m: None,
             max_age_s: 0.0,
-            lighthouses: self
-                .window
-                .front()
-                .map(|s| s.lighthouses)
-                .unwrap_or_default(),
+            lighthouses,
+            quality: Quality::classify(
+                lighthouses,
+                Some(&covariance_m2),
+                self.ekf.good_position_std_m(),
+            ),
         })
     }
 
@@ -150,7 +159,7 @@ mod tests {
     fn smoothing_beats_filtering_and_keeps_fix_times() {
         let poses = scene::take5_poses();
         let mut config = TrackerConfig::default();
-        config.ekf.angle_std_deg = [[0.1; 2]; MAX_LIGHTHOUSES];
+        config.ekf.angle_std_deg = Some([[0.1; 2]; MAX_LIGHTHOUSES]);
         let w = core::f64::consts::TAU / 4.0;
         let circle =
             |t: f64| scene::centre() + Vector3::new(0.1 * (w * t).cos(), 0.1 * (w * t).sin(), 0.0);

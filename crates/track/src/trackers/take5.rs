@@ -158,9 +158,18 @@ pub fn run(name: &str, config: &TrackerConfig) -> Option<Score> {
 mod tests {
     use super::*;
 
+    /// The filter's machinery on take 5 with fixed noise (issue 6's configuration: single model,
+    /// no adaptation, the per-stream noise measured against take 5's truth, fixes withheld above
+    /// 3 cm). A regression test of the filter, not of the defaults: the defaults (adaptive noise
+    /// from the 0.5 deg prior, two motion models, every fix published) are scored in
+    /// docs/accuracy.md, where on take 5 they do *not* beat fresh-angle DLT overall (issue 14).
     #[test]
     fn take5_figures() {
-        let config = TrackerConfig::default();
+        let mut config = TrackerConfig::default();
+        config.ekf.interacting_models = false;
+        config.ekf.adapt_noise = false;
+        config.ekf.max_position_std_m = Some(0.03);
+        config.ekf.angle_std_deg = Some([[0.36, 0.27], [0.43, 0.93], [0.5, 0.5], [0.5, 0.5]]);
         let mut scores = Vec::new();
         for name in ["latest", "fresh-dlt", "ekf"] {
             let Some(s) = run(name, &config) else {
@@ -219,18 +228,13 @@ mod sweep {
         config.ekf.gate_chi2 = env("GATE", config.ekf.gate_chi2);
         config.ekf.huber_sigma = env("HUBER", config.ekf.huber_sigma);
         config.ekf.velocity_decay_s = env("TAU", config.ekf.velocity_decay_s);
-        config.ekf.max_position_std_m = env("MAXSTD", config.ekf.max_position_std_m);
+        config.ekf.max_position_std_m = std::env::var("MAXSTD").ok().and_then(|v| v.parse().ok());
         config.max_age_s = env("MAXAGE", config.max_age_s);
         config.ekf.init_max_reprojection_deg = env("INIT", config.ekf.init_max_reprojection_deg);
         config.ekf.max_coast_s = env("COAST", config.ekf.max_coast_s);
         let scale = env("RSCALE", 1.0);
-        for l in config.ekf.angle_std_deg.iter_mut() {
-            for s in l.iter_mut() {
-                *s *= scale;
-            }
-        }
         if let Ok(v) = std::env::var("RALL") {
-            config.ekf.angle_std_deg = [[v.parse().unwrap(); 2]; 4];
+            config.ekf.angle_std_deg = Some([[v.parse::<f64>().unwrap() * scale; 2]; 4]);
         }
         config.ekf.smoother_lag = env("LAG", config.ekf.smoother_lag as f64) as usize;
         let name = std::env::var("TRACKER").unwrap_or_else(|_| "ekf".to_owned());

@@ -28,6 +28,7 @@ fn pose_json(position: [f64; 3], cov: Option<[[f64; 3]; 3]>, lighthouses: Vec<u8
             ray_distance_m: None,
             max_angle_age_s: 0.0,
             angle_ages_s: vec![],
+            class: None,
         },
         lighthouses,
         gateway: "gw0".into(),

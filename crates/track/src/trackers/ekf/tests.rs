@@ -4,7 +4,7 @@ use super::*;
 use crate::model::position_crb;
 use crate::trackers::LatestTracker;
 use crate::trackers::scene::{self, Noise, Sample};
-use crate::{Axis, TrackerConfig};
+use crate::{Axis, PRIOR_ANGLE_STD_DEG, TrackerConfig};
 use nalgebra::Vector3;
 
 /// Test noise: 0.1 deg on every stream, the config told the truth.
@@ -13,7 +13,7 @@ const SIGMA_DEG: f64 = 0.1;
 /// The default config, with the angle noise told the truth.
 fn config(sigma_deg: f64) -> TrackerConfig {
     let mut config = TrackerConfig::default();
-    config.ekf.angle_std_deg = [[sigma_deg; 2]; MAX_LIGHTHOUSES];
+    config.ekf.angle_std_deg = Some([[sigma_deg; 2]; MAX_LIGHTHOUSES]);
     config
 }
 
@@ -277,4 +277,130 @@ fn a_packed_state_round_trips_a_symmetric_covariance_exactly() {
     assert_eq!(packed.get(), Some(state));
     assert_eq!(PackedState::NONE.get(), None);
     assert!(std::mem::size_of::<PackedState>() <= 224);
+}
+
+/// Issue 14: from the 0.5 deg prior, the online estimate finds a receiver 15x better and one 2x
+/// worse, and the filter's claimed covariance then describes its errors to within a factor of a
+/// few (NEES near 3 is honest), without any config change.
+#[test]
+fn the_angle_noise_adapts_from_the_prior_to_the_receiver() {
+    let poses = scene::take5_poses();
+    for (sigma_deg, seed) in [(0.03, 21), (1.0, 22)] {
+        let samples = scene::stream(
+            &poses,
+            circle,
+            0.0,
+            120 * 40,
+            Noise {
+                sigma_rad: f64::to_radians(sigma_deg),
+                outlier_fraction: 0.0,
+                drop_fraction: 0.02,
+            },
+            seed,
+        );
+        let mut tracker = EkfTracker::new(poses.clone(), &TrackerConfig::default()).unwrap();
+        let mut nees = Vec::new();
+        for s in &samples {
+            if let Some(fix) = tracker.update(&s.measurement)
+                && s.measurement.time_s > 10.0
+            {
+                let e = Vector3::from(fix.position_m) - s.truth.coords;
+                let c = Matrix3::from(fix.covariance_m2.unwrap());
+                nees.push((e.transpose() * c.try_inverse().unwrap() * e)[(0, 0)]);
+            }
+        }
+        let adapted = tracker.angle_std_deg();
+        for (l, streams) in adapted.iter().take(2).enumerate() {
+            for (a, &std) in streams.iter().enumerate() {
+                let ratio = std / sigma_deg;
+                assert!(
+                    (0.7..1.4).contains(&ratio),
+                    "{sigma_deg} deg receiver: lighthouse {l} axis {a} adapted to {std:.4} deg"
+                );
+            }
+        }
+        let mean = nees.iter().sum::<f64>() / nees.len() as f64;
+        eprintln!(
+            "{sigma_deg} deg: adapted {adapted:?}, mean NEES {mean:.2} over {}",
+            nees.len()
+        );
+        assert!(nees.len() > 3000, "{}", nees.len());
+        // Honest would be 3; the motion models' process noise is larger than this slow circle
+        // needs, so the claim stays somewhat conservative (0.9 measured at 0.03 deg), but within
+        // a factor of ~3, where the fixed prior is 50x off (the test below).
+        assert!(
+            (0.5..6.0).contains(&mean),
+            "{sigma_deg} deg: mean NEES {mean}"
+        );
+    }
+}
+
+/// Without adaptation the same prior claims far too much on the good receiver (the filter
+/// works, its covariance does not describe it): the adaptation is what the test above measures.
+#[test]
+fn without_adaptation_the_prior_misstates_a_good_receiver() {
+    let poses = scene::take5_poses();
+    let samples = scene::stream(
+        &poses,
+        circle,
+        0.0,
+        120 * 20,
+        Noise {
+            sigma_rad: 0.03f64.to_radians(),
+            outlier_fraction: 0.0,
+            drop_fraction: 0.02,
+        },
+        21,
+    );
+    let mut config = TrackerConfig::default();
+    config.ekf.adapt_noise = false;
+    let mut tracker = EkfTracker::new(poses, &config).unwrap();
+    let mut nees = Vec::new();
+    for s in &samples {
+        if let Some(fix) = tracker.update(&s.measurement)
+            && s.measurement.time_s > 10.0
+        {
+            let e = Vector3::from(fix.position_m) - s.truth.coords;
+            let c = Matrix3::from(fix.covariance_m2.unwrap());
+            nees.push((e.transpose() * c.try_inverse().unwrap() * e)[(0, 0)]);
+        }
+    }
+    let mean = nees.iter().sum::<f64>() / nees.len() as f64;
+    assert!(mean < 0.2, "mean NEES {mean}");
+    for std in tracker.angle_std_deg()[0] {
+        assert!((std - PRIOR_ANGLE_STD_DEG).abs() < 1e-6, "{std}");
+    }
+}
+
+/// Every measurement after initialisation gives a fix with a class: one lighthouse hidden
+/// makes the range unobservable, and the class says so.
+#[test]
+fn every_fix_is_published_with_its_quality_class() {
+    let poses = scene::take5_poses();
+    let samples = scene::stream(&poses, circle, 0.0, 120 * 10, noise(0.0), 5);
+    let mut tracker = EkfTracker::new(poses, &TrackerConfig::default()).unwrap();
+    let (mut fixes, mut after_init, mut unobservable, mut good) = (0, 0, 0, 0);
+    for s in &samples {
+        let t = s.measurement.time_s;
+        // Lighthouse B hidden from 4 s to 5 s.
+        if (4.0..5.0).contains(&t) && s.measurement.lighthouse == 1 {
+            continue;
+        }
+        let fix = tracker.update(&s.measurement);
+        if tracker.state().is_some() {
+            after_init += 1;
+        }
+        let Some(fix) = fix else { continue };
+        fixes += 1;
+        if (4.2..5.0).contains(&t) {
+            assert_eq!(fix.quality, Quality::UnobservableRange, "at {t}");
+            unobservable += 1;
+        }
+        if t > 6.0 && fix.quality == Quality::Good {
+            good += 1;
+        }
+    }
+    assert!(fixes + 2 >= after_init, "{fixes} fixes of {after_init}");
+    assert!(unobservable > 40, "{unobservable}");
+    assert!(good > 400, "{good}");
 }

@@ -667,6 +667,10 @@ mod tests {
     proptest! {
         #[test]
         fn round_trip(payload in proptest::collection::vec(any::<u8>(), 0..=MAX_OOTX_PAYLOAD), noise in proptest::collection::vec(any::<bool>(), 0..40)) {
+            // Noise holding a preamble of its own (17 zeros, then a one) starts a frame there,
+            // as it should; the property is about noise that does not.
+            let preamble = noise.windows(18).any(|w| w[..17].iter().all(|b| !b) && w[17]);
+            prop_assume!(!preamble);
             let mut d = OotxDecoder::new();
             for &b in &noise { let _ = d.push_bit(b); }
             let r: Vec<_> = OotxEncoder::new(&payload).unwrap().filter_map(|b| d.push_bit(b)).collect();

@@ -24,31 +24,70 @@ pub fn is_usable(measurement: &Measurement, lighthouses: usize) -> bool {
         && measurement.angle_rad < core::f64::consts::PI
 }
 
-/// The latest angle of every stream (fixed size, no heap; an empty stream is a NaN angle, so
-/// a stream takes 16 bytes rather than the 24 of an `Option`).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LatestAngles {
-    slots: [[StampedAngle; 2]; MAX_LIGHTHOUSES],
+/// How an [`AngleStore`] keeps its angles: `f64` (exact) or `f32`.
+pub trait StoredAngle: Copy + core::fmt::Debug + PartialEq + sealed::Sealed {
+    /// The value of a stream never measured.
+    const EMPTY: Self;
+    /// From radians.
+    fn store(angle_rad: f64) -> Self;
+    /// Radians, `None` for [`StoredAngle::EMPTY`].
+    fn load(self) -> Option<f64>;
 }
 
-/// The stored value of a stream never measured.
-const EMPTY: StampedAngle = StampedAngle {
-    angle_rad: f64::NAN,
-    time_s: f64::NAN,
-};
+mod sealed {
+    pub trait Sealed {}
+    impl Sealed for f64 {}
+    impl Sealed for f32 {}
+}
 
-impl Default for LatestAngles {
-    fn default() -> Self {
-        LatestAngles {
-            slots: [[EMPTY; 2]; MAX_LIGHTHOUSES],
-        }
+impl StoredAngle for f64 {
+    const EMPTY: f64 = f64::NAN;
+    #[inline]
+    fn store(angle_rad: f64) -> f64 {
+        angle_rad
+    }
+    #[inline]
+    fn load(self) -> Option<f64> {
+        (!self.is_nan()).then_some(self)
     }
 }
 
-/// A stored slot as an `Option` (NaN angle = never measured).
-#[inline]
-fn stored(slot: &StampedAngle) -> Option<StampedAngle> {
-    (!slot.angle_rad.is_nan()).then_some(*slot)
+impl StoredAngle for f32 {
+    const EMPTY: f32 = f32::NAN;
+    #[inline]
+    fn store(angle_rad: f64) -> f32 {
+        angle_rad as f32
+    }
+    #[inline]
+    fn load(self) -> Option<f64> {
+        (!self.is_nan()).then_some(f64::from(self))
+    }
+}
+
+/// The latest angle of every stream (fixed size, no heap; an empty stream is a NaN angle), its
+/// angles kept as `A`; the time is always f64.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AngleStore<A: StoredAngle> {
+    angles: [[A; 2]; MAX_LIGHTHOUSES],
+    times: [[f64; 2]; MAX_LIGHTHOUSES],
+}
+
+/// The exact store (16 bytes per stream), for the DLT trackers, whose fixes of noise-free
+/// angles are exact.
+pub type LatestAngles = AngleStore<f64>;
+
+/// The compact store (12 bytes per stream), for the EKF, which uses stored angles only to
+/// (re-)initialise: the f32 rounding (2e-7 rad = 1e-5 deg at the boresight) is 200x finer than
+/// the mote's 10 MHz tick (3.8e-5 rad). Issue 14: a mote within 1 KiB with two motion models.
+pub type CompactAngles = AngleStore<f32>;
+
+impl<A: StoredAngle> Default for AngleStore<A> {
+    fn default() -> Self {
+        AngleStore {
+            angles: [[A::EMPTY; 2]; MAX_LIGHTHOUSES],
+            times: [[f64::NAN; 2]; MAX_LIGHTHOUSES],
+        }
+    }
 }
 
 /// A set of angles chosen for a DLT fix, on the stack.
@@ -73,7 +112,7 @@ impl Selection {
     }
 }
 
-impl LatestAngles {
+impl<A: StoredAngle> AngleStore<A> {
     /// An empty store.
     pub fn new() -> Self {
         Self::default()
@@ -82,19 +121,29 @@ impl LatestAngles {
     /// Stores a measurement as the latest of its stream (the caller checked [`is_usable`]).
     #[inline]
     pub fn insert(&mut self, measurement: &Measurement) {
-        if let Some(lighthouse) = self.slots.get_mut(measurement.lighthouse) {
-            lighthouse[measurement.axis.index()] = StampedAngle {
-                angle_rad: measurement.angle_rad,
-                time_s: measurement.time_s,
-            };
+        let axis = measurement.axis.index();
+        if let (Some(angle), Some(time)) = (
+            self.angles.get_mut(measurement.lighthouse),
+            self.times.get_mut(measurement.lighthouse),
+        ) {
+            angle[axis] = A::store(measurement.angle_rad);
+            time[axis] = measurement.time_s;
         }
     }
 
     /// The latest angle of one stream.
     pub fn get(&self, lighthouse: usize, axis: Axis) -> Option<StampedAngle> {
-        self.slots
-            .get(lighthouse)
-            .and_then(|l| stored(&l[axis.index()]))
+        self.slot(lighthouse, axis.index())
+    }
+
+    /// A stored stream as an `Option` (NaN angle = never measured).
+    #[inline]
+    fn slot(&self, lighthouse: usize, axis: usize) -> Option<StampedAngle> {
+        let angle = self.angles.get(lighthouse)?.get(axis)?.load()?;
+        Some(StampedAngle {
+            angle_rad: angle,
+            time_s: self.times[lighthouse][axis],
+        })
     }
 
     /// Forgets every angle.
@@ -117,11 +166,12 @@ impl LatestAngles {
             complete: LighthouseSet::default(),
             oldest_time_s: now_s,
         };
-        for (lighthouse, streams) in self.slots.iter().enumerate().take(lighthouses) {
+        for lighthouse in 0..lighthouses.min(MAX_LIGHTHOUSES) {
             let mut both = true;
-            for (axis_index, slot) in streams.iter().enumerate() {
-                let fresh =
-                    stored(slot).filter(|s| max_age_s.is_none_or(|max| now_s - s.time_s <= max));
+            for axis_index in 0..2 {
+                let fresh = self
+                    .slot(lighthouse, axis_index)
+                    .filter(|s| max_age_s.is_none_or(|max| now_s - s.time_s <= max));
                 match fresh {
                     Some(s) => {
                         selection.observations[selection.rows] = AngleObservation {
@@ -188,6 +238,15 @@ mod tests {
             std::mem::size_of::<LatestAngles>(),
             16 * 2 * MAX_LIGHTHOUSES
         );
+        assert_eq!(
+            std::mem::size_of::<CompactAngles>(),
+            12 * 2 * MAX_LIGHTHOUSES
+        );
+        let mut compact = CompactAngles::new();
+        compact.insert(&m(0, Axis::Azimuth, 1.1, 0.5));
+        let a = compact.get(0, Axis::Azimuth).unwrap();
+        assert_eq!((a.angle_rad, a.time_s), (f64::from(1.1f32), 0.5));
+        assert!(compact.get(0, Axis::Elevation).is_none());
     }
 
     #[test]

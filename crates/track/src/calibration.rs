@@ -1,7 +1,9 @@
 //! Per-lighthouse base-station factory calibrations of a tracker, and the correction of a DLT
 //! angle selection with them (the EKF instead distorts its prediction: `model`).
 
-use crate::angles::{LatestAngles, Selection};
+#[cfg(test)]
+use crate::angles::LatestAngles;
+use crate::angles::{AngleStore, Selection, StoredAngle};
 use crate::{Axis, MAX_LIGHTHOUSES};
 use core::f64::consts::FRAC_PI_2;
 use lighthouse_geometry::FactoryCalibration;
@@ -51,7 +53,7 @@ pub(crate) fn set(
 /// (the caller gives no fix).
 pub(crate) fn correct_selection(
     selection: &mut Selection,
-    latest: &LatestAngles,
+    latest: &AngleStore<impl StoredAngle>,
     calibrations: &Calibrations,
 ) -> bool {
     let rows = selection.rows;

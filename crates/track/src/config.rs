@@ -263,11 +263,11 @@ impl EkfConfig {
                 reason: "the upper bound must be finite and >= the lower",
             });
         }
-        if !(self.noise_memory.is_finite() && self.noise_memory >= 1.0) {
+        if !(self.noise_memory.is_finite() && (1.0..=255.0).contains(&self.noise_memory)) {
             return Err(TrackError::InvalidConfig {
                 field: "ekf.noise_memory",
                 value: self.noise_memory,
-                reason: "must be finite and >= 1",
+                reason: "must be in 1..=255 (measurements of one stream)",
             });
         }
         positive("ekf.gate_chi2", self.gate_chi2)?;

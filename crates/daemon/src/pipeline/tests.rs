@@ -545,7 +545,7 @@ fn ekf_poses_carry_a_covariance_and_match_the_schema() {
 }
 
 #[test]
-fn the_default_is_the_ekf_with_the_clock_estimate_and_a_mote_takes_at_most_1_4_kib() {
+fn the_default_is_the_ekf_with_the_clock_estimate_and_a_mote_takes_at_most_1_kib() {
     let c = Config::default();
     assert_eq!(c.tracking.tracker, lighthouse_track::TrackerKind::Ekf);
     assert_eq!(c.tracking.clock, ClockMode::Estimate);
@@ -563,12 +563,9 @@ fn the_default_is_the_ekf_with_the_clock_estimate_and_a_mote_takes_at_most_1_4_k
     let state = p.mote_state(MoteId::Extended(1)).unwrap();
     assert_eq!(state.reports, 160);
     // Everything the mote owns: table bucket and entry, angle slots, EKF, clock estimator
-    // (the bench measures the same with a counting allocator). Issue 14 asks for <= 1 KiB and
-    // this does NOT meet it: 1305 B measured, 1017 B before the EKF gained its second motion
-    // model (224 B) and the adapted noise (48 B). The bound below is the measured size plus
-    // alignment slack, so any further growth fails here; getting back under 1 KiB (the mote
-    // keeps its angles twice, once for the tracker and once for publishing: 128 B) is open.
-    assert!(state.bytes <= 1344, "{} B per mote", state.bytes);
+    // (the bench measures the same with a counting allocator). Issue 14: with two motion
+    // models and the adapted noise (the models stored as f32, the tracker's angles as f32).
+    assert!(state.bytes <= 1024, "{} B per mote", state.bytes);
     assert_eq!(p.table_bytes(), state.bytes);
 }
 

@@ -2,7 +2,7 @@
 //! old) and `fresh-dlt` (only angles younger than a maximum age).
 
 use super::poses::{Poses, check};
-use crate::angles::{LatestAngles, Selection, is_usable};
+use crate::angles::{AngleStore, LatestAngles, Selection, StoredAngle, is_usable};
 use crate::calibration::{self, Calibrations, NO_CALIBRATIONS};
 use crate::model::position_crb;
 use crate::{Fix, MAX_LIGHTHOUSES, Measurement, Method, Quality, Tracker, TrackerConfig};
@@ -71,7 +71,7 @@ pub(crate) fn dlt_fix(
     now_s: f64,
     noise_rad: &[[f64; 2]; MAX_LIGHTHOUSES],
     calibrations: &Calibrations,
-    latest: &LatestAngles,
+    latest: &AngleStore<impl StoredAngle>,
     good_position_std_m: f64,
 ) -> Option<Fix> {
     let mut corrected;

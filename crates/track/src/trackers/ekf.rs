@@ -35,7 +35,7 @@
 
 use super::dlt::{dlt_fix, noise_rad};
 use super::poses::{Poses, check};
-use crate::angles::{LatestAngles, is_usable};
+use crate::angles::{CompactAngles, is_usable};
 use crate::calibration::{self, Calibrations, NO_CALIBRATIONS};
 use crate::model::{predict_angle, predict_distorted_angle};
 use crate::{
@@ -336,58 +336,53 @@ impl EkfParams {
     }
 }
 
-/// An [`EkfState`] as stored between updates: the covariance as its upper triangle (it is
-/// symmetric; 21 numbers instead of 36), 224 bytes instead of the 352 of an
-/// `Option<EkfState>`. A NaN time marks "no state" (a state's time is a finite measurement
-/// time).
+/// One motion model's state as stored between updates: mean and the covariance's upper
+/// triangle (it is symmetric; 21 numbers instead of 36), as f32: 108 bytes instead of the 336 of
+/// the f64 matrices. f32 keeps 7 significant digits of every entry (a position to 0.1 um, a
+/// variance to 1e-7 of itself); the update itself runs in f64. The time is the tracker's
+/// (shared by its models).
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct PackedState {
-    mean: [f64; 6],
-    covariance_upper: [f64; 21],
-    time_s: f64,
+struct PackedModel {
+    mean: [f32; 6],
+    covariance_upper: [f32; 21],
 }
 
-impl PackedState {
-    const NONE: PackedState = PackedState {
+impl PackedModel {
+    const ZERO: PackedModel = PackedModel {
         mean: [0.0; 6],
         covariance_upper: [0.0; 21],
-        time_s: f64::NAN,
     };
-
-    fn get(&self) -> Option<EkfState> {
-        (!self.time_s.is_nan()).then(|| self.unpack())
-    }
 
     fn pack(state: &EkfState) -> Self {
         let mut covariance_upper = [0.0; 21];
         let mut k = 0;
         for i in 0..6 {
             for j in i..6 {
-                covariance_upper[k] = state.covariance[(i, j)];
+                covariance_upper[k] = state.covariance[(i, j)] as f32;
                 k += 1;
             }
         }
-        PackedState {
-            mean: state.mean.into(),
+        PackedModel {
+            mean: std::array::from_fn(|i| state.mean[i] as f32),
             covariance_upper,
-            time_s: state.time_s,
         }
     }
 
-    fn unpack(&self) -> EkfState {
+    fn unpack(&self, time_s: f64) -> EkfState {
         let mut covariance = Matrix6::zeros();
         let mut k = 0;
         for i in 0..6 {
             for j in i..6 {
-                covariance[(i, j)] = self.covariance_upper[k];
-                covariance[(j, i)] = self.covariance_upper[k];
+                let v = f64::from(self.covariance_upper[k]);
+                covariance[(i, j)] = v;
+                covariance[(j, i)] = v;
                 k += 1;
             }
         }
         EkfState {
-            mean: Vector6::from(self.mean),
+            mean: Vector6::from_fn(|i, _| f64::from(self.mean[i])),
             covariance,
-            time_s: self.time_s,
+            time_s,
         }
     }
 }
@@ -397,22 +392,25 @@ impl PackedState {
 #[derive(Debug, Clone)]
 pub struct EkfTracker {
     params: Arc<EkfParams>,
-    angles: LatestAngles,
-    /// One state per motion model (all NONE before initialisation).
-    states: [PackedState; MAX_MODELS],
+    angles: CompactAngles,
+    /// One state per motion model.
+    models: [PackedModel; MAX_MODELS],
+    /// The models' time, seconds; NaN before initialisation (no state).
+    time_s: f64,
     /// Model probabilities.
-    probabilities: [f64; MAX_MODELS],
+    probabilities: [f32; MAX_MODELS],
     /// The online angle noise variance per stream, rad^2.
     variance_rad2: [[f32; 2]; MAX_LIGHTHOUSES],
     /// Measurements of each stream in the noise estimate (saturating).
-    noise_samples: [[u16; 2]; MAX_LIGHTHOUSES],
+    noise_samples: [[u8; 2]; MAX_LIGHTHOUSES],
     consecutive_rejections: u32,
     /// The last 16 gate decisions, bit set = rejected (newest in bit 0).
     recent_rejections: u16,
     /// Consecutive rejections per stream.
     stream_rejections: [[u8; 2]; MAX_LIGHTHOUSES],
-    last_accepted_s: f64,
-    last_accepted_by_lighthouse: [f64; MAX_LIGHTHOUSES],
+    /// Per lighthouse, how long before the state's time its last measurement was accepted,
+    /// seconds (infinite: none since the filter started).
+    accepted_age_s: [f32; MAX_LIGHTHOUSES],
     stats: EkfStats,
 }
 
@@ -441,35 +439,63 @@ impl EkfTracker {
         let n = params.model_count;
         EkfTracker {
             params,
-            angles: LatestAngles::new(),
-            states: [PackedState::NONE; MAX_MODELS],
-            probabilities: std::array::from_fn(|i| if i < n { 1.0 / n as f64 } else { 0.0 }),
+            angles: CompactAngles::new(),
+            models: [PackedModel::ZERO; MAX_MODELS],
+            time_s: f64::NAN,
+            probabilities: std::array::from_fn(|i| if i < n { 1.0 / n as f32 } else { 0.0 }),
             variance_rad2,
             noise_samples: [[0; 2]; MAX_LIGHTHOUSES],
             consecutive_rejections: 0,
             recent_rejections: 0,
             stream_rejections: [[0; 2]; MAX_LIGHTHOUSES],
-            last_accepted_s: f64::NEG_INFINITY,
-            last_accepted_by_lighthouse: [f64::NEG_INFINITY; MAX_LIGHTHOUSES],
+            accepted_age_s: [f32::INFINITY; MAX_LIGHTHOUSES],
             stats: EkfStats::default(),
         }
     }
 
     /// The filter state (the models' mixture), once initialised.
     pub fn state(&self) -> Option<EkfState> {
-        let first = self.states[0].get()?;
+        let states = self.model_states()?;
         if self.params.model_count == 1 {
-            return Some(first);
+            return Some(states[0]);
         }
-        let states: [EkfState; MAX_MODELS] =
-            std::array::from_fn(|i| self.states[i].get().unwrap_or(first));
-        Some(combine(&states, &self.probabilities))
+        Some(combine(&states, &self.probabilities()))
+    }
+
+    /// Each model's state (a model not run repeats the first), once initialised.
+    fn model_states(&self) -> Option<[EkfState; MAX_MODELS]> {
+        if self.time_s.is_nan() {
+            return None;
+        }
+        let n = self.params.model_count;
+        Some(std::array::from_fn(|i| {
+            self.models[if i < n { i } else { 0 }].unpack(self.time_s)
+        }))
+    }
+
+    /// Stores each model's state (their common time is the first's).
+    fn store(&mut self, states: &[EkfState; MAX_MODELS]) {
+        let n = self.params.model_count;
+        for (stored, state) in self.models.iter_mut().zip(states.iter()).take(n) {
+            *stored = PackedModel::pack(state);
+        }
+        self.time_s = states[0].time_s;
+    }
+
+    /// The model probabilities as f64.
+    fn probabilities(&self) -> [f64; MAX_MODELS] {
+        self.probabilities.map(f64::from)
+    }
+
+    /// Forgets the state (the next measurement re-initialises).
+    fn clear_state(&mut self) {
+        self.time_s = f64::NAN;
     }
 
     /// The probability of each motion model (`[steady, agile]` with `interacting_models`, else
     /// `[1, 0]`).
     pub fn model_probabilities(&self) -> [f64; MAX_MODELS] {
-        self.probabilities
+        self.probabilities()
     }
 
     /// The current angle noise (1 sigma) per lighthouse and axis, degrees: the starting value,
@@ -490,7 +516,7 @@ impl EkfTracker {
         let models = &self.params.models[..self.params.model_count];
         let q = models
             .iter()
-            .zip(&self.probabilities)
+            .zip(self.probabilities())
             .map(|(m, p)| m.accel_psd_m2_s3 * p)
             .sum();
         ProcessModel {
@@ -552,24 +578,26 @@ impl EkfTracker {
 
     /// Restarts the filter at rest at a DLT fix; returns the fix.
     fn initialise_from(&mut self, fix: Fix, position_cov: Matrix3<f64>) -> Fix {
-        let state = PackedState::pack(&EkfState::at_rest(
+        let state = EkfState::at_rest(
             Point3::from(fix.position_m),
             position_cov,
             self.params.initial_velocity_std,
             fix.time_s,
-        ));
+        );
+        self.store(&[state; MAX_MODELS]);
         let n = self.params.model_count;
-        for i in 0..n {
-            self.states[i] = state;
-            self.probabilities[i] = 1.0 / n as f64;
+        for p in &mut self.probabilities[..n] {
+            *p = 1.0 / n as f32;
         }
         self.stats.initialisations = self.stats.initialisations.wrapping_add(1);
         self.consecutive_rejections = 0;
         self.recent_rejections = 0;
         self.stream_rejections = [[0; 2]; MAX_LIGHTHOUSES];
-        self.last_accepted_s = fix.time_s;
+        self.accepted_age_s = [f32::INFINITY; MAX_LIGHTHOUSES];
         for lighthouse in fix.lighthouses.iter() {
-            self.last_accepted_by_lighthouse[lighthouse] = fix.time_s;
+            if let Some(age) = self.accepted_age_s.get_mut(lighthouse) {
+                *age = 0.0;
+            }
         }
         fix
     }
@@ -609,11 +637,12 @@ impl EkfTracker {
         // reports every lighthouse still informing it (accepted within the coast limit).
         let mut fresh = LighthouseSet::default();
         let mut lighthouses = LighthouseSet::default();
-        for (index, &t) in self.last_accepted_by_lighthouse.iter().enumerate() {
-            if state.time_s - t <= self.params.max_age_s {
+        for (index, &age) in self.accepted_age_s.iter().enumerate() {
+            let age = f64::from(age);
+            if age <= self.params.max_age_s {
                 fresh.insert(index);
             }
-            if state.time_s - t <= self.params.max_coast_s {
+            if age <= self.params.max_coast_s {
                 lighthouses.insert(index);
             }
         }
@@ -644,7 +673,7 @@ impl EkfTracker {
             return [1.0, 0.0];
         }
         let switch = (dt.max(0.0) / self.params.model_dwell_s).min(0.5);
-        let mu = self.probabilities;
+        let mu = self.probabilities();
         // c_j = sum_i pi_ij mu_i, with pi_ii = 1 - switch, pi_ij = switch (two models).
         let c = [
             (1.0 - switch) * mu[0] + switch * mu[1],
@@ -717,18 +746,27 @@ impl Tracker for EkfTracker {
         }
         self.angles.insert(measurement);
         let now = measurement.time_s;
-        let Some(first) = self.states[0].get() else {
+        let Some(mut states) = self.model_states() else {
             return self.initialise(now);
         };
-        if now - self.last_accepted_s > self.params.max_coast_s {
+        let dt = now - self.time_s;
+        let since_accepted = self
+            .accepted_age_s
+            .iter()
+            .copied()
+            .fold(f32::INFINITY, f32::min);
+        if dt + f64::from(since_accepted) > self.params.max_coast_s {
             // Too long without an accepted angle: the prediction is no longer trusted.
-            self.states = [PackedState::NONE; MAX_MODELS];
+            self.clear_state();
             return self.initialise(now);
         }
+        if dt > 0.0 {
+            for age in &mut self.accepted_age_s {
+                *age += dt as f32;
+            }
+        }
         let n = self.params.model_count;
-        let mut states: [EkfState; MAX_MODELS] =
-            std::array::from_fn(|i| self.states[i].get().unwrap_or(first));
-        let c = self.mix(&mut states, now - first.time_s);
+        let c = self.mix(&mut states, dt);
         for (state, model) in states.iter_mut().zip(&self.params.models).take(n) {
             state.predict(now, model, None);
         }
@@ -784,39 +822,36 @@ impl Tracker for EkfTracker {
         if n > 1 {
             let best = log_likelihood[..n].iter().copied().fold(f64::MIN, f64::max);
             let mut total = 0.0;
+            let mut mu = [0.0; MAX_MODELS];
             for j in 0..n {
-                self.probabilities[j] = c[j] * (log_likelihood[j] - best).exp();
-                total += self.probabilities[j];
+                mu[j] = c[j] * (log_likelihood[j] - best).exp();
+                total += mu[j];
             }
-            for j in 0..n {
-                self.probabilities[j] = (self.probabilities[j] / total).max(MIN_MODEL_PROBABILITY);
+            for m in &mut mu[..n] {
+                *m = (*m / total).max(MIN_MODEL_PROBABILITY);
             }
-            let total: f64 = self.probabilities[..n].iter().sum();
-            for p in &mut self.probabilities[..n] {
-                *p /= total;
+            let total: f64 = mu[..n].iter().sum();
+            for (p, m) in self.probabilities.iter_mut().zip(mu).take(n) {
+                *p = (m / total) as f32;
             }
         }
-        for (stored, state) in self.states.iter_mut().zip(states.iter()).take(n) {
-            *stored = PackedState::pack(state);
-        }
+        self.store(&states);
         self.stats.accepted = self.stats.accepted.wrapping_add(1);
         self.consecutive_rejections = 0;
         self.recent_rejections <<= 1;
         self.stream_rejections[lighthouse][axis.index()] = 0;
-        self.last_accepted_s = now;
-        self.last_accepted_by_lighthouse[lighthouse] = now;
+        self.accepted_age_s[lighthouse] = 0.0;
         let combined = self.state()?;
         self.fix(&combined, Some(nu_bar))
     }
 
     fn reset(&mut self) {
         self.angles.clear();
-        self.states = [PackedState::NONE; MAX_MODELS];
+        self.clear_state();
         self.consecutive_rejections = 0;
         self.recent_rejections = 0;
         self.stream_rejections = [[0; 2]; MAX_LIGHTHOUSES];
-        self.last_accepted_s = f64::NEG_INFINITY;
-        self.last_accepted_by_lighthouse = [f64::NEG_INFINITY; MAX_LIGHTHOUSES];
+        self.accepted_age_s = [f32::INFINITY; MAX_LIGHTHOUSES];
     }
 
     fn set_factory_calibration(
@@ -833,7 +868,7 @@ impl Tracker for EkfTracker {
             // The state was estimated under the old measurement model (a change moves the
             // predicted angles by up to a few degrees): restart from the next fresh DLT fix,
             // which uses the new calibration. The stored angles are raw, so they stay valid.
-            self.states = [PackedState::NONE; MAX_MODELS];
+            self.clear_state();
         }
     }
 }
@@ -849,11 +884,8 @@ impl EkfTracker {
         lighthouse: usize,
         axis: usize,
     ) -> Option<Fix> {
-        let n = self.params.model_count;
-        for (stored, state) in self.states.iter_mut().zip(states.iter()).take(n) {
-            *stored = PackedState::pack(state);
-        }
-        self.probabilities = c;
+        self.store(states);
+        self.probabilities = c.map(|p| p as f32);
         self.stats.rejected = self.stats.rejected.wrapping_add(1);
         self.consecutive_rejections += 1;
         self.recent_rejections = (self.recent_rejections << 1) | 1;

@@ -265,7 +265,7 @@ fn predict_matches_the_constant_velocity_model() {
 }
 
 #[test]
-fn a_packed_state_round_trips_a_symmetric_covariance_exactly() {
+fn a_packed_model_round_trips_a_symmetric_covariance_to_f32_precision() {
     let mut cov = Matrix6::from_fn(|i, j| 1e-3 * (i as f64 + 1.0) / (1.0 + (i + j) as f64));
     cov = (cov + cov.transpose()) * 0.5;
     let state = EkfState {
@@ -273,10 +273,18 @@ fn a_packed_state_round_trips_a_symmetric_covariance_exactly() {
         covariance: cov,
         time_s: 12.5,
     };
-    let packed = PackedState::pack(&state);
-    assert_eq!(packed.get(), Some(state));
-    assert_eq!(PackedState::NONE.get(), None);
-    assert!(std::mem::size_of::<PackedState>() <= 224);
+    let packed = PackedModel::pack(&state);
+    let back = packed.unpack(12.5);
+    assert_eq!(back.time_s, 12.5);
+    // Symmetric, and every entry within f32 rounding (2^-24 relative) of the original.
+    assert_eq!(back.covariance, back.covariance.transpose());
+    for (a, b) in back.covariance.iter().zip(state.covariance.iter()) {
+        assert!((a - b).abs() <= b.abs() * 6e-8, "{a} vs {b}");
+    }
+    for (a, b) in back.mean.iter().zip(state.mean.iter()) {
+        assert!((a - b).abs() <= b.abs() * 6e-8, "{a} vs {b}");
+    }
+    assert!(std::mem::size_of::<PackedModel>() <= 108);
 }
 
 /// Issue 14: from the 0.5 deg prior, the online estimate finds a receiver 15x better and one 2x

@@ -270,6 +270,12 @@ pub fn angle_noise(corr: &[Correspondence], r: &PnpResult) -> Option<lighthouse_
             per_axis[c.axis.index()].push(e.to_degrees());
         }
     }
+    noise_from_residuals(&per_axis)
+}
+
+/// [`angle_noise`] of residuals already computed, degrees, per axis `[azimuth, elevation]`, each
+/// in time order.
+pub fn noise_from_residuals(per_axis: &[Vec<f64>; 2]) -> Option<lighthouse_data::AngleNoise> {
     let mut residual_std_deg = [0.0; 2];
     let mut jitter_std_deg = [0.0; 2];
     let mut samples = [0; 2];

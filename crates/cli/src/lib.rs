@@ -7,6 +7,7 @@ pub mod connect;
 pub mod decode;
 pub mod eval;
 pub mod frame;
+pub mod noise;
 pub mod replay;
 pub mod sim;
 pub mod status;

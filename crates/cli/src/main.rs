@@ -1,7 +1,7 @@
-//! `lighthouse`: the operator's tools (calibrate, frame, eval, sim, replay, sub, status, decode,
-//! view).
+//! `lighthouse`: the operator's tools (calibrate, noise, frame, eval, sim, replay, sub, status,
+//! decode, view).
 use clap::{Parser, Subcommand};
-use lighthouse_cli::{calibrate, decode, eval, frame, replay, sim, status, sub, view};
+use lighthouse_cli::{calibrate, decode, eval, frame, noise, replay, sim, status, sub, view};
 
 /// Operator tools for the lighthouse tracking system.
 #[derive(Parser, Debug)]
@@ -15,6 +15,9 @@ struct Cli {
 enum Command {
     /// Calibrate lighthouse poses from recorded angles and OptiTrack ground truth (PnP).
     Calibrate(calibrate::Args),
+    /// Measure the angle noise of stations calibrated elsewhere from reference angles in a
+    /// window, and write it into their poses file (`angle_noise`).
+    Noise(noise::Args),
     /// Choose the world frame (origin and axes: three points, measured with a mote, or a
     /// mocap transform) and rewrite a poses file in it.
     Frame(frame::Args),
@@ -39,6 +42,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Calibrate(args) => calibrate::run(args),
         Command::Frame(args) => frame::run(args),
+        Command::Noise(args) => noise::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Sim(args) => sim::run(args),
         Command::Replay(args) => replay::run(args),

@@ -734,3 +734,76 @@ fn nees_is_reported_for_fixes_with_a_covariance() {
         e.report.to_table()
     );
 }
+
+/// Issue 14's simulated receivers of other kinds (config/scenario-drone.toml: 0.03 deg on a
+/// drone's 0.5 m/s lawn-mower passes; config/scenario-noisy-hand.toml: 1 deg, hand-held), 30 s
+/// each, the default trackers: `ekf` beats `fresh-dlt` on MAE per axis and p99 and publishes a
+/// pose for at least as many measurements; on the drone its MAE is at most 0.8x per axis with
+/// a pose for >= 98% of the measurements; on the noisy receiver its covariance is honest.
+#[test]
+fn the_default_ekf_adapts_to_a_low_noise_drone_and_a_noisy_hand_held_receiver() {
+    let score = |file: &str, tracker: lighthouse_track::TrackerKind| {
+        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../../config")
+            .join(file);
+        let scenario = lighthouse_sim::Scenario::load(&path).unwrap();
+        let run = crate::sim::SimRun {
+            seed: 1,
+            duration_s: 30.0,
+            mote: 0,
+        };
+        let source = crate::sim::run(scenario, &run).unwrap();
+        let mut t = tracker
+            .build(
+                source.poses.clone(),
+                &lighthouse_track::TrackerConfig::default(),
+            )
+            .unwrap();
+        let config = EvalConfig {
+            truth_offset_s: source.truth.offset_s(),
+            ..EvalConfig::default()
+        };
+        evaluate(
+            t.as_mut(),
+            &source.measurements,
+            &source.truth,
+            &source.poses,
+            &config,
+        )
+        .unwrap()
+        .report
+    };
+    use lighthouse_track::TrackerKind::{Ekf, FreshDlt};
+    for file in ["scenario-drone.toml", "scenario-noisy-hand.toml"] {
+        let (ekf, dlt) = (score(file, Ekf), score(file, FreshDlt));
+        eprintln!(
+            "{file}: ekf MAE {:?} p99 {:?} fix {:?} NEES {:?}; fresh-dlt MAE {:?} p99 {:?} fix {:?}",
+            ekf.mae_m,
+            ekf.p99_3d_m,
+            ekf.fraction_measurements_with_fix,
+            ekf.nees_mean,
+            dlt.mae_m,
+            dlt.p99_3d_m,
+            dlt.fraction_measurements_with_fix
+        );
+        for k in 0..3 {
+            assert!(ekf.mae_m[k] < dlt.mae_m[k], "{file} axis {k}");
+        }
+        assert!(ekf.p99_3d_m.unwrap() < dlt.p99_3d_m.unwrap(), "{file}");
+        assert!(
+            ekf.measurements_with_fix >= dlt.measurements_with_fix,
+            "{file}"
+        );
+        assert!(ekf.classes.contains_key("good"), "{file}");
+        if file == "scenario-drone.toml" {
+            for k in 0..3 {
+                assert!(ekf.mae_m[k] <= 0.8 * dlt.mae_m[k], "{file} axis {k}");
+            }
+            assert!(ekf.fraction_measurements_with_fix.unwrap() >= 0.98);
+        } else {
+            let n = ekf.nees.unwrap();
+            assert!((2.4..3.8).contains(&n.mean), "{n:?}");
+            assert!((0.90..0.98).contains(&n.in_95), "{n:?}");
+        }
+    }
+}

@@ -117,6 +117,16 @@ fn ekf_update(bencher: Bencher, calibrated: bool) {
     );
 }
 
+/// The baseline of `ekf_update` in the same run: one motion model (the IMM off), no noise
+/// adaptation (the update before issue 14).
+#[divan::bench]
+fn ekf_update_one_model_fixed_noise(bencher: Bencher) {
+    let mut config = config();
+    config.ekf.interacting_models = false;
+    config.ekf.adapt_noise = false;
+    bench_tracker(bencher, EkfTracker::new(poses(), &config).unwrap(), false);
+}
+
 /// `calibrated`: with the stations' factory calibrations (pairwise correction before the DLT).
 #[divan::bench(args = [false, true])]
 fn latest_update(bencher: Bencher, calibrated: bool) {

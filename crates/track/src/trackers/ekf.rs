@@ -473,6 +473,15 @@ impl EkfTracker {
         }))
     }
 
+    /// The published state of the models' current `states` (no round trip through storage).
+    fn combined(&self, states: &[EkfState; MAX_MODELS]) -> EkfState {
+        if self.params.model_count == 1 {
+            states[0]
+        } else {
+            combine(states, &self.probabilities())
+        }
+    }
+
     /// Stores each model's state (their common time is the first's).
     fn store(&mut self, states: &[EkfState; MAX_MODELS]) {
         let n = self.params.model_count;
@@ -841,7 +850,7 @@ impl Tracker for EkfTracker {
         self.recent_rejections <<= 1;
         self.stream_rejections[lighthouse][axis.index()] = 0;
         self.accepted_age_s[lighthouse] = 0.0;
-        let combined = self.state()?;
+        let combined = self.combined(&states);
         self.fix(&combined, Some(nu_bar))
     }
 
@@ -892,7 +901,7 @@ impl EkfTracker {
         let stream = &mut self.stream_rejections[lighthouse][axis];
         *stream = stream.saturating_add(1);
         let stream_rejections = *stream;
-        let combined = self.state()?;
+        let combined = self.combined(states);
         if self.consecutive_rejections >= self.params.max_consecutive_rejections
             || self.recent_rejections.count_ones() >= RECENT_REJECTIONS_LOST
         {

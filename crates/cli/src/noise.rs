@@ -104,7 +104,9 @@ mod tests {
             let t = f64::from(i) / 120.0;
             let stream = i % 4;
             // a slow offset: 0.3 deg * sqrt(2) * sin, period 7 s, phase per stream
-            let slow = 0.3 * std::f64::consts::SQRT_2 * (t / 7.0 * 6.283 + stream as f64).sin();
+            let slow = 0.3
+                * std::f64::consts::SQRT_2
+                * (t / 7.0 * std::f64::consts::TAU + stream as f64).sin();
             let truth = 90.0 + 10.0 * (t * 0.3).sin();
             let measured = truth + slow + white.sample(&mut rng);
             csv.push_str(&format!(

@@ -74,15 +74,17 @@ pub struct EkfConfig {
     /// model, m^2/s^3 (per world axis), of the filter's *agile* motion model. Over a time step
     /// dt the velocity random-walks by `sqrt(q dt)`. Default 0.3: a hand-moved mote,
     /// accelerations of ~0.8 m/s^2 RMS with a correlation time of ~0.4 s (`q ~ sigma_a^2 tau`).
-    /// With `interacting_models` (the default) this value is not used: the filter runs a
-    /// *steady* model ([`crate::trackers::STEADY_ACCEL_PSD_M2_S3`]) and an *agile* one
-    /// ([`crate::trackers::AGILE_ACCEL_PSD_M2_S3`]) and mixes them by how well each explains the
-    /// angles.
+    /// With `interacting_models` (the default) this value is not used: the filter runs the two
+    /// models of `imm_accel_psd_m2_s3` and mixes them by how well each explains the angles.
     pub accel_psd_m2_s3: f64,
     /// Run the two motion models as an interacting multiple model (Blom & Bar-Shalom 1988):
     /// the process noise adapts to the motion (static, hand-held, drone) without a config change.
     /// Default true; false = one constant-velocity model at `accel_psd_m2_s3`.
     pub interacting_models: bool,
+    /// The IMM's two models, white acceleration spectral densities `[steady, agile]`, m^2/s^3.
+    /// Default [`crate::trackers::STEADY_ACCEL_PSD_M2_S3`] and
+    /// [`crate::trackers::AGILE_ACCEL_PSD_M2_S3`].
+    pub imm_accel_psd_m2_s3: [f64; 2],
     /// Mean time the motion stays in one model, seconds (sets the IMM's switching
     /// probabilities per update: `dt / dwell`). Default 1 s: a hand starts or stops moving
     /// about once a second.
@@ -149,6 +151,10 @@ impl Default for EkfConfig {
         EkfConfig {
             accel_psd_m2_s3: 0.3,
             interacting_models: true,
+            imm_accel_psd_m2_s3: [
+                crate::trackers::STEADY_ACCEL_PSD_M2_S3,
+                crate::trackers::AGILE_ACCEL_PSD_M2_S3,
+            ],
             model_dwell_s: 1.0,
             velocity_decay_s: 0.5,
             max_position_std_m: None,
@@ -238,6 +244,9 @@ impl EkfConfig {
     pub fn validate(&self) -> Result<(), TrackError> {
         positive("ekf.accel_psd_m2_s3", self.accel_psd_m2_s3)?;
         positive("ekf.model_dwell_s", self.model_dwell_s)?;
+        for &q in &self.imm_accel_psd_m2_s3 {
+            positive("ekf.imm_accel_psd_m2_s3", q)?;
+        }
         for lighthouse in self.angle_std_deg.iter().flatten() {
             for &std in lighthouse {
                 positive("ekf.angle_std_deg", std)?;

@@ -25,8 +25,9 @@
 //!   `angle_noise` (calibration residuals), else [`crate::PRIOR_ANGLE_STD_DEG`], and adapts online
 //!   by residual-based covariance matching (Mohamed & Schwarz, *J. Geodesy* 73, 1999), innovations
 //!   clipped at 3 sigma, bounded by `noise_bounds_deg`, memory `noise_memory` measurements.
-//! - **Motion**: with `interacting_models` (default) two constant-velocity models, steady
-//!   ([`STEADY_ACCEL_PSD_M2_S3`]) and agile ([`AGILE_ACCEL_PSD_M2_S3`]), run as an interacting
+//! - **Motion**: with `interacting_models` (default) two constant-velocity models
+//!   (`imm_accel_psd_m2_s3`, default steady [`STEADY_ACCEL_PSD_M2_S3`] and agile
+//!   [`AGILE_ACCEL_PSD_M2_S3`]), run as an interacting
 //!   multiple model (Blom & Bar-Shalom, *IEEE TAC* 33(8), 1988): mixing with switching
 //!   probability `dt / model_dwell_s`, per-model updates, model probabilities from Huber-tailed
 //!   likelihoods, the published state their moment-matched mixture.
@@ -259,9 +260,11 @@ pub(crate) const MAX_MODELS: usize = 2;
 /// rest, or carried slowly and smoothly: `sqrt(q x 1 s)` = 0.3 m/s of velocity change per
 /// second, with the velocity decaying over `velocity_decay_s`).
 pub const STEADY_ACCEL_PSD_M2_S3: f64 = 0.1;
-/// Agile model of the IMM, m^2/s^3: ~5 m/s^2 for ~0.1 s at a time (a flick of the hand, a
-/// drone's turn at the end of a pass), `sigma_a^2 tau` = 2.5, rounded to 3.
-pub const AGILE_ACCEL_PSD_M2_S3: f64 = 3.0;
+/// Agile model of the IMM, m^2/s^3: ~3 m/s^2 for ~0.1 s at a time (a flick of the hand, a
+/// drone's turn at the end of a pass), `sigma_a^2 tau` ~ 1. (3, for 5 m/s^2 turns, measured
+/// marginally worse on all three simulated scenarios of docs/accuracy.md; no recording was
+/// scored to choose it.)
+pub const AGILE_ACCEL_PSD_M2_S3: f64 = 1.0;
 
 /// Smallest model probability kept (so a model can take over again within a few updates).
 const MIN_MODEL_PROBABILITY: f64 = 1e-3;
@@ -280,6 +283,7 @@ impl EkfParams {
         let EkfConfig {
             accel_psd_m2_s3,
             interacting_models,
+            imm_accel_psd_m2_s3,
             model_dwell_s,
             velocity_decay_s,
             max_position_std_m,
@@ -303,7 +307,7 @@ impl EkfParams {
         };
         let (models, model_count) = if interacting_models {
             (
-                [model(STEADY_ACCEL_PSD_M2_S3), model(AGILE_ACCEL_PSD_M2_S3)],
+                [model(imm_accel_psd_m2_s3[0]), model(imm_accel_psd_m2_s3[1])],
                 2,
             )
         } else {

@@ -104,9 +104,16 @@ async fn simulated_motes_through_a_pty_arrive_as_valid_poses_near_the_truth() {
     );
 
     let mut errors = Vec::new();
+    let mut classes = std::collections::BTreeMap::<&str, usize>::new();
     for pose in &poses {
         let sample: lighthoused::PoseSample =
             serde_json::from_value(pose.json.clone()).expect("schema-valid pose deserializes");
+        // Every pose says how far it can be trusted (issue 14).
+        let class = sample
+            .quality
+            .class
+            .expect("lighthoused writes quality.class");
+        *classes.entry(class.as_str()).or_default() += 1;
         assert_eq!(
             sample.mote.to_string(),
             pose.mote,
@@ -135,6 +142,11 @@ async fn simulated_motes_through_a_pty_arrive_as_valid_poses_near_the_truth() {
         errors[errors.len() - 1] * 1e3
     );
     assert!(median <= MEDIAN_ERROR_M, "median error {median:.4} m");
+    println!("quality classes: {classes:?}");
+    assert!(
+        classes.get("good").copied().unwrap_or(0) * 2 > poses.len(),
+        "most poses of the demo's motes are good: {classes:?}"
+    );
 
     let stats = daemon.stats();
     assert_eq!(stats.pipeline.crc_errors, 0, "clean stream: {stats:?}");

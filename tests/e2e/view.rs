@@ -272,6 +272,11 @@ async fn the_view_streams_the_simulated_scene_over_its_websocket() {
         assert!(r["fix_rate_hz"].as_f64().unwrap() > 10.0, "{r}");
         assert_eq!(r["stations_seen"], serde_json::json!(["A", "B"]), "{r}");
         assert!(r["clock_ppm"].is_number(), "{r}");
+        // The latest fix's quality class (issue 14): the demo's motes are well observed.
+        assert!(
+            ["good", "coarse", "unobservable-range"].contains(&r["class"].as_str().unwrap_or("")),
+            "{r}"
+        );
     }
     assert_eq!(table["view"]["malformed"], 0, "{table}");
     assert!(

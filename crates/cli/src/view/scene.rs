@@ -71,6 +71,7 @@ struct Fix {
     std_m: [f64; 3],
     ellipsoid: Ellipsoid,
     lighthouses: Vec<u8>,
+    class: Option<lighthouse_api::QualityClass>,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -225,6 +226,9 @@ pub struct RowMsg {
     pub fix_rate_hz: f64,
     /// Per-axis 1-sigma of its latest fix, millimetres.
     pub std_mm: Option<[f64; 3]>,
+    /// Its latest fix's quality class (`good`, `coarse`, `unobservable-range`), when the
+    /// publisher gave one.
+    pub class: Option<&'static str>,
     /// Its clock against nominal, ppm (from its status).
     pub clock_ppm: Option<f64>,
     /// Whether its clock estimate has converged.
@@ -428,6 +432,7 @@ impl Scene {
             std_m: pose.uncertainty.std_m,
             ellipsoid,
             lighthouses: pose.lighthouses.clone(),
+            class: pose.quality.class,
         });
         m.fix_times.push_back(now_s);
         while m
@@ -619,6 +624,7 @@ impl Scene {
                     gateway: m.gateway.clone(),
                     fix_rate_hz: round4(fixes as f64 / window),
                     std_mm: m.fix.as_ref().map(|f| f.std_m.map(|s| round4(s * 1e3))),
+                    class: m.fix.as_ref().and_then(|f| f.class).map(|c| c.as_str()),
                     clock_ppm: status.map(|s| round4(s.clock.ppm_from_nominal)),
                     clock_locked: status.map(|s| s.clock.locked),
                     stations_seen: self

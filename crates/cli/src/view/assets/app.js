@@ -220,9 +220,10 @@ function onTable(msg) {
     rows.push(`<tr class="mote${sel}" data-mote="${esc(r.id)}" data-state="${r.state}">`
       + `<td>${esc(r.id)}</td><td class="${r.state}">${r.state}</td><td>${fmt(r.fix_rate_hz, 0)}</td>`
       + `<td>${r.std_mm ? r.std_mm.map((x) => fmt(x, 1)).join('/') : '-'}</td>`
+      + `<td class="quality">${esc(r.class || '-')}</td>`
       + `<td>${fmt(r.clock_ppm, 0)}${r.clock_locked ? '' : '?'}</td>`
       + `<td>${esc(r.stations_seen.join(' '))}</td></tr>`);
-    if (r.why) rows.push(`<tr class="why-row" data-why="${esc(r.id)}"><td class="why" colspan="6">`
+    if (r.why) rows.push(`<tr class="why-row" data-why="${esc(r.id)}"><td class="why" colspan="7">`
       + `why no position: ${esc(r.why)}</td></tr>`);
   }
   body.innerHTML = rows.join('');

@@ -204,6 +204,24 @@ async fn each_motes_clock_estimate_converges_on_its_true_simulated_rate() {
             json["clock"]["nominal_hz"].as_f64(),
             Some(lighthoused::config::SEED_TICK_HZ)
         );
+        // Issue 14: the EKF found the simulated receiver's angle noise (2 us of hit timing,
+        // 0.04 deg) from the 0.5 deg prior, and says which motion model it trusts.
+        let adaptation = &json["adaptation"];
+        let streams = adaptation["angle_std_deg"]
+            .as_array()
+            .expect("angle_std_deg");
+        assert_eq!(streams.len(), 2, "{json}");
+        for std in streams.iter().flat_map(|l| l.as_array().unwrap()) {
+            let std = std.as_f64().unwrap();
+            assert!((0.01..0.15).contains(&std), "adapted {std} deg: {json}");
+        }
+        let models: Vec<f64> = adaptation["motion_models"]
+            .as_array()
+            .expect("two motion models")
+            .iter()
+            .map(|p| p.as_f64().unwrap())
+            .collect();
+        assert!((models.iter().sum::<f64>() - 1.0).abs() < 1e-5, "{json}");
     }
 
     // The daemon status names the tracker; the simulator gateway counts its frames.

@@ -278,6 +278,20 @@ pub struct MoteStatusSample {
     pub counters: MoteCountersSample,
     /// Its tick rate.
     pub clock: MoteClockSample,
+    /// What its tracker has adapted to (the `ekf` trackers); absent for the others and from
+    /// older publishers.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adaptation: Option<AdaptationSample>,
+}
+
+/// What a mote's tracker has learned from its innovations.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AdaptationSample {
+    /// The angle noise (1 sigma) in use, degrees, `[azimuth, elevation]` per lighthouse of the
+    /// poses (0 = A).
+    pub angle_std_deg: Vec<[f64; 2]>,
+    /// The motion models' probabilities `[steady, agile]`; null with one model.
+    pub motion_models: Option<[f64; 2]>,
 }
 
 /// One decoded sweep measurement: the payload of `lighthouse/mote/<mote-id>/angles`.

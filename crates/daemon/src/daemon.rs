@@ -93,11 +93,26 @@ impl Daemon {
         };
         let noise_source = noise_config.apply_file_noise(&file_noise);
         settings.pipeline.tracking.ekf = noise_config.ekf.clone();
-        tracing::info!(
-            source = ?noise_source,
-            angle_std_deg = ?&noise_config.angle_std_deg()[..poses.len().min(lighthouse_track::MAX_LIGHTHOUSES)],
-            "starting angle noise"
-        );
+        let starting =
+            &noise_config.angle_std_deg()[..poses.len().min(lighthouse_track::MAX_LIGHTHOUSES)];
+        match noise_source {
+            lighthouse_track::NoiseSource::Prior
+            | lighthouse_track::NoiseSource::PosesFileAndPrior
+                if settings.poses.is_some() =>
+            {
+                tracing::warn!(
+                    source = ?noise_source,
+                    angle_std_deg = ?starting,
+                    "the poses file has no angle_noise for every station: the trackers start from \
+                     the 0.5 deg prior and adapt to the jitter, and their covariance misses slowly \
+                     varying station errors (run `lighthouse calibrate`, or `lighthouse noise` for \
+                     poses calibrated elsewhere)"
+                );
+            }
+            _ => {
+                tracing::info!(source = ?noise_source, angle_std_deg = ?starting, "starting angle noise")
+            }
+        }
         let mut pipeline = Pipeline::new(&settings.pipeline, poses)?;
         pipeline.describe_stations(&descriptions);
         let mut gateways = Vec::new();

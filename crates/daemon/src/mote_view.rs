@@ -112,6 +112,13 @@ impl StatusContext<'_> {
                 measurements: mote.measurement_seq,
             },
             clock: clock_sample(&mote.clock, self.nominal_hz),
+            adaptation: mote.tracker.adaptation().map(|a| {
+                lighthouse_api::sample::AdaptationSample {
+                    angle_std_deg: a.angle_std_deg[..mote.angles.len().min(a.angle_std_deg.len())]
+                        .to_vec(),
+                    motion_models: a.motion_models,
+                }
+            }),
         }
     }
 }

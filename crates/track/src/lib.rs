@@ -173,6 +173,15 @@ pub struct Fix {
     pub quality: Quality,
 }
 
+/// What an adaptive tracker has learned about its mote ([`Tracker::adaptation`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Adaptation {
+    /// The angle noise (1 sigma) in use per lighthouse and axis `[az, el]`, degrees.
+    pub angle_std_deg: [[f64; 2]; MAX_LIGHTHOUSES],
+    /// The probabilities of the motion models `[steady, agile]`; `None` with one model.
+    pub motion_models: Option<[f64; 2]>,
+}
+
 /// Turns a time-ordered stream of one mote's angle measurements into fixes.
 ///
 /// One tracker per mote. `eval` and the daemon drive any implementation the same way.
@@ -197,4 +206,9 @@ pub trait Tracker: Send {
         lighthouse: usize,
         calibration: Option<FactoryCalibration>,
     );
+    /// What the tracker has adapted to (the EKF's noise and motion models); `None` for the
+    /// trackers that do not adapt.
+    fn adaptation(&self) -> Option<Adaptation> {
+        None
+    }
 }

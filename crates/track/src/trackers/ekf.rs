@@ -867,6 +867,13 @@ impl Tracker for EkfTracker {
         self.accepted_age_s = [f32::INFINITY; MAX_LIGHTHOUSES];
     }
 
+    fn adaptation(&self) -> Option<crate::Adaptation> {
+        Some(crate::Adaptation {
+            angle_std_deg: self.angle_std_deg(),
+            motion_models: (self.params.model_count > 1).then(|| self.probabilities()),
+        })
+    }
+
     fn set_factory_calibration(
         &mut self,
         lighthouse: usize,

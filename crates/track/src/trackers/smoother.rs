@@ -135,6 +135,10 @@ impl Tracker for SmoothedEkfTracker {
         self.window.clear();
     }
 
+    fn adaptation(&self) -> Option<crate::Adaptation> {
+        self.ekf.adaptation()
+    }
+
     fn set_factory_calibration(
         &mut self,
         lighthouse: usize,

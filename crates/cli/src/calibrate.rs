@@ -549,7 +549,49 @@ mod tests {
                     .max()
                     < 1e-3
             );
+            // The synthetic angles are exact (to 1e-7 deg): the residuals are the fit's own
+            // (the pose within 1e-3, 1e-4 deg), far below any receiver's noise.
+            let noise = p.angle_noise.expect("calibrate writes angle_noise");
+            assert!(
+                noise.residual_std_deg.iter().all(|s| *s < 1e-3),
+                "{noise:?}"
+            );
+            assert!(noise.samples.iter().all(|n| *n > 300), "{noise:?}");
         }
+    }
+
+    /// The residual statistics of a known receiver: white noise of 0.2 deg on azimuth, and on
+    /// elevation 0.05 deg of white noise on a slow 0.3 deg drift, with 5% gross outliers.
+    #[test]
+    fn residual_statistics_separate_the_white_part_and_resist_outliers() {
+        use rand::{Rng, SeedableRng};
+        use rand_distr::{Distribution, Normal};
+        let mut rng = rand::rngs::SmallRng::seed_from_u64(9);
+        let white = Normal::new(0.0, 1.0).unwrap();
+        let mut az = Vec::new();
+        let mut el = Vec::new();
+        for i in 0..4000 {
+            let outlier = |rng: &mut rand::rngs::SmallRng| {
+                if rng.random_bool(0.05) {
+                    rng.random_range(-20.0..20.0)
+                } else {
+                    0.0
+                }
+            };
+            az.push(0.2 * white.sample(&mut rng) + outlier(&mut rng));
+            let drift = 0.3 * (f64::from(i) / 400.0).sin();
+            el.push(drift + 0.05 * white.sample(&mut rng) + outlier(&mut rng));
+        }
+        let n = noise_from_residuals(&[az, el]).unwrap();
+        assert!((n.residual_std_deg[0] / 0.2 - 1.0).abs() < 0.1, "{n:?}");
+        // A difference involves two samples, so ~10% of the differences carry an outlier: the
+        // MAD moves by ~10% there.
+        assert!((n.jitter_std_deg[0] / 0.2 - 1.0).abs() < 0.15, "{n:?}");
+        assert!(n.residual_std_deg[1] > 0.15, "{n:?}");
+        assert!((n.jitter_std_deg[1] / 0.05 - 1.0).abs() < 0.15, "{n:?}");
+        assert_eq!(n.samples, [4000, 4000]);
+        // Too few residuals: no figure rather than a guess.
+        assert!(noise_from_residuals(&[vec![0.1; 9], vec![0.1; 50]]).is_none());
     }
 
     #[test]

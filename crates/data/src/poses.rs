@@ -550,6 +550,42 @@ mod tests {
         assert!(e.to_string().contains("no lighthouse"), "{e}");
     }
 
+    /// Issue 14: the optional `angle_noise` round-trips, is absent from files without it (old
+    /// files load), is refused when not a positive figure, survives a world-frame change, and
+    /// reaches the trackers as `angle_noise_deg`.
+    #[test]
+    fn angle_noise_is_optional_checked_and_kept() {
+        let mut f = take5_file();
+        assert!(f.lighthouses.iter().all(|p| p.angle_noise.is_none()));
+        assert_eq!(f.angle_noise_deg(), vec![None, None]);
+        let noise = AngleNoise {
+            residual_std_deg: [0.36, 0.27],
+            jitter_std_deg: [0.05, 0.04],
+            samples: [400, 380],
+        };
+        f.lighthouses[1].angle_noise = Some(noise);
+        let text = poses_file_to_json(&f);
+        assert!(text.contains("\"angle_noise\""), "{text}");
+        let back = parse_poses(&text, Path::new("q.json")).unwrap();
+        assert_eq!(back.lighthouses, f.lighthouses);
+        assert_eq!(back.angle_noise_deg(), vec![None, Some([0.36, 0.27])]);
+        let bad = text.replace("0.27", "-0.27");
+        let e = parse_poses(&bad, Path::new("q.json")).unwrap_err();
+        assert!(e.to_string().contains("angle_noise"), "{e}");
+        let moved = back
+            .reframed(
+                &RigidTransform::new(Matrix3::identity(), Vector3::new(1.0, 0.0, 0.0)).unwrap(),
+                FrameChange {
+                    method: FrameMethod::Transform,
+                    points_m: None,
+                    note: None,
+                    applied_utc: "2026-12-24T00:00:00Z".into(),
+                },
+            )
+            .unwrap();
+        assert_eq!(moved.lighthouses[1].angle_noise, Some(noise));
+    }
+
     #[test]
     fn converts_to_and_from_geometry() {
         let f = parse_poses(&sample(), Path::new("p.json")).unwrap();

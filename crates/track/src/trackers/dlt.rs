@@ -5,7 +5,9 @@ use super::poses::{Poses, check};
 use crate::angles::{AngleStore, LatestAngles, Selection, StoredAngle, is_usable};
 use crate::calibration::{self, Calibrations, NO_CALIBRATIONS};
 use crate::model::position_crb;
-use crate::{Fix, MAX_LIGHTHOUSES, Measurement, Method, Quality, Tracker, TrackerConfig};
+use crate::{
+    Axis, Fix, LighthouseSet, MAX_LIGHTHOUSES, Measurement, Method, Quality, Tracker, TrackerConfig,
+};
 use lighthouse_geometry::{FactoryCalibration, LighthousePose, triangulate, triangulate2};
 use std::sync::Arc;
 
@@ -73,6 +75,7 @@ pub(crate) fn dlt_fix(
     calibrations: &Calibrations,
     latest: &AngleStore<impl StoredAngle>,
     good_position_std_m: f64,
+    max_age_s: f64,
 ) -> Option<Fix> {
     let mut corrected;
     let selection = if calibrations.iter().any(Option::is_some) {
@@ -106,11 +109,20 @@ pub(crate) fn dlt_fix(
     )
     .filter(|c| c.iter().all(|v| v.is_finite()))
     .map(|c| c.into());
-    let quality = Quality::classify(
-        selection.lighthouses,
-        covariance.as_ref(),
-        good_position_std_m,
-    );
+    // The class counts only lighthouses with an angle at most `max_age_s` old: `latest` fixes
+    // from stale angles are not well observed, whatever their angles' covariance says.
+    let mut fresh = LighthouseSet::default();
+    for lighthouse in selection.lighthouses.iter() {
+        let is_fresh = [Axis::Azimuth, Axis::Elevation].into_iter().any(|axis| {
+            latest
+                .get(lighthouse, axis)
+                .is_some_and(|a| now_s - a.time_s <= max_age_s)
+        });
+        if is_fresh {
+            fresh.insert(lighthouse);
+        }
+    }
+    let quality = Quality::classify(fresh, covariance.as_ref(), good_position_std_m);
     Some(Fix {
         time_s: now_s,
         position_m: [p.x, p.y, p.z],
@@ -166,6 +178,7 @@ impl DltCore {
             &self.params.calibration,
             &self.angles,
             self.params.good_position_std_m,
+            self.params.max_age_s,
         )
     }
 

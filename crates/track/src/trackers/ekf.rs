@@ -571,6 +571,7 @@ impl EkfTracker {
             &self.params.calibration,
             &self.angles,
             self.params.good_position_std_m,
+            self.params.max_age_s,
         )?;
         if fix
             .reprojection_rms_deg

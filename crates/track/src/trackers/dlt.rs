@@ -57,6 +57,14 @@ pub(crate) fn set_params_calibration(
     }
 }
 
+/// What decides a fix's [`Quality`]: the `good` class's largest 1-sigma and the age of an
+/// angle that still counts as fresh.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct ClassLimits {
+    pub(crate) good_position_std_m: f64,
+    pub(crate) max_age_s: f64,
+}
+
 /// Angle noise per lighthouse and axis in radians, from the config's degrees.
 pub(crate) fn noise_rad(config: &TrackerConfig) -> [[f64; 2]; MAX_LIGHTHOUSES] {
     config.angle_std_deg().map(|l| l.map(f64::to_radians))
@@ -74,9 +82,12 @@ pub(crate) fn dlt_fix(
     noise_rad: &[[f64; 2]; MAX_LIGHTHOUSES],
     calibrations: &Calibrations,
     latest: &AngleStore<impl StoredAngle>,
-    good_position_std_m: f64,
-    max_age_s: f64,
+    limits: ClassLimits,
 ) -> Option<Fix> {
+    let ClassLimits {
+        good_position_std_m,
+        max_age_s,
+    } = limits;
     let mut corrected;
     let selection = if calibrations.iter().any(Option::is_some) {
         corrected = *selection;
@@ -177,8 +188,10 @@ impl DltCore {
             &self.params.noise_rad,
             &self.params.calibration,
             &self.angles,
-            self.params.good_position_std_m,
-            self.params.max_age_s,
+            ClassLimits {
+                good_position_std_m: self.params.good_position_std_m,
+                max_age_s: self.params.max_age_s,
+            },
         )
     }
 

@@ -34,7 +34,7 @@
 //! - **Every fix, with its quality**: once initialised, every measurement gives a fix with its
 //!   covariance and [`crate::Quality`]; `max_position_std_m` is an optional filter.
 
-use super::dlt::{dlt_fix, noise_rad};
+use super::dlt::{ClassLimits, dlt_fix, noise_rad};
 use super::poses::{Poses, check};
 use crate::angles::{CompactAngles, is_usable};
 use crate::calibration::{self, Calibrations, NO_CALIBRATIONS};
@@ -570,8 +570,10 @@ impl EkfTracker {
             &self.noise_rad(),
             &self.params.calibration,
             &self.angles,
-            self.params.good_position_std_m,
-            self.params.max_age_s,
+            ClassLimits {
+                good_position_std_m: self.params.good_position_std_m,
+                max_age_s: self.params.max_age_s,
+            },
         )?;
         if fix
             .reprojection_rms_deg

@@ -87,6 +87,17 @@ pub fn gateway_status(prefix: &str, gateway: &str) -> String {
     Key::GatewayStatus(gateway.to_string()).under(prefix)
 }
 
+/// `<prefix>/gateway/<name>/frames`: a forwarder's batches of radio frames
+/// (`lighthouse_proto::forward`, layout in `docs/protocol.md`).
+pub fn gateway_frames(prefix: &str, gateway: &str) -> String {
+    Key::GatewayFrames(gateway.to_string()).under(prefix)
+}
+
+/// `<prefix>/gateway/*/frames`: every forwarder's batches.
+pub fn all_gateway_frames(prefix: &str) -> String {
+    format!("{prefix}/gateway/*/frames")
+}
+
 /// `<prefix>/daemon/<id>/status`: a [`crate::StatsSnapshot`] per status period.
 pub fn daemon_status(prefix: &str, daemon: &str) -> String {
     Key::DaemonStatus(daemon.to_string()).under(prefix)
@@ -131,6 +142,8 @@ pub enum Key {
     BasePose(u8),
     /// `gateway/<name>/status`.
     GatewayStatus(String),
+    /// `gateway/<name>/frames` (a forwarder's batches, binary).
+    GatewayFrames(String),
     /// `daemon/<id>/status`.
     DaemonStatus(String),
 }
@@ -164,6 +177,7 @@ impl Key {
             ("base", Some("info")) => id.parse().ok().map(Key::BaseInfo),
             ("base", Some("pose")) => id.parse().ok().map(Key::BasePose),
             ("gateway", Some("status")) => Some(Key::GatewayStatus(id.to_string())),
+            ("gateway", Some("frames")) => Some(Key::GatewayFrames(id.to_string())),
             ("daemon", Some("status")) => Some(Key::DaemonStatus(id.to_string())),
             _ => None,
         }
@@ -181,6 +195,7 @@ impl fmt::Display for Key {
             Key::BaseInfo(i) => write!(f, "base/{i}/info"),
             Key::BasePose(i) => write!(f, "base/{i}/pose"),
             Key::GatewayStatus(g) => write!(f, "gateway/{g}/status"),
+            Key::GatewayFrames(g) => write!(f, "gateway/{g}/frames"),
             Key::DaemonStatus(d) => write!(f, "daemon/{d}/status"),
         }
     }
@@ -224,6 +239,11 @@ mod tests {
             daemon_status("lighthouse", "host"),
             "lighthouse/daemon/host/status"
         );
+        assert_eq!(
+            gateway_frames("lighthouse", "gw1"),
+            "lighthouse/gateway/gw1/frames"
+        );
+        assert_eq!(all_gateway_frames("lh"), "lh/gateway/*/frames");
         assert_eq!(motes("lh"), "lh/mote");
         assert_eq!(bases("lh"), "lh/base");
         assert_eq!(
@@ -243,6 +263,7 @@ mod tests {
             Key::BaseInfo(1),
             Key::BasePose(3),
             Key::GatewayStatus("gw0".into()),
+            Key::GatewayFrames("gw0".into()),
             Key::DaemonStatus("host".into()),
         ] {
             assert_eq!(Key::parse("lh", &key.under("lh")), Some(key));

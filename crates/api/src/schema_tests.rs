@@ -328,6 +328,9 @@ fn gateway() -> GatewayStats {
         framing_errors: 0,
         radio_errors: 2,
         reports: 39,
+        forwarded: 38,
+        forward_dropped: 0,
+        forward_buffered: 2,
     }
 }
 
@@ -347,6 +350,10 @@ fn daemon_status_matches_its_schema() {
             mote_table_bytes: 3000,
             pipeline: PipelineCounters {
                 fixes: 10,
+                forwarded_batches: 3,
+                forwarded_frames: 30,
+                forwarded_lost: 1,
+                forwarded_malformed: 1,
                 ..PipelineCounters::default()
             },
             published: 40,
@@ -363,6 +370,9 @@ fn daemon_status_matches_its_schema() {
                 publisher_tokens: 3,
                 tokens_refused: 1,
             }),
+            role: "tracker".into(),
+            zenoh_connected: true,
+            unconnected_dropped: 4,
         },
     );
 }

@@ -61,6 +61,14 @@ pub struct SessionOptions {
     pub connect: Vec<String>,
     /// Multicast scouting.
     pub multicast_scouting: Option<bool>,
+    /// TLS: the CA certificate (PEM) that signed the router's certificate
+    /// (`transport/link/tls/root_ca_certificate`), for `tls/...` endpoints.
+    pub tls_ca: Option<PathBuf>,
+    /// TLS: this client's certificate (PEM) for mutual TLS (`connect_certificate`; with
+    /// `tls_key` it also sets `enable_mtls`).
+    pub tls_cert: Option<PathBuf>,
+    /// TLS: this client's private key (PEM, `connect_private_key`).
+    pub tls_key: Option<PathBuf>,
 }
 
 /// A configuration Zenoh refused (a file that does not load, an endpoint that does not parse).
@@ -74,6 +82,13 @@ impl fmt::Display for SessionConfigError {
 }
 
 impl std::error::Error for SessionConfigError {}
+
+impl SessionConfigError {
+    /// An error with this message.
+    pub fn new(message: impl Into<String>) -> SessionConfigError {
+        SessionConfigError(message.into())
+    }
+}
 
 impl SessionOptions {
     /// The Zenoh configuration.
@@ -101,6 +116,23 @@ impl SessionOptions {
         }
         if let Some(on) = self.multicast_scouting.or(defaults.then_some(true)) {
             set("scouting/multicast/enabled", on.to_string())?;
+        }
+        let path = |p: &PathBuf| serde_json::to_string(&p.to_string_lossy()).expect("a string");
+        if let Some(ca) = &self.tls_ca {
+            set("transport/link/tls/root_ca_certificate", path(ca))?;
+        }
+        match (&self.tls_cert, &self.tls_key) {
+            (Some(cert), Some(key)) => {
+                set("transport/link/tls/connect_certificate", path(cert))?;
+                set("transport/link/tls/connect_private_key", path(key))?;
+                set("transport/link/tls/enable_mtls", "true".into())?;
+            }
+            (None, None) => {}
+            _ => {
+                return Err(SessionConfigError(
+                    "a TLS client certificate needs both its certificate and its key".into(),
+                ));
+            }
         }
         Ok(zc)
     }
@@ -143,6 +175,21 @@ mod tests {
                 .contains("tcp/127.0.0.1:0")
         );
         assert_eq!(zc.get_json("scouting/multicast/enabled").unwrap(), "false");
+        let zc = SessionOptions {
+            tls_ca: Some("/etc/lighthouse/ca.pem".into()),
+            tls_cert: Some("/etc/lighthouse/viewer.pem".into()),
+            tls_key: Some("/etc/lighthouse/viewer.key".into()),
+            ..SessionOptions::default()
+        }
+        .zenoh_config()
+        .unwrap();
+        let tls = zc.get_json("transport/link/tls").unwrap();
+        assert!(tls.contains("/etc/lighthouse/ca.pem"), "{tls}");
+        assert!(tls.contains("/etc/lighthouse/viewer.key"), "{tls}");
+        assert_eq!(
+            zc.get_json("transport/link/tls/enable_mtls").unwrap(),
+            "true"
+        );
     }
 
     #[test]
@@ -152,6 +199,11 @@ mod tests {
             ..SessionOptions::default()
         };
         assert!(bad.zenoh_config().is_err());
+        let half = SessionOptions {
+            tls_cert: Some("c.pem".into()),
+            ..SessionOptions::default()
+        };
+        assert!(half.zenoh_config().unwrap_err().to_string().contains("key"));
         let missing = SessionOptions {
             config_file: Some("/nonexistent/zenoh.json5".into()),
             ..SessionOptions::default()

@@ -100,6 +100,16 @@ pub struct PipelineCounters {
     /// Confirmed rewinds: a mote's reports went on behind a report that had been taken
     /// (one report ahead of the mote's real time); its track restarted from them.
     pub timeline_rewinds: u64,
+    /// The tracker role: batches received from the forwarders
+    /// (`lighthouse/gateway/<id>/frames`).
+    pub forwarded_batches: u64,
+    /// The tracker role: radio frames in those batches (each then decoded as a gateway's).
+    pub forwarded_frames: u64,
+    /// The tracker role: frames a forwarder sent that never arrived (gaps in its frame index,
+    /// e.g. while the router was down and the forwarder's buffer overflowed).
+    pub forwarded_lost: u64,
+    /// The tracker role: batches that did not parse (bad magic, version, lengths): dropped.
+    pub forwarded_malformed: u64,
 }
 
 /// Status of one gateway (the `lighthouse/gateway/<id>/status` sample).
@@ -132,6 +142,16 @@ pub struct GatewayStats {
     /// Sweep reports decoded from its bytes.
     #[serde(default)]
     pub reports: u64,
+    /// The forwarder role: radio frames put on `lighthouse/gateway/<name>/frames`.
+    #[serde(default)]
+    pub forwarded: u64,
+    /// The forwarder role: frames dropped because the buffer held while no tracker
+    /// subscribed was full (`forwarder.buffer_frames`).
+    #[serde(default)]
+    pub forward_dropped: u64,
+    /// The forwarder role: frames held now, waiting for a tracker.
+    #[serde(default)]
+    pub forward_buffered: u64,
 }
 
 /// A snapshot of all counters (the `lighthouse/daemon/<id>/status` sample and
@@ -171,6 +191,16 @@ pub struct StatsSnapshot {
     /// The ROS 2 outlet's counters; absent when `[ros2]` is off.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ros2: Option<Ros2Stats>,
+    /// `both`, `forwarder` or `tracker` (empty from an older daemon).
+    #[serde(default)]
+    pub role: String,
+    /// Whether the Zenoh session is open (client mode: false while no router answered yet).
+    #[serde(default)]
+    pub zenoh_connected: bool,
+    /// Samples not put because the Zenoh session was not open yet (client mode waiting for
+    /// its router).
+    #[serde(default)]
+    pub unconnected_dropped: u64,
 }
 
 /// Counters of the ROS 2 poses (`[ros2]`), apart from [`StatsSnapshot::published`].

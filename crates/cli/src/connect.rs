@@ -17,9 +17,28 @@ pub struct ConnectArgs {
     /// Zenoh configuration file (JSON5); `--connect`/`--listen` are applied on top of it.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Zenoh mode: `peer` or `client` (client needs a router in `--connect`).
-    #[arg(long, default_value = "peer")]
-    pub mode: Mode,
+    /// Zenoh mode: `peer` or `client` (client needs a router in `--connect`). Default: the
+    /// `--config` file's, or peer without one.
+    #[arg(long)]
+    pub mode: Option<Mode>,
+    /// TLS client options.
+    #[command(flatten)]
+    pub tls: TlsArgs,
+}
+
+/// The TLS client options (for `tls/HOST:PORT` endpoints of a router with mutual TLS; see
+/// `deploy/secure/`). Each overrides the same key of a `--config` file.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct TlsArgs {
+    /// CA certificate (PEM) that signed the router's certificate.
+    #[arg(long = "tls-ca", value_name = "PEM")]
+    pub ca: Option<PathBuf>,
+    /// This client's certificate (PEM), for mutual TLS; needs `--tls-key`.
+    #[arg(long = "tls-cert", value_name = "PEM", requires = "key")]
+    pub cert: Option<PathBuf>,
+    /// This client's private key (PEM); needs `--tls-cert`.
+    #[arg(long = "tls-key", value_name = "PEM", requires = "cert")]
+    pub key: Option<PathBuf>,
 }
 
 impl ConnectArgs {
@@ -27,10 +46,13 @@ impl ConnectArgs {
     pub fn session(&self) -> SessionOptions {
         SessionOptions {
             config_file: self.config.clone(),
-            mode: Some(self.mode),
+            mode: self.mode.or(self.config.is_none().then_some(Mode::Peer)),
             listen: self.listen.clone(),
             connect: self.connect.clone(),
             multicast_scouting: (!self.connect.is_empty()).then_some(false),
+            tls_ca: self.tls.ca.clone(),
+            tls_cert: self.tls.cert.clone(),
+            tls_key: self.tls.key.clone(),
         }
     }
 }
@@ -56,5 +78,29 @@ mod tests {
         let peer = Cli::parse_from(["x"]).connect.session();
         assert_eq!(peer.mode, Some(Mode::Peer));
         assert_eq!(peer.multicast_scouting, None);
+        let tls = Cli::parse_from([
+            "x",
+            "--connect",
+            "tls/router:7447",
+            "--tls-ca",
+            "ca.pem",
+            "--tls-cert",
+            "v.pem",
+            "--tls-key",
+            "v.key",
+        ])
+        .connect
+        .session();
+        let c = tls.zenoh_config().unwrap();
+        assert_eq!(
+            c.get_json("transport/link/tls/enable_mtls").unwrap(),
+            "true"
+        );
+        assert!(Cli::try_parse_from(["x", "--tls-cert", "v.pem"]).is_err());
+        // a file's mode is kept unless --mode is given
+        let file = Cli::parse_from(["x", "--config", "z.json5"])
+            .connect
+            .session();
+        assert_eq!(file.mode, None);
     }
 }

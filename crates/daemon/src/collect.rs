@@ -113,6 +113,29 @@ impl Sink for Collected {
 }
 
 impl Collected {
+    /// Puts what was collected when the Zenoh session is open; drops it (counted in `shared`
+    /// as `unconnected_dropped`) while it is not (client mode waiting for its router: the
+    /// motes added meanwhile get their tokens when it opens).
+    pub(crate) fn publish_or_drop(
+        &mut self,
+        connection: &crate::connection::Connection,
+        shared: &State,
+    ) {
+        match connection.outlets() {
+            Some(outlets) => self.publish(&outlets, shared),
+            None => {
+                let samples = self
+                    .items
+                    .iter()
+                    .filter(|(_, item)| !matches!(item, Item::Added | Item::Removed(_)))
+                    .count();
+                self.items.clear();
+                self.arena.clear();
+                shared.count_unconnected_dropped(samples as u64);
+            }
+        }
+    }
+
     /// Puts every item on Zenoh (in order) and counts the puts in `shared`.
     pub(crate) fn publish(&mut self, outlets: &Outlets, shared: &State) {
         let (mut ok, mut failed) = (0u64, 0u64);

@@ -40,6 +40,14 @@ pub enum ConfigError {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
+    /// What this process does: `both` (default: sources in, poses out), `forwarder` (sources
+    /// in, checked radio frames out on `lighthouse/gateway/<id>/frames`) or `tracker`
+    /// (forwarders' frames in, poses out).
+    pub role: Role,
+    /// The forwarder role's batching and buffering.
+    pub forwarder: ForwarderConfig,
+    /// The tracker role's forwarders.
+    pub tracker: TrackerRoleConfig,
     /// Which source feeds the daemon (`auto` = serial gateways if any are configured, else a
     /// replay if one is configured, else the built-in simulator).
     pub source: SourceKind,
@@ -76,6 +84,9 @@ pub struct Config {
 impl Default for Config {
     fn default() -> Self {
         Config {
+            role: Role::Both,
+            forwarder: ForwarderConfig::default(),
+            tracker: TrackerRoleConfig::default(),
             source: SourceKind::Auto,
             poses: None,
             gateways: Vec::new(),
@@ -91,6 +102,66 @@ impl Default for Config {
             ros2: None,
         }
     }
+}
+
+/// What a `lighthoused` process does (`role`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Role {
+    /// Sources in, tracking, poses out: one process (the default).
+    #[default]
+    Both,
+    /// A gateway host: serial (or simulator / replay) in, the decoded and checked radio frames
+    /// out on `<prefix>/gateway/<gateway-id>/frames`, plus each gateway's status. No tracking,
+    /// no poses file.
+    Forwarder,
+    /// The tracker: the forwarders' frames in (`tracker.forwarders`), duplicates of a radio
+    /// frame heard by several gateways dropped, poses out. No local source.
+    Tracker,
+}
+
+impl Role {
+    /// `both`, `forwarder` or `tracker`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Role::Both => "both",
+            Role::Forwarder => "forwarder",
+            Role::Tracker => "tracker",
+        }
+    }
+}
+
+/// `[forwarder]`: how a forwarder batches its frames and what it holds while no tracker
+/// listens.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ForwarderConfig {
+    /// A batch is put when it holds this many frames ...
+    pub batch_max_frames: usize,
+    /// ... or when its first frame is this old, milliseconds.
+    pub batch_max_delay_ms: u64,
+    /// Frames held per gateway while no tracker subscribes (Zenoh not connected, the tracker
+    /// down): beyond this the oldest are dropped and counted (`frames_dropped`).
+    pub buffer_frames: usize,
+}
+
+impl Default for ForwarderConfig {
+    fn default() -> Self {
+        ForwarderConfig {
+            batch_max_frames: 64,
+            batch_max_delay_ms: 5,
+            buffer_frames: 100_000,
+        }
+    }
+}
+
+/// `[tracker]`: the tracker role's inputs.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrackerRoleConfig {
+    /// The gateway ids of the forwarders to track (each is `<prefix>/gateway/<id>/frames`);
+    /// required with `role = "tracker"`.
+    pub forwarders: Vec<String>,
 }
 
 /// Which source feeds the daemon.
@@ -455,6 +526,17 @@ pub struct ZenohConfig {
     /// Publishers' congestion control: `auto` (block for a replay, drop otherwise), `drop`,
     /// `block`.
     pub congestion: Congestion,
+    /// TLS: the CA certificate (PEM) of the router's certificate.
+    pub tls_ca: Option<PathBuf>,
+    /// TLS: this daemon's certificate (PEM), for mutual TLS (with `tls_key`).
+    pub tls_cert: Option<PathBuf>,
+    /// TLS: this daemon's private key (PEM).
+    pub tls_key: Option<PathBuf>,
+    /// Client mode: the first wait before opening the session again when no router answers,
+    /// milliseconds (doubled after each failure up to `connect_retry_max_ms`).
+    pub connect_retry_initial_ms: u64,
+    /// Client mode: the longest wait between two attempts, milliseconds.
+    pub connect_retry_max_ms: u64,
 }
 
 impl From<checks::OutOfRange> for ConfigError {
@@ -476,6 +558,9 @@ impl ZenohConfig {
             listen: self.listen.clone(),
             connect: self.connect.clone(),
             multicast_scouting: self.multicast_scouting,
+            tls_ca: self.tls_ca.clone(),
+            tls_cert: self.tls_cert.clone(),
+            tls_key: self.tls_key.clone(),
         }
     }
 }
@@ -494,6 +579,11 @@ impl Default for ZenohConfig {
             liveliness_max_keys: 16_384,
             daemon_id: None,
             congestion: Congestion::Auto,
+            tls_ca: None,
+            tls_cert: None,
+            tls_key: None,
+            connect_retry_initial_ms: 250,
+            connect_retry_max_ms: 8_000,
         }
     }
 }
@@ -605,7 +695,7 @@ impl Config {
                 if self.gateways.is_empty() {
                     return value("source", "`serial` needs at least one [[gateway]]".into());
                 }
-                if self.poses.is_none() {
+                if self.poses.is_none() && self.role != Role::Forwarder {
                     return value(
                         "poses",
                         "a poses file is required for serial gateways".into(),
@@ -628,7 +718,7 @@ impl Config {
                     }
                     _ => {}
                 }
-                if self.poses.is_none() {
+                if self.poses.is_none() && self.role != Role::Forwarder {
                     return value("poses", "a poses file is required for a replay".into());
                 }
             }
@@ -803,6 +893,92 @@ impl Config {
         }
         if let Some(ros2) = &self.ros2 {
             ros2.validate(self.zenoh.liveliness_max_keys)?;
+        }
+        let f = &self.forwarder;
+        range_u(
+            "forwarder.batch_max_frames",
+            f.batch_max_frames as u64,
+            1,
+            lighthouse_proto::forward::MAX_BATCH_FRAMES as u64,
+        )?;
+        range_u(
+            "forwarder.batch_max_delay_ms",
+            f.batch_max_delay_ms,
+            0,
+            10_000,
+        )?;
+        range_u(
+            "forwarder.buffer_frames",
+            f.buffer_frames as u64,
+            1,
+            100_000_000,
+        )?;
+        let z = &self.zenoh;
+        range_u(
+            "zenoh.connect_retry_initial_ms",
+            z.connect_retry_initial_ms,
+            1,
+            3_600_000,
+        )?;
+        range_u(
+            "zenoh.connect_retry_max_ms",
+            z.connect_retry_max_ms,
+            1,
+            3_600_000,
+        )?;
+        if z.connect_retry_max_ms < z.connect_retry_initial_ms {
+            return value(
+                "zenoh.connect_retry_initial_ms",
+                "need connect_retry_initial_ms <= connect_retry_max_ms".into(),
+            );
+        }
+        if z.tls_cert.is_some() != z.tls_key.is_some() {
+            return value(
+                "zenoh.tls_cert",
+                "set both `tls_cert` and `tls_key`, or neither".into(),
+            );
+        }
+        match self.role {
+            Role::Tracker => {
+                if self.tracker.forwarders.is_empty() {
+                    return value(
+                        "tracker.forwarders",
+                        "`role = \"tracker\"` needs the gateway ids of its forwarders".into(),
+                    );
+                }
+                if self.poses.is_none() {
+                    return value("poses", "a poses file is required for the tracker".into());
+                }
+                if !self.gateways.is_empty() {
+                    return value(
+                        "role",
+                        "a tracker reads its forwarders, not [[gateway]] ports".into(),
+                    );
+                }
+            }
+            Role::Forwarder | Role::Both => {
+                if !self.tracker.forwarders.is_empty() {
+                    return value(
+                        "tracker.forwarders",
+                        format!(
+                            "only read with `role = \"tracker\"` (role is {})",
+                            self.role.as_str()
+                        ),
+                    );
+                }
+            }
+        }
+        let mut seen = std::collections::HashSet::new();
+        for id in &self.tracker.forwarders {
+            if !is_key_chunk(id) {
+                return value(
+                    "tracker.forwarders",
+                    format!("{id:?} is not a valid key chunk"),
+                );
+            }
+            if !seen.insert(id) {
+                return value("tracker.forwarders", format!("{id:?} is listed twice"));
+            }
         }
         Ok(())
     }

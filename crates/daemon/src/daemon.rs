@@ -15,10 +15,11 @@ use tracing::{debug, info, warn};
 use crate::MoteId;
 use crate::collect::Collected;
 use crate::config::Config;
+use crate::connection::Connection;
 use crate::launch::Prepared;
 use crate::pipeline::Pipeline;
 use crate::publish::Outlets;
-use crate::settings::{Settings, Times};
+use crate::settings::{Settings, Source, Times};
 use crate::sources::{self, Chunk};
 use crate::state::{GatewaySlot, State};
 use crate::stats::StatsSnapshot;
@@ -30,8 +31,9 @@ pub struct Daemon {
     stop: watch::Sender<bool>,
     engine: Option<JoinHandle<anyhow::Result<()>>>,
     housekeeping: Option<JoinHandle<()>>,
-    /// Closed by [`Daemon::shutdown`] once the engine and the housekeeping have ended.
-    outlets: Option<Arc<Outlets>>,
+    /// The Zenoh session's outlets (closed by [`Daemon::shutdown`] once the engine and the
+    /// housekeeping have ended).
+    connection: Arc<Connection>,
     sources: Vec<JoinHandle<()>>,
     sim_thread: Option<std::thread::JoinHandle<()>>,
     done: watch::Receiver<bool>,
@@ -67,6 +69,11 @@ impl Daemon {
     /// poses file, bad port list, zenoh endpoint in use...) is an error naming it.
     pub async fn start(config: Config) -> anyhow::Result<Daemon> {
         let settings = Settings::resolve(config)?;
+        if settings.role == crate::config::Role::Forwarder {
+            bail!(
+                "`role = \"forwarder\"` runs as `lighthoused::Forwarder` (or `lighthoused::run`)"
+            );
+        }
         // What can fail before anything runs (the simulator is built first: without a poses
         // file its stations' poses are used).
         let prepared = Prepared::new(&settings.source)?;
@@ -86,45 +93,97 @@ impl Daemon {
                 link: Arc::default(),
             });
         }
-        let shared = Arc::new(State::new(pipeline, gateways));
+        let shared = Arc::new(State::new(pipeline, gateways, settings.role));
 
-        let session = settings.zenoh.session().open().await?;
-        let gateway_names: Vec<String> = shared.gateways().iter().map(|g| g.name.clone()).collect();
-        let outlets = Outlets::declare(
-            session,
-            &settings.zenoh,
-            &settings.daemon_id,
-            &gateway_names,
-            shared.clone(),
-            settings.block,
-            settings.ros2.as_ref(),
-        )
-        .await?;
-        let outlets = Arc::new(outlets);
-        publish_station_poses(&shared, &outlets);
+        // The session: at once, or in client mode (no router yet) from a task that retries
+        // while the sources run.
+        let (stop, stop_rx) = watch::channel(false);
+        let connection = Arc::new(Connection::new());
+        let options = settings.zenoh.session();
+        // The tracker does not put its forwarders' gateway status (their own keys).
+        let gateway_names: Vec<String> = match settings.source {
+            Source::Forwarded(_) => Vec::new(),
+            _ => shared.gateways().iter().map(|g| g.name.clone()).collect(),
+        };
+        let outlet_spec = OutletSpec {
+            settings: settings.clone(),
+            gateway_names,
+        };
+        let client = crate::connection::is_client(&options);
+        let first = if client {
+            crate::connection::open_bounded(&options).await
+        } else {
+            options.open().await
+        };
+        let connector = match first {
+            Ok(session) => {
+                outlet_spec.install(session, &shared, &connection).await?;
+                None
+            }
+            Err(err) if client => {
+                warn!(
+                    cause = %err,
+                    "no zenoh router reachable: starting the sources, retrying the router in the background"
+                );
+                let (shared, connection, mut stop) =
+                    (shared.clone(), connection.clone(), stop_rx.clone());
+                let z = &settings.zenoh;
+                let (initial, max) = (
+                    Duration::from_millis(z.connect_retry_initial_ms),
+                    Duration::from_millis(z.connect_retry_max_ms),
+                );
+                Some(tokio::spawn(async move {
+                    loop {
+                        let Some(session) =
+                            crate::connection::open_with_retry(&options, initial, max, &mut stop)
+                                .await
+                        else {
+                            return;
+                        };
+                        match outlet_spec.install(session, &shared, &connection).await {
+                            Ok(()) => return,
+                            Err(err) => {
+                                warn!(cause = %format!("{err:#}"), "declaring on the new zenoh session failed, retrying")
+                            }
+                        }
+                    }
+                }))
+            }
+            Err(err) => return Err(err.into()),
+        };
 
         // One bounded queue per source: a flood on one gateway fills its own queue (and then
         // its serial buffer), never another's; the engine takes from them in turn.
-        let (stop, stop_rx) = watch::channel(false);
         let (senders, receivers): (Vec<_>, Vec<_>) = shared
             .gateways()
             .iter()
             .map(|_| mpsc::channel::<Chunk>(SOURCE_QUEUE_CHUNKS))
             .unzip();
-        let running = prepared.spawn(shared.gateways(), senders, &stop_rx)?;
+        let running = prepared.spawn(
+            shared.gateways(),
+            senders,
+            &stop_rx,
+            &connection,
+            &settings.zenoh.key_prefix,
+        )?;
 
         let (done_tx, done) = watch::channel(false);
         let times = settings.times;
-        let kept_outlets = outlets.clone();
+        let collect = CollectSpec {
+            angles: settings.zenoh.publish_angles,
+            ros2_frame: settings.ros2.as_ref().map(|r| r.frame_id.clone()),
+        };
         let housekeeping = tokio::spawn(housekeeping(
             shared.clone(),
-            outlets.clone(),
+            connection.clone(),
+            collect.clone(),
             stop_rx.clone(),
             times,
         ));
         let engine = tokio::spawn(engine(
             shared.clone(),
-            outlets,
+            connection.clone(),
+            collect,
             receivers,
             stop_rx,
             done_tx,
@@ -132,17 +191,20 @@ impl Daemon {
         ));
         info!(
             source = settings.source.kind(),
+            role = settings.role.as_str(),
             tracker = %settings.pipeline.tracking.tracker,
             daemon = %settings.daemon_id,
             "lighthoused started"
         );
+        let mut sources = running.tasks;
+        sources.extend(connector);
         Ok(Daemon {
             shared,
             stop,
             engine: Some(engine),
             housekeeping: Some(housekeeping),
-            outlets: Some(kept_outlets),
-            sources: running.tasks,
+            connection,
+            sources,
             sim_thread: running.thread,
             done,
             exit_at_end: settings.exit_at_end,
@@ -212,7 +274,7 @@ impl Daemon {
         if let Some(thread) = self.sim_thread.take() {
             let _ = tokio::task::spawn_blocking(move || thread.join()).await;
         }
-        let closed = match self.outlets.take().map(Arc::try_unwrap) {
+        let closed = match self.connection.take().map(Arc::try_unwrap) {
             Some(Ok(outlets)) => outlets.close().await,
             Some(Err(_)) => Err(anyhow!("the zenoh outlets are still in use at shutdown")),
             None => Ok(()),
@@ -267,7 +329,7 @@ pub(crate) const SOURCE_QUEUE_CHUNKS: usize = 4;
 /// Takes the next chunk from the sources in turn, starting after the one served last: each
 /// ready source gets one chunk per round, so a flooded gateway cannot delay another's motes.
 /// `Ready(None)` when every source has ended.
-fn poll_sources(
+pub(crate) fn poll_sources(
     receivers: &mut Vec<mpsc::Receiver<Chunk>>,
     next: &mut usize,
     cx: &mut std::task::Context<'_>,
@@ -307,13 +369,14 @@ const ROUND_CHUNKS: usize = 8;
 /// logged, so SIGTERM is honoured whatever the backlog). Timers live in [`housekeeping`].
 async fn engine(
     shared: Arc<State>,
-    outlets: Arc<Outlets>,
+    connection: Arc<Connection>,
+    collect: CollectSpec,
     mut receivers: Vec<mpsc::Receiver<Chunk>>,
     mut stop: watch::Receiver<bool>,
     done: watch::Sender<bool>,
     drain: Duration,
 ) -> anyhow::Result<()> {
-    let mut collected = Collected::new(outlets.publishes_angles()).ros2(outlets.ros2_frame_id());
+    let mut collected = collect.sink();
     let mut next = 0usize;
     let mut sources_open = !receivers.is_empty();
     if !sources_open {
@@ -322,7 +385,11 @@ async fn engine(
     }
     let process = |chunk: Chunk, collected: &mut Collected| {
         let mut p = shared.pipeline();
-        p.push(chunk.gateway, &chunk.bytes, chunk.host_ns, collected);
+        if chunk.forwarded {
+            p.push_forwarded(chunk.gateway, &chunk.bytes, collected);
+        } else {
+            p.push(chunk.gateway, &chunk.bytes, chunk.host_ns, collected);
+        }
     };
     loop {
         shared.set_engine_idle(true);
@@ -348,7 +415,7 @@ async fn engine(
                                 None => break,
                             }
                         }
-                        collected.publish(&outlets, &shared);
+                        collected.publish_or_drop(&connection, &shared);
                         shared.engine_round();
                         // Let the housekeeping and Zenoh tasks in between rounds.
                         tokio::task::yield_now().await;
@@ -375,7 +442,7 @@ async fn engine(
         while let Ok(chunk) = rx.try_recv() {
             if Instant::now() < deadline {
                 process(chunk, &mut collected);
-                collected.publish(&outlets, &shared);
+                collected.publish_or_drop(&connection, &shared);
             } else {
                 dropped_chunks += 1;
                 dropped_bytes += chunk.bytes.len() as u64;
@@ -397,8 +464,8 @@ async fn engine(
         let mut p = shared.pipeline();
         p.mote_statuses(sources::unix_ns(), &mut collected);
     }
-    collected.publish(&outlets, &shared);
-    publish_status(&shared, &outlets);
+    collected.publish_or_drop(&connection, &shared);
+    publish_status(&shared, &connection);
     Ok(())
 }
 
@@ -408,11 +475,12 @@ async fn engine(
 /// stops the pings and systemd restarts the daemon; a flood does not.
 async fn housekeeping(
     shared: Arc<State>,
-    outlets: Arc<Outlets>,
+    connection: Arc<Connection>,
+    collect: CollectSpec,
     mut stop: watch::Receiver<bool>,
     times: Times,
 ) {
-    let mut collected = Collected::new(outlets.publishes_angles()).ros2(outlets.ros2_frame_id());
+    let mut collected = collect.sink();
     let mut status = tokio::time::interval(times.status);
     let mut expire = tokio::time::interval(times.expire);
     let mut summary = tokio::time::interval(times.summary.unwrap_or(Duration::from_secs(3600)));
@@ -443,20 +511,76 @@ async fn housekeeping(
                     let mut p = shared.pipeline();
                     p.mote_statuses(sources::unix_ns(), &mut collected);
                 }
-                collected.publish(&outlets, &shared);
-                publish_status(&shared, &outlets);
+                collected.publish_or_drop(&connection, &shared);
+                publish_status(&shared, &connection);
             }
             _ = expire.tick() => {
                 {
                     let mut p = shared.pipeline();
                     p.expire(sources::unix_ns(), &mut collected);
                 }
-                collected.publish(&outlets, &shared);
+                collected.publish_or_drop(&connection, &shared);
             }
             _ = summary.tick(), if times.summary.is_some() => {
                 last_fixes = log_summary(&shared, last_fixes);
             }
         }
+    }
+}
+
+/// What the engine's and the housekeeping's sinks encode.
+#[derive(Clone)]
+struct CollectSpec {
+    /// `zenoh.publish_angles`.
+    angles: bool,
+    /// `[ros2]`'s frame id.
+    ros2_frame: Option<String>,
+}
+
+impl CollectSpec {
+    fn sink(&self) -> Collected {
+        Collected::new(self.angles).ros2(self.ros2_frame.as_deref())
+    }
+}
+
+/// What declaring the outlets on a new session takes.
+struct OutletSpec {
+    settings: Settings,
+    /// The gateways whose status this daemon puts.
+    gateway_names: Vec<String>,
+}
+
+impl OutletSpec {
+    /// Declares the outlets on `session`, installs them in `connection`, puts the stations'
+    /// poses and declares the tokens of the motes already tracked.
+    async fn install(
+        &self,
+        session: zenoh::Session,
+        shared: &Arc<State>,
+        connection: &Connection,
+    ) -> anyhow::Result<()> {
+        let s = &self.settings;
+        let outlets = Outlets::declare(
+            session.clone(),
+            &s.zenoh,
+            &s.daemon_id,
+            &self.gateway_names,
+            shared.clone(),
+            s.block,
+            s.ros2.as_ref(),
+        )
+        .await?;
+        let outlets = Arc::new(outlets);
+        publish_station_poses(shared, &outlets);
+        let motes: Vec<MoteId> = shared.pipeline().motes().collect();
+        for mote in motes {
+            if let Err(err) = outlets.add_mote(mote) {
+                warn!(mote = %mote, cause = %err, "cannot declare the mote's liveliness token");
+            }
+        }
+        connection.set(session, outlets);
+        shared.set_zenoh_connected(true);
+        Ok(())
     }
 }
 
@@ -475,7 +599,10 @@ fn publish_station_poses(shared: &State, outlets: &Outlets) {
     shared.count_published(ok, failed);
 }
 
-fn publish_status(shared: &State, outlets: &Outlets) {
+fn publish_status(shared: &State, connection: &Connection) {
+    let Some(outlets) = connection.outlets() else {
+        return;
+    };
     let snapshot = shared.snapshot();
     let daemon = serde_json::to_vec(&snapshot).unwrap_or_default();
     let gateways: Vec<Vec<u8>> = snapshot

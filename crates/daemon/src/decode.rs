@@ -89,49 +89,76 @@ impl GatewayDecoder {
         counters.bytes += bytes.len() as u64;
         let legacy_mote = self.legacy_mote;
         self.decoder.push_with_keys(bytes, keys, |event| {
-            // The hot case first: a sweep report of a framed frame (counted as `file` would).
-            if let Event::Report { sender, report } = event {
-                if let Some(mote) = mote_of(&sender) {
-                    counters.decoded_reports += 1;
-                    out(Decoded::Report {
-                        mote,
-                        lighthouse: report.lighthouse,
-                        axis: report.axis,
-                        sync_ticks: report.sync_ticks,
-                        sweep_ticks: report.sweep_ticks,
-                    });
-                }
-                return;
-            }
-            if event.is_gateway_frame() {
-                counters.frames += 1;
-            }
-            match event {
-                Event::Gateway(_) => counters.unknown_frames += 1,
-                Event::GatewayCrcError => counters.crc_errors += 1,
-                Event::GatewayFramingError(_) => counters.framing_errors += 1,
-                Event::RadioError { .. } | Event::Unaddressed { .. } => counters.radio_errors += 1,
-                Event::SecurityError { reason, .. } => match reason {
-                    host::SecurityReject::UnknownKey => counters.security_unknown_key += 1,
-                    host::SecurityReject::BadMic => counters.security_bad_mic += 1,
-                },
-                Event::Legacy { .. } | Event::LegacyImu { .. } => {
-                    file(legacy_mote, &event, counters, &mut out);
-                }
-                Event::Frame { sender, .. }
-                | Event::Report { sender, .. }
-                | Event::Imu { sender, .. }
-                | Event::StationInfo { sender, .. }
-                | Event::UnknownRecord { sender, .. }
-                | Event::RecordError { sender, .. } => {
-                    // The records of a frame without a source address are not filed: the frame
-                    // counted once, as a radio error.
-                    if let Some(mote) = mote_of(&sender) {
-                        file(mote, &event, counters, &mut out);
-                    }
-                }
-            }
+            on_event(event, legacy_mote, counters, &mut out)
         });
+    }
+
+    /// Feeds one forwarded radio frame (already out of its serial framing, checked by the
+    /// forwarder): counted as one gateway frame, then decoded as [`Self::push`] decodes a `'P'`
+    /// frame's PSDU.
+    pub(crate) fn push_sniffed(
+        &mut self,
+        sniffed: lighthouse_proto::gateway::SnifferFrame<'_>,
+        keys: &impl host::Keys,
+        counters: &mut PipelineCounters,
+        mut out: impl FnMut(Decoded),
+    ) {
+        let legacy_mote = self.legacy_mote;
+        self.decoder.push_sniffed(sniffed, keys, |event| {
+            on_event(event, legacy_mote, counters, &mut out)
+        });
+    }
+}
+
+/// Counts one event of the host decoder and passes on what the pipeline tracks.
+#[inline]
+fn on_event(
+    event: Event<'_>,
+    legacy_mote: MoteId,
+    counters: &mut PipelineCounters,
+    out: &mut impl FnMut(Decoded),
+) {
+    // The hot case first: a sweep report of a framed frame (counted as `file` would).
+    if let Event::Report { sender, report } = event {
+        if let Some(mote) = mote_of(&sender) {
+            counters.decoded_reports += 1;
+            out(Decoded::Report {
+                mote,
+                lighthouse: report.lighthouse,
+                axis: report.axis,
+                sync_ticks: report.sync_ticks,
+                sweep_ticks: report.sweep_ticks,
+            });
+        }
+        return;
+    }
+    if event.is_gateway_frame() {
+        counters.frames += 1;
+    }
+    match event {
+        Event::Gateway(_) => counters.unknown_frames += 1,
+        Event::GatewayCrcError => counters.crc_errors += 1,
+        Event::GatewayFramingError(_) => counters.framing_errors += 1,
+        Event::RadioError { .. } | Event::Unaddressed { .. } => counters.radio_errors += 1,
+        Event::SecurityError { reason, .. } => match reason {
+            host::SecurityReject::UnknownKey => counters.security_unknown_key += 1,
+            host::SecurityReject::BadMic => counters.security_bad_mic += 1,
+        },
+        Event::Legacy { .. } | Event::LegacyImu { .. } => {
+            file(legacy_mote, &event, counters, out);
+        }
+        Event::Frame { sender, .. }
+        | Event::Report { sender, .. }
+        | Event::Imu { sender, .. }
+        | Event::StationInfo { sender, .. }
+        | Event::UnknownRecord { sender, .. }
+        | Event::RecordError { sender, .. } => {
+            // The records of a frame without a source address are not filed: the frame
+            // counted once, as a radio error.
+            if let Some(mote) = mote_of(&sender) {
+                file(mote, &event, counters, out);
+            }
+        }
     }
 }
 

@@ -42,6 +42,8 @@ pub(crate) enum Prepared {
         /// Its rows as gateway bytes.
         rows: Vec<lighthouse_data::EncodedRow>,
     },
+    /// The tracker role: its forwarders' gateway ids.
+    Forwarded(Vec<String>),
     /// A capture of gateway bytes (opened when it runs).
     Capture {
         /// The replay's settings.
@@ -95,6 +97,7 @@ impl Prepared {
                     record: sources::open_record_for(s.record.as_deref(), s.record_best_effort)?,
                 })))
             }
+            Source::Forwarded(ids) => Ok(Prepared::Forwarded(ids.clone())),
             Source::Replay(r) => match &r.input {
                 ReplayInput::AngleLog(path) => {
                     let log = lighthouse_data::read_angle_log(path)
@@ -157,6 +160,17 @@ impl Prepared {
                     })
                     .collect()
             }
+            // One slot per forwarder: each its own decoder, so its frame index and counters
+            // are its own; duplicates across them are dropped by the mote table.
+            Prepared::Forwarded(ids) => ids
+                .iter()
+                .map(|id| SlotSpec {
+                    name: id.clone(),
+                    path: format!("forwarder {id}"),
+                    legacy_mote: crate::config::GatewayConfig::default().legacy_mote_id,
+                    check_fcs: false,
+                })
+                .collect(),
             Prepared::AngleLog { replay, path, .. } | Prepared::Capture { replay, path } => {
                 vec![SlotSpec {
                     name: "replay".into(),
@@ -175,6 +189,8 @@ impl Prepared {
         slots: &[GatewaySlot],
         senders: Vec<mpsc::Sender<Chunk>>,
         stop: &watch::Receiver<bool>,
+        connection: &crate::connection::Connection,
+        key_prefix: &str,
     ) -> anyhow::Result<Running> {
         let mut running = Running {
             tasks: Vec::new(),
@@ -209,6 +225,18 @@ impl Prepared {
                     sources::simulator(*run, outlets, stop.clone())
                         .context("cannot start the simulator thread")?,
                 );
+            }
+            Prepared::Forwarded(ids) => {
+                for (i, id) in ids.into_iter().enumerate() {
+                    running.tasks.push(tokio::spawn(sources::forwarded(
+                        i,
+                        lighthouse_api::keys::gateway_frames(key_prefix, &id),
+                        slots[i].link.clone(),
+                        next()?,
+                        connection.session(),
+                        stop.clone(),
+                    )));
+                }
             }
             Prepared::AngleLog { replay, rows, .. } => {
                 running.tasks.push(tokio::spawn(sources::replay_angle_log(

@@ -49,10 +49,12 @@
 mod admission;
 mod collect;
 pub mod config;
+mod connection;
 mod daemon;
 mod decode;
 pub mod encode;
 pub mod events;
+mod forward;
 mod json;
 mod launch;
 pub mod mote_keys;
@@ -70,6 +72,16 @@ mod table;
 
 pub use config::{Config, ConfigError};
 pub use daemon::{Daemon, run};
+pub use forward::Forwarder;
+
+/// Runs a forwarder (`role = "forwarder"`, see [`Forwarder`]) until `shutdown` resolves, with
+/// systemd notification; `main` calls it for that role, [`run`] for the others.
+pub async fn run_forwarder(
+    config: Config,
+    shutdown: impl std::future::Future<Output = ()> + Send,
+) -> anyhow::Result<()> {
+    forward::run(config, shutdown).await
+}
 pub use events::{AnglesEvent, Name, PoseEvent};
 pub use lighthouse_api::Ros2Stats;
 pub use lighthouse_api::{AnglesSample, MoteStatusSample, PoseSample, StationInfoSample};

@@ -76,6 +76,32 @@ struct Cli {
     #[arg(long, env = "LIGHTHOUSED_LOG")]
     log: Option<String>,
     /// Print the effective configuration as TOML and exit.
+    /// `both` (default), `forwarder` or `tracker` (the `role` key).
+    #[arg(long, env = "LIGHTHOUSED_ROLE", value_parser = parse_role)]
+    role: Option<lighthoused::config::Role>,
+    /// The tracker role: the forwarders' gateway ids (`tracker.forwarders`).
+    #[arg(
+        long = "forwarder",
+        env = "LIGHTHOUSED_FORWARDERS",
+        value_delimiter = ','
+    )]
+    forwarders: Vec<String>,
+    /// Names of the `--gateway` ports, in order (`gateway.name`; the forwarder's gateway ids).
+    #[arg(
+        long = "gateway-name",
+        env = "LIGHTHOUSED_GATEWAY_NAMES",
+        value_delimiter = ','
+    )]
+    gateway_names: Vec<String>,
+    /// TLS: the CA certificate of the router (`zenoh.tls_ca`).
+    #[arg(long, env = "LIGHTHOUSED_TLS_CA")]
+    tls_ca: Option<PathBuf>,
+    /// TLS: this daemon's certificate (`zenoh.tls_cert`).
+    #[arg(long, env = "LIGHTHOUSED_TLS_CERT", requires = "tls_key")]
+    tls_cert: Option<PathBuf>,
+    /// TLS: this daemon's private key (`zenoh.tls_key`).
+    #[arg(long, env = "LIGHTHOUSED_TLS_KEY", requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
     #[arg(long)]
     print_config: bool,
 }
@@ -84,6 +110,9 @@ fn parse_source(s: &str) -> Result<SourceKind, String> {
     toml_enum(s)
 }
 fn parse_mode(s: &str) -> Result<ZenohMode, String> {
+    toml_enum(s)
+}
+fn parse_role(s: &str) -> Result<lighthoused::config::Role, String> {
     toml_enum(s)
 }
 fn parse_format(s: &str) -> Result<LogFormat, String> {
@@ -117,6 +146,24 @@ impl Cli {
                     ..GatewayConfig::default()
                 })
                 .collect();
+        }
+        for (g, name) in config.gateways.iter_mut().zip(&self.gateway_names) {
+            g.name = Some(name.clone());
+        }
+        if let Some(role) = self.role {
+            config.role = role;
+        }
+        if !self.forwarders.is_empty() {
+            config.tracker.forwarders = self.forwarders.clone();
+        }
+        if let Some(p) = &self.tls_ca {
+            config.zenoh.tls_ca = Some(p.clone());
+        }
+        if let Some(p) = &self.tls_cert {
+            config.zenoh.tls_cert = Some(p.clone());
+        }
+        if let Some(p) = &self.tls_key {
+            config.zenoh.tls_key = Some(p.clone());
         }
         if let Some(baud) = self.baud {
             config.gateways.iter_mut().for_each(|g| g.baud = baud);
@@ -252,8 +299,15 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    match runtime.block_on(lighthoused::run(config, shutdown_signal())) {
-        Ok(_) => ExitCode::SUCCESS,
+    let result = if config.role == lighthoused::config::Role::Forwarder {
+        runtime.block_on(lighthoused::run_forwarder(config, shutdown_signal()))
+    } else {
+        runtime
+            .block_on(lighthoused::run(config, shutdown_signal()))
+            .map(drop)
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
             eprintln!("lighthoused: {err:#}");
             ExitCode::FAILURE

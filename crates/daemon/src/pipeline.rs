@@ -67,6 +67,16 @@ pub trait Sink {
 
 pub use crate::mote_view::CLOCK_LOCK_STD_PPM;
 
+/// Adds to a gateway's decode counters its share of the change `before -> after` of the
+/// totals (the decoder counts into the totals).
+fn share_counters(g: &mut GatewayCounters, before: &PipelineCounters, after: &PipelineCounters) {
+    g.frames += after.frames - before.frames;
+    g.crc_errors += after.crc_errors - before.crc_errors;
+    g.framing_errors += after.framing_errors - before.framing_errors;
+    g.radio_errors += after.radio_errors - before.radio_errors;
+    g.reports += after.decoded_reports - before.decoded_reports;
+}
+
 pub use crate::mote_view::{LatestAngle, MOTE_RECENT_S, MoteState};
 
 /// One gateway's decoder (its name is `Pipeline::gateway_names` at the same index).
@@ -74,6 +84,8 @@ struct Gateway {
     decoder: GatewayDecoder,
     /// The decode counters of this gateway's bytes.
     counters: GatewayCounters,
+    /// A forwarded slot: the forwarder's epoch and the index of the frame expected next.
+    forward_next: Option<(u32, u32)>,
 }
 
 /// The whole host pipeline for one daemon (any number of gateways, one mote table).
@@ -204,6 +216,7 @@ impl Pipeline {
         self.gateways.push(Gateway {
             decoder: GatewayDecoder::new(legacy_mote, check_fcs),
             counters: GatewayCounters::default(),
+            forward_next: None,
         });
         self.gateways.len() - 1
     }
@@ -226,14 +239,71 @@ impl Pipeline {
             .push(bytes, &*self.security.keyring, &mut self.counters, |d| {
                 decoded.push(d)
             });
-        // This gateway's share of the decode counters (the decoder counts into the totals).
-        let after = &self.counters;
-        let g = &mut gw.counters;
-        g.frames += after.frames - before.frames;
-        g.crc_errors += after.crc_errors - before.crc_errors;
-        g.framing_errors += after.framing_errors - before.framing_errors;
-        g.radio_errors += after.radio_errors - before.radio_errors;
-        g.reports += after.decoded_reports - before.decoded_reports;
+        share_counters(&mut gw.counters, &before, &self.counters);
+        self.file_decoded(gateway, host_unix_ns, &mut decoded, sink);
+        self.decoded = decoded;
+    }
+
+    /// Feeds one batch a forwarder put on `<prefix>/gateway/<id>/frames`
+    /// ([`lighthouse_proto::forward`]) as gateway `gateway`'s input: each radio frame decoded
+    /// as if its `'P'` frame had been read here, at the forwarder's read time. A batch that does
+    /// not parse is counted (`forwarded_malformed`) and dropped; frames skipped in the
+    /// forwarder's frame index are counted lost (`forwarded_lost`; a new epoch, a forwarder
+    /// restart, starts the index again).
+    pub fn push_forwarded(&mut self, gateway: usize, batch: &[u8], sink: &mut impl Sink) {
+        let Some(gw) = self.gateways.get_mut(gateway) else {
+            return;
+        };
+        let batch = match lighthouse_proto::forward::Batch::new_checked(batch) {
+            Ok(batch) => batch,
+            Err(_) => {
+                self.counters.forwarded_malformed += 1;
+                gw.counters.framing_errors += 1;
+                return;
+            }
+        };
+        self.counters.forwarded_batches += 1;
+        let (epoch, first) = (batch.epoch(), batch.first_frame());
+        if let Some((e, next)) = gw.forward_next
+            && e == epoch
+            && first > next
+        {
+            self.counters.forwarded_lost += u64::from(first - next);
+        }
+        gw.forward_next = Some((epoch, first.wrapping_add(u32::from(batch.count()))));
+        let mut decoded = std::mem::take(&mut self.decoded);
+        for frame in batch.frames() {
+            let Some(gw) = self.gateways.get_mut(gateway) else {
+                break;
+            };
+            decoded.clear();
+            let before = self.counters;
+            self.counters.forwarded_frames += 1;
+            self.counters.bytes += frame.psdu.len() as u64;
+            let sniffed = lighthouse_proto::gateway::SnifferFrame {
+                gateway_addr: frame.gateway_addr,
+                psdu: frame.psdu,
+                channel: frame.channel,
+            };
+            gw.decoder
+                .push_sniffed(sniffed, &*self.security.keyring, &mut self.counters, |d| {
+                    decoded.push(d)
+                });
+            share_counters(&mut gw.counters, &before, &self.counters);
+            self.file_decoded(gateway, frame.host_ns, &mut decoded, sink);
+        }
+        self.decoded = decoded;
+    }
+
+    /// Tracks the items decoded from gateway `gateway` at `host_unix_ns`: drops the records of
+    /// duplicate and unauthentic frames, files the reports and station infos.
+    fn file_decoded(
+        &mut self,
+        gateway: usize,
+        host_unix_ns: u64,
+        decoded: &mut Vec<Decoded>,
+        sink: &mut impl Sink,
+    ) {
         // Whether the records of the current frame are dropped (a duplicate frame), and the
         // sequence number of a frame from a mote not tracked yet (marked seen if it is admitted
         // by one of the frame's reports).
@@ -300,7 +370,6 @@ impl Pipeline {
         {
             m.seqs.accept(seq, 0, self.dedupe_window_ns);
         }
-        self.decoded = decoded;
     }
 
     /// Whether a framed frame from `mote` may be tracked, by the security policy: a secured one

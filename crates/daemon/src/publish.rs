@@ -53,7 +53,6 @@ pub(crate) struct Outlets {
     /// `<prefix>/base`, declared once.
     base_ke: KeyExpr<'static>,
     prefix: String,
-    publish_angles: bool,
     liveliness: bool,
     tokens: Mutex<HashMap<MoteId, LivelinessToken>>,
     /// Every mote a token was ever declared for, and how many may be.
@@ -147,7 +146,6 @@ impl Outlets {
             motes_ke,
             base_ke,
             prefix,
-            publish_angles: config.publish_angles,
             liveliness: config.liveliness,
             tokens: Mutex::new(HashMap::new()),
             token_keys: Mutex::new(std::collections::HashSet::new()),
@@ -239,11 +237,6 @@ impl Outlets {
         self.put(&self.motes_ke, format_args!("{mote}/pose"), json)
     }
 
-    /// `header.frame_id` of the ROS 2 poses; `None` when `[ros2]` is off.
-    pub(crate) fn ros2_frame_id(&self) -> Option<&str> {
-        self.ros2.as_ref().map(|r| r.frame_id())
-    }
-
     /// Puts an encoded ROS 2 pose ([`crate::ros2::encode_pose`]) of `mote` with its attachment
     /// (counted in [`Outlets::ros2_stats`]); nothing when `[ros2]` is off.
     pub(crate) fn ros2_pose(&self, mote: MoteId, cdr: &[u8]) {
@@ -271,11 +264,6 @@ impl Outlets {
     /// Puts a mote status sample; false when the put failed.
     pub(crate) fn mote_status(&self, mote: MoteId, json: &[u8]) -> bool {
         self.put(&self.motes_ke, format_args!("{mote}/status"), json)
-    }
-
-    /// Whether measurements are published (`zenoh.publish_angles`).
-    pub(crate) fn publishes_angles(&self) -> bool {
-        self.publish_angles
     }
 
     /// Puts a measurement (the engine's sink encodes one only when [`Self::publishes_angles`]);

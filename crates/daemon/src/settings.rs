@@ -21,6 +21,8 @@ pub enum Source {
     Simulator(SimulatorSettings),
     /// A recording replayed.
     Replay(ReplaySettings),
+    /// The tracker role: the batches of these forwarders (gateway ids), from Zenoh.
+    Forwarded(Vec<String>),
 }
 
 impl Source {
@@ -30,6 +32,7 @@ impl Source {
             Source::Serial(_) => "serial",
             Source::Simulator(_) => "simulator",
             Source::Replay(_) => "replay",
+            Source::Forwarded(_) => "forwarded",
         }
     }
 }
@@ -126,6 +129,10 @@ pub struct Times {
 /// Everything the daemon runs with.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Settings {
+    /// `role`.
+    pub role: crate::config::Role,
+    /// `[forwarder]` (the forwarder role).
+    pub forwarder: crate::config::ForwarderConfig,
     /// The source.
     pub source: Source,
     /// The poses file (the simulator's own stations when unset).
@@ -179,6 +186,9 @@ impl Settings {
             pipeline.security.keyring = std::sync::Arc::new(keyring);
         }
         let source = match kind {
+            _ if config.role == crate::config::Role::Tracker => {
+                Source::Forwarded(config.tracker.forwarders.clone())
+            }
             SourceKind::Serial => Source::Serial(
                 config
                     .gateways
@@ -238,9 +248,11 @@ impl Settings {
         let exit_at_end = match &source {
             Source::Replay(r) => r.exit_at_end,
             Source::Simulator(s) => s.duration.is_some(),
-            Source::Serial(_) => false,
+            Source::Serial(_) | Source::Forwarded(_) => false,
         };
         Ok(Settings {
+            role: config.role,
+            forwarder: config.forwarder.clone(),
             block: config.zenoh.congestion.blocks(kind),
             daemon_id: config.zenoh.daemon_id.clone().unwrap_or_else(host_name),
             times: Times::of(&config),

@@ -25,6 +25,8 @@ pub(crate) struct Chunk {
     pub bytes: Vec<u8>,
     /// Host time of the read, UNIX ns.
     pub host_ns: u64,
+    /// `bytes` is a forwarder's batch ([`lighthouse_proto::forward`]), not serial bytes.
+    pub forwarded: bool,
 }
 
 /// Host time now, UNIX ns.
@@ -119,7 +121,7 @@ pub(crate) async fn serial_gateway(
                             warn!(cause = %err, "recording failed, disabled");
                             record = None;
                         }
-                        if tx.send(Chunk { gateway: index, bytes, host_ns: unix_ns() }).await.is_err() {
+                        if tx.send(Chunk { gateway: index, bytes, host_ns: unix_ns(), forwarded: false }).await.is_err() {
                             return;
                         }
                     }
@@ -220,6 +222,7 @@ pub(crate) fn simulator(
                         gateway,
                         bytes,
                         host_ns,
+                        forwarded: false,
                     };
                     if tx.blocking_send(msg).is_err() {
                         break 'run;
@@ -277,6 +280,7 @@ pub(crate) async fn replay_capture(
                 gateway: index,
                 bytes: buf,
                 host_ns: unix_ns(),
+                forwarded: false,
             })
             .await
             .is_err()
@@ -328,6 +332,7 @@ pub(crate) async fn replay_angle_log(
                 gateway: index,
                 bytes,
                 host_ns: unix_ns(),
+                forwarded: false,
             })
             .await
             .is_err()
@@ -337,4 +342,58 @@ pub(crate) async fn replay_angle_log(
     }
     link.connected.store(false, Ordering::Relaxed);
     info!(rows = rows.len(), "angle log replay finished");
+}
+
+/// The tracker role's source for one forwarder: once the Zenoh session is open, subscribes to
+/// `key` (`<prefix>/gateway/<id>/frames`) and sends each batch to the engine, until `stop`.
+/// Zenoh's subscriber queue holds what arrives while the engine is busy; when it is full the
+/// router's reliable link applies back-pressure to the forwarder (which puts with `Block`).
+#[tracing::instrument(name = "forwarded", skip_all, fields(key = %key))]
+pub(crate) async fn forwarded(
+    index: usize,
+    key: String,
+    link: Arc<GatewayLink>,
+    tx: mpsc::Sender<Chunk>,
+    mut session: watch::Receiver<Option<zenoh::Session>>,
+    mut stop: watch::Receiver<bool>,
+) {
+    let session = tokio::select! {
+        _ = stop.changed() => return,
+        s = session.wait_for(Option::is_some) => match s {
+            Ok(s) => s.clone(),
+            Err(_) => return,
+        },
+    };
+    let Some(session) = session else {
+        return;
+    };
+    let subscriber = match session.declare_subscriber(key.as_str()).await {
+        Ok(s) => s,
+        Err(err) => {
+            link.failures.fetch_add(1, Ordering::Relaxed);
+            warn!(cause = %err, "cannot subscribe to the forwarder's frames");
+            return;
+        }
+    };
+    link.opens.fetch_add(1, Ordering::Relaxed);
+    link.connected.store(true, Ordering::Relaxed);
+    info!("subscribed to the forwarder's frames");
+    loop {
+        tokio::select! {
+            _ = stop.changed() => break,
+            sample = subscriber.recv_async() => match sample {
+                Ok(sample) => {
+                    let bytes = sample.payload().to_bytes().into_owned();
+                    link.bytes_read.fetch_add(bytes.len() as u64, Ordering::Relaxed);
+                    let chunk = Chunk { gateway: index, bytes, host_ns: unix_ns(), forwarded: true };
+                    if tx.send(chunk).await.is_err() {
+                        break;
+                    }
+                }
+                Err(_) => break,
+            },
+        }
+    }
+    link.connected.store(false, Ordering::Relaxed);
+    let _ = subscriber.undeclare().await;
 }

@@ -40,11 +40,21 @@ pub(crate) struct State {
     tokens_refused: AtomicU64,
     /// The ROS 2 outlet's counters as of the last publishing round (`[ros2]` on).
     ros2: Mutex<Option<lighthouse_api::Ros2Stats>>,
+    /// `role` as the status says it.
+    role: &'static str,
+    /// Whether the Zenoh session is open.
+    zenoh_connected: AtomicBool,
+    /// Samples dropped because it was not.
+    unconnected_dropped: AtomicU64,
 }
 
 impl State {
     /// The state of a daemon starting now.
-    pub(crate) fn new(pipeline: Pipeline, gateways: Vec<GatewaySlot>) -> State {
+    pub(crate) fn new(
+        pipeline: Pipeline,
+        gateways: Vec<GatewaySlot>,
+        role: crate::config::Role,
+    ) -> State {
         State {
             pipeline: Mutex::new(pipeline),
             gateways,
@@ -59,7 +69,21 @@ impl State {
             tokens: AtomicU64::new(0),
             tokens_refused: AtomicU64::new(0),
             ros2: Mutex::new(None),
+            role: role.as_str(),
+            zenoh_connected: AtomicBool::new(false),
+            unconnected_dropped: AtomicU64::new(0),
         }
+    }
+
+    /// The Zenoh session is open (`true`) or not yet.
+    pub(crate) fn set_zenoh_connected(&self, connected: bool) {
+        self.zenoh_connected.store(connected, Ordering::Relaxed);
+    }
+
+    /// Counts samples dropped because the Zenoh session was not open.
+    pub(crate) fn count_unconnected_dropped(&self, samples: u64) {
+        self.unconnected_dropped
+            .fetch_add(samples, Ordering::Relaxed);
     }
 
     /// The pipeline, locked. A holder that panicked left it as it was between two calls of
@@ -160,6 +184,9 @@ impl State {
             liveliness_refused: self.tokens_refused.load(Ordering::Relaxed),
             shutdown_dropped_bytes: self.shutdown_dropped_bytes.load(Ordering::Relaxed),
             ros2: *self.ros2.lock().unwrap_or_else(|p| p.into_inner()),
+            role: self.role.to_string(),
+            zenoh_connected: self.zenoh_connected.load(Ordering::Relaxed),
+            unconnected_dropped: self.unconnected_dropped.load(Ordering::Relaxed),
         }
     }
 }

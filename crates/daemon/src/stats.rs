@@ -15,6 +15,12 @@ pub struct GatewayLink {
     pub failures: AtomicU64,
     /// Whether the port is open now.
     pub connected: AtomicBool,
+    /// The forwarder role: frames put on `<prefix>/gateway/<name>/frames`.
+    pub forwarded: AtomicU64,
+    /// The forwarder role: frames dropped from the full buffer.
+    pub forward_dropped: AtomicU64,
+    /// The forwarder role: frames held now.
+    pub forward_buffered: AtomicU64,
 }
 
 impl GatewayLink {
@@ -33,6 +39,9 @@ impl GatewayLink {
             framing_errors: decoded.framing_errors,
             radio_errors: decoded.radio_errors,
             reports: decoded.reports,
+            forwarded: self.forwarded.load(Ordering::Relaxed),
+            forward_dropped: self.forward_dropped.load(Ordering::Relaxed),
+            forward_buffered: self.forward_buffered.load(Ordering::Relaxed),
         }
     }
 }

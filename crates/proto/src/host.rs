@@ -281,6 +281,17 @@ impl Decoder {
             Err(error) => sink(Event::GatewayFramingError(error)),
         });
     }
+    /// The events of one sniffed PSDU that arrived already unframed (a forwarded frame,
+    /// `lighthouse_proto::forward`): the radio parser and the security check as [`Self::push`]
+    /// runs them on a `'P'` frame, without the serial stream.
+    pub fn push_sniffed(
+        &mut self,
+        sniffed: SnifferFrame<'_>,
+        keys: &impl Keys,
+        mut sink: impl FnMut(Event<'_>),
+    ) {
+        sniffed_events(sniffed, self.fcs, keys, &mut self.scratch, &mut sink);
+    }
 }
 
 /// The events of one sniffed PSDU.

@@ -3,6 +3,7 @@
 #![deny(unsafe_code)]
 #![deny(missing_docs)]
 
+pub mod forward;
 pub mod gateway;
 pub mod host;
 pub mod legacy;

@@ -126,6 +126,8 @@ impl Aggregator {
                 self.motes.entry(id.to_string()).or_default().alive = !event.delete;
             }
             _ if event.delete => {}
+            // a forwarder's binary batches: not status
+            Key::GatewayFrames(_) => {}
             Key::DaemonStatus(id) => match parse_daemon(&event.payload) {
                 Ok(obs) => match self.daemons.get_mut(&id) {
                     Some(seen) => seen.update(at, obs),

@@ -46,9 +46,13 @@ pub struct Args {
     /// Zenoh configuration file (JSON5); `--connect` is applied on top of it.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Zenoh mode: `peer` or `client` (client needs a router in `--connect`).
-    #[arg(long, default_value = "peer")]
-    pub mode: Mode,
+    /// Zenoh mode: `peer` or `client` (client needs a router in `--connect`). Default: the
+    /// `--config` file's, or peer without one.
+    #[arg(long)]
+    pub mode: Option<Mode>,
+    /// TLS client options, as `lighthouse sub`'s.
+    #[command(flatten)]
+    pub tls: crate::connect::TlsArgs,
     /// The daemon's key prefix (`zenoh.key_prefix`).
     #[arg(long, default_value = lighthouse_api::keys::DEFAULT_PREFIX)]
     pub prefix: String,
@@ -305,10 +309,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let session_options = SessionOptions {
         config_file: args.config.clone(),
-        mode: Some(args.mode),
+        mode: args.mode.or(args.config.is_none().then_some(Mode::Peer)),
         listen: Vec::new(),
         connect: args.connect.clone(),
         multicast_scouting: (!args.connect.is_empty()).then_some(false),
+        tls_ca: args.tls.ca.clone(),
+        tls_cert: args.tls.cert.clone(),
+        tls_key: args.tls.key.clone(),
     };
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()

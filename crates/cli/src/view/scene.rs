@@ -396,7 +396,9 @@ impl Scene {
                         self.daemons.insert(name, (now_s, status));
                     }
                 }),
-            Some(Key::GatewayStatus(_)) | Some(Key::Alive(_)) => Ok(()),
+            Some(Key::GatewayStatus(_)) | Some(Key::GatewayFrames(_)) | Some(Key::Alive(_)) => {
+                Ok(())
+            }
             None => {
                 self.counters.other_keys += 1;
                 Ok(())

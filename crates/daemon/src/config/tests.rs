@@ -64,6 +64,31 @@ fn the_shipped_config_file_parses() {
 }
 
 #[test]
+fn roles_check_their_inputs() {
+    let fwd = Config::from_toml_str(
+        "role = \"forwarder\"\n[[gateway]]\nname = \"gw1\"\npath = \"/dev/ttyUSB0\"\n",
+    )
+    .unwrap();
+    assert_eq!(fwd.role, Role::Forwarder);
+    let err = Config::from_toml_str("role = \"tracker\"\nposes = \"p.json\"\n").unwrap_err();
+    assert!(err.to_string().contains("tracker.forwarders"), "{err}");
+    let err = Config::from_toml_str(
+        "role = \"tracker\"\nposes = \"p.json\"\n[tracker]\nforwarders = [\"a/b\"]\n",
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("key chunk"), "{err}");
+    let err = Config::from_toml_str("[tracker]\nforwarders = [\"gw1\"]\n").unwrap_err();
+    assert!(err.to_string().contains("only read"), "{err}");
+    let ok = Config::from_toml_str(
+        "role = \"tracker\"\nposes = \"p.json\"\n[tracker]\nforwarders = [\"gw1\", \"gw2\"]\n",
+    )
+    .unwrap();
+    assert_eq!(ok.tracker.forwarders, ["gw1", "gw2"]);
+    let err = Config::from_toml_str("[zenoh]\ntls_cert = \"c.pem\"\n").unwrap_err();
+    assert!(err.to_string().contains("tls_key"), "{err}");
+}
+
+#[test]
 fn replay_needs_exactly_one_recording() {
     let err = Config::from_toml_str("source = \"replay\"\nposes = \"p.json\"\n").unwrap_err();
     assert!(err.to_string().contains("replay"), "{err}");
@@ -105,6 +130,11 @@ const NUMERIC_KEYS: &[(&str, &str, bool)] = &[
     ("gateway", "retry_initial_ms", true),
     ("gateway", "retry_max_ms", true),
     ("ros2", "domain_id", true),
+    ("forwarder", "batch_max_frames", true),
+    ("forwarder", "batch_max_delay_ms", true),
+    ("forwarder", "buffer_frames", true),
+    ("zenoh", "connect_retry_initial_ms", true),
+    ("zenoh", "connect_retry_max_ms", true),
 ];
 
 /// Values that break naive code: infinities, NaN, zero, negative, tiny, huge.

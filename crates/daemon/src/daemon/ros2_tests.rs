@@ -102,7 +102,7 @@ async fn ros2_poses_carry_rmw_zenoh_keys_attachments_and_tokens() {
         assert_eq!(t.kind(), SampleKind::Put);
         token_keys.insert(t.key_expr().to_string());
     }
-    let zid = daemon.outlets.as_ref().unwrap().session_zid();
+    let zid = daemon.connection.outlets().unwrap().session_zid();
     let node = ros2::NodeIdentity {
         domain: 7,
         zid,
@@ -170,7 +170,7 @@ async fn ros2_poses_carry_rmw_zenoh_keys_attachments_and_tokens() {
 
     // By hand: a mote that leaves and comes back keeps its GID and its sequence; one more new
     // mote than the cap allows is published without a token.
-    let outlets = daemon.outlets.clone().unwrap();
+    let outlets = daemon.connection.outlets().unwrap();
     let (back, beyond) = (MoteId::Extended(0x77), MoteId::Extended(0x78));
     let sent = tokio::task::spawn_blocking(move || {
         outlets.add_mote(back).unwrap();

@@ -294,7 +294,7 @@ async fn a_million_mote_appearances_leave_publishing_working() {
         .expect("the replay ends");
     assert_eq!(daemon.stats().motes, 3);
 
-    let outlets = daemon.outlets.clone().unwrap();
+    let outlets = daemon.connection.outlets().unwrap();
     let started = std::time::Instant::now();
     let churn = tokio::task::spawn_blocking(move || {
         let mote = |i: u64| crate::MoteId::Extended(0x7000_0000_0000_0000 | i);
@@ -338,7 +338,7 @@ async fn a_million_mote_appearances_leave_publishing_working() {
         p.push(0, &bytes, super::sources::unix_ns(), &mut collected);
         p.mote_statuses(super::sources::unix_ns(), &mut collected);
         drop(p);
-        collected.publish(daemon.outlets.as_ref().unwrap(), &daemon.shared);
+        collected.publish(&daemon.connection.outlets().unwrap(), &daemon.shared);
     }
     let mut kinds = std::collections::BTreeSet::new();
     let deadline = tokio::time::Instant::now() + Duration::from_secs(10);

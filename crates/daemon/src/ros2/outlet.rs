@@ -35,7 +35,6 @@ pub(crate) struct Ros2Outlet {
     node: NodeIdentity,
     node_token: Mutex<Option<LivelinessToken>>,
     qos: &'static str,
-    frame_id: String,
     congestion: CongestionControl,
     liveliness: bool,
     max_token_keys: usize,
@@ -111,7 +110,7 @@ impl Ros2Outlet {
             node,
             node_token: Mutex::new(Some(node_token)),
             qos: super::qos(congestion == CongestionControl::Block),
-            frame_id: config.frame_id.clone(),
+
             congestion,
             liveliness,
             max_token_keys,
@@ -124,11 +123,6 @@ impl Ros2Outlet {
             tokens_refused: AtomicU64::new(0),
             tokens: AtomicU64::new(0),
         })
-    }
-
-    /// `header.frame_id` of the messages.
-    pub(crate) fn frame_id(&self) -> &str {
-        &self.frame_id
     }
 
     /// Makes `mote`'s publisher (and its token, within the cap) if it has none.

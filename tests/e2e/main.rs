@@ -31,6 +31,11 @@
 //! - `view`: `lighthouse view` against the daemon's simulator: its WebSocket stream read by an
 //!   independent client, its HTTP routes and refusals, and the page in headless Chromium
 //!   (DOM, WebGL renderer, a screenshot);
+//! - `netns` (issue 16; root and iproute2, else skipped unless `LIGHTHOUSE_REQUIRE_NETNS=1`):
+//!   network namespaces as a router host, two gateway hosts, a tracker and a viewer host;
+//!   `lighthouse-router` on `deploy/secure/router.json5` (TLS, mTLS, access control); poses
+//!   through the router, duplicates of the overlapping gateways tracked once, the access
+//!   control's refusals, the router late / killed and restarted, a gateway host cut off;
 //! - `chip` (ignored; `tests/chip/run` runs it): the emulated SCuM binary's frames through the
 //!   virtual OpenMote and a pty give poses near the truth.
 
@@ -40,6 +45,7 @@ mod chip;
 mod faults;
 mod flood;
 mod frame;
+mod netns;
 mod mote_status;
 mod sim_serial;
 mod status;

@@ -3,6 +3,7 @@
 
 pub use lighthouse_testkit::daemon;
 pub mod browser;
+pub mod netns;
 pub mod pty;
 pub mod rig;
 pub mod schema;

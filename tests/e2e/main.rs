@@ -31,6 +31,8 @@
 //! - `view`: `lighthouse view` against the daemon's simulator: its WebSocket stream read by an
 //!   independent client, its HTTP routes and refusals, and the page in headless Chromium
 //!   (DOM, WebGL renderer, a screenshot);
+//! - `roles`: a forwarder and a tracker in two daemons give poses; a client-mode daemon
+//!   without its router runs, counts what it could not put, and publishes once one is up;
 //! - `netns` (issue 16; root and iproute2, else skipped unless `LIGHTHOUSE_REQUIRE_NETNS=1`):
 //!   network namespaces as a router host, two gateway hosts, a tracker and a viewer host;
 //!   `lighthouse-router` on `deploy/secure/router.json5` (TLS, mTLS, access control); poses
@@ -45,8 +47,9 @@ mod chip;
 mod faults;
 mod flood;
 mod frame;
-mod netns;
 mod mote_status;
+mod netns;
+mod roles;
 mod sim_serial;
 mod status;
 mod support;

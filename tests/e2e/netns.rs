@@ -74,7 +74,7 @@ fn heard_by(index: usize, motes: usize, seq: u8) -> [bool; 2] {
     match index {
         0 => [true, false],
         i if i + 1 == motes => [false, true],
-        _ => [seq % 4 != 0, seq % 4 != 2],
+        _ => [!seq.is_multiple_of(4), seq % 4 != 2],
     }
 }
 
@@ -206,7 +206,10 @@ impl Secured {
             &self.site.router_ip("t"),
             &[],
         );
-        let (poses, config) = (self.poses.display().to_string(), config.display().to_string());
+        let (poses, config) = (
+            self.poses.display().to_string(),
+            config.display().to_string(),
+        );
         self.site.spawn(
             "t",
             "tracker",
@@ -270,7 +273,10 @@ impl Secured {
                 return status.clone();
             }
         }
-        panic!("no tracker status reached the viewer: {:#?}", self.site.logs());
+        panic!(
+            "no tracker status reached the viewer: {:#?}",
+            self.site.logs()
+        );
     }
 
     /// The latest status of gateway `id` as its forwarder puts it.
@@ -282,7 +288,10 @@ impl Secured {
                 return status.clone();
             }
         }
-        panic!("no status of {id} reached the viewer: {:#?}", self.site.logs());
+        panic!(
+            "no status of {id} reached the viewer: {:#?}",
+            self.site.logs()
+        );
     }
 }
 
@@ -436,7 +445,10 @@ async fn netns_probe_process() {
             }
         }
     }
-    println!("PROBE {}", json!({"counts": counts, "last": last, "puts": puts}));
+    println!(
+        "PROBE {}",
+        json!({"counts": counts, "last": last, "puts": puts})
+    );
     drop(subscribers);
     if let Some(s) = watcher {
         let _ = s.close().await;
@@ -512,7 +524,12 @@ async fn netns_secured_site_poses_once_and_access_control() {
         }
     }
     let motes: BTreeSet<String> = seen.poses.iter().map(|p| p.0.clone()).collect();
-    assert_eq!(motes.len(), 3, "poses of every mote at the viewer: {:#?}", s.site.logs());
+    assert_eq!(
+        motes.len(),
+        3,
+        "poses of every mote at the viewer: {:#?}",
+        s.site.logs()
+    );
     // No measurement twice: a duplicate frame tracked again would repeat a laser tick.
     let mut per_mote: BTreeMap<&str, Vec<u32>> = BTreeMap::new();
     for (m, tick, _, _) in &seen.poses {
@@ -520,7 +537,11 @@ async fn netns_secured_site_poses_once_and_access_control() {
     }
     for (m, ticks) in &per_mote {
         let unique: BTreeSet<&u32> = ticks.iter().collect();
-        assert_eq!(unique.len(), ticks.len(), "mote {m}: a laser tick published twice");
+        assert_eq!(
+            unique.len(),
+            ticks.len(),
+            "mote {m}: a laser tick published twice"
+        );
     }
 
     // Access control. A viewer's put on a pose key reaches no one (another viewer session
@@ -533,7 +554,10 @@ async fn netns_secured_site_poses_once_and_access_control() {
         "secs": 3.0,
     }));
     assert_eq!(probe.count(forged), 0, "a viewer's put was routed");
-    assert!(probe.count("lighthouse/mote/") > 0, "the positive control got no pose");
+    assert!(
+        probe.count("lighthouse/mote/") > 0,
+        "the positive control got no pose"
+    );
     // A forwarder puts under its own gateway id only.
     let gw1 = s.site.config_from(
         "forwarder.json5",
@@ -552,7 +576,11 @@ async fn netns_secured_site_poses_once_and_access_control() {
         probe.count("lighthouse/gateway/gw1/probe") > 0,
         "gw1's own key: {probe:?}"
     );
-    assert_eq!(probe.count("lighthouse/gateway/gw2/probe"), 0, "gw1 put for gw2");
+    assert_eq!(
+        probe.count("lighthouse/gateway/gw2/probe"),
+        0,
+        "gw1 put for gw2"
+    );
     assert_eq!(probe.count(forged), 0, "a forwarder put a pose");
     // A client without a certificate: no session (mTLS), so nothing in and nothing out.
     let no_cert = s.site.config_from(
@@ -560,26 +588,43 @@ async fn netns_secured_site_poses_once_and_access_control() {
         "no-cert.json5",
         &s.pki,
         &s.site.router_ip("v"),
-        &[("connect_certificate", "// no certificate: connect_certificate"), ("connect_private_key", "// connect_private_key"), ("enable_mtls: true", "enable_mtls: false")],
+        &[
+            (
+                "connect_certificate",
+                "// no certificate: connect_certificate",
+            ),
+            ("connect_private_key", "// connect_private_key"),
+            ("enable_mtls: true", "enable_mtls: false"),
+        ],
     );
     let anonymous = Probe::of(s.site.probe(
         "v",
         &json!({"config": no_cert.display().to_string(), "watch": ["lighthouse/**"], "secs": 3.0}),
     ));
-    assert_eq!(anonymous.count("lighthouse/"), 0, "a client without a certificate got samples");
+    assert_eq!(
+        anonymous.count("lighthouse/"),
+        0,
+        "a client without a certificate got samples"
+    );
     let probe = s.view(json!({
         "watch": [forged],
         "put_config": no_cert.display().to_string(),
         "put": [forged],
         "secs": 3.0,
     }));
-    assert_eq!(probe.count(forged), 0, "a client without a certificate put a pose");
+    assert_eq!(
+        probe.count(forged),
+        0,
+        "a client without a certificate put a pose"
+    );
     println!(
         "netns: client without certificate: {}",
         anonymous
             .open_errors
             .first()
-            .map_or("opened, got nothing".to_string(), |e| format!("refused ({e})"))
+            .map_or("opened, got nothing".to_string(), |e| format!(
+                "refused ({e})"
+            ))
     );
 
     // The tracker's counters: duplicates dropped, nothing malformed (gw1's forged frames for
@@ -587,7 +632,11 @@ async fn netns_secured_site_poses_once_and_access_control() {
     let status = s.tracker_status();
     let dups = u(&status, &["pipeline", "duplicate_frames"]);
     assert!(dups > 0, "no duplicate counted: {status}");
-    assert_eq!(u(&status, &["pipeline", "forwarded_malformed"]), 0, "{status}");
+    assert_eq!(
+        u(&status, &["pipeline", "forwarded_malformed"]),
+        0,
+        "{status}"
+    );
     assert_eq!(status["role"], "tracker");
 
     // Latency through the router, then of one process on the same pty.
@@ -626,7 +675,10 @@ async fn single_process_latency(s: &mut Secured) {
         ),
     )
     .expect("write");
-    let (pty, poses) = (paths[0].display().to_string(), s.poses.display().to_string());
+    let (pty, poses) = (
+        paths[0].display().to_string(),
+        s.poses.display().to_string(),
+    );
     let listen = format!("tcp/127.0.0.1:{port}");
     s.site.spawn(
         "t",
@@ -654,7 +706,11 @@ async fn single_process_latency(s: &mut Secured) {
     let probe = Probe::of(s.site.probe("t", &spec));
     let (hits, _) = feed.finish().await;
     let single = latencies(&hits, &probe.poses);
-    assert!(!single.is_empty(), "single process: no pose: {:#?}", s.site.logs());
+    assert!(
+        !single.is_empty(),
+        "single process: no pose: {:#?}",
+        s.site.logs()
+    );
     println!(
         "netns: pose latency laser hit -> subscriber, one process (same host, no router): p50 {:.1} ms, p99 {:.1} ms ({} poses)",
         percentile(&single, 0.5),
@@ -696,7 +752,9 @@ async fn netns_router_late_and_restarted_daemons_carry_on() {
         s.start_router();
         let _ = label;
         for _ in 0..10 {
-            let probe = s.view(json!({"watch": ["lighthouse/mote/*/pose"], "secs": 4.0, "until_pose": true}));
+            let probe = s.view(
+                json!({"watch": ["lighthouse/mote/*/pose"], "secs": 4.0, "until_pose": true}),
+            );
             if let Some(p) = probe.poses.first() {
                 return (p.3 as f64 - started as f64) / 1e9;
             }
@@ -731,7 +789,10 @@ async fn netns_router_late_and_restarted_daemons_carry_on() {
         sent,
         "tracker got {got} + lost {lost} != forwarders' put + dropped {sent} ({g1} {g2})"
     );
-    assert!(got > u(&before, &["pipeline", "forwarded_frames"]), "no frames after the restart");
+    assert!(
+        got > u(&before, &["pipeline", "forwarded_frames"]),
+        "no frames after the restart"
+    );
     println!(
         "netns: router started after the daemons: first pose at the viewer {late:.2} s after the router's start; \
          router killed (SIGKILL) for 3 s and restarted: first pose {back:.2} s after its start; \
@@ -774,7 +835,11 @@ async fn netns_gateway_host_cut_off_and_back() {
         }
         0
     };
-    assert!(gw1_poses(&s) > 0, "gw1's mote before the cut: {:#?}", s.site.logs());
+    assert!(
+        gw1_poses(&s) > 0,
+        "gw1's mote before the cut: {:#?}",
+        s.site.logs()
+    );
     s.site.link("g1", false);
     let probe = s.view(json!({"watch": ["lighthouse/mote/*/pose"], "secs": 3.0}));
     let during_gw1 = probe.poses.iter().filter(|p| p.0 == only_gw1).count();
@@ -782,10 +847,23 @@ async fn netns_gateway_host_cut_off_and_back() {
     tokio::time::sleep(Duration::from_secs(2)).await;
     s.site.link("g1", true);
     let cut_at = Instant::now();
-    assert!(gw1_poses(&s) > 0, "gw1's mote after the cut: {:#?}", s.site.logs());
+    assert!(
+        gw1_poses(&s) > 0,
+        "gw1's mote after the cut: {:#?}",
+        s.site.logs()
+    );
     let back_s = cut_at.elapsed().as_secs_f64();
-    assert!(during_others > 0, "the other gateway's motes stopped during the cut");
-    assert_eq!(s.site.log("forwarder-gw1").matches("lighthoused started").count(), 1);
+    assert!(
+        during_others > 0,
+        "the other gateway's motes stopped during the cut"
+    );
+    assert_eq!(
+        s.site
+            .log("forwarder-gw1")
+            .matches("lighthoused started")
+            .count(),
+        1
+    );
     let _ = feed.finish().await;
     let status = s.tracker_status();
     println!(

@@ -1505,3 +1505,108 @@ mod security {
         assert_eq!(p.counters().security_unsecured_refused, 0);
     }
 }
+
+// ---- forwarded batches (the tracker role) ----
+
+mod forwarded {
+    use super::*;
+    use lighthouse_proto::forward::{BatchRepr, FrameRepr, HEADER_LEN};
+    use lighthouse_proto::gateway::{GatewayFrame, StreamDecoder};
+
+    /// The PSDUs of the `'P'` frames in gateway bytes.
+    fn psdus(bytes: &[u8]) -> Vec<Vec<u8>> {
+        let mut out = Vec::new();
+        StreamDecoder::new().push(bytes, |f| {
+            if let Ok(GatewayFrame::Sniffer(s)) = f {
+                out.push(s.psdu.to_vec());
+            }
+        });
+        out
+    }
+
+    /// A batch of `psdus` from index `first` of forwarder epoch `epoch`.
+    fn batch(epoch: u32, first: u32, psdus: &[Vec<u8>], host_ns: u64) -> Vec<u8> {
+        let mut header = [0u8; HEADER_LEN];
+        BatchRepr {
+            epoch,
+            first_frame: first,
+            count: psdus.len() as u16,
+        }
+        .emit(&mut header);
+        let mut out = header.to_vec();
+        for psdu in psdus {
+            let repr = FrameRepr {
+                host_ns,
+                channel: 11,
+                gateway_addr: 1,
+                psdu,
+            };
+            let at = out.len();
+            out.resize(at + repr.buffer_len(), 0);
+            repr.emit(&mut out[at..]).unwrap();
+        }
+        out
+    }
+
+    #[test]
+    fn two_forwarders_hearing_the_same_frames_give_each_measurement_once() {
+        let c = config("latest");
+        let mut p = pipeline(&c);
+        p.add_gateway("gw2", MoteId::Extended(0xabd), false);
+        let mut sink = Collect::default();
+        for r in 0..6u32 {
+            let frame = psdus(&round(1, r as u8, 1_000_000 + r * 4 * SLOT_TICKS, POINT_1));
+            let t = u64::from(r) * 33_000_000;
+            // gw1 misses round 2, gw2 misses round 4: the union is complete
+            if r != 2 {
+                p.push_forwarded(0, &batch(7, r, &frame, t), &mut sink);
+            }
+            if r != 4 {
+                p.push_forwarded(1, &batch(9, r, &frame, t + 1_000), &mut sink);
+            }
+        }
+        let c1 = p.counters();
+        assert_eq!(c1.measurements, 24, "every round once: {c1:?}");
+        assert_eq!(c1.duplicate_frames, 4, "{c1:?}");
+        assert_eq!(c1.forwarded_batches, 10);
+        assert_eq!(c1.forwarded_frames, 10);
+        // the round each missed is a gap in its frame index
+        assert_eq!(c1.forwarded_lost, 2, "{c1:?}");
+        assert!(c1.fixes > 0);
+        let (_, json) = sink.poses.last().unwrap();
+        let last: PoseSample = serde_json::from_slice(json).unwrap();
+        assert!(dist(last.position_m, POINT_1) < POSITION_TOL_M);
+        // the pose's host time is the read time of the first copy (gw1's)
+        assert_eq!(last.time.host_unix_ns, 5 * 33_000_000);
+    }
+
+    #[test]
+    fn malformed_batches_are_counted_and_a_new_epoch_is_no_loss() {
+        let c = config("latest");
+        let mut p = pipeline(&c);
+        let mut sink = Collect::default();
+        let frame = psdus(&round(1, 0, 1_000_000, POINT_1));
+        let good = batch(1, 0, &frame, 0);
+        for bad in [
+            Vec::new(),
+            good[..good.len() - 1].to_vec(),
+            [&good[..], &[0u8][..]].concat(),
+            b"LF\x02\0garbage-garbage".to_vec(),
+        ] {
+            p.push_forwarded(0, &bad, &mut sink);
+        }
+        assert_eq!(p.counters().forwarded_malformed, 4);
+        assert_eq!(p.gateway_counters(0).unwrap().framing_errors, 4);
+        assert_eq!(p.counters().measurements, 0);
+        p.push_forwarded(0, &good, &mut sink);
+        // the forwarder restarted (new epoch) from index 0: nothing lost
+        let again = psdus(&round(1, 1, 1_000_000 + 4 * SLOT_TICKS, POINT_1));
+        p.push_forwarded(0, &batch(2, 0, &again, 33_000_000), &mut sink);
+        let c1 = p.counters();
+        assert_eq!(c1.forwarded_lost, 0, "{c1:?}");
+        assert_eq!(c1.measurements, 8);
+        // an unknown gateway slot is ignored
+        p.push_forwarded(9, &good, &mut sink);
+        assert_eq!(p.counters().forwarded_batches, 2);
+    }
+}

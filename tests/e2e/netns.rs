@@ -645,11 +645,12 @@ async fn netns_secured_site_poses_once_and_access_control() {
     let routed = latencies(&hits, &through.poses);
     assert!(!routed.is_empty(), "no pose matched a laser hit");
     println!(
-        "netns: pose latency laser hit -> viewer through the router (TLS, 2 forwarders, tracker): p50 {:.1} ms, p99 {:.1} ms ({} poses); {} duplicate frames dropped of {} + {} given to the gateways",
+        "netns: pose latency laser hit -> viewer through the router (TLS, 2 forwarders, tracker): p50 {:.1} ms, p99 {:.1} ms ({} poses); {} duplicate frames dropped, {} late, of {} + {} given to the gateways",
         percentile(&routed, 0.5),
         percentile(&routed, 0.99),
         routed.len(),
         dups,
+        u(&status, &["pipeline", "forwarded_late"]),
         given[0],
         given[1]
     );

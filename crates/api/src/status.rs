@@ -110,6 +110,9 @@ pub struct PipelineCounters {
     pub forwarded_lost: u64,
     /// The tracker role: batches that did not parse (bad magic, version, lengths): dropped.
     pub forwarded_malformed: u64,
+    /// The tracker role: forwarded frames read more than 250 ms before their mote's newest
+    /// tracked report (a forwarder's late backlog): dropped.
+    pub forwarded_late: u64,
 }
 
 /// Status of one gateway (the `lighthouse/gateway/<id>/status` sample).

@@ -67,6 +67,14 @@ pub trait Sink {
 
 pub use crate::mote_view::CLOCK_LOCK_STD_PPM;
 
+/// A forwarded frame read more than this before the newest report already tracked from its
+/// mote is dropped as late (`forwarded_late`): a forwarder's backlog (held while it waited for
+/// a tracker, or slowed by its link) can arrive seconds after another gateway's copies, when
+/// the mote's 8-bit sequence numbers no longer tell a duplicate from a new frame (the window
+/// keeps 32), and tracking it out of order would only feed the trackers stale angles. 250 ms
+/// is well inside the 32 frames of the sequence window at the motes' frame rates.
+pub const FORWARDED_LATE_NS: u64 = 250_000_000;
+
 /// Adds to a gateway's decode counters its share of the change `before -> after` of the
 /// totals (the decoder counts into the totals).
 fn share_counters(g: &mut GatewayCounters, before: &PipelineCounters, after: &PipelineCounters) {
@@ -240,7 +248,7 @@ impl Pipeline {
                 decoded.push(d)
             });
         share_counters(&mut gw.counters, &before, &self.counters);
-        self.file_decoded(gateway, host_unix_ns, &mut decoded, sink);
+        self.file_decoded(gateway, host_unix_ns, None, &mut decoded, sink);
         self.decoded = decoded;
     }
 
@@ -290,17 +298,25 @@ impl Pipeline {
                     decoded.push(d)
                 });
             share_counters(&mut gw.counters, &before, &self.counters);
-            self.file_decoded(gateway, frame.host_ns, &mut decoded, sink);
+            self.file_decoded(
+                gateway,
+                frame.host_ns,
+                Some(FORWARDED_LATE_NS),
+                &mut decoded,
+                sink,
+            );
         }
         self.decoded = decoded;
     }
 
     /// Tracks the items decoded from gateway `gateway` at `host_unix_ns`: drops the records of
-    /// duplicate and unauthentic frames, files the reports and station infos.
+    /// duplicate and unauthentic frames (and, with `late_ns`, of frames read more than that
+    /// before the mote's latest tracked report), files the reports and station infos.
     fn file_decoded(
         &mut self,
         gateway: usize,
         host_unix_ns: u64,
+        late_ns: Option<u64>,
         decoded: &mut Vec<Decoded>,
         sink: &mut impl Sink,
     ) {
@@ -324,6 +340,14 @@ impl Pipeline {
                 } => {
                     skip = false;
                     untracked = None;
+                    if let Some(late) = late_ns
+                        && let Some(m) = self.table.get_mut(&mote)
+                        && host_unix_ns.saturating_add(late) < m.last_host_ns
+                    {
+                        skip = true;
+                        self.counters.forwarded_late += 1;
+                        continue;
+                    }
                     if !self.frame_is_authentic(mote, frame_counter) {
                         skip = true;
                         continue;

@@ -1578,6 +1578,16 @@ mod forwarded {
         assert!(dist(last.position_m, POINT_1) < POSITION_TOL_M);
         // the pose's host time is the read time of the first copy (gw1's)
         assert_eq!(last.time.host_unix_ns, 5 * 33_000_000);
+        // A late backlog (gw2's round 1, read 4 rounds before the newest): dropped as late,
+        // whatever its sequence number says.
+        let next = psdus(&round(1, 6, 1_000_000 + 6 * 4 * SLOT_TICKS, POINT_1));
+        p.push_forwarded(0, &batch(7, 6, &next, 400_000_000), &mut sink);
+        let c2 = p.counters();
+        let old = psdus(&round(1, 1, 1_000_000 + 4 * SLOT_TICKS, POINT_1));
+        p.push_forwarded(1, &batch(9, 6, &old, 33_000_000), &mut sink);
+        let c3 = p.counters();
+        assert_eq!(c3.forwarded_late, 1, "{c3:?}");
+        assert_eq!(c3.measurements, c2.measurements);
     }
 
     #[test]

@@ -95,7 +95,8 @@ struct Feed {
 }
 
 impl Feed {
-    fn start(mut sim: Simulation, mut ptys: [PtyGateway; 2]) -> (Feed, Vec<PathBuf>) {
+    /// With one pty, it gets every frame.
+    fn start(mut sim: Simulation, mut ptys: Vec<PtyGateway>) -> (Feed, Vec<PathBuf>) {
         let paths = ptys.iter().map(|p| p.path().to_path_buf()).collect();
         let stop = Arc::new(AtomicBool::new(false));
         let flag = stop.clone();
@@ -126,20 +127,21 @@ impl Feed {
                 let mut out = [Vec::new(), Vec::new()];
                 for frame in hdlc_frames(&chunk.gateway_bytes) {
                     let hear = match frame_mote(frame) {
+                        _ if ptys.len() == 1 => [true, false],
                         Some((a, seq)) => match addresses.iter().position(|&x| x == a) {
                             Some(i) => heard_by(i, addresses.len(), seq.unwrap_or(0)),
                             None => [true, true],
                         },
                         None => [true, true],
                     };
-                    for g in 0..2 {
+                    for g in 0..ptys.len() {
                         if hear[g] {
                             out[g].extend_from_slice(frame);
                             given[g] += 1;
                         }
                     }
                 }
-                for g in 0..2 {
+                for g in 0..ptys.len() {
                     // A gateway host cut off stops reading for a while: never stall the other.
                     let _ = tokio::time::timeout(
                         Duration::from_millis(200),
@@ -504,7 +506,7 @@ async fn netns_secured_site_poses_once_and_access_control() {
     let Some(mut s) = Secured::new("netns-secured", &sim) else {
         return;
     };
-    let ptys = [
+    let ptys = vec![
         PtyGateway::new("netns-g1").expect("pty"),
         PtyGateway::new("netns-g2").expect("pty"),
     ];
@@ -661,10 +663,7 @@ async fn netns_secured_site_poses_once_and_access_control() {
 /// a subscriber in the same host.
 async fn single_process_latency(s: &mut Secured) {
     let sim = scenario_sim();
-    let ptys = [
-        PtyGateway::new("netns-single").expect("pty"),
-        PtyGateway::new("netns-unused").expect("pty"),
-    ];
+    let ptys = vec![PtyGateway::new("netns-single").expect("pty")];
     let (feed, paths) = Feed::start(sim, ptys);
     let port = "7450";
     let dir = scratch_dir("netns-single").expect("dir");
@@ -732,7 +731,7 @@ async fn netns_router_late_and_restarted_daemons_carry_on() {
     let Some(mut s) = Secured::new("netns-restart", &sim) else {
         return;
     };
-    let ptys = [
+    let ptys = vec![
         PtyGateway::new("netns-r1").expect("pty"),
         PtyGateway::new("netns-r2").expect("pty"),
     ];
@@ -817,7 +816,7 @@ async fn netns_gateway_host_cut_off_and_back() {
     let Some(mut s) = Secured::new("netns-cut", &sim) else {
         return;
     };
-    let ptys = [
+    let ptys = vec![
         PtyGateway::new("netns-c1").expect("pty"),
         PtyGateway::new("netns-c2").expect("pty"),
     ];

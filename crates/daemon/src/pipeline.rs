@@ -128,6 +128,12 @@ pub struct Pipeline {
     confirm_reports: usize,
     /// `validation.dedupe_window_ms` in ns (0 = off).
     dedupe_window_ns: u64,
+    /// The sequence windows of motes not tracked yet (candidates), with when each was last
+    /// heard: a frame two gateways hear before its mote is admitted is taken once, and the
+    /// window goes over to the mote when it is admitted. Bounded: cleared when it holds
+    /// `max(candidate_slots, 64)` (a flood of new addresses costs only duplicates).
+    untracked_seqs: std::collections::HashMap<MoteId, (crate::table::SeqWindow, u64)>,
+    untracked_cap: usize,
     decoded: Vec<Decoded>,
     /// Frame security: the keys, the policy, and the last frame counter accepted from each
     /// keyed mote (kept past the mote's expiry, so an old frame cannot come back later; bounded
@@ -210,6 +216,8 @@ impl Pipeline {
             confirm_reports: (v.timeline_confirm_reports as usize)
                 .clamp(1, crate::table::MAX_PENDING_REPORTS),
             dedupe_window_ns: (v.dedupe_window_ms * 1e6) as u64,
+            untracked_seqs: Default::default(),
+            untracked_cap: m.candidate_slots.max(64),
             decoded: Vec::with_capacity(64),
             security: config.security.clone(),
             guard: lighthouse_proto::host::FrameGuard::new(config.security.accept_unsecured),
@@ -329,7 +337,12 @@ impl Pipeline {
             if let Some((mote, seq)) = untracked
                 && let Some(m) = self.table.get_mut(&mote)
             {
-                m.seqs.accept(seq, 0, self.dedupe_window_ns);
+                match self.untracked_seqs.remove(&mote) {
+                    Some((window, _)) => m.seqs = window,
+                    None => {
+                        m.seqs.accept(seq, 0, self.dedupe_window_ns);
+                    }
+                }
                 untracked = None;
             }
             match item {
@@ -363,7 +376,22 @@ impl Pipeline {
                                 self.counters.duplicate_frames += 1;
                             }
                         }
-                        None => untracked = Some((mote, seq)),
+                        None => {
+                            if self.untracked_seqs.len() >= self.untracked_cap
+                                && !self.untracked_seqs.contains_key(&mote)
+                            {
+                                self.untracked_seqs.clear();
+                            }
+                            let (window, last) = self.untracked_seqs.entry(mote).or_default();
+                            let silent = host_unix_ns.saturating_sub(*last);
+                            if window.accept(seq, silent, self.dedupe_window_ns) {
+                                *last = host_unix_ns.max(*last);
+                                untracked = Some((mote, seq));
+                            } else {
+                                skip = true;
+                                self.counters.duplicate_frames += 1;
+                            }
+                        }
                     }
                 }
                 _ if skip => {}
@@ -392,7 +420,12 @@ impl Pipeline {
         if let Some((mote, seq)) = untracked
             && let Some(m) = self.table.get_mut(&mote)
         {
-            m.seqs.accept(seq, 0, self.dedupe_window_ns);
+            match self.untracked_seqs.remove(&mote) {
+                Some((window, _)) => m.seqs = window,
+                None => {
+                    m.seqs.accept(seq, 0, self.dedupe_window_ns);
+                }
+            }
         }
     }
 

@@ -20,21 +20,25 @@ fn peer(config: &mut lighthoused::Config, listen: &[String], connect: &[String])
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_forwarder_and_a_tracker_in_two_daemons_give_poses() {
     let dir = scratch_dir("roles").expect("dir");
-    let (p_fwd, p_trk, p_test) = (zenoh::free_port(), zenoh::free_port(), zenoh::free_port());
+    let (p_fwd, p_test) = (zenoh::free_port(), zenoh::free_port());
     let session = zenoh::listening_session(p_test).await;
     let subscriber = zenoh::pose_subscriber(&session).await;
 
     // The tracker first: it waits for the forwarder's frames.
-    let mut forwarder = lighthoused::Config::default();
-    forwarder.role = Role::Forwarder;
+    let mut forwarder = lighthoused::Config {
+        role: Role::Forwarder,
+        ..Default::default()
+    };
     peer(&mut forwarder, &[zenoh::endpoint(p_fwd)], &[]);
     let sim =
         lighthouse_sim::Simulation::new(lighthouse_sim::Scenario::default_demo(), 1).expect("demo");
     let poses = dir.join("poses.json");
     daemon::write_poses(&poses, sim.station_poses());
-    let mut tracker = lighthoused::Config::default();
-    tracker.role = Role::Tracker;
-    tracker.poses = Some(poses);
+    let mut tracker = lighthoused::Config {
+        role: Role::Tracker,
+        poses: Some(poses),
+        ..Default::default()
+    };
     tracker.tracker.forwarders = vec!["sim".into()];
     peer(
         &mut tracker,

@@ -476,6 +476,11 @@ async fn engine(mut e: Engine) {
     status.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut flush_tick = tokio::time::interval(e.batch_delay.max(Duration::from_millis(1)));
     flush_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    // The matching listener's events are checked against the publisher's matching status
+    // twice a second: under load Zenoh 1.10's listener was seen to flap (false for ~8 ms each
+    // time another client came or went) and once to stay false while a tracker subscribed.
+    let mut matching_poll = tokio::time::interval(Duration::from_millis(500));
+    matching_poll.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut next = 0usize;
     let mut sources_open = !e.receivers.is_empty();
     let mut session = e.session.clone();
@@ -527,6 +532,16 @@ async fn engine(mut e: Engine) {
             _ = flush_tick.tick() => {
                 for k in 0..e.gateways.len() {
                     flush(&mut e, &outlets, k, false).await;
+                }
+            }
+            _ = matching_poll.tick(), if !outlets.is_empty() => {
+                for (g, outlet) in e.gateways.iter().zip(&outlets) {
+                    if let Ok(status) = outlet.frames.matching_status().await {
+                        let on = status.matching();
+                        if outlet.matching.swap(on, Ordering::AcqRel) != on {
+                            info!(key = %g.key, tracker = on, "frames subscriber (polled) {}", if on { "present: forwarding" } else { "gone: holding frames" });
+                        }
+                    }
                 }
             }
             _ = status.tick() => {

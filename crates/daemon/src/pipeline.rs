@@ -67,6 +67,24 @@ pub trait Sink {
 
 pub use crate::mote_view::CLOCK_LOCK_STD_PPM;
 
+/// A forwarded frame read more than this before the newest report already tracked from its
+/// mote is dropped as late (`forwarded_late`): a forwarder's backlog (held while it waited for
+/// a tracker, or slowed by its link) can arrive seconds after another gateway's copies, when
+/// the mote's 8-bit sequence numbers no longer tell a duplicate from a new frame (the window
+/// keeps 32), and tracking it out of order would only feed the trackers stale angles. 250 ms
+/// is well inside the 32 frames of the sequence window at the motes' frame rates.
+pub const FORWARDED_LATE_NS: u64 = 250_000_000;
+
+/// Adds to a gateway's decode counters its share of the change `before -> after` of the
+/// totals (the decoder counts into the totals).
+fn share_counters(g: &mut GatewayCounters, before: &PipelineCounters, after: &PipelineCounters) {
+    g.frames += after.frames - before.frames;
+    g.crc_errors += after.crc_errors - before.crc_errors;
+    g.framing_errors += after.framing_errors - before.framing_errors;
+    g.radio_errors += after.radio_errors - before.radio_errors;
+    g.reports += after.decoded_reports - before.decoded_reports;
+}
+
 pub use crate::mote_view::{LatestAngle, MOTE_RECENT_S, MoteState};
 
 /// One gateway's decoder (its name is `Pipeline::gateway_names` at the same index).
@@ -74,6 +92,8 @@ struct Gateway {
     decoder: GatewayDecoder,
     /// The decode counters of this gateway's bytes.
     counters: GatewayCounters,
+    /// A forwarded slot: the forwarder's epoch and the index of the frame expected next.
+    forward_next: Option<(u32, u32)>,
 }
 
 /// The whole host pipeline for one daemon (any number of gateways, one mote table).
@@ -108,6 +128,12 @@ pub struct Pipeline {
     confirm_reports: usize,
     /// `validation.dedupe_window_ms` in ns (0 = off).
     dedupe_window_ns: u64,
+    /// The sequence windows of motes not tracked yet (candidates), with when each was last
+    /// heard: a frame two gateways hear before its mote is admitted is taken once, and the
+    /// window goes over to the mote when it is admitted. Bounded: cleared when it holds
+    /// `max(candidate_slots, 64)` (a flood of new addresses costs only duplicates).
+    untracked_seqs: std::collections::HashMap<MoteId, (crate::table::SeqWindow, u64)>,
+    untracked_cap: usize,
     decoded: Vec<Decoded>,
     /// Frame security: the keys, the policy, and the last frame counter accepted from each
     /// keyed mote (kept past the mote's expiry, so an old frame cannot come back later; bounded
@@ -190,6 +216,8 @@ impl Pipeline {
             confirm_reports: (v.timeline_confirm_reports as usize)
                 .clamp(1, crate::table::MAX_PENDING_REPORTS),
             dedupe_window_ns: (v.dedupe_window_ms * 1e6) as u64,
+            untracked_seqs: Default::default(),
+            untracked_cap: m.candidate_slots.max(64),
             decoded: Vec::with_capacity(64),
             security: config.security.clone(),
             guard: lighthouse_proto::host::FrameGuard::new(config.security.accept_unsecured),
@@ -204,6 +232,7 @@ impl Pipeline {
         self.gateways.push(Gateway {
             decoder: GatewayDecoder::new(legacy_mote, check_fcs),
             counters: GatewayCounters::default(),
+            forward_next: None,
         });
         self.gateways.len() - 1
     }
@@ -226,14 +255,79 @@ impl Pipeline {
             .push(bytes, &*self.security.keyring, &mut self.counters, |d| {
                 decoded.push(d)
             });
-        // This gateway's share of the decode counters (the decoder counts into the totals).
-        let after = &self.counters;
-        let g = &mut gw.counters;
-        g.frames += after.frames - before.frames;
-        g.crc_errors += after.crc_errors - before.crc_errors;
-        g.framing_errors += after.framing_errors - before.framing_errors;
-        g.radio_errors += after.radio_errors - before.radio_errors;
-        g.reports += after.decoded_reports - before.decoded_reports;
+        share_counters(&mut gw.counters, &before, &self.counters);
+        self.file_decoded(gateway, host_unix_ns, None, &mut decoded, sink);
+        self.decoded = decoded;
+    }
+
+    /// Feeds one batch a forwarder put on `<prefix>/gateway/<id>/frames`
+    /// ([`lighthouse_proto::forward`]) as gateway `gateway`'s input: each radio frame decoded
+    /// as if its `'P'` frame had been read here, at the forwarder's read time. A batch that does
+    /// not parse is counted (`forwarded_malformed`) and dropped; frames skipped in the
+    /// forwarder's frame index are counted lost (`forwarded_lost`; a new epoch, a forwarder
+    /// restart, starts the index again).
+    pub fn push_forwarded(&mut self, gateway: usize, batch: &[u8], sink: &mut impl Sink) {
+        let Some(gw) = self.gateways.get_mut(gateway) else {
+            return;
+        };
+        let batch = match lighthouse_proto::forward::Batch::new_checked(batch) {
+            Ok(batch) => batch,
+            Err(_) => {
+                self.counters.forwarded_malformed += 1;
+                gw.counters.framing_errors += 1;
+                return;
+            }
+        };
+        self.counters.forwarded_batches += 1;
+        let (epoch, first) = (batch.epoch(), batch.first_frame());
+        if let Some((e, next)) = gw.forward_next
+            && e == epoch
+            && first > next
+        {
+            self.counters.forwarded_lost += u64::from(first - next);
+        }
+        gw.forward_next = Some((epoch, first.wrapping_add(u32::from(batch.count()))));
+        let mut decoded = std::mem::take(&mut self.decoded);
+        for frame in batch.frames() {
+            let Some(gw) = self.gateways.get_mut(gateway) else {
+                break;
+            };
+            decoded.clear();
+            let before = self.counters;
+            self.counters.forwarded_frames += 1;
+            self.counters.bytes += frame.psdu.len() as u64;
+            let sniffed = lighthouse_proto::gateway::SnifferFrame {
+                gateway_addr: frame.gateway_addr,
+                psdu: frame.psdu,
+                channel: frame.channel,
+            };
+            gw.decoder
+                .push_sniffed(sniffed, &*self.security.keyring, &mut self.counters, |d| {
+                    decoded.push(d)
+                });
+            share_counters(&mut gw.counters, &before, &self.counters);
+            self.file_decoded(
+                gateway,
+                frame.host_ns,
+                Some(FORWARDED_LATE_NS),
+                &mut decoded,
+                sink,
+            );
+        }
+        self.decoded = decoded;
+    }
+
+    /// Tracks the items decoded from gateway `gateway` at `host_unix_ns`: drops the records of
+    /// duplicate and unauthentic frames (and, with `late_ns`, of frames read more than that
+    /// before the mote's latest tracked report), files the reports and station infos.
+    fn file_decoded(
+        &mut self,
+        gateway: usize,
+        host_unix_ns: u64,
+        late_ns: Option<u64>,
+        decoded: &mut Vec<Decoded>,
+        sink: &mut impl Sink,
+    ) {
         // Whether the records of the current frame are dropped (a duplicate frame), and the
         // sequence number of a frame from a mote not tracked yet (marked seen if it is admitted
         // by one of the frame's reports).
@@ -243,7 +337,12 @@ impl Pipeline {
             if let Some((mote, seq)) = untracked
                 && let Some(m) = self.table.get_mut(&mote)
             {
-                m.seqs.accept(seq, 0, self.dedupe_window_ns);
+                match self.untracked_seqs.remove(&mote) {
+                    Some((window, _)) => m.seqs = window,
+                    None => {
+                        m.seqs.accept(seq, 0, self.dedupe_window_ns);
+                    }
+                }
                 untracked = None;
             }
             match item {
@@ -254,6 +353,14 @@ impl Pipeline {
                 } => {
                     skip = false;
                     untracked = None;
+                    if let Some(late) = late_ns
+                        && let Some(m) = self.table.get_mut(&mote)
+                        && host_unix_ns.saturating_add(late) < m.last_host_ns
+                    {
+                        skip = true;
+                        self.counters.forwarded_late += 1;
+                        continue;
+                    }
                     if !self.frame_is_authentic(mote, frame_counter) {
                         skip = true;
                         continue;
@@ -269,7 +376,22 @@ impl Pipeline {
                                 self.counters.duplicate_frames += 1;
                             }
                         }
-                        None => untracked = Some((mote, seq)),
+                        None => {
+                            if self.untracked_seqs.len() >= self.untracked_cap
+                                && !self.untracked_seqs.contains_key(&mote)
+                            {
+                                self.untracked_seqs.clear();
+                            }
+                            let (window, last) = self.untracked_seqs.entry(mote).or_default();
+                            let silent = host_unix_ns.saturating_sub(*last);
+                            if window.accept(seq, silent, self.dedupe_window_ns) {
+                                *last = host_unix_ns.max(*last);
+                                untracked = Some((mote, seq));
+                            } else {
+                                skip = true;
+                                self.counters.duplicate_frames += 1;
+                            }
+                        }
                     }
                 }
                 _ if skip => {}
@@ -298,9 +420,13 @@ impl Pipeline {
         if let Some((mote, seq)) = untracked
             && let Some(m) = self.table.get_mut(&mote)
         {
-            m.seqs.accept(seq, 0, self.dedupe_window_ns);
+            match self.untracked_seqs.remove(&mote) {
+                Some((window, _)) => m.seqs = window,
+                None => {
+                    m.seqs.accept(seq, 0, self.dedupe_window_ns);
+                }
+            }
         }
-        self.decoded = decoded;
     }
 
     /// Whether a framed frame from `mote` may be tracked, by the security policy: a secured one

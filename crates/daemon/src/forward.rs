@@ -5,13 +5,15 @@
 //! `<prefix>/gateway/<name>/frames` for the tracker, and the gateway's status on
 //! `<prefix>/gateway/<name>/status`. It tracks nothing and needs no poses file.
 //!
-//! QoS: frames are put `Reliable` (the publisher default) with `CongestionControl::Block` (a slow tracker slows the
-//! forwarder; its serial reader then backs up into the port's own buffer) and never while no
-//! tracker subscribes: a matching listener tells when one does, and until then (the tracker not
-//! started yet or down, the router down, client mode waiting for its router) the frames are
-//! held, at most `forwarder.buffer_frames` per gateway, the oldest dropped and counted beyond
-//! that. Every frame gets an index in the gateway's stream when it is read, so the tracker
-//! counts every frame it never got (dropped here, or put while the router went away).
+//! QoS: frames are put `Reliable` (the default) with `CongestionControl::Block` (a slow tracker
+//! slows the forwarder; its serial reader then backs up into the port's own buffer). Until a
+//! tracker has subscribed once (a matching listener tells; the tracker not started yet, client
+//! mode waiting for its router) the frames are held, at most `forwarder.buffer_frames` per
+//! gateway, the oldest dropped and counted beyond that; from then on every batch is put on the
+//! session, whatever the matching status says (under load the router stopped declaring the
+//! tracker's subscriber to the forwarders for good while it still subscribed; see [`flush`]).
+//! Every frame gets an index in the gateway's stream when it is read, so the tracker counts
+//! every frame it never got (dropped here, or put while the tracker or the router was down).
 use std::collections::VecDeque;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -313,7 +315,11 @@ struct Engine {
 /// publisher.
 struct Outlet {
     frames: zenoh::pubsub::Publisher<'static>,
+    /// The session the batches are put on (see [`flush`]).
+    session: zenoh::Session,
     matching: Arc<AtomicBool>,
+    /// A tracker has subscribed at least once (the hold-until-subscribed rule is done).
+    ever_matched: Arc<AtomicBool>,
     _listener: zenoh::matching::MatchingListener<()>,
     status: zenoh::pubsub::Publisher<'static>,
 }
@@ -327,19 +333,27 @@ async fn declare_outlet(session: &zenoh::Session, g: &GatewayOut) -> anyhow::Res
         .await
         .map_err(|e| anyhow!("declaring the frames publisher {}: {e}", g.key))?;
     let matching = Arc::new(AtomicBool::new(false));
+    let ever_matched = Arc::new(AtomicBool::new(false));
     let flag = matching.clone();
+    let ever = ever_matched.clone();
     let key = g.key.clone();
     let listener = frames
         .matching_listener()
         .callback(move |status| {
             let on = status.matching();
             flag.store(on, Ordering::Release);
+            if on {
+                ever.store(true, Ordering::Release);
+            }
             info!(key = %key, tracker = on, "frames subscriber {}", if on { "present: forwarding" } else { "gone: holding frames" });
         })
         .await
         .map_err(|e| anyhow!("declaring the matching listener of {}: {e}", g.key))?;
     if let Ok(status) = frames.matching_status().await {
         matching.store(status.matching(), Ordering::Release);
+        if status.matching() {
+            ever_matched.store(true, Ordering::Release);
+        }
     }
     let status = session
         .declare_publisher(g.status_key.clone())
@@ -349,7 +363,9 @@ async fn declare_outlet(session: &zenoh::Session, g: &GatewayOut) -> anyhow::Res
         .map_err(|e| anyhow!("declaring the status publisher {}: {e}", g.status_key))?;
     Ok(Outlet {
         frames,
+        session: session.clone(),
         matching,
+        ever_matched,
         _listener: listener,
         status,
     })
@@ -417,7 +433,14 @@ async fn flush(engine: &mut Engine, outlets: &[Outlet], k: usize, force: bool) {
     ) else {
         return;
     };
-    while !g.held.is_empty() && outlet.matching.load(Ordering::Acquire) {
+    // Held until a tracker has subscribed once; from then on every batch goes to the router,
+    // whatever the (writer-side) matching status says: under load a router was seen to stop
+    // declaring the tracker's subscriber to the forwarders for good while the tracker still
+    // subscribed (netns tests), and frames held on that would never leave. A batch put while
+    // no tracker listens is lost at the router and counted lost by the tracker (indices).
+    while !g.held.is_empty()
+        && (outlet.matching.load(Ordering::Acquire) || outlet.ever_matched.load(Ordering::Acquire))
+    {
         let due = force
             || g.held.len() >= engine.batch_max
             || g.oldest_ns
@@ -450,7 +473,12 @@ async fn flush(engine: &mut Engine, outlets: &[Outlet], k: usize, force: bool) {
         for (_, record) in g.held.drain(..count) {
             batch.extend_from_slice(&record);
         }
-        match outlet.frames.put(batch).await {
+        let put = outlet
+            .session
+            .put(outlet.frames.key_expr().clone(), batch)
+            .encoding(Encoding::APPLICATION_OCTET_STREAM)
+            .congestion_control(CongestionControl::Block);
+        match put.await {
             Ok(()) => {
                 slot.gateway
                     .link
@@ -538,6 +566,9 @@ async fn engine(mut e: Engine) {
                 for (g, outlet) in e.gateways.iter().zip(&outlets) {
                     if let Ok(status) = outlet.frames.matching_status().await {
                         let on = status.matching();
+                        if on {
+                            outlet.ever_matched.store(true, Ordering::Release);
+                        }
                         if outlet.matching.swap(on, Ordering::AcqRel) != on {
                             info!(key = %g.key, tracker = on, "frames subscriber (polled) {}", if on { "present: forwarding" } else { "gone: holding frames" });
                         }

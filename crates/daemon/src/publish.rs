@@ -282,13 +282,24 @@ impl Outlets {
         self.put(&self.base_ke, format_args!("{lighthouse}/pose"), json)
     }
 
-    /// Puts the status samples.
+    /// Puts the status samples. On the session, not through the declared publishers: a
+    /// declared publisher in a client filters on the writer's side by the subscribers the
+    /// router declared to it, and under load a router was seen to stop declaring late joiners
+    /// (a viewer host's subscriber), so the statuses never left the tracker (netns tests). A
+    /// session put always goes to the router, which routes by its own table.
     pub(crate) fn status(&self, daemon: &[u8], gateways: &[Vec<u8>]) -> (u64, u64) {
         let (mut ok, mut failed) = (0, 0);
         let mut count = |r: zenoh::Result<()>| if r.is_ok() { ok += 1 } else { failed += 1 };
-        count(self.daemon_status.put(daemon.to_vec()).wait());
+        let put = |p: &Publisher<'static>, json: &[u8]| {
+            self.session
+                .put(p.key_expr().clone(), json.to_vec())
+                .encoding(Encoding::APPLICATION_JSON)
+                .congestion_control(self.congestion)
+                .wait()
+        };
+        count(put(&self.daemon_status, daemon));
         for (p, json) in self.gateway_status.iter().zip(gateways) {
-            count(p.put(json.clone()).wait());
+            count(put(p, json));
         }
         (ok, failed)
     }

@@ -287,6 +287,21 @@ fn a_packed_model_round_trips_a_symmetric_covariance_to_f32_precision() {
     assert!(std::mem::size_of::<PackedModel>() <= 108);
 }
 
+/// The NEES `e^T C^-1 e` of every fix after `settle_s` of `samples` run through `tracker`.
+fn nees_after(tracker: &mut EkfTracker, samples: &[Sample], settle_s: f64) -> Vec<f64> {
+    let mut nees = Vec::new();
+    for s in samples {
+        if let Some(fix) = tracker.update(&s.measurement)
+            && s.measurement.time_s > settle_s
+        {
+            let e = Vector3::from(fix.position_m) - s.truth.coords;
+            let c = Matrix3::from(fix.covariance_m2.unwrap());
+            nees.push((e.transpose() * c.try_inverse().unwrap() * e)[(0, 0)]);
+        }
+    }
+    nees
+}
+
 /// Issue 14: from the 0.5 deg prior, the online estimate finds a receiver 15x better and one 2x
 /// worse, and the filter's claimed covariance then describes its errors to within a factor of a
 /// few (NEES near 3 is honest), without any config change.
@@ -307,16 +322,7 @@ fn the_angle_noise_adapts_from_the_prior_to_the_receiver() {
             seed,
         );
         let mut tracker = EkfTracker::new(poses.clone(), &TrackerConfig::default()).unwrap();
-        let mut nees = Vec::new();
-        for s in &samples {
-            if let Some(fix) = tracker.update(&s.measurement)
-                && s.measurement.time_s > 10.0
-            {
-                let e = Vector3::from(fix.position_m) - s.truth.coords;
-                let c = Matrix3::from(fix.covariance_m2.unwrap());
-                nees.push((e.transpose() * c.try_inverse().unwrap() * e)[(0, 0)]);
-            }
-        }
+        let nees = nees_after(&mut tracker, &samples, 10.0);
         let adapted = tracker.angle_std_deg();
         for (l, streams) in adapted.iter().take(2).enumerate() {
             for (a, &std) in streams.iter().enumerate() {
@@ -363,16 +369,7 @@ fn without_adaptation_the_prior_misstates_a_good_receiver() {
     let mut config = TrackerConfig::default();
     config.ekf.adapt_noise = false;
     let mut tracker = EkfTracker::new(poses, &config).unwrap();
-    let mut nees = Vec::new();
-    for s in &samples {
-        if let Some(fix) = tracker.update(&s.measurement)
-            && s.measurement.time_s > 10.0
-        {
-            let e = Vector3::from(fix.position_m) - s.truth.coords;
-            let c = Matrix3::from(fix.covariance_m2.unwrap());
-            nees.push((e.transpose() * c.try_inverse().unwrap() * e)[(0, 0)]);
-        }
-    }
+    let nees = nees_after(&mut tracker, &samples, 10.0);
     let mean = nees.iter().sum::<f64>() / nees.len() as f64;
     assert!(mean < 0.2, "mean NEES {mean}");
     for std in tracker.angle_std_deg()[0] {

@@ -241,21 +241,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 /// 1.4826 x the median absolute deviation from the median: a standard deviation that a tenth of
 /// gross outliers does not move (Gaussian-consistent).
 fn robust_std(values: &[f64]) -> Option<f64> {
-    let median = |v: &mut Vec<f64>| -> Option<f64> {
-        if v.is_empty() {
-            return None;
-        }
-        v.sort_by(f64::total_cmp);
-        let n = v.len();
-        Some(if n % 2 == 1 {
-            v[n / 2]
-        } else {
-            0.5 * (v[n / 2 - 1] + v[n / 2])
-        })
-    };
-    let m = median(&mut values.to_vec())?;
-    let mut deviations: Vec<f64> = values.iter().map(|v| (v - m).abs()).collect();
-    median(&mut deviations).map(|mad| 1.4826 * mad)
+    use lighthouse_eval::stats::median;
+    let m = median(values)?;
+    let deviations: Vec<f64> = values.iter().map(|v| (v - m).abs()).collect();
+    median(&deviations).map(|mad| 1.4826 * mad)
 }
 
 /// The calibration residuals' statistics per axis (the poses file's `angle_noise`): the robust

@@ -94,14 +94,10 @@ impl Daemon {
         };
         // The trackers start from the calibration's measured angle noise unless the config
         // sets one; the EKF adapts from there.
-        let mut noise_config = lighthouse_track::TrackerConfig {
-            ekf: settings.pipeline.tracking.ekf.clone(),
-            ..Default::default()
-        };
-        let noise_source = noise_config.apply_file_noise(&file_noise);
-        settings.pipeline.tracking.ekf = noise_config.ekf.clone();
-        let starting =
-            &noise_config.angle_std_deg()[..poses.len().min(lighthouse_track::MAX_LIGHTHOUSES)];
+        let ekf = &mut settings.pipeline.tracking.ekf;
+        let noise_source = ekf.apply_file_noise(&file_noise);
+        let starting = ekf.starting_angle_std_deg();
+        let starting = &starting[..poses.len().min(lighthouse_track::MAX_LIGHTHOUSES)];
         match noise_source {
             lighthouse_track::NoiseSource::Prior
             | lighthouse_track::NoiseSource::PosesFileAndPrior

@@ -438,9 +438,7 @@ async fn flush(engine: &mut Engine, outlets: &[Outlet], k: usize, force: bool) {
     // declaring the tracker's subscriber to the forwarders for good while the tracker still
     // subscribed (netns tests), and frames held on that would never leave. A batch put while
     // no tracker listens is lost at the router and counted lost by the tracker (indices).
-    while !g.held.is_empty()
-        && (outlet.matching.load(Ordering::Acquire) || outlet.ever_matched.load(Ordering::Acquire))
-    {
+    while !g.held.is_empty() && outlet.ever_matched.load(Ordering::Acquire) {
         let due = force
             || g.held.len() >= engine.batch_max
             || g.oldest_ns

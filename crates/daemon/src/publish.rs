@@ -15,7 +15,6 @@ use zenoh::Wait;
 use zenoh::bytes::Encoding;
 use zenoh::key_expr::KeyExpr;
 use zenoh::liveliness::LivelinessToken;
-use zenoh::pubsub::Publisher;
 use zenoh::qos::CongestionControl;
 use zenoh::query::Queryable;
 
@@ -60,8 +59,8 @@ pub(crate) struct Outlets {
     max_token_keys: usize,
     /// New motes left without a token because of `max_token_keys`.
     pub(crate) tokens_refused: std::sync::atomic::AtomicU64,
-    daemon_status: Publisher<'static>,
-    gateway_status: Vec<Publisher<'static>>,
+    daemon_status: KeyExpr<'static>,
+    gateway_status: Vec<KeyExpr<'static>>,
     queryables: Mutex<Vec<Queryable<()>>>,
     /// Congestion control of every put ([`crate::config::Congestion`]).
     congestion: CongestionControl,
@@ -94,21 +93,17 @@ impl Outlets {
             .declare_keyexpr(format!("{prefix}/base"))
             .await
             .map_err(|e| anyhow!("declaring the base key prefix: {e}"))?;
-        let status = |key: String| {
-            session
-                .declare_publisher(key)
-                .encoding(Encoding::APPLICATION_JSON)
-                .congestion_control(congestion)
-        };
+        // Status keys are declared as key expressions, not publishers: see [`Outlets::status`].
+        let status = |key: String| session.declare_keyexpr(key);
         let daemon_status = status(keys::daemon_status(&prefix, daemon_id))
             .await
-            .map_err(|e| anyhow!("declaring the daemon status publisher: {e}"))?;
+            .map_err(|e| anyhow!("declaring the daemon status key: {e}"))?;
         let mut gateway_status = Vec::new();
         for name in gateway_names {
             gateway_status.push(
                 status(keys::gateway_status(&prefix, name))
                     .await
-                    .map_err(|e| anyhow!("declaring a gateway status publisher: {e}"))?,
+                    .map_err(|e| anyhow!("declaring a gateway status key: {e}"))?,
             );
         }
         let query_prefix = prefix.clone();
@@ -282,17 +277,17 @@ impl Outlets {
         self.put(&self.base_ke, format_args!("{lighthouse}/pose"), json)
     }
 
-    /// Puts the status samples. On the session, not through the declared publishers: a
-    /// declared publisher in a client filters on the writer's side by the subscribers the
-    /// router declared to it, and under load a router was seen to stop declaring late joiners
-    /// (a viewer host's subscriber), so the statuses never left the tracker (netns tests). A
+    /// Puts the status samples. On the session, not through declared publishers: a declared
+    /// publisher in a client filters on the writer's side by the subscribers the router
+    /// declared to it, and under load a router was seen to stop declaring late joiners (a
+    /// viewer host's subscriber), so the statuses never left the tracker (netns tests). A
     /// session put always goes to the router, which routes by its own table.
     pub(crate) fn status(&self, daemon: &[u8], gateways: &[Vec<u8>]) -> (u64, u64) {
         let (mut ok, mut failed) = (0, 0);
         let mut count = |r: zenoh::Result<()>| if r.is_ok() { ok += 1 } else { failed += 1 };
-        let put = |p: &Publisher<'static>, json: &[u8]| {
+        let put = |key: &KeyExpr<'static>, json: &[u8]| {
             self.session
-                .put(p.key_expr().clone(), json.to_vec())
+                .put(key, json.to_vec())
                 .encoding(Encoding::APPLICATION_JSON)
                 .congestion_control(self.congestion)
                 .wait()
@@ -314,9 +309,9 @@ impl Outlets {
         for q in queryables {
             let _ = q.undeclare().await;
         }
-        let _ = self.daemon_status.undeclare().await;
-        for p in self.gateway_status {
-            let _ = p.undeclare().await;
+        let _ = self.session.undeclare(self.daemon_status).await;
+        for key in self.gateway_status {
+            let _ = self.session.undeclare(key).await;
         }
         if let Some(r) = self.ros2 {
             r.close().await;

@@ -84,17 +84,6 @@ impl NamedPose {
     }
 }
 
-impl PosesFile {
-    /// Each lighthouse's calibrated `[az, el]` noise (`residual_std_deg`), in file order, for
-    /// `lighthouse_track::TrackerConfig::apply_file_noise`.
-    pub fn angle_noise_deg(&self) -> Vec<Option<[f64; 2]>> {
-        self.lighthouses
-            .iter()
-            .map(|p| p.angle_noise.map(|n| n.residual_std_deg))
-            .collect()
-    }
-}
-
 /// A whole pose file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PosesFile {
@@ -206,6 +195,15 @@ pub struct FrameChange {
 }
 
 impl PosesFile {
+    /// Each lighthouse's calibrated `[az, el]` noise (`residual_std_deg`), in file order, for
+    /// `lighthouse_track::TrackerConfig::apply_file_noise`.
+    pub fn angle_noise_deg(&self) -> Vec<Option<[f64; 2]>> {
+        self.lighthouses
+            .iter()
+            .map(|p| p.angle_noise.map(|n| n.residual_std_deg))
+            .collect()
+    }
+
     /// The same lighthouses in the frame `transform` maps to (`X_new = R X_old + t`): every
     /// pose moved with [`RigidTransform::apply_to_pose`], `world_frame` recording the change
     /// (composed with an earlier record's `from_original`), `frame` saying so. Fails (naming

@@ -79,9 +79,8 @@ pub struct AngleRecord {
     pub measurement: EvalMeasurement,
     /// The true angle, radians, when known.
     pub truth_rad: Option<f64>,
-    /// Whether the tracker returned a fix for this measurement.
-    pub got_fix: bool,
-    /// That fix's quality class.
+    /// The quality class of the fix the tracker returned for this measurement (`None`: no
+    /// fix).
     pub fix_quality: Option<Quality>,
 }
 
@@ -277,7 +276,6 @@ pub fn evaluate(
                 truth_time_s: t,
                 measurement: *m,
                 truth_rad,
-                got_fix: fix.is_some(),
                 fix_quality: fix.map(|f| f.quality),
             });
         }
@@ -383,7 +381,7 @@ fn summarise(
         .collect();
 
     let measurements = angles.len();
-    let measurements_with_fix = angles.iter().filter(|a| a.got_fix).count();
+    let measurements_with_fix = angles.iter().filter(|a| a.fix_quality.is_some()).count();
     let classes = Quality::ALL
         .iter()
         .filter_map(|&class| {

@@ -175,20 +175,19 @@ impl Default for EkfConfig {
     }
 }
 
-impl TrackerConfig {
-    /// The starting angle noise per lighthouse and axis, degrees: the config's, else `file`'s
-    /// (per lighthouse, e.g. a poses file's `angle_noise`), else [`PRIOR_ANGLE_STD_DEG`].
-    pub fn angle_std_deg(&self) -> [[f64; 2]; MAX_LIGHTHOUSES] {
-        self.ekf
-            .angle_std_deg
+impl EkfConfig {
+    /// The starting angle noise per lighthouse and axis, degrees: `angle_std_deg`, else
+    /// [`PRIOR_ANGLE_STD_DEG`].
+    pub fn starting_angle_std_deg(&self) -> [[f64; 2]; MAX_LIGHTHOUSES] {
+        self.angle_std_deg
             .unwrap_or([[PRIOR_ANGLE_STD_DEG; 2]; MAX_LIGHTHOUSES])
     }
 
-    /// Takes the starting angle noise from a poses file's per-lighthouse `angle_noise` (`file[i]`
-    /// = `[az, el]` degrees of lighthouse i) unless the config sets `angle_std_deg`; returns
-    /// where the noise now comes from.
+    /// Takes the starting angle noise, and the floor under the adapted one, from a poses file's
+    /// per-lighthouse `angle_noise` (`file[i]` = `[az, el]` degrees of lighthouse i) unless
+    /// `angle_std_deg` is set; returns where the noise now comes from.
     pub fn apply_file_noise(&mut self, file: &[Option<[f64; 2]>]) -> NoiseSource {
-        if self.ekf.angle_std_deg.is_some() {
+        if self.angle_std_deg.is_some() {
             return NoiseSource::Config;
         }
         let known = file
@@ -207,15 +206,27 @@ impl TrackerConfig {
                 *low = *n;
             }
         }
-        self.ekf.angle_std_deg = Some(noise);
-        if self.ekf.noise_floor_deg.is_none() {
-            self.ekf.noise_floor_deg = Some(floor);
+        self.angle_std_deg = Some(noise);
+        if self.noise_floor_deg.is_none() {
+            self.noise_floor_deg = Some(floor);
         }
         if known >= file.len().min(MAX_LIGHTHOUSES) {
             NoiseSource::PosesFile
         } else {
             NoiseSource::PosesFileAndPrior
         }
+    }
+}
+
+impl TrackerConfig {
+    /// [`EkfConfig::starting_angle_std_deg`] of the EKF part (the DLT trackers' noise too).
+    pub fn angle_std_deg(&self) -> [[f64; 2]; MAX_LIGHTHOUSES] {
+        self.ekf.starting_angle_std_deg()
+    }
+
+    /// [`EkfConfig::apply_file_noise`] of the EKF part.
+    pub fn apply_file_noise(&mut self, file: &[Option<[f64; 2]>]) -> NoiseSource {
+        self.ekf.apply_file_noise(file)
     }
 }
 

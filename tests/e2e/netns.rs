@@ -325,6 +325,10 @@ impl Probe {
             if let Some(e) = line.get("open_error").and_then(Value::as_str) {
                 p.open_errors.push(e.to_string());
             }
+            for e in line["open_retried"].as_array().into_iter().flatten() {
+                let e = e.as_str().unwrap_or_default();
+                eprintln!("netns: a probe's session opened at a later try, after: {e}");
+            }
             if let Some(c) = line.get("counts").and_then(Value::as_object) {
                 for (k, v) in c {
                     p.counts.insert(k.clone(), v.as_u64().unwrap_or(0));
@@ -360,21 +364,39 @@ async fn netns_probe_process() {
         return;
     };
     let spec: Value = serde_json::from_str(&spec).expect("probe spec");
+    // Zenoh's warnings (why a connection failed) on stderr, which the test prints when a
+    // session did not open at the first try.
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::new("zenoh=warn"))
+        .with_writer(std::io::stderr)
+        .with_ansi(false)
+        .init();
+    // Three tries, a second apart, as a client that retries does (a loaded machine can refuse
+    // one TLS connection); a session that cannot open at all reports each try's error.
     let open = |config: &str| {
         let config = config.to_string();
         async move {
-            let c = zenoh::Config::from_file(&config).expect("probe config");
-            match tokio::time::timeout(Duration::from_secs(5), zenoh::open(c)).await {
-                Ok(Ok(s)) => Some(s),
-                Ok(Err(e)) => {
-                    println!("PROBE {}", json!({"open_error": e.to_string()}));
-                    None
+            let mut errors = Vec::new();
+            for attempt in 0..3 {
+                if attempt > 0 {
+                    tokio::time::sleep(Duration::from_secs(1)).await;
                 }
-                Err(_) => {
-                    println!("PROBE {}", json!({"open_error": "timed out"}));
-                    None
+                let c = zenoh::Config::from_file(&config).expect("probe config");
+                match tokio::time::timeout(Duration::from_secs(5), zenoh::open(c)).await {
+                    Ok(Ok(s)) => {
+                        if !errors.is_empty() {
+                            println!("PROBE {}", json!({"open_retried": errors}));
+                        }
+                        return Some(s);
+                    }
+                    Ok(Err(e)) => errors.push(e.to_string()),
+                    Err(_) => errors.push("timed out".to_string()),
                 }
             }
+            for e in errors {
+                println!("PROBE {}", json!({"open_error": e}));
+            }
+            None
         }
     };
     let secs = spec["secs"].as_f64().unwrap_or(3.0);
@@ -576,7 +598,8 @@ async fn netns_secured_site_poses_once_and_access_control() {
     }));
     assert!(
         probe.count("lighthouse/gateway/gw1/probe") > 0,
-        "gw1's own key: {probe:?}"
+        "gw1's own key: {probe:?}\n{:#?}",
+        s.site.logs()
     );
     assert_eq!(
         probe.count("lighthouse/gateway/gw2/probe"),

@@ -86,6 +86,10 @@ pub struct Args {
     /// Tracker: latest (the paper's), fresh-dlt, ekf or ekf-smooth.
     #[arg(long, default_value = "latest")]
     pub tracker: lighthouse_track::TrackerKind,
+    /// Also run this tracker (same config) and compare the two over the measurements both gave
+    /// a fix for (JSON: `paired`): like for like when they publish for different shares.
+    #[arg(long, value_name = "TRACKER", conflicts_with = "swarm")]
+    pub paired_with: Option<lighthouse_track::TrackerKind>,
     /// Tracker configuration (TOML of lighthouse_track::TrackerConfig); default: its defaults.
     #[arg(long)]
     pub tracker_config: Option<PathBuf>,
@@ -119,6 +123,10 @@ pub struct Args {
     /// Draw Fig. 8 (trajectory against truth per axis) and Fig. 9 (error over time) as SVG.
     #[arg(long, value_name = "OUT.svg")]
     pub plot: Option<PathBuf>,
+    /// Write every scored fix as CSV (truth time, fix, truth, error, quality class, claimed
+    /// 1-sigma, NEES, lighthouses used), for analyses the table does not make.
+    #[arg(long, value_name = "OUT.csv")]
+    pub fixes_csv: Option<PathBuf>,
     /// With --sim: apply the base stations' factory calibrations (decoded from the motes'
     /// station-info records, else the scenario's) in the tracker, or ignore them.
     #[arg(long, value_enum, default_value_t = FactoryCalibrationMode::Apply)]
@@ -147,6 +155,8 @@ pub struct Outcome {
     pub truth_track: Vec<TruthSample>,
     /// More members of the JSON object (simulations: `security`).
     pub extra: Vec<(&'static str, serde_json::Value)>,
+    /// The comparison of `--paired-with`.
+    pub paired: Option<lighthouse_eval::paired::PairedReport>,
 }
 
 /// One sample of the plot's truth grid: truth time (s), the true position (m) or `None` where
@@ -338,16 +348,24 @@ pub fn execute(args: &Args) -> anyhow::Result<Outcome> {
         window,
     )?;
     // Recordings carry no station info: the trackers run uncalibrated.
-    let evaluation = run_tracker(
-        args,
-        &measurements,
-        truth.as_ref(),
-        &poses,
-        &time_base,
-        window,
-        &[],
-        &file_noise,
-    )?;
+    let run = |kind| {
+        run_tracker(
+            args,
+            kind,
+            &measurements,
+            truth.as_ref(),
+            &poses,
+            &time_base,
+            window,
+            &[],
+            &file_noise,
+        )
+    };
+    let evaluation = run(args.tracker)?;
+    let paired = match args.paired_with {
+        Some(kind) => Some(lighthouse_eval::paired::paired(&evaluation, &run(kind)?)),
+        None => None,
+    };
     let truth_track = if args.plot.is_some() {
         sample_truth(&evaluation, truth.as_ref())
     } else {
@@ -359,6 +377,7 @@ pub fn execute(args: &Args) -> anyhow::Result<Outcome> {
         note,
         truth_track,
         extra: Vec::new(),
+        paired,
     })
 }
 
@@ -434,6 +453,7 @@ fn truth_time_base(
 #[allow(clippy::too_many_arguments)]
 fn run_tracker(
     args: &Args,
+    kind: lighthouse_track::TrackerKind,
     measurements: &[lighthouse_eval::EvalMeasurement],
     truth: &dyn TruthSource,
     poses: &[lighthouse_geometry::LighthousePose],
@@ -469,7 +489,7 @@ fn run_tracker(
             .collect::<Vec<_>>()
             .join(" ")
     );
-    let mut tracker = args.tracker.build(poses.to_vec(), &tracker_config)?;
+    let mut tracker = kind.build(poses.to_vec(), &tracker_config)?;
     for (lighthouse, calibration) in calibrations.iter().enumerate() {
         tracker.set_factory_calibration(lighthouse, *calibration);
     }
@@ -534,6 +554,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             println!("{note}");
         }
     }
+    if let Some(path) = &args.fixes_csv {
+        write_fixes_csv(&outcome.evaluation, path)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    let mut extra = outcome.extra.clone();
+    if let Some(paired) = &outcome.paired {
+        extra.push(("paired", serde_json::to_value(paired)?));
+    }
     present_with(
         &outcome.evaluation,
         outcome.log.as_ref(),
@@ -541,8 +569,53 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.plot
             .as_deref()
             .map(|p| (p, outcome.truth_track.as_slice())),
-        &outcome.extra,
-    )
+        &extra,
+    )?;
+    if let (Some(paired), false) = (&outcome.paired, args.json) {
+        print!("{}", paired.to_table());
+    }
+    Ok(())
+}
+
+/// Writes `evaluation`'s scored fixes to `path` as CSV (`--fixes-csv`): one row per fix, the
+/// covariance-derived columns empty for fixes without one.
+pub fn write_fixes_csv(evaluation: &Evaluation, path: &Path) -> anyhow::Result<()> {
+    use std::fmt::Write as _;
+    let mut out = String::from(
+        "truth_time_s,x_m,y_m,z_m,truth_x_m,truth_y_m,truth_z_m,error_x_m,error_y_m,error_z_m,\
+         error_3d_m,quality,std_m,nees,lighthouses\n",
+    );
+    for r in &evaluation.fixes {
+        let f = &r.fix;
+        let (std, nees) = match &f.covariance_m2 {
+            Some(c) => (
+                format!("{:.6}", (c[0][0] + c[1][1] + c[2][2]).sqrt()),
+                lighthouse_eval::stats::nees(&r.error_m, c)
+                    .map_or(String::new(), |n| format!("{n:.4}")),
+            ),
+            None => (String::new(), String::new()),
+        };
+        let lighthouses: Vec<String> = f.lighthouses.iter().map(|i| i.to_string()).collect();
+        writeln!(
+            out,
+            "{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{std},{nees},{}",
+            r.truth_time_s,
+            f.position_m[0],
+            f.position_m[1],
+            f.position_m[2],
+            r.truth_m[0],
+            r.truth_m[1],
+            r.truth_m[2],
+            r.error_m[0],
+            r.error_m[1],
+            r.error_m[2],
+            r.error_3d_m,
+            f.quality,
+            lighthouses.join(" ")
+        )?;
+    }
+    std::fs::write(path, out)?;
+    Ok(())
 }
 
 /// Prints an evaluation the way `lighthouse eval` does: the table, or one JSON object (with
@@ -741,16 +814,24 @@ mod sim_source {
             truth_offset_s: source.truth.offset_s(),
             ..EvalConfig::default()
         };
-        let evaluation = run_tracker(
-            args,
-            &source.measurements,
-            &source.truth,
-            &source.poses,
-            &time_base,
-            window,
-            if applied { &source.calibrations } else { &[] },
-            &[],
-        )?;
+        let run = |kind| {
+            run_tracker(
+                args,
+                kind,
+                &source.measurements,
+                &source.truth,
+                &source.poses,
+                &time_base,
+                window,
+                if applied { &source.calibrations } else { &[] },
+                &[],
+            )
+        };
+        let evaluation = run(args.tracker)?;
+        let paired = match args.paired_with {
+            Some(kind) => Some(lighthouse_eval::paired::paired(&evaluation, &run(kind)?)),
+            None => None,
+        };
         let note = format!(
             "simulated {} s of {} (seed {}), mote {} ({}): {} reports decoded, {} bad frames; \
              clock estimate {:.1} Hz vs true {:.1} Hz ({:+.1} ppm); factory calibration {} ({})",
@@ -810,6 +891,7 @@ mod sim_source {
             note: Some(note),
             truth_track,
             extra: vec![("security", security)],
+            paired,
         })
     }
 }

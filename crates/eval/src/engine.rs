@@ -177,6 +177,10 @@ pub struct EvalReport {
     pub measurements_with_fix: usize,
     /// `measurements_with_fix / measurements`.
     pub fraction_measurements_with_fix: Option<f64>,
+    /// Share of the scored measurements at which at least two lighthouses had an angle at
+    /// most [`lighthouse_track::DEFAULT_MAX_AGE_S`] old (the measurement itself counts): the
+    /// most a tracker's `good` class can cover with the default `max_age_s`, whatever it does.
+    pub fraction_two_lighthouses_fresh: Option<f64>,
     /// Length of the scored time, seconds.
     pub scored_time_s: f64,
     /// Fraction of the scored time within [`EvalConfig::fix_hold_s`] after a fix.
@@ -189,6 +193,18 @@ pub struct EvalReport {
     pub truth_offset_s: f64,
     /// The [`EvalConfig::truth_time_scale`] used.
     pub truth_time_scale: f64,
+    /// What an adaptive tracker had learned by the end of the run ([`Tracker::adaptation`]):
+    /// the angle noise it settled on per lighthouse and axis, its motion-model probabilities.
+    pub adaptation: Option<AdaptationReport>,
+}
+
+/// [`EvalReport::adaptation`].
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AdaptationReport {
+    /// Angle noise (1 sigma) in use per lighthouse `[az, el]`, degrees, at the end of the run.
+    pub angle_std_deg: Vec<[f64; 2]>,
+    /// Probabilities of the motion models `[steady, agile]` at the end; `None` with one model.
+    pub motion_models: Option<[f64; 2]>,
 }
 
 /// A whole evaluation: the table and the per-fix and per-measurement records (for plots).
@@ -259,10 +275,22 @@ pub fn evaluate(
     let mut fixes_produced = 0;
     let mut fixes_without_truth = 0;
     let mut hold = Vec::new();
+    let mut last_seen_s: Vec<f64> = Vec::new();
+    let mut two_fresh = 0usize;
     for m in &ordered {
         let fix = tracker.update(&m.measurement);
         let t = to_truth(m.measurement.time_s);
+        let lighthouse = m.measurement.lighthouse;
+        if last_seen_s.len() <= lighthouse {
+            last_seen_s.resize(lighthouse + 1, f64::NEG_INFINITY);
+        }
+        last_seen_s[lighthouse] = m.measurement.time_s;
         if is_scored(t, window, &config.exclude_s) {
+            let fresh = last_seen_s
+                .iter()
+                .filter(|&&seen| m.measurement.time_s - seen <= lighthouse_track::DEFAULT_MAX_AGE_S)
+                .count();
+            two_fresh += usize::from(fresh >= 2);
             let truth_rad = truth.angle_of(m, t).or_else(|| {
                 let pose = poses.get(m.measurement.lighthouse)?;
                 let (az, el) = project(pose, &truth.position_at(t)?)?;
@@ -304,7 +332,7 @@ pub fn evaluate(
         });
     }
 
-    let report = summarise(
+    let mut report = summarise(
         tracker.name(),
         truth.name(),
         config,
@@ -317,6 +345,12 @@ pub fn evaluate(
         &hold,
         poses.len(),
     );
+    report.fraction_two_lighthouses_fresh =
+        (!angles.is_empty()).then(|| two_fresh as f64 / angles.len() as f64);
+    report.adaptation = tracker.adaptation().map(|a| AdaptationReport {
+        angle_std_deg: a.angle_std_deg[..poses.len().min(a.angle_std_deg.len())].to_vec(),
+        motion_models: a.motion_models,
+    });
     Ok(Evaluation {
         report,
         fixes,
@@ -458,6 +492,8 @@ fn summarise(
         fix_hold_s: config.fix_hold_s,
         truth_offset_s: config.truth_offset_s,
         truth_time_scale: config.truth_time_scale,
+        fraction_two_lighthouses_fresh: None,
+        adaptation: None,
         outlier_deg: config.outlier_deg,
     }
 }
@@ -576,6 +612,14 @@ impl EvalReport {
             self.fraction_measurements_with_fix
                 .map_or("-".to_string(), |f| format!("{:.1}%", f * 100.0))
         );
+        if let Some(f) = self.fraction_two_lighthouses_fresh {
+            let _ = writeln!(
+                s,
+                "measurements with two lighthouses fresh (<= {} s): {:.1}%",
+                lighthouse_track::DEFAULT_MAX_AGE_S,
+                f * 100.0
+            );
+        }
         let _ = writeln!(
             s,
             "time with a fix (hold {} s) {} of {:.1} s",
@@ -584,6 +628,18 @@ impl EvalReport {
                 .map_or("-".to_string(), |f| format!("{:.1}%", f * 100.0)),
             self.scored_time_s
         );
+        if let Some(a) = &self.adaptation {
+            let noise: Vec<String> = a
+                .angle_std_deg
+                .iter()
+                .map(|[az, el]| format!("[{az:.3}, {el:.3}]"))
+                .collect();
+            let _ = write!(s, "adapted angle noise (deg) {}", noise.join(" "));
+            if let Some([steady, agile]) = a.motion_models {
+                let _ = write!(s, "; motion models steady {steady:.2} agile {agile:.2}");
+            }
+            let _ = writeln!(s);
+        }
         s
     }
 }

@@ -10,6 +10,7 @@
 //!   the simulator's truth).
 //! - [`swarm`]: a whole simulated swarm, every mote tracked ([`swarm::run`]: fixes per mote,
 //!   3D error, what the radio carried).
+//! - [`paired`]: two trackers compared over the measurements both fixed.
 //! - [`timing`]: the truth's time base (offset fit for a mote clock rate, lag over the take).
 //!
 //! Time: the tracker sees the mote clock (`mote_ticks / 10.82e6` for the seed logs). Truth
@@ -20,6 +21,7 @@
 pub mod engine;
 mod error;
 pub mod input;
+pub mod paired;
 pub mod sim;
 pub mod stats;
 pub mod swarm;

@@ -771,11 +771,27 @@ fn the_default_ekf_adapts_to_a_low_noise_drone_and_a_noisy_hand_held_receiver() 
             &config,
         )
         .unwrap()
-        .report
     };
     use lighthouse_track::TrackerKind::{Ekf, FreshDlt};
+    let mut adapted = Vec::new();
     for file in ["scenario-drone.toml", "scenario-noisy-hand.toml"] {
-        let (ekf, dlt) = (score(file, Ekf), score(file, FreshDlt));
+        let (ekf_run, dlt_run) = (score(file, Ekf), score(file, FreshDlt));
+        // Like for like: over the measurements both fixed, the ekf is better too.
+        let paired = crate::paired::paired(&ekf_run, &dlt_run);
+        assert!(paired.common > 1000, "{file}: {paired:?}");
+        for k in 0..3 {
+            assert!(
+                paired.this.mae_m[k] < paired.other.mae_m[k],
+                "{file} axis {k}: {paired:?}"
+            );
+        }
+        let (ekf, dlt) = (ekf_run.report, dlt_run.report);
+        assert!(dlt.adaptation.is_none(), "fresh-dlt adapts nothing");
+        adapted.push(
+            ekf.adaptation
+                .clone()
+                .expect("the ekf reports its adaptation"),
+        );
         eprintln!(
             "{file}: ekf MAE {:?} p99 {:?} fix {:?} NEES {:?}; fresh-dlt MAE {:?} p99 {:?} fix {:?}",
             ekf.mae_m,
@@ -806,4 +822,38 @@ fn the_default_ekf_adapts_to_a_low_noise_drone_and_a_noisy_hand_held_receiver() 
             assert!((0.90..0.98).contains(&n.in_95), "{n:?}");
         }
     }
+    // The report says what each receiver's noise was taken to be: the 1 deg receiver's near
+    // 1 deg, every stream of the 0.03 deg one far below it (manoeuvres the steady model does
+    // not cover are booked as noise too, so not down to 0.03).
+    let (drone, noisy) = (&adapted[0], &adapted[1]);
+    for (d, n) in drone.angle_std_deg.iter().zip(&noisy.angle_std_deg) {
+        for k in 0..2 {
+            assert!((0.7..1.4).contains(&n[k]), "{noisy:?}");
+            assert!(d[k] < 0.3 && d[k] < 0.5 * n[k], "{drone:?}");
+        }
+    }
+}
+
+/// The share of measurements with two lighthouses fresh counts those at which both had an
+/// angle within 0.1 s, the measurement itself included.
+#[test]
+fn the_share_with_two_lighthouses_fresh_bounds_what_a_tracker_can_observe() {
+    let truth = TruthFn::new("sim", circle(0.0));
+    // Streams in turn every 10 ms for 3 s, then lighthouse 1 is hidden for the second half.
+    let m: Vec<EvalMeasurement> = synth(&circle(0.0), 0.0, 0.01, 600)
+        .into_iter()
+        .filter(|m| m.measurement.time_s < 2.995 || m.measurement.lighthouse == 0)
+        .collect();
+    let e = evaluate(&mut tracker(), &m, &truth, &poses(), &EvalConfig::default()).unwrap();
+    let r = &e.report;
+    assert_eq!(r.measurements, 450);
+    // First half: all but the first two (lighthouse 0's az and el before any of lighthouse 1).
+    // Second half: lighthouse 0's measurements within 0.1 s of lighthouse 1's last (at 2.99 s):
+    // 3.00, 3.01, 3.04, 3.05, 3.08 s and, at the boundary, 3.09 s.
+    let two = r.fraction_two_lighthouses_fresh.unwrap() * 450.0;
+    assert!(
+        (two - 303.0).abs() < 1e-6 || (two - 304.0).abs() < 1e-6,
+        "{two}"
+    );
+    assert!(r.adaptation.is_none());
 }

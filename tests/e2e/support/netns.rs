@@ -252,6 +252,15 @@ impl Site {
             "probe printed nothing: {text}\n{}",
             String::from_utf8_lossy(&out.stderr)
         );
+        if lines
+            .iter()
+            .any(|l| l.get("open_error").is_some() || l.get("open_retried").is_some())
+        {
+            eprintln!(
+                "probe in {host}: a session did not open at the first try; its zenoh warnings:\n{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
         lines
     }
 

@@ -36,6 +36,8 @@ fn args() -> Args {
         outlier_deg: 10.0,
         json: true,
         plot: None,
+        fixes_csv: None,
+        paired_with: None,
     }
 }
 
@@ -304,4 +306,89 @@ fn the_swarm_scenario_runs_with_few_motes() {
     })
     .unwrap();
     assert_eq!(csma.schedule, "csma");
+}
+
+#[test]
+fn fixes_go_to_csv_and_a_second_tracker_is_compared_like_for_like() {
+    let dir = std::env::temp_dir().join(format!("lighthouse-eval-csv-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let csv = dir.join("fixes.csv");
+    let outcome = execute(&Args {
+        tracker: lighthouse_track::TrackerKind::Ekf,
+        paired_with: Some(lighthouse_track::TrackerKind::FreshDlt),
+        ..args()
+    })
+    .unwrap();
+    write_fixes_csv(&outcome.evaluation, &csv).unwrap();
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(header.len(), 15);
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), outcome.evaluation.fixes.len());
+    let quality = header.iter().position(|h| *h == "quality").unwrap();
+    let nees = header.iter().position(|h| *h == "nees").unwrap();
+    for (row, fix) in rows.iter().zip(&outcome.evaluation.fixes) {
+        assert_eq!(row.len(), 15);
+        assert_eq!(row[quality], fix.fix.quality.name());
+        // The ekf's fixes carry a covariance, so every row has its NEES.
+        assert!(row[nees].parse::<f64>().unwrap() >= 0.0, "{row:?}");
+        let e3: f64 = row[10].parse().unwrap();
+        assert!((e3 - fix.error_3d_m).abs() < 1e-5);
+    }
+    let paired = outcome.paired.expect("--paired-with gives a comparison");
+    assert_eq!(paired.this.tracker, "ekf");
+    assert_eq!(paired.other.tracker, "fresh-dlt");
+    assert!(paired.common > 0);
+    assert_eq!(
+        paired.common + paired.this_only,
+        outcome.evaluation.fixes.len()
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Issue 14 on take 5, like for like: with the noise measured on 0-20 s (the reference file
+/// `lighthouse noise` wrote) and 20-123 s scored, the default ekf beats fresh-dlt per axis and
+/// at p99 over the measurements both fixed, and fixes more of them. Skips without shared/.
+#[test]
+fn take5_the_default_ekf_beats_fresh_dlt_on_the_measurements_both_fixed() {
+    let shared = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/take5");
+    if !shared.join("angles.csv").exists() {
+        eprintln!(
+            "SKIPPED: {} not found (shared/data absent)",
+            shared.display()
+        );
+        return;
+    }
+    let outcome = execute(&Args {
+        angles: Some(shared.join("angles.csv")),
+        poses: Some(
+            PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+                .join("../../tests/reference/take5_lighthouses_noise.json"),
+        ),
+        truth_angles: Some(shared.join("truth_angles.csv")),
+        exclude: vec![0.0, 20.0],
+        tracker: lighthouse_track::TrackerKind::Ekf,
+        paired_with: Some(lighthouse_track::TrackerKind::FreshDlt),
+        ..args()
+    })
+    .unwrap();
+    let p = outcome.paired.unwrap();
+    eprintln!("{}", p.to_table());
+    assert!(p.common > 2000, "{p:?}");
+    for k in 0..3 {
+        assert!(p.this.mae_m[k] < p.other.mae_m[k], "axis {k}: {p:?}");
+    }
+    assert!(
+        p.this.p99_3d_m.unwrap() < p.other.p99_3d_m.unwrap(),
+        "{p:?}"
+    );
+    assert!(p.this.fixes > p.other.fixes, "{p:?}");
+    // The bound on any `good` class: two lighthouses fresh at 80-90% of the measurements.
+    let two = outcome
+        .evaluation
+        .report
+        .fraction_two_lighthouses_fresh
+        .unwrap();
+    assert!((0.8..0.9).contains(&two), "{two}");
 }

@@ -380,6 +380,8 @@ fn mote_row(
         max_angle_age_s: latest.and_then(|p| p.max_angle_age_s),
         gateway: latest.and_then(|p| p.gateway.clone()),
         clock,
+        class: latest.and_then(|p| p.class.clone()),
+        adaptation: status.and_then(|s| s.adaptation.clone()),
     }
 }
 

@@ -148,13 +148,14 @@ pub fn render_table(report: &Report) -> String {
     } else {
         let _ = writeln!(
             out,
-            "{:<16}  {:<5}  {:<8}  {:>8}  {:<24}  {:<17}  {:>6}  {:>4}  {:>8}  {:<40}  TRACKER",
+            "{:<16}  {:<5}  {:<8}  {:>8}  {:<24}  {:<17}  {:<18}  {:>6}  {:>4}  {:>8}  {:<40}  TRACKER",
             "MOTE",
             "ALIVE",
             "STATE",
             "POSE AGE",
             "POSITION m",
             "STD mm",
+            "CLASS",
             "FIX/s",
             "LOST",
             "SEQ",
@@ -187,19 +188,23 @@ pub fn render_table(report: &Report) -> String {
         };
         let _ = writeln!(
             out,
-            "{:<16}  {:<5}  {:<8}  {:>8}  {:<24}  {:<17}  {:>6.1}  {:>4}  {:>8}  {:<40}  {}",
+            "{:<16}  {:<5}  {:<8}  {:>8}  {:<24}  {:<17}  {:<18}  {:>6.1}  {:>4}  {:>8}  {:<40}  {}",
             m.id,
             alive,
             m.state.as_deref().unwrap_or("-"),
             age,
             pos,
             std,
+            m.class.as_deref().unwrap_or("-"),
             m.fix_rate_hz,
             m.lost_in_window,
             opt(m.seq),
             clock,
             tracker
         );
+        if let Some(a) = &m.adaptation {
+            let _ = writeln!(out, "  {}", adaptation_text(a));
+        }
     }
     for b in &report.bases {
         let _ = writeln!(out, "base {}: {}", b.index, base_text(&b.info, b.age_s));
@@ -213,6 +218,28 @@ pub fn render_table(report: &Report) -> String {
         );
     }
     out
+}
+
+/// One line of what a mote's tracker adapted to: `adapted: angle noise A az 0.061 el 0.058
+/// deg, B ...; motion steady 0.97 agile 0.03`.
+fn adaptation_text(a: &lighthouse_api::sample::AdaptationSample) -> String {
+    let noise: Vec<String> = a
+        .angle_std_deg
+        .iter()
+        .enumerate()
+        .map(|(i, [az, el])| {
+            let name = u8::try_from(i)
+                .ok()
+                .filter(|i| *i < 26)
+                .map_or_else(|| i.to_string(), |i| char::from(b'A' + i).to_string());
+            format!("{name} az {az:.3} el {el:.3}")
+        })
+        .collect();
+    let mut text = format!("adapted: angle noise {} deg", noise.join(", "));
+    if let Some([steady, agile]) = a.motion_models {
+        text.push_str(&format!("; motion steady {steady:.2} agile {agile:.2}"));
+    }
+    text
 }
 
 /// The message of an unreachable run (exit code 2), with a hint about how to reach a daemon.

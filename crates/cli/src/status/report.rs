@@ -153,6 +153,11 @@ pub struct MoteRow {
     pub gateway: Option<String>,
     /// The clock estimate.
     pub clock: Option<ClockRow>,
+    /// Quality class of the latest fix (`good`, `coarse`, `unobservable-range`).
+    pub class: Option<String>,
+    /// What its tracker has adapted to, from its status: angle noise per lighthouse, motion
+    /// model probabilities.
+    pub adaptation: Option<lighthouse_api::sample::AdaptationSample>,
 }
 
 /// A base station's line (`<prefix>/base/<index>/info`, shown as published).

@@ -145,6 +145,8 @@ pub struct MoteStatusObs {
     pub rejected: Option<u64>,
     /// The clock (`clock.rate_hz` required).
     pub clock: PublishedClock,
+    /// `adaptation`: what the tracker has adapted to (the `ekf` trackers).
+    pub adaptation: Option<lighthouse_api::sample::AdaptationSample>,
 }
 
 /// Parses a mote status of mote `mote` (the key's id): a [`MoteStatusSample`] whose `mote` is
@@ -161,6 +163,7 @@ pub fn parse_mote_status(mote: MoteId, payload: &[u8]) -> Result<MoteStatusObs, 
         tracker: Some(s.tracker),
         restarts: Some(s.counters.restarts),
         rejected: Some(s.counters.rejected),
+        adaptation: s.adaptation,
         clock: PublishedClock {
             rate_hz: s.clock.rate_hz,
             std_ppm: s.clock.std_ppm.filter(|x| x.is_finite()),
@@ -194,6 +197,8 @@ pub struct PoseObs {
     pub lighthouses: Vec<u64>,
     /// `quality.max_angle_age_s`.
     pub max_angle_age_s: Option<f64>,
+    /// `quality.class` (`good`, `coarse`, `unobservable-range`), if published.
+    pub class: Option<String>,
     /// `gateway`.
     pub gateway: Option<String>,
     /// The clock that converted the pose (`clock.rate_hz`, `clock.std_ppm`), if published.
@@ -220,6 +225,7 @@ pub fn parse_pose(mote: MoteId, payload: &[u8]) -> Result<PoseObs, String> {
         method: Some(p.method.as_str().to_owned()),
         lighthouses: p.lighthouses.iter().map(|&i| u64::from(i)).collect(),
         max_angle_age_s: finite(p.quality.max_angle_age_s),
+        class: p.quality.class.map(|c| c.as_str().to_owned()),
         gateway: Some(p.gateway),
         clock: p
             .clock

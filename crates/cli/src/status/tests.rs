@@ -490,3 +490,46 @@ fn durations_read_well() {
     assert_eq!(duration_text(3723.0), "1h02m03s");
     assert_eq!(duration_text(f64::NAN), "?");
 }
+
+#[test]
+fn the_class_of_the_latest_fix_and_the_adaptation_are_shown() {
+    let mut agg = Aggregator::new("lighthouse", T0);
+    let mut p = pose(3, T0, 100, 10.82e6, true);
+    p["quality"]["class"] = json!("coarse");
+    agg.ingest(put(&key(&format!("mote/{MOTE}/pose")), &p, T0));
+    let mut status = mote_status("tracking", T0, 10.82e6, Some(2.0));
+    status["adaptation"] = json!({
+        "angle_std_deg": [[0.061, 0.058], [0.2, 0.25]],
+        "motion_models": [0.9, 0.1],
+    });
+    agg.ingest(put(&key(&format!("mote/{MOTE}/status")), &status, T0));
+    let r = agg.report(T0 + S / 10, &options());
+    let m = &r.motes[0];
+    assert_eq!(m.class.as_deref(), Some("coarse"));
+    let a = m.adaptation.as_ref().unwrap();
+    assert_eq!(a.angle_std_deg, vec![[0.061, 0.058], [0.2, 0.25]]);
+    let table = render_table(&r);
+    assert!(table.contains("coarse"), "{table}");
+    assert!(
+        table.contains(
+            "adapted: angle noise A az 0.061 el 0.058, B az 0.200 el 0.250 deg; motion steady 0.90 agile 0.10"
+        ),
+        "{table}"
+    );
+    let v: Value = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
+    assert_eq!(v["motes"][0]["class"], "coarse");
+    assert_eq!(v["motes"][0]["adaptation"]["motion_models"][1], 0.1);
+    // Older publishers: no class, no adaptation, no line.
+    let mut agg = Aggregator::new("lighthouse", T0);
+    agg.ingest(put(
+        &key(&format!("mote/{MOTE}/pose")),
+        &pose(3, T0, 100, 10.82e6, true),
+        T0,
+    ));
+    let r = agg.report(T0 + S / 10, &options());
+    assert_eq!(
+        (r.motes[0].class.as_ref(), r.motes[0].adaptation.as_ref()),
+        (None, None)
+    );
+    assert!(!render_table(&r).contains("adapted:"));
+}

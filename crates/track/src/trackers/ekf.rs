@@ -269,9 +269,15 @@ pub const AGILE_ACCEL_PSD_M2_S3: f64 = 1.0;
 /// Smallest model probability kept (so a model can take over again within a few updates).
 const MIN_MODEL_PROBABILITY: f64 = 1e-3;
 
-/// Innovations are clipped at this many sigmas before they enter the noise estimate (robust
-/// covariance matching; `E[min(chi2_1, 9)] = 0.995`, so Gaussian noise is not biased).
-const NOISE_CLIP_SIGMA: f64 = 3.0;
+/// The normalised innovation `nu^2 / S` is clipped to this range before it enters the noise
+/// estimate: above, 3 sigma (an outlier moves the estimate by at most `alpha ln 9`); below, so
+/// its log stays finite.
+const NIS_CLIP: [f64; 2] = [1e-4, 9.0];
+
+/// `E[ln clip(chi2_1, 1e-4, 9)]`: the log of a unit normal's square clipped as [`NIS_CLIP`]
+/// (unclipped `psi(1/2) + ln 2 = -1.2704`); the noise estimate's fixed point, so Gaussian
+/// noise of the right variance leaves it where it is (checked by quadrature in the tests).
+pub(crate) const MEAN_LN_CLIPPED_CHI2_1: f64 = -1.2553;
 
 /// Prior weight of the starting noise in the online estimate, in measurements of the stream.
 const NOISE_PRIOR_WEIGHT: f64 = 8.0;
@@ -706,29 +712,35 @@ impl EkfTracker {
         c
     }
 
-    /// Feeds one innovation into the stream's noise estimate: residual-based covariance
-    /// matching (Mohamed & Schwarz 1999), `R = E[eps^2] + H P+ H^T` with the post-update residual
-    /// `eps = nu R / S` and `H P+ H^T = H P H^T R / S`, exponentially averaged and bounded. Unlike
-    /// `nu^2 - H P H^T` it is never negative, and while the state is uncertain (`H P H^T >> R`)
-    /// it barely moves `R`: an innovation then says little about the sensor. `nu^2` is clipped
-    /// at 3 sigma (9 S) so outliers do not inflate it. The estimate stays above the
-    /// calibration's residuals when the poses file gave them (`noise_floor_deg`): the slowly
-    /// varying part of the error never shows in the innovations.
-    fn adapt_noise(&mut self, lighthouse: usize, axis: usize, nu: f64, s: f64, hpht: f64) {
+    /// Feeds one innovation into the stream's noise estimate: covariance matching, whose fixed
+    /// point is an innovation variance `S = H P H^T + R` equal to the innovations' (Mohamed &
+    /// Schwarz 1999), reached in the log domain. Each innovation moves `ln R` by
+    /// `alpha (R / S) (ln(nu^2 / S) - E[ln chi2_1])`, exponentially averaged over `noise_memory`
+    /// measurements and bounded:
+    /// - the log makes it fast from far away (a prior 17x too large is learned in seconds; the
+    ///   residual-based form `R += alpha (R^2 / S)(nu^2 / S - 1)` can shrink `R` by at most
+    ///   `alpha` per measurement and took minutes) and robust (an outlier moves `ln R` by at
+    ///   most `alpha ln 9`; `nu^2 / S` is clipped to [1e-4, 9]);
+    /// - the factor `R / S` keeps it still while the state is uncertain (`H P H^T >> R`): an
+    ///   innovation then says little about the sensor (`nu^2 - H P H^T` as the estimate went
+    ///   negative there and collapsed to the lower bound).
+    ///
+    /// The estimate stays above the calibration's residuals when the poses file gave them
+    /// (`noise_floor_deg`): the slowly varying part of the error never shows in the innovations.
+    fn adapt_noise(&mut self, lighthouse: usize, axis: usize, nu: f64, s: f64) {
         if !self.params.adapt_noise || s.is_nan() || s <= 0.0 {
             return;
         }
         let variance = &mut self.variance_rad2[lighthouse][axis];
         let r = f64::from(*variance);
-        let nu2 = (nu * nu).min(NOISE_CLIP_SIGMA * NOISE_CLIP_SIGMA * s);
-        let k = r / s;
-        let observed = nu2 * k * k + hpht.max(0.0) * k;
+        let nis = (nu * nu / s).clamp(NIS_CLIP[0], NIS_CLIP[1]);
         let samples = &mut self.noise_samples[lighthouse][axis];
         *samples = samples.saturating_add(1);
         let alpha = 1.0 / (NOISE_PRIOR_WEIGHT + f64::from(*samples)).min(self.params.noise_memory);
+        let step = alpha * (r / s).min(1.0) * (nis.ln() - MEAN_LN_CLIPPED_CHI2_1);
         let [low, high] = self.params.variance_bounds_rad2;
         let low = low.max(self.params.variance_floor_rad2[lighthouse][axis]);
-        *variance = (r + alpha * (observed - r)).clamp(low, high) as f32;
+        *variance = (r * step.exp()).clamp(low, high) as f32;
     }
 }
 
@@ -815,7 +827,7 @@ impl Tracker for EkfTracker {
         let s_bar: f64 = (0..n)
             .map(|j| c[j] * (innovations[j].1 + (innovations[j].0 - nu_bar).powi(2)))
             .sum();
-        self.adapt_noise(lighthouse, axis.index(), nu_bar, s_bar, s_bar - variance);
+        self.adapt_noise(lighthouse, axis.index(), nu_bar, s_bar);
         if nu_bar * nu_bar > self.params.gate_chi2 * s_bar {
             return self.reject(&states, c, Some(nu_bar), lighthouse, axis.index());
         }

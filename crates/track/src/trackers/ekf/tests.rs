@@ -409,3 +409,63 @@ fn every_fix_is_published_with_its_quality_class() {
     assert!(unobservable > 40, "{unobservable}");
     assert!(good > 400, "{good}");
 }
+
+/// The noise estimate's fixed point: `E[ln clip(z^2, 1e-4, 9)]` for a unit normal `z`, by
+/// Simpson's rule on `[0, 10]` (the tail beyond is clipped at ln 9 and weighs < 2e-23).
+#[test]
+fn the_log_noise_estimate_is_unbiased_for_gaussian_innovations() {
+    let density = |z: f64| (-0.5 * z * z).exp() / (2.0 * std::f64::consts::PI).sqrt();
+    let f = |z: f64| 2.0 * (z * z).clamp(NIS_CLIP[0], NIS_CLIP[1]).ln() * density(z);
+    // Split at the clip points (kinks) so each piece is smooth.
+    let simpson = |a: f64, b: f64, n: usize| {
+        let h = (b - a) / n as f64;
+        let mut sum = f(a) + f(b);
+        for k in 1..n {
+            sum += f(a + h * k as f64) * if k % 2 == 1 { 4.0 } else { 2.0 };
+        }
+        sum * h / 3.0
+    };
+    let z_low = NIS_CLIP[0].sqrt();
+    let z_high = NIS_CLIP[1].sqrt();
+    let mean =
+        simpson(0.0, z_low, 1000) + simpson(z_low, z_high, 200_000) + simpson(z_high, 10.0, 20_000);
+    assert!(
+        (mean - MEAN_LN_CLIPPED_CHI2_1).abs() < 5e-4,
+        "E[ln clip(chi2_1)] = {mean}"
+    );
+}
+
+/// Issue 14: a receiver 17x better than the 0.5 deg prior is learned within 10 s of its
+/// measurements (the residual-based update needed minutes: it can shrink the variance by at
+/// most 1/64 per measurement).
+#[test]
+fn a_much_better_receiver_is_learned_within_seconds() {
+    let poses = scene::take5_poses();
+    let samples = scene::stream(
+        &poses,
+        circle,
+        0.0,
+        120 * 10,
+        Noise {
+            sigma_rad: 0.03f64.to_radians(),
+            outlier_fraction: 0.0,
+            drop_fraction: 0.02,
+        },
+        23,
+    );
+    let span = samples.last().unwrap().measurement.time_s - samples[0].measurement.time_s;
+    assert!(span < 10.5, "{span} s of measurements");
+    let mut tracker = EkfTracker::new(poses, &TrackerConfig::default()).unwrap();
+    for s in &samples {
+        tracker.update(&s.measurement);
+    }
+    for streams in tracker.angle_std_deg().iter().take(2) {
+        for &std in streams {
+            assert!(
+                (0.6..1.6).contains(&(std / 0.03)),
+                "{:?}",
+                tracker.angle_std_deg()
+            );
+        }
+    }
+}

@@ -23,8 +23,9 @@
 //! Issue 14 made it adapt to its receiver and motion:
 //! - **Angle noise**: each stream starts from the config's `angle_std_deg`, else the poses file's
 //!   `angle_noise` (calibration residuals), else [`crate::PRIOR_ANGLE_STD_DEG`], and adapts online
-//!   by residual-based covariance matching (Mohamed & Schwarz, *J. Geodesy* 73, 1999), innovations
-//!   clipped at 3 sigma, bounded by `noise_bounds_deg`, memory `noise_memory` measurements.
+//!   by covariance matching (Mohamed & Schwarz, *J. Geodesy* 73, 1999) in the log domain
+//!   (normalised innovations clipped to [1e-4, 9]), bounded by `noise_bounds_deg`, memory
+//!   `noise_memory` measurements.
 //! - **Motion**: with `interacting_models` (default) two constant-velocity models
 //!   (`imm_accel_psd_m2_s3`, default steady [`STEADY_ACCEL_PSD_M2_S3`] and agile
 //!   [`AGILE_ACCEL_PSD_M2_S3`]), run as an interacting

@@ -127,6 +127,12 @@ pub struct Args {
     /// 1-sigma, NEES, lighthouses used), for analyses the table does not make.
     #[arg(long, value_name = "OUT.csv")]
     pub fixes_csv: Option<PathBuf>,
+    /// With --sim: measure each station's angle noise on the simulated angles whose truth time
+    /// is in [T0, T1] (their residuals against the true angles, as `lighthouse calibrate` and
+    /// `lighthouse noise` do on a calibration window), start the tracker from it as from a
+    /// poses file's `angle_noise`, and leave the window out of the scores.
+    #[arg(long, num_args = 2, value_names = ["T0", "T1"], requires = "sim")]
+    pub noise_window: Vec<f64>,
     /// With --sim: apply the base stations' factory calibrations (decoded from the motes'
     /// station-info records, else the scenario's) in the tracker, or ignore them.
     #[arg(long, value_enum, default_value_t = FactoryCalibrationMode::Apply)]
@@ -497,7 +503,11 @@ fn run_tracker(
         truth_offset_s: time_base.truth_offset_s,
         truth_time_scale: time_base.truth_time_scale,
         window_s: window,
-        exclude_s: pairs(&args.exclude, "--exclude")?,
+        exclude_s: {
+            let mut exclude = pairs(&args.exclude, "--exclude")?;
+            exclude.extend(pairs(&args.noise_window, "--noise-window")?);
+            exclude
+        },
         outlier_deg: args.outlier_deg,
         ..EvalConfig::default()
     };
@@ -508,6 +518,62 @@ fn run_tracker(
         poses,
         &config,
     )?)
+}
+
+/// Each station's angle noise (`residual_std_deg`) from the simulated angles whose truth time
+/// is in `window`: measured minus the true position projected through the station's pose, in
+/// time order, summarised as `lighthouse calibrate` summarises its residuals.
+fn sim_angle_noise(
+    source: &lighthouse_eval::sim::SimSource,
+    time_base: &EvalConfig,
+    window: (f64, f64),
+    calibrations: &[Option<lighthouse_geometry::FactoryCalibration>],
+) -> anyhow::Result<Vec<Option<[f64; 2]>>> {
+    use lighthouse_eval::TruthSource as _;
+    use lighthouse_track::model::{predict_angle, predict_distorted_angle};
+    let (t0, t1) = (window.0.min(window.1), window.0.max(window.1));
+    let mut residuals: Vec<[Vec<f64>; 2]> = vec![[Vec::new(), Vec::new()]; source.poses.len()];
+    for m in &source.measurements {
+        let t = time_base.to_truth_time(m.measurement.time_s);
+        if !(t0..=t1).contains(&t) {
+            continue;
+        }
+        let (Some(pose), Some(position)) = (
+            source.poses.get(m.measurement.lighthouse),
+            source.truth.position_at(t),
+        ) else {
+            continue;
+        };
+        // The angle the tracker's own model predicts at the truth (with the factory calibration
+        // it applies), so the residual is what the tracker will see as noise.
+        let lighthouse = m.measurement.lighthouse;
+        let prediction = match calibrations.get(lighthouse).copied().flatten() {
+            Some(cal) => predict_distorted_angle(pose, &position, m.measurement.axis, &cal),
+            None => predict_angle(pose, &position, m.measurement.axis),
+        };
+        let Some(prediction) = prediction else {
+            continue;
+        };
+        let axis = m.measurement.axis.index();
+        let e = (m.measurement.angle_rad - prediction.angle_rad).to_degrees();
+        if e.is_finite() {
+            residuals[lighthouse][axis].push(e);
+        }
+    }
+    residuals
+        .iter()
+        .enumerate()
+        .map(|(i, per_axis)| {
+            let noise = crate::calibrate::noise_from_residuals(per_axis).with_context(|| {
+                format!(
+                    "--noise-window [{t0}, {t1}] s: too few angles of station {i} ({} / {})",
+                    per_axis[0].len(),
+                    per_axis[1].len()
+                )
+            })?;
+            Ok(Some(noise.residual_std_deg))
+        })
+        .collect()
 }
 
 /// The log's row counts as JSON.
@@ -814,6 +880,15 @@ mod sim_source {
             truth_offset_s: source.truth.offset_s(),
             ..EvalConfig::default()
         };
+        let file_noise = match pairs(&args.noise_window, "--noise-window")?.first() {
+            Some(&noise_window) => sim_angle_noise(
+                &source,
+                &time_base,
+                noise_window,
+                if applied { &source.calibrations } else { &[] },
+            )?,
+            None => Vec::new(),
+        };
         let run = |kind| {
             run_tracker(
                 args,
@@ -824,7 +899,7 @@ mod sim_source {
                 &time_base,
                 window,
                 if applied { &source.calibrations } else { &[] },
-                &[],
+                &file_noise,
             )
         };
         let evaluation = run(args.tracker)?;

@@ -38,6 +38,7 @@ fn args() -> Args {
         plot: None,
         fixes_csv: None,
         paired_with: None,
+        noise_window: vec![],
     }
 }
 
@@ -391,4 +392,45 @@ fn take5_the_default_ekf_beats_fresh_dlt_on_the_measurements_both_fixed() {
         .fraction_two_lighthouses_fresh
         .unwrap();
     assert!((0.8..0.9).contains(&two), "{two}");
+}
+
+/// `--noise-window` on a simulated receiver: the noise is measured on the window's angles (the
+/// drone's 0.03 deg hits plus the timing jitter, well under the 0.5 deg prior), the tracker
+/// starts from it, and the window is not scored.
+#[test]
+fn a_simulated_receivers_noise_is_measured_on_a_window_and_that_window_is_not_scored() {
+    let scenario =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config/scenario-drone.toml");
+    let sim_args = |noise_window: Vec<f64>| Args {
+        angles: None,
+        poses: None,
+        truth_angles: None,
+        sim: Some(scenario.clone()),
+        duration: 15.0,
+        tracker: lighthouse_track::TrackerKind::Ekf,
+        noise_window,
+        ..args()
+    };
+    let outcome = execute(&sim_args(vec![0.0, 5.0])).unwrap();
+    let report = &outcome.evaluation.report;
+    assert!(
+        outcome
+            .evaluation
+            .fixes
+            .iter()
+            .all(|f| f.truth_time_s > 5.0),
+        "a fix in the noise window was scored"
+    );
+    assert_eq!(report.exclude_s, vec![[0.0, 5.0]]);
+    // The floor of the adaptation is the measured noise: every stream ends at or above it and
+    // far below the prior.
+    let adapted = report.adaptation.as_ref().unwrap();
+    for streams in &adapted.angle_std_deg {
+        for &std in streams {
+            assert!((0.02..0.15).contains(&std), "{adapted:?}");
+        }
+    }
+    // A window without angles of a station is a clear error.
+    let err = execute(&sim_args(vec![100.0, 101.0])).err().unwrap();
+    assert!(format!("{err:#}").contains("too few angles"), "{err:#}");
 }

@@ -292,6 +292,10 @@ pub struct AdaptationSample {
     pub angle_std_deg: Vec<[f64; 2]>,
     /// The motion models' probabilities `[steady, agile]`; null with one model.
     pub motion_models: Option<[f64; 2]>,
+    /// The scale of the steady model's process noise learned from the innovations (1 = as
+    /// configured); absent where it does not adapt (no white calibration in the poses file).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub steady_process_scale: Option<f64>,
 }
 
 /// One decoded sweep measurement: the payload of `lighthouse/mote/<mote-id>/angles`.

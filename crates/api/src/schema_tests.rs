@@ -190,6 +190,7 @@ fn mote_status_sample_matches_its_schema() {
             adaptation: Some(crate::sample::AdaptationSample {
                 angle_std_deg: vec![[0.05, 0.04], [0.3, 0.6]],
                 motion_models: Some([0.8, 0.2]),
+                steady_process_scale: Some(0.2),
             }),
         },
     );

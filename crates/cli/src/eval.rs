@@ -309,7 +309,7 @@ pub fn execute(args: &Args) -> anyhow::Result<Outcome> {
         bail!("give --angles FILE and --poses FILE (or --sim SCENARIO)");
     };
     let poses_file = lighthouse_data::read_poses_file(poses_path)?;
-    let file_noise = poses_file.angle_noise_deg();
+    let file_noise = (poses_file.angle_noise_deg(), poses_file.angle_jitter_deg());
     let named = poses_file.lighthouses;
     let poses = to_geometry_poses(&named)?;
     let rows = lighthouse_data::read_angle_log(angles_path)?;
@@ -466,7 +466,7 @@ fn run_tracker(
     time_base: &EvalConfig,
     window: Option<(f64, f64)>,
     calibrations: &[Option<lighthouse_geometry::FactoryCalibration>],
-    file_noise: &[Option<[f64; 2]>],
+    file_noise: &FileNoise,
 ) -> anyhow::Result<Evaluation> {
     let mut tracker_config = match &args.tracker_config {
         Some(path) => {
@@ -477,7 +477,8 @@ fn run_tracker(
         }
         None => lighthouse_track::TrackerConfig::default(),
     };
-    let source = tracker_config.apply_file_noise(file_noise);
+    let source = tracker_config.apply_file_noise(&file_noise.0);
+    tracker_config.apply_file_jitter(&file_noise.1);
     eprintln!(
         "starting angle noise ({}): {}",
         match source {
@@ -528,7 +529,7 @@ fn sim_angle_noise(
     time_base: &EvalConfig,
     window: (f64, f64),
     calibrations: &[Option<lighthouse_geometry::FactoryCalibration>],
-) -> anyhow::Result<Vec<Option<[f64; 2]>>> {
+) -> anyhow::Result<FileNoise> {
     use lighthouse_eval::TruthSource as _;
     use lighthouse_track::model::{predict_angle, predict_distorted_angle};
     let (t0, t1) = (window.0.min(window.1), window.0.max(window.1));
@@ -560,21 +561,24 @@ fn sim_angle_noise(
             residuals[lighthouse][axis].push(e);
         }
     }
-    residuals
-        .iter()
-        .enumerate()
-        .map(|(i, per_axis)| {
-            let noise = crate::calibrate::noise_from_residuals(per_axis).with_context(|| {
-                format!(
-                    "--noise-window [{t0}, {t1}] s: too few angles of station {i} ({} / {})",
-                    per_axis[0].len(),
-                    per_axis[1].len()
-                )
-            })?;
-            Ok(Some(noise.residual_std_deg))
-        })
-        .collect()
+    let mut noise = FileNoise::default();
+    for (i, per_axis) in residuals.iter().enumerate() {
+        let n = crate::calibrate::noise_from_residuals(per_axis).with_context(|| {
+            format!(
+                "--noise-window [{t0}, {t1}] s: too few angles of station {i} ({} / {})",
+                per_axis[0].len(),
+                per_axis[1].len()
+            )
+        })?;
+        noise.0.push(Some(n.residual_std_deg));
+        noise.1.push(Some(n.jitter_std_deg));
+    }
+    Ok(noise)
 }
+
+/// A poses file's (or a calibration window's) angle noise per station: the residuals'
+/// robust std and their sample-to-sample part, `[az, el]` degrees each.
+type FileNoise = (Vec<Option<[f64; 2]>>, Vec<Option<[f64; 2]>>);
 
 /// The log's row counts as JSON.
 fn log_json(log: &AngleLogSummary) -> serde_json::Value {
@@ -880,14 +884,14 @@ mod sim_source {
             truth_offset_s: source.truth.offset_s(),
             ..EvalConfig::default()
         };
-        let file_noise = match pairs(&args.noise_window, "--noise-window")?.first() {
+        let file_noise: FileNoise = match pairs(&args.noise_window, "--noise-window")?.first() {
             Some(&noise_window) => sim_angle_noise(
                 &source,
                 &time_base,
                 noise_window,
                 if applied { &source.calibrations } else { &[] },
             )?,
-            None => Vec::new(),
+            None => Default::default(),
         };
         let run = |kind| {
             run_tracker(

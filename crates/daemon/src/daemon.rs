@@ -47,11 +47,12 @@ impl Drop for Daemon {
 }
 
 /// The poses of a pose file, its stations' names and world frame, and each station's calibrated
-/// angle noise (`angle_noise`, `[az, el]` degrees) where it has one.
+/// angle noise (`angle_noise`: residuals and their sample-to-sample part, `[az, el]` degrees)
+/// where it has one.
 type LoadedPoses = (
     Vec<LighthousePose>,
     crate::StationDescriptions,
-    Vec<Option<[f64; 2]>>,
+    (Vec<Option<[f64; 2]>>, Vec<Option<[f64; 2]>>),
 );
 
 /// Loads the lighthouse poses of a pose file, with the stations' names and its world frame.
@@ -69,7 +70,7 @@ fn load_poses(path: &std::path::Path) -> anyhow::Result<LoadedPoses> {
     Ok((
         poses,
         crate::StationDescriptions::of_file(&file),
-        file.angle_noise_deg(),
+        (file.angle_noise_deg(), file.angle_jitter_deg()),
     ))
 }
 
@@ -87,15 +88,19 @@ impl Daemon {
         // What can fail before anything runs (the simulator is built first: without a poses
         // file its stations' poses are used).
         let prepared = Prepared::new(&settings.source)?;
-        let (poses, descriptions, file_noise) = match (&settings.poses, prepared.station_poses()) {
-            (Some(path), _) => load_poses(path)?,
-            (None, Some(stations)) => (stations.to_vec(), Default::default(), Vec::new()),
-            (None, None) => bail!("no lighthouse poses: set `poses` in the config"),
-        };
+        let (poses, descriptions, (file_noise, file_jitter)) =
+            match (&settings.poses, prepared.station_poses()) {
+                (Some(path), _) => load_poses(path)?,
+                (None, Some(stations)) => {
+                    (stations.to_vec(), Default::default(), Default::default())
+                }
+                (None, None) => bail!("no lighthouse poses: set `poses` in the config"),
+            };
         // The trackers start from the calibration's measured angle noise unless the config
         // sets one; the EKF adapts from there.
         let ekf = &mut settings.pipeline.tracking.ekf;
         let noise_source = ekf.apply_file_noise(&file_noise);
+        ekf.apply_file_jitter(&file_jitter);
         let starting = ekf.starting_angle_std_deg();
         let starting = &starting[..poses.len().min(lighthouse_track::MAX_LIGHTHOUSES)];
         match noise_source {

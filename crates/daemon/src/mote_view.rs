@@ -117,6 +117,7 @@ impl StatusContext<'_> {
                     angle_std_deg: a.angle_std_deg[..mote.angles.len().min(a.angle_std_deg.len())]
                         .to_vec(),
                     motion_models: a.motion_models,
+                    steady_process_scale: a.steady_process_scale,
                 }
             }),
         }

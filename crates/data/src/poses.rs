@@ -204,6 +204,15 @@ impl PosesFile {
             .collect()
     }
 
+    /// Per lighthouse, the sample-to-sample part of its `angle_noise` (`jitter_std_deg`), in
+    /// file order: `lighthouse_track::TrackerConfig::apply_file_jitter`.
+    pub fn angle_jitter_deg(&self) -> Vec<Option<[f64; 2]>> {
+        self.lighthouses
+            .iter()
+            .map(|p| p.angle_noise.map(|n| n.jitter_std_deg))
+            .collect()
+    }
+
     /// The same lighthouses in the frame `transform` maps to (`X_new = R X_old + t`): every
     /// pose moved with [`RigidTransform::apply_to_pose`], `world_frame` recording the change
     /// (composed with an earlier record's `from_original`), `frame` saying so. Fails (naming

@@ -205,6 +205,8 @@ pub struct AdaptationReport {
     pub angle_std_deg: Vec<[f64; 2]>,
     /// Probabilities of the motion models `[steady, agile]` at the end; `None` with one model.
     pub motion_models: Option<[f64; 2]>,
+    /// The steady model's learned process-noise scale; `None` where it does not adapt.
+    pub steady_process_scale: Option<f64>,
 }
 
 /// A whole evaluation: the table and the per-fix and per-measurement records (for plots).
@@ -350,6 +352,7 @@ pub fn evaluate(
     report.adaptation = tracker.adaptation().map(|a| AdaptationReport {
         angle_std_deg: a.angle_std_deg[..poses.len().min(a.angle_std_deg.len())].to_vec(),
         motion_models: a.motion_models,
+        steady_process_scale: a.steady_process_scale,
     });
     Ok(Evaluation {
         report,
@@ -637,6 +640,9 @@ impl EvalReport {
             let _ = write!(s, "adapted angle noise (deg) {}", noise.join(" "));
             if let Some([steady, agile]) = a.motion_models {
                 let _ = write!(s, "; motion models steady {steady:.2} agile {agile:.2}");
+            }
+            if let Some(scale) = a.steady_process_scale {
+                let _ = write!(s, "; steady process noise x{scale:.3}");
             }
             let _ = writeln!(s);
         }

@@ -115,6 +115,14 @@ pub struct EkfConfig {
     /// varying part of the error (calibration and reference error), which the filter absorbs into
     /// its state and so cannot see in its innovations, and which does not average away.
     pub noise_floor_deg: Option<[[f64; 2]; MAX_LIGHTHOUSES]>,
+    /// Per lighthouse and axis, the calibration's sample-to-sample part of the angle noise,
+    /// degrees (the poses file's `angle_noise.jitter_std_deg`). Default none; set by
+    /// [`TrackerConfig::apply_file_jitter`]. With `noise_floor_deg`, `(jitter / floor)^2` is the
+    /// white share of each stream's noise: how much its innovations say about the motion rather
+    /// than about slowly varying sensor errors. It weights each stream's part in adapting the
+    /// steady motion model's process noise to the mote (none without: a receiver whose errors vary
+    /// slowly shows them in its innovations like motion).
+    pub noise_jitter_deg: Option<[[f64; 2]; MAX_LIGHTHOUSES]>,
     /// Memory of the adapted noise, in measurements of one stream (the exponential average's
     /// time constant). Default 64: ~2 s at a stream's 30 Hz; long enough that the noise estimate
     /// of one stream varies by ~18% (1/sqrt(32)), short enough to follow a change of receiver
@@ -163,6 +171,7 @@ impl Default for EkfConfig {
             adapt_noise: true,
             noise_bounds_deg: NOISE_BOUNDS_DEG,
             noise_floor_deg: None,
+            noise_jitter_deg: None,
             noise_memory: 64.0,
             gate_chi2: 16.0,
             huber_sigma: 1.345,
@@ -218,7 +227,30 @@ impl EkfConfig {
     }
 }
 
+impl EkfConfig {
+    /// Takes the calibration's sample-to-sample noise (`file[i]` = `[az, el]` degrees of
+    /// lighthouse i, the poses file's `angle_noise.jitter_std_deg`) unless `noise_jitter_deg`
+    /// is set; lighthouses without one get 0 (no white share known).
+    pub fn apply_file_jitter(&mut self, file: &[Option<[f64; 2]>]) {
+        if self.noise_jitter_deg.is_some() || file.iter().all(Option::is_none) {
+            return;
+        }
+        let mut jitter = [[0.0; 2]; MAX_LIGHTHOUSES];
+        for (slot, n) in jitter.iter_mut().zip(file) {
+            if let Some(n) = n {
+                *slot = *n;
+            }
+        }
+        self.noise_jitter_deg = Some(jitter);
+    }
+}
+
 impl TrackerConfig {
+    /// [`EkfConfig::apply_file_jitter`] of the EKF part.
+    pub fn apply_file_jitter(&mut self, file: &[Option<[f64; 2]>]) {
+        self.ekf.apply_file_jitter(file);
+    }
+
     /// [`EkfConfig::starting_angle_std_deg`] of the EKF part (the DLT trackers' noise too).
     pub fn angle_std_deg(&self) -> [[f64; 2]; MAX_LIGHTHOUSES] {
         self.ekf.starting_angle_std_deg()
@@ -263,11 +295,14 @@ impl EkfConfig {
                 positive("ekf.angle_std_deg", std)?;
             }
         }
-        for lighthouse in self.noise_floor_deg.iter().flatten() {
-            for &std in lighthouse {
+        for (field, values) in [
+            ("ekf.noise_floor_deg", &self.noise_floor_deg),
+            ("ekf.noise_jitter_deg", &self.noise_jitter_deg),
+        ] {
+            for &std in values.iter().flatten().flatten() {
                 if !(std.is_finite() && std >= 0.0) {
                     return Err(TrackError::InvalidConfig {
-                        field: "ekf.noise_floor_deg",
+                        field,
                         value: std,
                         reason: "must be finite and >= 0",
                     });

@@ -180,6 +180,10 @@ pub struct Adaptation {
     pub angle_std_deg: [[f64; 2]; MAX_LIGHTHOUSES],
     /// The probabilities of the motion models `[steady, agile]`; `None` with one model.
     pub motion_models: Option<[f64; 2]>,
+    /// The scale of the steady model's process noise learned from the innovations (1 = its
+    /// configured spectral density); `None` where it does not adapt (one model, or no white
+    /// calibration: `EkfConfig::noise_jitter_deg`).
+    pub steady_process_scale: Option<f64>,
 }
 
 /// Turns a time-ordered stream of one mote's angle measurements into fixes.

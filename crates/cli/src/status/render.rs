@@ -239,6 +239,9 @@ fn adaptation_text(a: &lighthouse_api::sample::AdaptationSample) -> String {
     if let Some([steady, agile]) = a.motion_models {
         text.push_str(&format!("; motion steady {steady:.2} agile {agile:.2}"));
     }
+    if let Some(scale) = a.steady_process_scale {
+        text.push_str(&format!(" (steady process noise x{scale:.3})"));
+    }
     text
 }
 

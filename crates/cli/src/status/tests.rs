@@ -501,6 +501,7 @@ fn the_class_of_the_latest_fix_and_the_adaptation_are_shown() {
     status["adaptation"] = json!({
         "angle_std_deg": [[0.061, 0.058], [0.2, 0.25]],
         "motion_models": [0.9, 0.1],
+        "steady_process_scale": 0.05,
     });
     agg.ingest(put(&key(&format!("mote/{MOTE}/status")), &status, T0));
     let r = agg.report(T0 + S / 10, &options());
@@ -512,7 +513,7 @@ fn the_class_of_the_latest_fix_and_the_adaptation_are_shown() {
     assert!(table.contains("coarse"), "{table}");
     assert!(
         table.contains(
-            "adapted: angle noise A az 0.061 el 0.058, B az 0.200 el 0.250 deg; motion steady 0.90 agile 0.10"
+            "adapted: angle noise A az 0.061 el 0.058, B az 0.200 el 0.250 deg; motion steady 0.90 agile 0.10 (steady process noise x0.050)"
         ),
         "{table}"
     );

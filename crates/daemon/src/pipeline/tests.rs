@@ -565,6 +565,7 @@ fn the_default_is_the_ekf_with_the_clock_estimate_and_a_mote_takes_at_most_1_kib
     // Everything the mote owns: table bucket and entry, angle slots, EKF, clock estimator
     // (the bench measures the same with a counting allocator). Issue 14: with two motion
     // models and the adapted noise (the models stored as f32, the tracker's angles as f32).
+    eprintln!("{} B per mote", state.bytes);
     assert!(state.bytes <= 1024, "{} B per mote", state.bytes);
     assert_eq!(p.table_bytes(), state.bytes);
 }

@@ -32,6 +32,11 @@
 //!   multiple model (Blom & Bar-Shalom, *IEEE TAC* 33(8), 1988): mixing with switching
 //!   probability `dt / model_dwell_s`, per-model updates, model probabilities from Huber-tailed
 //!   likelihoods, the published state their moment-matched mixture.
+//!   Where the calibration says a stream's errors are mostly white (`noise_jitter_deg`, the
+//!   poses file's `angle_noise.jitter_std_deg`, against its residuals), that stream's
+//!   innovations also scale the steady model's process noise (1/30 to 1x, log domain, same fixed
+//!   point as the angle noise), so a mote that moves more smoothly than the steady model assumes
+//!   gets an honest covariance.
 //! - **Every fix, with its quality**: once initialised, every measurement gives a fix with its
 //!   covariance and [`crate::Quality`]; `max_position_std_m` is an optional filter.
 
@@ -244,6 +249,12 @@ pub(crate) struct EkfParams {
     variance_bounds_rad2: [f64; 2],
     /// Per stream, the lower bound of the adapted variance, rad^2.
     variance_floor_rad2: [[f64; 2]; MAX_LIGHTHOUSES],
+    /// Per stream, its weight in adapting the steady model (from the white share of its noise,
+    /// `noise_jitter_deg`), 0 where unknown or mostly slow.
+    white_share: [[f64; 2]; MAX_LIGHTHOUSES],
+    /// Whether the steady model's process noise adapts (the IMM, adaptation on, and some
+    /// stream's white share known).
+    adapt_steady: bool,
     noise_memory: f64,
     gate_chi2: f64,
     huber_sigma: f64,
@@ -266,6 +277,11 @@ pub const STEADY_ACCEL_PSD_M2_S3: f64 = 0.1;
 /// marginally worse on all three simulated scenarios of docs/accuracy.md; no recording was
 /// scored to choose it.)
 pub const AGILE_ACCEL_PSD_M2_S3: f64 = 1.0;
+
+/// Bounds of the steady model's process-noise scale (`adapt_steady`): down to 1/30 of
+/// [`STEADY_ACCEL_PSD_M2_S3`] (a mote at rest or on a slow smooth path), never above it (faster
+/// motion is the agile model's).
+const STEADY_SCALE_BOUNDS: [f64; 2] = [1.0 / 30.0, 1.0];
 
 /// Smallest model probability kept (so a model can take over again within a few updates).
 const MIN_MODEL_PROBABILITY: f64 = 1e-3;
@@ -298,6 +314,7 @@ impl EkfParams {
             adapt_noise,
             noise_bounds_deg,
             noise_floor_deg,
+            noise_jitter_deg,
             noise_memory,
             gate_chi2,
             huber_sigma,
@@ -307,6 +324,19 @@ impl EkfParams {
             init_max_reprojection_deg,
             ..
         } = config.ekf;
+        // Each stream's weight in adapting the steady model: from the white share of its
+        // noise, (jitter / floor)^2, when the calibration gave both parts, ramping from 0 at a
+        // half (where the slowly varying errors are as large as the white ones, the innovations
+        // no longer tell motion from sensor) to 1 for white noise; 0 without a calibration.
+        let white_share: [[f64; 2]; MAX_LIGHTHOUSES] = std::array::from_fn(|l| {
+            std::array::from_fn(|a| match (noise_floor_deg, noise_jitter_deg) {
+                (Some(floor), Some(jitter)) if floor[l][a] > 0.0 => {
+                    let share = (jitter[l][a] / floor[l][a]).powi(2).min(1.0);
+                    (2.0 * share - 1.0).max(0.0)
+                }
+                _ => 0.0,
+            })
+        });
         let noise = noise_rad(config);
         let model = |q| ProcessModel {
             accel_psd_m2_s3: q,
@@ -335,6 +365,10 @@ impl EkfParams {
             variance_floor_rad2: noise_floor_deg
                 .unwrap_or([[0.0; 2]; MAX_LIGHTHOUSES])
                 .map(|l| l.map(|d: f64| d.to_radians().powi(2).clamp(bounds[0], bounds[1]))),
+            white_share,
+            adapt_steady: adapt_noise
+                && model_count > 1
+                && white_share.iter().flatten().any(|&w| w > 0.0),
             noise_memory,
             gate_chi2,
             huber_sigma,
@@ -414,6 +448,9 @@ pub struct EkfTracker {
     variance_rad2: [[f32; 2]; MAX_LIGHTHOUSES],
     /// Measurements of each stream in the noise estimate (saturating).
     noise_samples: [[u8; 2]; MAX_LIGHTHOUSES],
+    /// Scale of the steady model's process noise, adapted from the white part of the
+    /// innovations ([`STEADY_SCALE_BOUNDS`]; 1 unless `adapt_steady`).
+    steady_scale: f32,
     consecutive_rejections: u32,
     /// The last 16 gate decisions, bit set = rejected (newest in bit 0).
     recent_rejections: u16,
@@ -456,6 +493,7 @@ impl EkfTracker {
             probabilities: std::array::from_fn(|i| if i < n { 1.0 / n as f32 } else { 0.0 }),
             variance_rad2,
             noise_samples: [[0; 2]; MAX_LIGHTHOUSES],
+            steady_scale: 1.0,
             consecutive_rejections: 0,
             recent_rejections: 0,
             stream_rejections: [[0; 2]; MAX_LIGHTHOUSES],
@@ -745,6 +783,32 @@ impl EkfTracker {
     }
 }
 
+impl EkfTracker {
+    /// Feeds the steady model's innovation into the scale of its process noise, while it is
+    /// the likelier model: `ln scale` moves by `w (H P H^T / S)(ln clip(nu^2 / S) - E[ln chi2_1])
+    /// / noise_memory`, the same fixed point as the angle noise's (a normalised innovation of
+    /// one) with the prediction's share of `S` in place of the sensor's, weighted by the
+    /// stream's white share `w` (the calibration's jitter over its residuals, squared): only
+    /// innovations of a receiver whose errors are white say something about the motion.
+    fn adapt_steady(&mut self, lighthouse: usize, axis: usize, nu: f64, s: f64, r: f64) {
+        let w = self.params.white_share[lighthouse][axis];
+        if w <= 0.0 || s.is_nan() || s <= 0.0 {
+            return;
+        }
+        let nis = (nu * nu / s).clamp(NIS_CLIP[0], NIS_CLIP[1]);
+        let share = ((s - r) / s).clamp(0.0, 1.0);
+        let step = w * share * (nis.ln() - MEAN_LN_CLIPPED_CHI2_1) / self.params.noise_memory;
+        self.steady_scale = (f64::from(self.steady_scale) * step.exp())
+            .clamp(STEADY_SCALE_BOUNDS[0], STEADY_SCALE_BOUNDS[1])
+            as f32;
+    }
+
+    /// The scale of the steady model's process noise in use (1 unless it adapts).
+    pub fn steady_process_scale(&self) -> f64 {
+        f64::from(self.steady_scale)
+    }
+}
+
 /// The Gaussian mixture of `states` with `weights` collapsed to one: the weighted mean and the
 /// weighted covariances plus the spread of the means.
 fn combine(states: &[EkfState; MAX_MODELS], weights: &[f64; MAX_MODELS]) -> EkfState {
@@ -796,8 +860,21 @@ impl Tracker for EkfTracker {
         }
         let n = self.params.model_count;
         let c = self.mix(&mut states, dt);
-        for (state, model) in states.iter_mut().zip(&self.params.models).take(n) {
-            state.predict(now, model, None);
+        for (j, (state, model)) in states
+            .iter_mut()
+            .zip(&self.params.models)
+            .take(n)
+            .enumerate()
+        {
+            if j == 0 && self.params.adapt_steady {
+                let scaled = ProcessModel {
+                    accel_psd_m2_s3: model.accel_psd_m2_s3 * f64::from(self.steady_scale),
+                    ..*model
+                };
+                state.predict(now, &scaled, None);
+            } else {
+                state.predict(now, model, None);
+            }
         }
         let lighthouse = measurement.lighthouse;
         let axis = measurement.axis;
@@ -829,6 +906,10 @@ impl Tracker for EkfTracker {
             .map(|j| c[j] * (innovations[j].1 + (innovations[j].0 - nu_bar).powi(2)))
             .sum();
         self.adapt_noise(lighthouse, axis.index(), nu_bar, s_bar);
+        if self.params.adapt_steady && c[0] >= 0.5 {
+            let (nu, s, _) = innovations[0];
+            self.adapt_steady(lighthouse, axis.index(), nu, s, variance);
+        }
         if nu_bar * nu_bar > self.params.gate_chi2 * s_bar {
             return self.reject(&states, c, Some(nu_bar), lighthouse, axis.index());
         }
@@ -887,6 +968,10 @@ impl Tracker for EkfTracker {
         Some(crate::Adaptation {
             angle_std_deg: self.angle_std_deg(),
             motion_models: (self.params.model_count > 1).then(|| self.probabilities()),
+            steady_process_scale: self
+                .params
+                .adapt_steady
+                .then(|| f64::from(self.steady_scale)),
         })
     }
 

@@ -469,3 +469,48 @@ fn a_much_better_receiver_is_learned_within_seconds() {
         }
     }
 }
+
+/// Issue 14: with a calibration that says the receiver's errors are white (its jitter equals
+/// its residuals), the steady model's process noise comes down to the slow circle's, and the
+/// covariance is then honest (NEES near 3, not the conservative ~1 of the fixed 0.1 m^2/s^3);
+/// a calibration whose residuals are mostly slowly varying (take 5's: jitter a tenth of them)
+/// leaves the motion model alone.
+#[test]
+fn a_white_calibration_lets_the_steady_model_learn_the_motion() {
+    let poses = scene::take5_poses();
+    let samples = scene::stream(
+        &poses,
+        circle,
+        0.0,
+        120 * 40,
+        Noise {
+            sigma_rad: 0.03f64.to_radians(),
+            outlier_fraction: 0.0,
+            drop_fraction: 0.02,
+        },
+        24,
+    );
+    let run = |floor: f64, jitter: f64| {
+        let mut config = TrackerConfig::default();
+        config.apply_file_noise(&[Some([floor; 2]), Some([floor; 2])]);
+        config.apply_file_jitter(&[Some([jitter; 2]), Some([jitter; 2])]);
+        let mut tracker = EkfTracker::new(poses.clone(), &config).unwrap();
+        let nees = nees_after(&mut tracker, &samples, 10.0);
+        let mean = nees.iter().sum::<f64>() / nees.len() as f64;
+        (tracker.steady_process_scale(), mean)
+    };
+    let (white_scale, white_nees) = run(0.03, 0.03);
+    let (slow_scale, slow_nees) = run(0.3, 0.03);
+    eprintln!(
+        "white: scale {white_scale:.3} NEES {white_nees:.2}; slow: scale {slow_scale:.3} NEES {slow_nees:.2}"
+    );
+    assert!(white_scale < 0.5, "{white_scale}");
+    assert!((2.0..4.5).contains(&white_nees), "{white_nees}");
+    assert_eq!(slow_scale, 1.0);
+    // Without a calibration (the prior), nothing is known about the noise's whiteness either.
+    let mut tracker = EkfTracker::new(poses.clone(), &TrackerConfig::default()).unwrap();
+    for s in &samples {
+        tracker.update(&s.measurement);
+    }
+    assert_eq!(tracker.steady_process_scale(), 1.0);
+}

@@ -117,6 +117,18 @@ fn ekf_update(bencher: Bencher, calibrated: bool) {
     );
 }
 
+/// `ekf_update` with a calibration that says the receiver's errors are white (the poses file's
+/// noise and jitter equal): the steady model's process noise adapts too.
+#[divan::bench]
+fn ekf_update_white_calibration(bencher: Bencher) {
+    let mut config = TrackerConfig::default();
+    config.apply_file_noise(&[Some([0.1; 2]), Some([0.1; 2])]);
+    config.apply_file_jitter(&[Some([0.1; 2]), Some([0.1; 2])]);
+    let tracker = EkfTracker::new(poses(), &config).unwrap();
+    assert!(tracker.adaptation().unwrap().steady_process_scale.is_some());
+    bench_tracker(bencher, tracker, false);
+}
+
 /// The baseline of `ekf_update` in the same run: one motion model (the IMM off), no noise
 /// adaptation (the update before issue 14).
 #[divan::bench]

@@ -380,3 +380,30 @@ async fn a_million_mote_appearances_leave_publishing_working() {
     session.close().wait().unwrap();
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// Issue 14: a poses file's `angle_noise` gives the trackers both parts of the calibration's
+/// noise, the residuals (start and floor) and their sample-to-sample part (which decides whether
+/// the steady motion model may adapt).
+#[test]
+fn the_poses_files_noise_reaches_the_trackers_with_its_jitter() {
+    let dir = temp_dir("poses-noise");
+    let path = dir.join("poses.json");
+    let text = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../tests/reference/take5_lighthouses_noise.json"),
+    )
+    .unwrap();
+    std::fs::write(&path, text).unwrap();
+    let (poses, _, (noise, jitter)) = super::load_poses(&path).unwrap();
+    assert_eq!(poses.len(), 2);
+    assert_eq!(noise.len(), 2);
+    let (noise_a, jitter_a) = (noise[0].unwrap(), jitter[0].unwrap());
+    assert!((noise_a[0] - 0.5546).abs() < 1e-3, "{noise_a:?}");
+    assert!((jitter_a[0] - 0.0667).abs() < 1e-3, "{jitter_a:?}");
+    let mut ekf = lighthouse_track::EkfConfig::default();
+    ekf.apply_file_noise(&noise);
+    ekf.apply_file_jitter(&jitter);
+    assert_eq!(ekf.noise_floor_deg.unwrap()[0], noise_a);
+    assert_eq!(ekf.noise_jitter_deg.unwrap()[0], jitter_a);
+    let _ = std::fs::remove_dir_all(&dir);
+}

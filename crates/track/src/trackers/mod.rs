@@ -270,6 +270,7 @@ mod factory_tests {
         }
         // The EKF's state is small (issue 14: at most 1 KiB per mote with two motion models
         // and the adapted noise): the config is shared, not copied into every tracker.
+        eprintln!("EkfTracker: {} B", std::mem::size_of::<EkfTracker>());
         assert!(
             std::mem::size_of::<EkfTracker>() <= 1024,
             "{}",

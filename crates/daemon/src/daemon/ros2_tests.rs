@@ -160,9 +160,27 @@ async fn ros2_poses_carry_rmw_zenoh_keys_attachments_and_tokens() {
         let want: Vec<i64> = (1..=seqs.len() as i64).collect();
         assert_eq!(seqs, &want, "{key}");
     }
-    let stats = daemon.stats();
+    // The daemon counts a sample once its put returns, which can be after the subscriber got
+    // it: wait (bounded) for the counter to catch up with what was received.
+    let mut stats = daemon.stats();
+    for _ in 0..50 {
+        if stats
+            .ros2
+            .as_ref()
+            .is_some_and(|r| r.published >= received.len() as u64)
+        {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        stats = daemon.stats();
+    }
     let r = stats.ros2.expect("ros2 counters");
-    assert!(r.published >= received.len() as u64);
+    assert!(
+        r.published >= received.len() as u64,
+        "{} published, {} received",
+        r.published,
+        received.len()
+    );
     assert_eq!(
         (r.publish_errors, r.publisher_tokens, r.tokens_refused),
         (0, 2, 0)

@@ -1,14 +1,17 @@
 //! DLT trackers: `latest` (the paper's method: the most recent angle of every stream, however
-//! old) and `fresh-dlt` (only angles younger than a maximum age).
+//! old) and `fresh-dlt` (only angles younger than a maximum age). A fix's covariance is its
+//! angles' Cramer-Rao bound plus the displacement the mote's motion between their times makes
+//! (its velocity taken from its own fixes).
 
 use super::poses::{Poses, check};
 use crate::angles::{AngleStore, LatestAngles, Selection, StoredAngle, is_usable};
 use crate::calibration::{self, Calibrations, NO_CALIBRATIONS};
-use crate::model::position_crb;
+use crate::model::{position_crb, predict_angle};
 use crate::{
     Axis, Fix, LighthouseSet, MAX_LIGHTHOUSES, Measurement, Method, Quality, Tracker, TrackerConfig,
 };
 use lighthouse_geometry::{FactoryCalibration, LighthousePose, triangulate, triangulate2};
+use nalgebra::{Matrix3, Point3, Vector3};
 use std::sync::Arc;
 
 /// What a DLT tracker needs besides its angles, built once and shared by the trackers of many
@@ -120,19 +123,7 @@ pub(crate) fn dlt_fix(
     )
     .filter(|c| c.iter().all(|v| v.is_finite()))
     .map(|c| c.into());
-    // The class counts only lighthouses with an angle at most `max_age_s` old: `latest` fixes
-    // from stale angles are not well observed, whatever their angles' covariance says.
-    let mut fresh = LighthouseSet::default();
-    for lighthouse in selection.lighthouses.iter() {
-        let is_fresh = [Axis::Azimuth, Axis::Elevation].into_iter().any(|axis| {
-            latest
-                .get(lighthouse, axis)
-                .is_some_and(|a| now_s - a.time_s <= max_age_s)
-        });
-        if is_fresh {
-            fresh.insert(lighthouse);
-        }
-    }
+    let fresh = fresh_lighthouses(selection.lighthouses, now_s, latest, max_age_s);
     let quality = Quality::classify(fresh, covariance.as_ref(), good_position_std_m);
     Some(Fix {
         time_s: now_s,
@@ -147,11 +138,50 @@ pub(crate) fn dlt_fix(
     })
 }
 
-/// The state of a DLT tracker: the shared parameters and the latest angle of every stream.
+/// The shortest span of fixes a DLT tracker takes the mote's velocity over, seconds: over a
+/// shorter one the fixes' noise (mm) divided by the span (ms) would swamp it.
+const VELOCITY_SPAN_S: f64 = 0.1;
+/// The longest: older fixes say little about the velocity now.
+const VELOCITY_MAX_SPAN_S: f64 = 1.0;
+
+/// Of `lighthouses`, those with an angle at most `max_age_s` old at `now_s`: the class counts
+/// only these (`latest` fixes from stale angles are not well observed, whatever their angles'
+/// covariance says).
+fn fresh_lighthouses(
+    lighthouses: LighthouseSet,
+    now_s: f64,
+    latest: &AngleStore<impl StoredAngle>,
+    max_age_s: f64,
+) -> LighthouseSet {
+    let mut fresh = LighthouseSet::default();
+    for lighthouse in lighthouses.iter() {
+        let is_fresh = [Axis::Azimuth, Axis::Elevation].into_iter().any(|axis| {
+            latest
+                .get(lighthouse, axis)
+                .is_some_and(|a| now_s - a.time_s <= max_age_s)
+        });
+        if is_fresh {
+            fresh.insert(lighthouse);
+        }
+    }
+    fresh
+}
+
+/// [`fresh_lighthouses`] of a fix's lighthouses at its time.
+fn fresh_of(fix: &Fix, latest: &LatestAngles, max_age_s: f64) -> LighthouseSet {
+    fresh_lighthouses(fix.lighthouses, fix.time_s, latest, max_age_s)
+}
+
+/// The state of a DLT tracker: the shared parameters, the latest angle of every stream, and the
+/// mote's velocity from its fixes (for the covariance of fixes from angles of different ages).
 #[derive(Debug, Clone)]
 struct DltCore {
     params: Arc<DltParams>,
     angles: LatestAngles,
+    /// A past fix (time, position) the velocity is taken from.
+    anchor: Option<(f64, [f32; 3])>,
+    /// The velocity between the last two anchors, m/s.
+    velocity: Option<[f32; 3]>,
 }
 
 impl DltCore {
@@ -159,7 +189,76 @@ impl DltCore {
         DltCore {
             params,
             angles: LatestAngles::new(),
+            anchor: None,
+            velocity: None,
         }
+    }
+
+    fn clear(&mut self) {
+        self.angles.clear();
+        self.anchor = None;
+        self.velocity = None;
+    }
+
+    /// Adds to `fix`'s covariance what the motion between its angles' times makes of it. On a
+    /// mote moving at `v`, the angle of stream `i` measured `a_i` before the fix is off the
+    /// angle at the fix's time by `-g_i . v a_i` (`g_i` its gradient at the fix); through the
+    /// least squares the DLT solves (weights `w_i = 1 / sigma_i^2`) that moves the position by
+    /// `D v`, `D = -(sum w g g^T)^-1 sum w a g g^T`. The velocity is taken over at least
+    /// [`VELOCITY_SPAN_S`] of the mote's fixes, so its direction lags a turning mote: it enters
+    /// as `N(v, |v|^2 / 3 I)`, `C += D (v v^T + |v|^2 / 3 I) D^T`. Then moves the velocity's
+    /// anchor on.
+    fn add_motion(&mut self, fix: &mut Fix, selection: &Selection) {
+        let now = fix.time_s;
+        let position = fix.position_m.map(|x| x as f32);
+        match self.anchor {
+            Some((t, p)) if now - t >= VELOCITY_SPAN_S && now - t <= VELOCITY_MAX_SPAN_S => {
+                let dt = (now - t) as f32;
+                self.velocity = Some(std::array::from_fn(|k| (position[k] - p[k]) / dt));
+                self.anchor = Some((now, position));
+            }
+            Some((t, _)) if now - t <= VELOCITY_MAX_SPAN_S && now >= t => {}
+            _ => {
+                self.anchor = Some((now, position));
+                self.velocity = None;
+            }
+        }
+        let fresh = fresh_of(fix, &self.angles, self.params.max_age_s);
+        let (Some(v), Some(covariance)) = (self.velocity, fix.covariance_m2.as_mut()) else {
+            return;
+        };
+        let v = Vector3::from(v.map(f64::from));
+        let p = Point3::from(fix.position_m);
+        let mut normal = Matrix3::zeros();
+        let mut aged = Matrix3::zeros();
+        for o in selection.observations() {
+            let (Some(pose), Some(angle)) = (
+                self.params.poses.get(o.lighthouse),
+                self.angles.get(o.lighthouse, o.axis),
+            ) else {
+                continue;
+            };
+            let Some(prediction) = predict_angle(pose, &p, o.axis) else {
+                continue;
+            };
+            let sigma = self.params.noise_rad[o.lighthouse][o.axis.index()];
+            let w = 1.0 / (sigma * sigma);
+            let gg = prediction.gradient * prediction.gradient.transpose();
+            normal += gg * w;
+            aged += gg * (w * (now - angle.time_s).max(0.0));
+        }
+        let Some(inverse) = normal.try_inverse() else {
+            return;
+        };
+        let d = -(inverse * aged);
+        let velocity = v * v.transpose() + Matrix3::identity() * (v.norm_squared() / 3.0);
+        let motion = d * velocity * d.transpose();
+        for (i, row) in covariance.iter_mut().enumerate() {
+            for (j, c) in row.iter_mut().enumerate() {
+                *c += motion[(i, j)];
+            }
+        }
+        fix.quality = Quality::classify(fresh, Some(covariance), self.params.good_position_std_m);
     }
 
     /// Stores `measurement` and, when the angles no older than `max_age_s` (`None`: any age)
@@ -181,7 +280,7 @@ impl DltCore {
         if selection.complete.len() < min_complete {
             return None;
         }
-        dlt_fix(
+        let mut fix = dlt_fix(
             &self.params.poses,
             &selection,
             measurement.time_s,
@@ -192,7 +291,9 @@ impl DltCore {
                 good_position_std_m: self.params.good_position_std_m,
                 max_age_s: self.params.max_age_s,
             },
-        )
+        )?;
+        self.add_motion(&mut fix, &selection);
+        Some(fix)
     }
 
     fn set_factory_calibration(
@@ -244,7 +345,7 @@ impl Tracker for LatestTracker {
     }
 
     fn reset(&mut self) {
-        self.core.angles.clear();
+        self.core.clear();
     }
 
     fn set_factory_calibration(
@@ -296,7 +397,7 @@ impl Tracker for FreshDltTracker {
     }
 
     fn reset(&mut self) {
-        self.core.angles.clear();
+        self.core.clear();
     }
 
     fn set_factory_calibration(
@@ -452,5 +553,65 @@ mod tests {
             assert!(scene::error_m(f.position_m, &c) < EXACT_M);
             assert_eq!(f.lighthouses.len(), 3);
         }
+    }
+
+    /// On a moving mote the angles of a fix were measured at different times: its covariance
+    /// carries the displacement that makes (the velocity from the mote's fixes, through the
+    /// DLT's least squares), so the truth is inside the claimed 95% ellipsoid for most fixes
+    /// even when the angle noise alone would claim a fraction of a millimetre.
+    #[test]
+    fn a_moving_motes_dlt_covariance_counts_the_motion_between_its_angles() {
+        let poses = scene::take5_poses();
+        let sigma_deg = 0.01;
+        let mut config = TrackerConfig::default();
+        config.ekf.angle_std_deg = Some([[sigma_deg; 2]; MAX_LIGHTHOUSES]);
+        // 0.5 m/s on a circle of 0.1 m: 3 ms between streams moves the mote 1.5 mm.
+        let fast = |t: f64| {
+            let w = 5.0;
+            scene::centre() + nalgebra::Vector3::new(0.1 * (w * t).cos(), 0.1 * (w * t).sin(), 0.0)
+        };
+        let noise = Noise {
+            sigma_rad: sigma_deg.to_radians(),
+            outlier_fraction: 0.0,
+            drop_fraction: 0.0,
+        };
+        let samples = scene::stream(&poses, fast, 0.0, 2000, noise, 7);
+        let mut tracker = FreshDltTracker::new(poses.clone(), &config).unwrap();
+        let (mut inside, mut total, mut noise_only_inside) = (0, 0, 0);
+        for s in &samples {
+            let Some(fix) = tracker.update(&s.measurement) else {
+                continue;
+            };
+            if s.measurement.time_s < 0.5 {
+                continue;
+            }
+            let e = nalgebra::Vector3::from(fix.position_m) - s.truth.coords;
+            let c = Matrix3::from(fix.covariance_m2.unwrap());
+            let nees = (e.transpose() * c.try_inverse().unwrap() * e)[(0, 0)];
+            total += 1;
+            inside += usize::from(nees <= 7.81);
+            // The angle noise's own covariance (the Cramer-Rao bound) for comparison.
+            let crb = position_crb(
+                &Point3::from(fix.position_m),
+                [
+                    (0usize, Axis::Azimuth),
+                    (0, Axis::Elevation),
+                    (1, Axis::Azimuth),
+                    (1, Axis::Elevation),
+                ]
+                .map(|(l, a)| (&poses[l], a, sigma_deg.to_radians())),
+            )
+            .unwrap();
+            let nees_crb = (e.transpose() * crb.try_inverse().unwrap() * e)[(0, 0)];
+            noise_only_inside += usize::from(nees_crb <= 7.81);
+        }
+        let (share, noise_share) = (
+            inside as f64 / total as f64,
+            noise_only_inside as f64 / total as f64,
+        );
+        eprintln!("inside the 95% ellipsoid: {share:.3} with the motion, {noise_share:.3} without");
+        assert!(total > 1000, "{total}");
+        assert!(share > 0.9, "{share}");
+        assert!(noise_share < 0.5, "{noise_share}");
     }
 }

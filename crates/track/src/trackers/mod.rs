@@ -276,7 +276,13 @@ mod factory_tests {
             "{}",
             std::mem::size_of::<EkfTracker>()
         );
-        assert!(std::mem::size_of::<FreshDltTracker>() <= 16 * 8 + 8);
+        // A DLT tracker: 16 B per stream, the shared parameters' pointer, and the velocity
+        // its covariance takes from its fixes (an anchor fix and the velocity, 48 B at most).
+        eprintln!(
+            "FreshDltTracker: {} B",
+            std::mem::size_of::<FreshDltTracker>()
+        );
+        assert!(std::mem::size_of::<FreshDltTracker>() <= 16 * 8 + 8 + 48);
         assert!(matches!(
             TrackerFactory::new("nope", poses.clone(), &config),
             Err(TrackError::UnknownTracker { .. })

@@ -293,7 +293,7 @@ pub struct AdaptationSample {
     /// The motion models' probabilities `[steady, agile]`; null with one model.
     pub motion_models: Option<[f64; 2]>,
     /// The scale of the steady model's process noise learned from the innovations (1 = as
-    /// configured); absent where it does not adapt (no white calibration in the poses file).
+    /// configured); absent where it does not adapt (one motion model, or noise adaptation off).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub steady_process_scale: Option<f64>,
 }

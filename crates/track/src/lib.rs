@@ -181,8 +181,8 @@ pub struct Adaptation {
     /// The probabilities of the motion models `[steady, agile]`; `None` with one model.
     pub motion_models: Option<[f64; 2]>,
     /// The scale of the steady model's process noise learned from the innovations (1 = its
-    /// configured spectral density); `None` where it does not adapt (one model, or no white
-    /// calibration: `EkfConfig::noise_jitter_deg`).
+    /// configured spectral density); `None` where it does not adapt (one model, or
+    /// `adapt_noise` off).
     pub steady_process_scale: Option<f64>,
 }
 

@@ -36,7 +36,10 @@
 //!   poses file's `angle_noise.jitter_std_deg`, against its residuals), that stream's
 //!   innovations also scale the steady model's process noise (1/30 to 1x, log domain, same fixed
 //!   point as the angle noise), so a mote that moves more smoothly than the steady model assumes
-//!   gets an honest covariance.
+//!   gets an honest covariance; on the other streams the same scale follows the innovations'
+//!   whiteness (Mehra 1970: consecutive innovations of a stream correlate negatively when the
+//!   gain is too high), so that without a calibration the noise estimate does not sink below
+//!   the receiver's over a long run.
 //! - **Every fix, with its quality**: once initialised, every measurement gives a fix with its
 //!   covariance and [`crate::Quality`]; `max_position_std_m` is an optional filter.
 
@@ -252,8 +255,9 @@ pub(crate) struct EkfParams {
     /// Per stream, its weight in adapting the steady model (from the white share of its noise,
     /// `noise_jitter_deg`), 0 where unknown or mostly slow.
     white_share: [[f64; 2]; MAX_LIGHTHOUSES],
-    /// Whether the steady model's process noise adapts (the IMM, adaptation on, and some
-    /// stream's white share known).
+    /// Whether the steady model's process noise adapts (the IMM and adaptation on): from the
+    /// size of the innovations of streams with a known white share, from their whiteness
+    /// (lag-1 correlation) on the others.
     adapt_steady: bool,
     noise_memory: f64,
     gate_chi2: f64,
@@ -282,6 +286,17 @@ pub const AGILE_ACCEL_PSD_M2_S3: f64 = 1.0;
 /// [`STEADY_ACCEL_PSD_M2_S3`] (a mote at rest or on a slow smooth path), never above it (faster
 /// motion is the agile model's).
 const STEADY_SCALE_BOUNDS: [f64; 2] = [1.0 / 30.0, 1.0];
+
+/// Normalised innovations enter the whiteness test clipped to this many sigmas (an outlier
+/// that passed the gate moves the steady scale by at most `4^2 / noise_memory` in log).
+const WHITENESS_CLIP: f64 = 4.0;
+
+/// Quantum of the stored normalised innovations: 1/31 sigma, so +-4 sigma fits an `i8`
+/// (the mote's memory; the test's products need no finer resolution).
+const INNOVATION_QUANTUM: f64 = 31.0;
+
+/// Marks a stream without a stored innovation.
+const NO_INNOVATION: i8 = i8::MIN;
 
 /// Smallest model probability kept (so a model can take over again within a few updates).
 const MIN_MODEL_PROBABILITY: f64 = 1e-3;
@@ -366,9 +381,7 @@ impl EkfParams {
                 .unwrap_or([[0.0; 2]; MAX_LIGHTHOUSES])
                 .map(|l| l.map(|d: f64| d.to_radians().powi(2).clamp(bounds[0], bounds[1]))),
             white_share,
-            adapt_steady: adapt_noise
-                && model_count > 1
-                && white_share.iter().flatten().any(|&w| w > 0.0),
+            adapt_steady: adapt_noise && model_count > 1,
             noise_memory,
             gate_chi2,
             huber_sigma,
@@ -442,15 +455,19 @@ pub struct EkfTracker {
     models: [PackedModel; MAX_MODELS],
     /// The models' time, seconds; NaN before initialisation (no state).
     time_s: f64,
-    /// Model probabilities.
-    probabilities: [f32; MAX_MODELS],
+    /// The steady model's probability (the agile one's is its complement; 1 with one model).
+    steady_probability: f32,
     /// The online angle noise variance per stream, rad^2.
     variance_rad2: [[f32; 2]; MAX_LIGHTHOUSES],
     /// Measurements of each stream in the noise estimate (saturating).
     noise_samples: [[u8; 2]; MAX_LIGHTHOUSES],
-    /// Scale of the steady model's process noise, adapted from the white part of the
-    /// innovations ([`STEADY_SCALE_BOUNDS`]; 1 unless `adapt_steady`).
+    /// Scale of the steady model's process noise ([`STEADY_SCALE_BOUNDS`]; 1 unless
+    /// `adapt_steady`).
     steady_scale: f32,
+    /// Per stream, the steady model's normalised innovation `nu / sqrt(S)` of its last accepted
+    /// measurement, x [`INNOVATION_QUANTUM`] (clipped to +-127; [`NO_INNOVATION`]: none since
+    /// the filter started or since a rejection), for the whiteness test.
+    last_innovation: [[i8; 2]; MAX_LIGHTHOUSES],
     consecutive_rejections: u32,
     /// The last 16 gate decisions, bit set = rejected (newest in bit 0).
     recent_rejections: u16,
@@ -490,10 +507,11 @@ impl EkfTracker {
             angles: CompactAngles::new(),
             models: [PackedModel::ZERO; MAX_MODELS],
             time_s: f64::NAN,
-            probabilities: std::array::from_fn(|i| if i < n { 1.0 / n as f32 } else { 0.0 }),
+            steady_probability: 1.0 / n as f32,
             variance_rad2,
             noise_samples: [[0; 2]; MAX_LIGHTHOUSES],
             steady_scale: 1.0,
+            last_innovation: [[NO_INNOVATION; 2]; MAX_LIGHTHOUSES],
             consecutive_rejections: 0,
             recent_rejections: 0,
             stream_rejections: [[0; 2]; MAX_LIGHTHOUSES],
@@ -542,7 +560,12 @@ impl EkfTracker {
 
     /// The model probabilities as f64.
     fn probabilities(&self) -> [f64; MAX_MODELS] {
-        self.probabilities.map(f64::from)
+        let p = f64::from(self.steady_probability);
+        if self.params.model_count > 1 {
+            [p, 1.0 - p]
+        } else {
+            [1.0, 0.0]
+        }
     }
 
     /// Forgets the state (the next measurement re-initialises).
@@ -647,13 +670,12 @@ impl EkfTracker {
         );
         self.store(&[state; MAX_MODELS]);
         let n = self.params.model_count;
-        for p in &mut self.probabilities[..n] {
-            *p = 1.0 / n as f32;
-        }
+        self.steady_probability = 1.0 / n as f32;
         self.stats.initialisations = self.stats.initialisations.wrapping_add(1);
         self.consecutive_rejections = 0;
         self.recent_rejections = 0;
         self.stream_rejections = [[0; 2]; MAX_LIGHTHOUSES];
+        self.last_innovation = [[NO_INNOVATION; 2]; MAX_LIGHTHOUSES];
         self.accepted_age_s = [f32::INFINITY; MAX_LIGHTHOUSES];
         for lighthouse in fix.lighthouses.iter() {
             if let Some(age) = self.accepted_age_s.get_mut(lighthouse) {
@@ -790,15 +812,55 @@ impl EkfTracker {
     /// one) with the prediction's share of `S` in place of the sensor's, weighted by the
     /// stream's white share `w` (the calibration's jitter over its residuals, squared): only
     /// innovations of a receiver whose errors are white say something about the motion.
-    fn adapt_steady(&mut self, lighthouse: usize, axis: usize, nu: f64, s: f64, r: f64) {
+    ///
+    /// On the other streams (no calibration, or errors mostly slow) the size of an innovation
+    /// cannot tell motion from sensor: the angle noise's estimate takes whatever the prediction
+    /// does not claim, so a steady model noisier than the motion drives it below the sensor's
+    /// noise (the covariance then overconfident, worse by the minute). What does tell them apart
+    /// is the innovations' whiteness (Mehra, *IEEE TAC* 15(2), 1970): those of a filter with the
+    /// right gain are uncorrelated; a gain too high (motion noise too large for the sensor's)
+    /// carries each angle's error into the next prediction of its stream, whose innovation then
+    /// correlates negatively with it; a gain too low lags the motion and they correlate
+    /// positively. So `ln scale` moves by the product of the stream's last two normalised
+    /// innovations (each clipped to 4 sigma) over `noise_memory`, while the steady model is the
+    /// likelier one: its fixed point is uncorrelated innovations.
+    ///
+    /// `likelier`: the steady model has at least half the probability; `gated`: the gate
+    /// rejects the measurement (the whiteness test skips it and starts the stream afresh).
+    #[allow(clippy::too_many_arguments)]
+    fn adapt_steady(
+        &mut self,
+        lighthouse: usize,
+        axis: usize,
+        nu: f64,
+        s: f64,
+        r: f64,
+        likelier: bool,
+        gated: bool,
+    ) {
         let w = self.params.white_share[lighthouse][axis];
-        if w <= 0.0 || s.is_nan() || s <= 0.0 {
+        if s.is_nan() || s <= 0.0 || (gated && w <= 0.0) {
+            self.last_innovation[lighthouse][axis] = NO_INNOVATION;
             return;
         }
-        let nis = (nu * nu / s).clamp(NIS_CLIP[0], NIS_CLIP[1]);
-        let share = ((s - r) / s).clamp(0.0, 1.0);
-        let step = w * share * (nis.ln() - MEAN_LN_CLIPPED_CHI2_1) / self.params.noise_memory;
-        self.steady_scale = (f64::from(self.steady_scale) * step.exp())
+        let normalised = (nu / s.sqrt()).clamp(-WHITENESS_CLIP, WHITENESS_CLIP);
+        let previous = std::mem::replace(
+            &mut self.last_innovation[lighthouse][axis],
+            (normalised * INNOVATION_QUANTUM).round() as i8,
+        );
+        if !likelier {
+            return;
+        }
+        let step = if w > 0.0 {
+            let nis = (nu * nu / s).clamp(NIS_CLIP[0], NIS_CLIP[1]);
+            let share = ((s - r) / s).clamp(0.0, 1.0);
+            w * share * (nis.ln() - MEAN_LN_CLIPPED_CHI2_1)
+        } else if previous != NO_INNOVATION {
+            normalised * f64::from(previous) / INNOVATION_QUANTUM
+        } else {
+            return;
+        };
+        self.steady_scale = (f64::from(self.steady_scale) * (step / self.params.noise_memory).exp())
             .clamp(STEADY_SCALE_BOUNDS[0], STEADY_SCALE_BOUNDS[1])
             as f32;
     }
@@ -906,11 +968,20 @@ impl Tracker for EkfTracker {
             .map(|j| c[j] * (innovations[j].1 + (innovations[j].0 - nu_bar).powi(2)))
             .sum();
         self.adapt_noise(lighthouse, axis.index(), nu_bar, s_bar);
-        if self.params.adapt_steady && c[0] >= 0.5 {
+        let gated = nu_bar * nu_bar > self.params.gate_chi2 * s_bar;
+        if self.params.adapt_steady {
             let (nu, s, _) = innovations[0];
-            self.adapt_steady(lighthouse, axis.index(), nu, s, variance);
+            self.adapt_steady(
+                lighthouse,
+                axis.index(),
+                nu,
+                s,
+                variance,
+                c[0] >= 0.5,
+                gated,
+            );
         }
-        if nu_bar * nu_bar > self.params.gate_chi2 * s_bar {
+        if gated {
             return self.reject(&states, c, Some(nu_bar), lighthouse, axis.index());
         }
         // Huber weighting: beyond `huber_sigma` the innovation's influence stays that of a
@@ -941,9 +1012,7 @@ impl Tracker for EkfTracker {
                 *m = (*m / total).max(MIN_MODEL_PROBABILITY);
             }
             let total: f64 = mu[..n].iter().sum();
-            for (p, m) in self.probabilities.iter_mut().zip(mu).take(n) {
-                *p = (m / total) as f32;
-            }
+            self.steady_probability = (mu[0] / total) as f32;
         }
         self.store(&states);
         self.stats.accepted = self.stats.accepted.wrapping_add(1);
@@ -1006,8 +1075,9 @@ impl EkfTracker {
         axis: usize,
     ) -> Option<Fix> {
         self.store(states);
-        self.probabilities = c.map(|p| p as f32);
+        self.steady_probability = c[0] as f32;
         self.stats.rejected = self.stats.rejected.wrapping_add(1);
+        self.last_innovation[lighthouse][axis] = NO_INNOVATION;
         self.consecutive_rejections += 1;
         self.recent_rejections = (self.recent_rejections << 1) | 1;
         let stream = &mut self.stream_rejections[lighthouse][axis];

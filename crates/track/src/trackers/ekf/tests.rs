@@ -507,10 +507,66 @@ fn a_white_calibration_lets_the_steady_model_learn_the_motion() {
     assert!(white_scale < 0.5, "{white_scale}");
     assert!((2.0..4.5).contains(&white_nees), "{white_nees}");
     assert_eq!(slow_scale, 1.0);
-    // Without a calibration (the prior), nothing is known about the noise's whiteness either.
+    // Without a calibration (the prior), the innovations' whiteness brings the steady model's
+    // noise down instead (a gain too high for the slow circle makes consecutive innovations of
+    // a stream correlate negatively); without it the angle noise estimate would sink below the
+    // receiver's and the covariance would grow overconfident by the minute.
     let mut tracker = EkfTracker::new(poses.clone(), &TrackerConfig::default()).unwrap();
-    for s in &samples {
-        tracker.update(&s.measurement);
+    let nees = nees_after(&mut tracker, &samples, 10.0);
+    let prior_nees = nees.iter().sum::<f64>() / nees.len() as f64;
+    let prior_scale = tracker.steady_process_scale();
+    let noise = tracker.angle_std_deg();
+    eprintln!("prior: scale {prior_scale:.3} NEES {prior_nees:.2} noise {noise:?}");
+    assert!(prior_scale < 0.5, "{prior_scale}");
+    assert!((2.0..4.5).contains(&prior_nees), "{prior_nees}");
+    for streams in noise.iter().take(2) {
+        for &std in streams {
+            assert!((0.7..1.4).contains(&(std / 0.03)), "{noise:?}");
+        }
     }
-    assert_eq!(tracker.steady_process_scale(), 1.0);
+}
+
+/// Issue 14: the same receiver without a calibration, its angle noise fixed at the true level,
+/// and the steady model's process noise configured at the default 0.1, ten times more, or a
+/// hundred times less (m^2/s^3): the whiteness test alone (the noise cannot move) brings the
+/// first two down towards the same learned level, and leaves the third alone.
+#[test]
+fn the_innovations_whiteness_tells_a_gain_too_high_from_one_too_low() {
+    let poses = scene::take5_poses();
+    let samples = scene::stream(
+        &poses,
+        circle,
+        0.0,
+        120 * 30,
+        Noise {
+            sigma_rad: 0.03f64.to_radians(),
+            outlier_fraction: 0.0,
+            drop_fraction: 0.02,
+        },
+        25,
+    );
+    let run = |steady: f64| {
+        let mut config = TrackerConfig::default();
+        config.ekf.imm_accel_psd_m2_s3[0] = steady;
+        config.ekf.angle_std_deg = Some([[0.03; 2]; crate::MAX_LIGHTHOUSES]);
+        config.ekf.noise_bounds_deg = [0.0299, 0.0301];
+        let mut tracker = EkfTracker::new(poses.clone(), &config).unwrap();
+        for s in &samples {
+            tracker.update(&s.measurement);
+        }
+        tracker.steady_process_scale() * steady
+    };
+    let from_high = run(1.0);
+    let from_default = run(0.1);
+    let from_low = run(0.001);
+    eprintln!(
+        "learned steady process noise: from 1.0 {from_high:.4}, from 0.1 {from_default:.4}, from 0.001 {from_low:.4}"
+    );
+    // From the default the scale settles inside its bounds; from ten times more it comes down
+    // as far as they allow (1/30), on the same side of the default's settling point.
+    assert!((0.003..0.03).contains(&from_default), "{from_default}");
+    assert!(from_high < 1.0 / 30.0 * 1.05, "{from_high}");
+    // A steady model already below the motion's needs is left where it is: the scale never
+    // raises it above its configured noise.
+    assert!(from_low >= 0.001 * 0.99, "{from_low}");
 }

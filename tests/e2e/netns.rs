@@ -372,12 +372,13 @@ async fn netns_probe_process() {
         .with_ansi(false)
         .init();
     // Three tries, a second apart, as a client that retries does (a loaded machine can refuse
-    // one TLS connection); a session that cannot open at all reports each try's error.
-    let open = |config: &str| {
+    // one TLS connection); a session that cannot open at all reports each try's error. A session
+    // that is meant to be refused tries once (`tries`, `put_tries`: 1).
+    let open = |config: &str, tries: u64| {
         let config = config.to_string();
         async move {
             let mut errors = Vec::new();
-            for attempt in 0..3 {
+            for attempt in 0..tries {
                 if attempt > 0 {
                     tokio::time::sleep(Duration::from_secs(1)).await;
                 }
@@ -402,7 +403,7 @@ async fn netns_probe_process() {
     let secs = spec["secs"].as_f64().unwrap_or(3.0);
     let until_pose = spec["until_pose"].as_bool().unwrap_or(false);
     let watcher = match spec["config"].as_str() {
-        Some(c) => open(c).await,
+        Some(c) => open(c, spec["tries"].as_u64().unwrap_or(3)).await,
         None => None,
     };
     let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<(String, Vec<u8>, u64)>();
@@ -425,7 +426,7 @@ async fn netns_probe_process() {
         }
     }
     let putter = match spec["put_config"].as_str() {
-        Some(c) => open(c).await,
+        Some(c) => open(c, spec["put_tries"].as_u64().unwrap_or(3)).await,
         None => None,
     };
     let put_keys: Vec<String> = spec["put"]
@@ -624,7 +625,7 @@ async fn netns_secured_site_poses_once_and_access_control() {
     );
     let anonymous = Probe::of(s.site.probe(
         "v",
-        &json!({"config": no_cert.display().to_string(), "watch": ["lighthouse/**"], "secs": 3.0}),
+        &json!({"config": no_cert.display().to_string(), "watch": ["lighthouse/**"], "secs": 3.0, "tries": 1}),
     ));
     assert_eq!(
         anonymous.count("lighthouse/"),
@@ -636,6 +637,7 @@ async fn netns_secured_site_poses_once_and_access_control() {
         "put_config": no_cert.display().to_string(),
         "put": [forged],
         "secs": 3.0,
+        "put_tries": 1,
     }));
     assert_eq!(
         probe.count(forged),

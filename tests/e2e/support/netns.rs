@@ -184,7 +184,12 @@ impl Site {
             .stdin(Stdio::null())
             .stdout(log.try_clone().expect("log"))
             .stderr(log)
-            .env("RUST_LOG", "info");
+            // LIGHTHOUSE_NETNS_LOG: the site processes' RUST_LOG, to diagnose a failure
+            // (e.g. `info,zenoh_transport=debug`).
+            .env(
+                "RUST_LOG",
+                std::env::var("LIGHTHOUSE_NETNS_LOG").unwrap_or_else(|_| "info".to_string()),
+            );
         for (k, v) in env {
             cmd.env(k, v);
         }

@@ -672,7 +672,7 @@ async fn netns_secured_site_poses_once_and_access_control() {
     let routed = latencies(&hits, &through.poses);
     assert!(!routed.is_empty(), "no pose matched a laser hit");
     println!(
-        "netns: pose latency laser hit -> viewer through the router (TLS, 2 forwarders, tracker): p50 {:.1} ms, p99 {:.1} ms ({} poses); {} duplicate frames dropped, {} late, of {} + {} given to the gateways",
+        "netns: pose latency laser hit -> viewer through the router (QUIC, 2 forwarders, tracker): p50 {:.1} ms, p99 {:.1} ms ({} poses); {} duplicate frames dropped, {} late, of {} + {} given to the gateways",
         percentile(&routed, 0.5),
         percentile(&routed, 0.99),
         routed.len(),
@@ -764,7 +764,17 @@ async fn netns_router_late_and_restarted_daemons_carry_on() {
     s.start_tracker();
     s.start_forwarder(1, &paths[0]);
     s.start_forwarder(2, &paths[1]);
-    tokio::time::sleep(Duration::from_secs(3)).await;
+    // Each reports it once its first attempt has failed: at once over TCP, after the open
+    // bound (5 s) over QUIC, whose handshake to a port nobody listens on is not refused.
+    let reported = |s: &Secured| {
+        ["tracker", "forwarder-gw1", "forwarder-gw2"]
+            .iter()
+            .all(|l| s.site.log(l).contains("no zenoh router reachable"))
+    };
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while !reported(&s) && Instant::now() < deadline {
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
     for label in ["tracker", "forwarder-gw1", "forwarder-gw2"] {
         let log = s.site.log(label);
         assert!(

@@ -26,8 +26,8 @@ pub struct ConnectArgs {
     pub tls: TlsArgs,
 }
 
-/// The TLS client options (for `tls/HOST:PORT` endpoints of a router with mutual TLS; see
-/// `deploy/secure/`). Each overrides the same key of a `--config` file.
+/// The TLS client options (for `quic/HOST:PORT` or `tls/HOST:PORT` endpoints of a router with
+/// mutual TLS; see `deploy/secure/`). Each overrides the same key of a `--config` file.
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct TlsArgs {
     /// CA certificate (PEM) that signed the router's certificate.

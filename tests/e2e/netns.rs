@@ -1,7 +1,7 @@
 //! Across hosts on one machine (issue 16): network namespaces joined by veth pairs as a router
 //! host, two gateway hosts (ptys fed by the simulator, overlapping motes), a tracker host and a
 //! viewer host; the router is `lighthouse-router` (the zenoh crate's router-mode session in its
-//! own process) on `deploy/secure/router.json5` (TLS, mTLS, access control), every client on
+//! own process) on `deploy/secure/router.json5` (QUIC with TLS 1.3, mTLS, access control), every client on
 //! the `deploy/secure/` configs with certificates from `deploy/secure/make-certs.sh`.
 //!
 //! Skipped with a message where namespaces cannot be made (not root, no iproute2), failed
@@ -372,7 +372,7 @@ async fn netns_probe_process() {
         .with_ansi(false)
         .init();
     // Three tries, a second apart, as a client that retries does (a loaded machine can refuse
-    // one TLS connection); a session that cannot open at all reports each try's error. A session
+    // one connection); a session that cannot open at all reports each try's error. A session
     // that is meant to be refused tries once (`tries`, `put_tries`: 1).
     let open = |config: &str, tries: u64| {
         let config = config.to_string();

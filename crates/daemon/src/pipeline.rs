@@ -75,6 +75,50 @@ pub use crate::mote_view::CLOCK_LOCK_STD_PPM;
 /// is well inside the 32 frames of the sequence window at the motes' frame rates.
 pub const FORWARDED_LATE_NS: u64 = 250_000_000;
 
+/// How many forwarded frames the tracker remembers by content (a 64-bit keyed hash of the
+/// PSDU: the mote's address, sequence number, payload with its laser ticks, and FCS): a copy
+/// of one of them from another gateway is a duplicate however far behind the sequence window
+/// it arrives. Two forwarders that both held a backlog (no tracker yet) flush the same frames
+/// one after the other; with only the 32-number window, copies further behind passed and,
+/// three in a row, were taken as a rewind of the mote's timeline (netns test). 8192 frames
+/// are ~4 s of a 16-mote swarm at 120 frames/s each, in ~0.2 MB whatever the mote count.
+pub const RECENT_FRAMES: usize = 8192;
+
+/// The last [`RECENT_FRAMES`] frames' fingerprints, oldest first out.
+struct RecentFrames {
+    hasher: std::collections::hash_map::RandomState,
+    order: std::collections::VecDeque<u64>,
+    seen: std::collections::HashSet<u64>,
+}
+
+impl Default for RecentFrames {
+    fn default() -> RecentFrames {
+        RecentFrames {
+            hasher: Default::default(),
+            order: std::collections::VecDeque::with_capacity(RECENT_FRAMES),
+            seen: std::collections::HashSet::with_capacity(RECENT_FRAMES),
+        }
+    }
+}
+
+impl RecentFrames {
+    /// Remembers `psdu`; false if it was among the remembered ones (a copy).
+    fn insert(&mut self, psdu: &[u8]) -> bool {
+        use std::hash::BuildHasher;
+        let fingerprint = self.hasher.hash_one(psdu);
+        if !self.seen.insert(fingerprint) {
+            return false;
+        }
+        if self.order.len() >= RECENT_FRAMES
+            && let Some(old) = self.order.pop_front()
+        {
+            self.seen.remove(&old);
+        }
+        self.order.push_back(fingerprint);
+        true
+    }
+}
+
 /// Adds to a gateway's decode counters its share of the change `before -> after` of the
 /// totals (the decoder counts into the totals).
 fn share_counters(g: &mut GatewayCounters, before: &PipelineCounters, after: &PipelineCounters) {
@@ -133,6 +177,9 @@ pub struct Pipeline {
     /// window goes over to the mote when it is admitted. Bounded: cleared when it holds
     /// `max(candidate_slots, 64)` (a flood of new addresses costs only duplicates).
     untracked_seqs: std::collections::HashMap<MoteId, (crate::table::SeqWindow, u64)>,
+    /// The tracker role: the last [`RECENT_FRAMES`] forwarded frames by content, so that a
+    /// gateway's copy arriving after the sequence window has moved on is still a duplicate.
+    recent_frames: RecentFrames,
     untracked_cap: usize,
     decoded: Vec<Decoded>,
     /// Frame security: the keys, the policy, and the last frame counter accepted from each
@@ -217,6 +264,7 @@ impl Pipeline {
                 .clamp(1, crate::table::MAX_PENDING_REPORTS),
             dedupe_window_ns: (v.dedupe_window_ms * 1e6) as u64,
             untracked_seqs: Default::default(),
+            recent_frames: RecentFrames::default(),
             untracked_cap: m.candidate_slots.max(64),
             decoded: Vec::with_capacity(64),
             security: config.security.clone(),
@@ -306,6 +354,11 @@ impl Pipeline {
                     decoded.push(d)
                 });
             share_counters(&mut gw.counters, &before, &self.counters);
+            // decoded (the gateway's counters count what it heard), tracked once
+            if !self.recent_frames.insert(frame.psdu) {
+                self.counters.duplicate_frames += 1;
+                continue;
+            }
             self.file_decoded(
                 gateway,
                 frame.host_ns,

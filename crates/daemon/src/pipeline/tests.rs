@@ -1580,16 +1580,62 @@ mod forwarded {
         assert!(dist(last.position_m, POINT_1) < POSITION_TOL_M);
         // the pose's host time is the read time of the first copy (gw1's)
         assert_eq!(last.time.host_unix_ns, 5 * 33_000_000);
-        // A late backlog (gw2's round 1, read 4 rounds before the newest): dropped as late,
-        // whatever its sequence number says.
+        // A copy of round 1 again: a duplicate by its content, wherever the window is.
         let next = psdus(&round(1, 6, 1_000_000 + 6 * 4 * SLOT_TICKS, POINT_1));
         p.push_forwarded(0, &batch(7, 6, &next, 400_000_000), &mut sink);
         let c2 = p.counters();
         let old = psdus(&round(1, 1, 1_000_000 + 4 * SLOT_TICKS, POINT_1));
         p.push_forwarded(1, &batch(9, 6, &old, 33_000_000), &mut sink);
         let c3 = p.counters();
-        assert_eq!(c3.forwarded_late, 1, "{c3:?}");
+        assert_eq!(c3.duplicate_frames, c2.duplicate_frames + 1, "{c3:?}");
         assert_eq!(c3.measurements, c2.measurements);
+        // A late frame not seen before (read 367 ms before the newest report): dropped as
+        // late, whatever its sequence number says.
+        let stale = psdus(&round(1, 1, 1_000_000 + 4 * SLOT_TICKS + 17, POINT_1));
+        p.push_forwarded(1, &batch(9, 7, &stale, 33_000_000), &mut sink);
+        let c4 = p.counters();
+        assert_eq!(c4.forwarded_late, 1, "{c4:?}");
+        assert_eq!(c4.measurements, c2.measurements);
+    }
+
+    /// Two forwarders that both held a backlog flush it one after the other, read at the same
+    /// time: the second gateway's copies arrive far more than the 32-number sequence window
+    /// behind, and are still each tracked once (by content), not taken as a rewind.
+    #[test]
+    fn a_second_gateways_whole_backlog_after_the_first_is_tracked_once() {
+        let c = config("latest");
+        let mut p = pipeline(&c);
+        p.add_gateway("gw2", MoteId::Extended(0xabd), false);
+        let mut sink = Collect::default();
+        let rounds: Vec<Vec<Vec<u8>>> = (0..80u32)
+            .map(|r| psdus(&round(1, r as u8, 1_000_000 + r * 4 * SLOT_TICKS, POINT_1)))
+            .collect();
+        let frames: usize = rounds.iter().map(Vec::len).sum();
+        let t = 2_000_000_000;
+        for (r, frame) in rounds.iter().enumerate() {
+            p.push_forwarded(0, &batch(7, r as u32, frame, t), &mut sink);
+        }
+        let first = p.counters();
+        assert_eq!(first.measurements, 320, "{first:?}");
+        let poses = sink.poses.len();
+        for (r, frame) in rounds.iter().enumerate() {
+            p.push_forwarded(1, &batch(9, r as u32, frame, t + 1_000), &mut sink);
+        }
+        let second = p.counters();
+        assert_eq!(second.measurements, 320, "a copy tracked again: {second:?}");
+        assert_eq!(second.duplicate_frames, frames as u64, "{second:?}");
+        assert_eq!(second.timeline_rewinds, 0, "{second:?}");
+        assert_eq!(sink.poses.len(), poses, "a pose published again");
+        // both gateways' counters count what each heard
+        let (g1, g2) = (
+            p.gateway_counters(0).unwrap(),
+            p.gateway_counters(1).unwrap(),
+        );
+        assert_eq!(g1.frames, g2.frames, "{g1:?} {g2:?}");
+        // a new frame after the backlog is tracked
+        let next = psdus(&round(1, 80, 1_000_000 + 80 * 4 * SLOT_TICKS, POINT_1));
+        p.push_forwarded(1, &batch(9, 80, &next, t + 100_000_000), &mut sink);
+        assert_eq!(p.counters().measurements, 324);
     }
 
     #[test]

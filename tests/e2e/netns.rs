@@ -371,8 +371,9 @@ async fn netns_probe_process() {
         .with_writer(std::io::stderr)
         .with_ansi(false)
         .init();
-    // Three tries, a second apart, as a client that retries does (a loaded machine can refuse
-    // one connection); a session that cannot open at all reports each try's error. A session
+    // Three tries, a second apart, as a client that retries does; a session that cannot open at
+    // all reports each try's error (refusals seen over TLS were the router crashing, see
+    // deploy/README.md section 6: the errors say so rather than being retried away). A session
     // that is meant to be refused tries once (`tries`, `put_tries`: 1).
     let open = |config: &str, tries: u64| {
         let config = config.to_string();
@@ -766,8 +767,9 @@ async fn netns_router_late_and_restarted_daemons_carry_on() {
     s.start_forwarder(2, &paths[1]);
     // Each reports it once its first attempt has failed: at once over TCP, after the open
     // bound (5 s) over QUIC, whose handshake to a port nobody listens on is not refused.
+    let daemons = ["tracker", "forwarder-gw1", "forwarder-gw2"];
     let reported = |s: &Secured| {
-        ["tracker", "forwarder-gw1", "forwarder-gw2"]
+        daemons
             .iter()
             .all(|l| s.site.log(l).contains("no zenoh router reachable"))
     };
@@ -775,7 +777,7 @@ async fn netns_router_late_and_restarted_daemons_carry_on() {
     while !reported(&s) && Instant::now() < deadline {
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
-    for label in ["tracker", "forwarder-gw1", "forwarder-gw2"] {
+    for label in daemons {
         let log = s.site.log(label);
         assert!(
             log.contains("no zenoh router reachable"),

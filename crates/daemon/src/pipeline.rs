@@ -72,7 +72,8 @@ pub use crate::mote_view::CLOCK_LOCK_STD_PPM;
 /// a tracker, or slowed by its link) can arrive seconds after another gateway's copies, when
 /// the mote's 8-bit sequence numbers no longer tell a duplicate from a new frame (the window
 /// keeps 32), and tracking it out of order would only feed the trackers stale angles. 250 ms
-/// is well inside the 32 frames of the sequence window at the motes' frame rates.
+/// is just inside the 32 frames of the sequence window at the 120 frames/s a mote sends at
+/// most (267 ms); copies neither rule tells are dropped by content ([`RECENT_FRAMES`]).
 pub const FORWARDED_LATE_NS: u64 = 250_000_000;
 
 /// How many forwarded frames the tracker remembers by content (a 64-bit keyed hash of the
@@ -81,24 +82,16 @@ pub const FORWARDED_LATE_NS: u64 = 250_000_000;
 /// it arrives. Two forwarders that both held a backlog (no tracker yet) flush the same frames
 /// one after the other; with only the 32-number window, copies further behind passed and,
 /// three in a row, were taken as a rewind of the mote's timeline (netns test). 8192 frames
-/// are ~4 s of a 16-mote swarm at 120 frames/s each, in ~0.2 MB whatever the mote count.
+/// are ~4 s of a 16-mote swarm at 120 frames/s each, in ~0.2 MB whatever the mote count (taken
+/// as frames come: nothing where no forwarded frame arrives).
 pub const RECENT_FRAMES: usize = 8192;
 
 /// The last [`RECENT_FRAMES`] frames' fingerprints, oldest first out.
+#[derive(Default)]
 struct RecentFrames {
     hasher: std::collections::hash_map::RandomState,
     order: std::collections::VecDeque<u64>,
     seen: std::collections::HashSet<u64>,
-}
-
-impl Default for RecentFrames {
-    fn default() -> RecentFrames {
-        RecentFrames {
-            hasher: Default::default(),
-            order: std::collections::VecDeque::with_capacity(RECENT_FRAMES),
-            seen: std::collections::HashSet::with_capacity(RECENT_FRAMES),
-        }
-    }
 }
 
 impl RecentFrames {
